@@ -1,0 +1,70 @@
+"""The `aigtool` command line: a click group; the commands live in aigtool/commands/.
+
+Only argument parsing, progress display and printing happen here; an AigtoolError becomes a
+one-line `Error: ...` and exit code 1 (`aigtool diff` uses 2 for errors, as diff(1) does).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Any
+
+import click
+
+from aigtool import __version__
+from aigtool.errors import AigtoolError
+
+# command name -> module in aigtool.commands; imported only when the command runs, so that
+# `aigtool --help` and light commands do not pay for open3d, numba or the ROS libraries.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "config": ("config_cmd", "Print the default configuration or check a config file."),
+}
+
+
+class LazyGroup(click.Group):
+    """A group whose commands are imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in COMMANDS:
+            return None
+        module = importlib.import_module(f"aigtool.commands.{COMMANDS[cmd_name][0]}")
+        cmd: click.Command = module.command
+        return cmd
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(name, COMMANDS[name][1]) for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="aigtool")
+def cli() -> None:
+    """aigtool: terrain maps and foothold decisions from walking-robot logs.
+
+    Implements the advanced inference grid (AIG) of LAURON III: a 3D grid of occupancy and
+    credibility updated with fuzzy gains from laser, IR and foot-force measurements.
+    """
+
+
+def main(argv: list[str] | None = None) -> Any:
+    """Run the CLI; turn AigtoolError into `Error: ...` on stderr and a non-zero exit."""
+    try:
+        return cli.main(args=argv, prog_name="aigtool", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("Aborted.", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except AigtoolError as exc:
+        click.echo(f"Error: {exc}", err=True)
+        sys.exit(getattr(exc, "exit_code", 1))
+    except BrokenPipeError:
+        sys.exit(1)

@@ -1,0 +1,44 @@
+"""Option bundles shared by the commands, and the helpers that turn their values into objects."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+from aigtool.config import Config, load_config
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def config_option(fn: F) -> F:
+    """Add `--config FILE` (TOML; see `aigtool config --defaults`)."""
+    return click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
+                        default=None, help="TOML configuration file (see `aigtool config "
+                        "--defaults`).")(fn)
+
+
+def rules_option(fn: F) -> F:
+    """Add `--rules FILE` (fuzzy rules replacing the shipped ones)."""
+    return click.option("--rules", "rules_path", type=click.Path(dir_okay=False, path_type=Path),
+                        default=None, help="Fuzzy rules file replacing the shipped rules.")(fn)
+
+
+def force_option(fn: F) -> F:
+    """Add `--force` (overwrite existing outputs)."""
+    return click.option("--force", is_flag=True, help="Overwrite existing outputs.")(fn)
+
+
+def quiet_option(fn: F) -> F:
+    """Add `--quiet` (no progress display)."""
+    return click.option("--quiet", "-q", is_flag=True, help="No progress bar or summary table.")(fn)
+
+
+def resolve_config(config_path: Path | None, rules_path: Path | None = None) -> Config:
+    """Return the configuration from `--config`, with `--rules` taking precedence over its key."""
+    cfg = load_config(config_path)
+    if rules_path is not None:
+        cfg.rules = str(rules_path)
+    return cfg
