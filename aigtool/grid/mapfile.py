@@ -1,0 +1,284 @@
+"""The `.aig` map-file encoding: named numeric layers plus a JSON meta dict, bytes in, bytes out.
+
+Layout (all integers little-endian; docs/map-format.md gives it byte by byte and a reader that
+needs only numpy and the standard library)::
+
+    offset  size  field
+    0       8     magic  b"\\x89AIG\\r\\n\\x1a\\n"
+    8       4     uint32 format version (FORMAT_VERSION)
+    12      4     uint32 header_nbytes: length of the UTF-8 JSON header
+    16      8     uint64 payload_nbytes: length of the layer payload
+    24      H     header: canonical JSON {"layers": [...], "meta": {...}, "version": 1}
+    ...     pad   zero bytes up to the next multiple of ALIGNMENT (data_start)
+    data_start    payload: each layer's raw C-order bytes at data_start + layer offset
+    ...     32    SHA-256 of every byte before it
+
+The magic and the version field (bytes 0-11) keep their meaning in every future version, so
+that a reader can always tell "not a map file" from "a map file newer than me".
+
+This module does no file I/O (``aigtool.report.files`` reads and writes the files).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import struct
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from aigtool.errors import MapFileError
+
+FORMAT_VERSION = 1
+"""The version this module writes; it reads every version up to this one."""
+
+MAGIC = b"\x89AIG\r\n\x1a\n"
+"""File signature. Like PNG's: the high byte catches 7-bit transfers, CR LF and LF catch newline
+translation, and 0x1A stops a DOS ``type``."""
+
+ALIGNMENT = 64
+"""Payload start and every layer offset are multiples of this, so np.frombuffer views are
+aligned for any dtype (and for cache lines / SIMD loads)."""
+
+_PRELUDE = struct.Struct("<8sIIQ")
+PRELUDE_NBYTES = _PRELUDE.size  # 24
+DIGEST_NBYTES = 32
+
+# Little-endian numeric dtypes only: they are what numpy.frombuffer reads on every platform
+# without a byte-order surprise. Bool and one-byte types carry "|" (no byte order).
+_ALLOWED_DTYPES = frozenset(
+    ["|b1", "|u1", "|i1", "<u2", "<i2", "<u4", "<i4", "<u8", "<i8", "<f2", "<f4", "<f8"]
+)
+
+# Header sanity bound: far larger than any real header (a few kB), small enough that a corrupt
+# length field cannot make us slice gigabytes before the checksum is known.
+_MAX_HEADER_NBYTES = 64 * 1024 * 1024
+
+_MAX_NDIM = 32  # numpy's limit was 32 until numpy 2.0; no map layer comes near it
+
+_LAYER_KEYS = ("dtype", "name", "nbytes", "offset", "shape")
+
+
+def _align(n: int) -> int:
+    return -(-n // ALIGNMENT) * ALIGNMENT
+
+
+def _canonical_json(obj: Any) -> bytes:
+    # Sorted keys, no whitespace, no NaN/Infinity (not JSON; other readers reject them), ASCII
+    # escapes so the bytes do not depend on how a string happens to be normalised on output.
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True,
+                      allow_nan=False).encode("ascii")
+
+
+def _le_array(name: str, array: npt.ArrayLike) -> np.ndarray:
+    arr = np.asarray(array)
+    if arr.dtype.kind not in "biuf":
+        raise TypeError(f"layer {name!r}: dtype {arr.dtype} is not a boolean, integer or float "
+                        "type; a map layer must be numeric")
+    # newbyteorder("<") maps native and big-endian to little-endian and leaves one-byte types
+    # ("|") alone; astype byte-swaps and unrolls to C order only when needed, and unlike
+    # ascontiguousarray it keeps 0-d arrays 0-d.
+    return arr.astype(arr.dtype.newbyteorder("<"), order="C", copy=False)
+
+
+def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any]) -> bytes:
+    """Return the `.aig` bytes of `layers` and `meta`; equal inputs give equal bytes.
+
+    Parameters
+    ----------
+    layers : mapping of str to array_like
+        Named numeric arrays of any shape and any boolean, integer or float dtype (units and
+        frame are the producer's; the names and their meaning are listed in docs/map-format.md).
+        Stored in C order, little-endian, sorted by name; big-endian input is byte-swapped.
+    meta : mapping
+        JSON-able dict (geometry, provenance, ...). Stored as canonical JSON (sorted keys);
+        tuples come back as lists. Floats must be finite.
+
+    Returns
+    -------
+    bytes
+        The complete file contents, ending in the SHA-256 of everything before it.
+
+    Raises
+    ------
+    TypeError
+        A layer name is not a non-empty str, a layer is not numeric, or `meta` is not JSON-able.
+    ValueError
+        `meta` holds a non-finite float.
+    """
+    names = list(layers)
+    for name in names:
+        if not isinstance(name, str) or not name:
+            raise TypeError(f"layer names must be non-empty strings, got {name!r}")
+    entries: list[dict[str, Any]] = []
+    arrays: list[np.ndarray] = []
+    offset = 0
+    for name in sorted(names):
+        arr = _le_array(name, layers[name])
+        entries.append({"dtype": arr.dtype.str, "name": name, "nbytes": arr.nbytes,
+                        "offset": offset, "shape": list(arr.shape)})
+        arrays.append(arr)
+        offset = _align(offset + arr.nbytes)
+    payload_nbytes = offset
+    try:
+        header = _canonical_json({"layers": entries, "meta": dict(meta),
+                                  "version": FORMAT_VERSION})
+    except TypeError as exc:
+        raise TypeError(f"map meta is not JSON-able: {exc}") from None
+    except ValueError as exc:
+        raise ValueError(f"map meta holds a value JSON cannot store: {exc}") from None
+    data_start = _align(PRELUDE_NBYTES + len(header))
+    # Joined from zero-copy views of the arrays, so the peak memory is one copy of the file.
+    parts: list[bytes | memoryview] = [
+        _PRELUDE.pack(MAGIC, FORMAT_VERSION, len(header), payload_nbytes),
+        header,
+        bytes(data_start - PRELUDE_NBYTES - len(header)),
+    ]
+    for entry, arr in zip(entries, arrays, strict=True):
+        parts.append(memoryview(arr.reshape(-1).view(np.uint8).data))
+        parts.append(bytes(_align(entry["offset"] + arr.nbytes) - entry["offset"] - arr.nbytes))
+    sha = hashlib.sha256()
+    for part in parts:
+        sha.update(part)
+    parts.append(sha.digest())
+    return b"".join(parts)
+
+
+def _layer_from_entry(name: str, index: int, entry: Any, payload_nbytes: int,
+                      data_start: int) -> tuple[str, np.dtype[Any], tuple[int, ...], int, int]:
+    where = f"{name}: header layer #{index}"
+    if not isinstance(entry, dict) or sorted(entry) != list(_LAYER_KEYS):
+        raise MapFileError(f"{where}: expected an object with keys {', '.join(_LAYER_KEYS)}, "
+                           f"found {entry!r:.80}")
+    lname = entry["name"]
+    if not isinstance(lname, str) or not lname:
+        raise MapFileError(f"{where}: expected a non-empty string name, found {lname!r:.80}")
+    where = f"{name}: layer {lname!r}"
+    dtype_str = entry["dtype"]
+    if not isinstance(dtype_str, str) or dtype_str not in _ALLOWED_DTYPES:
+        raise MapFileError(f"{where}: expected a little-endian numeric dtype "
+                           f"({', '.join(sorted(_ALLOWED_DTYPES))}), found {dtype_str!r:.40}")
+    dtype = np.dtype(dtype_str)
+    shape = entry["shape"]
+    if (not isinstance(shape, list) or len(shape) > _MAX_NDIM
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
+                       for s in shape)):
+        raise MapFileError(f"{where}: expected shape as a list of at most {_MAX_NDIM} "
+                           f"non-negative integers, "
+                           f"found {shape!r:.80}")
+    ints = [entry["offset"], entry["nbytes"]]
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in ints):
+        raise MapFileError(f"{where}: expected non-negative integer offset and nbytes, "
+                           f"found offset={entry['offset']!r:.40}, nbytes={entry['nbytes']!r:.40}")
+    offset, nbytes = ints
+    expected = math.prod(shape) * dtype.itemsize
+    if nbytes != expected:
+        raise MapFileError(f"{where}: nbytes is {nbytes}, expected {expected} for shape "
+                           f"{tuple(shape)} of {dtype_str}")
+    if offset % ALIGNMENT:
+        raise MapFileError(f"{where}: offset {offset} is not a multiple of {ALIGNMENT}")
+    if offset + nbytes > payload_nbytes:
+        raise MapFileError(f"{where}: bytes {data_start + offset}..{data_start + offset + nbytes}"
+                           f" run past the payload end at byte {data_start + payload_nbytes}")
+    return lname, dtype, tuple(shape), offset, nbytes
+
+
+def decode_map(data: bytes, name: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Return the layers and meta dict stored in the `.aig` bytes `data`.
+
+    Parameters
+    ----------
+    data : bytes
+        Complete file contents (bytes, bytearray or memoryview).
+    name : str
+        What to call the data in error messages (normally the file path).
+
+    Returns
+    -------
+    layers : dict of str to numpy.ndarray
+        Each layer as a new writeable C-contiguous array with the stored dtype and shape, keys
+        in sorted order.
+    meta : dict
+        The meta dict as stored (JSON types: lists, not tuples).
+
+    Raises
+    ------
+    MapFileError
+        The data is not a map file, is truncated or corrupt, or has a newer format version. The
+        message names `name`, the byte offset or layer, what was expected and what was found.
+    """
+    buf = memoryview(data).cast("B")
+    size = len(buf)
+    if size == 0:
+        raise MapFileError(f"{name}: empty file, expected an aigtool map (.aig)")
+    head = bytes(buf[:len(MAGIC)])
+    if head != MAGIC[:len(head)]:
+        raise MapFileError(f"{name}: not an aigtool map file: expected magic {MAGIC!r} at "
+                           f"byte 0, found {head!r}")
+    if size < PRELUDE_NBYTES:
+        raise MapFileError(f"{name}: truncated at byte {size}: the prelude (magic, version, "
+                           f"lengths) needs {PRELUDE_NBYTES} bytes")
+    _, version, header_nbytes, payload_nbytes = _PRELUDE.unpack_from(buf, 0)
+    if version > FORMAT_VERSION:
+        raise MapFileError(f"{name}: map format version {version} at byte 8 is newer than this "
+                           f"aigtool reads (up to {FORMAT_VERSION}); upgrade aigtool")
+    if version < 1:
+        raise MapFileError(f"{name}: invalid map format version {version} at byte 8, expected "
+                           f"1..{FORMAT_VERSION}")
+    if header_nbytes > _MAX_HEADER_NBYTES:
+        raise MapFileError(f"{name}: header length {header_nbytes} at byte 12 exceeds "
+                           f"{_MAX_HEADER_NBYTES}; the file is corrupt")
+    data_start = _align(PRELUDE_NBYTES + header_nbytes)
+    expected_size = data_start + payload_nbytes + DIGEST_NBYTES
+    if size < expected_size:
+        raise MapFileError(f"{name}: truncated at byte {size}: the prelude declares "
+                           f"{header_nbytes} header and {payload_nbytes} payload bytes, so "
+                           f"expected {expected_size} bytes")
+    if size > expected_size:
+        raise MapFileError(f"{name}: {size - expected_size} unexpected bytes after byte "
+                           f"{expected_size}, the end the prelude declares")
+    end = size - DIGEST_NBYTES
+    digest = hashlib.sha256(buf[:end]).digest()
+    stored = bytes(buf[end:])
+    if digest != stored:
+        raise MapFileError(f"{name}: checksum mismatch: SHA-256 of bytes 0..{end} is "
+                           f"{digest.hex()[:16]}..., the digest at byte {end} says "
+                           f"{stored.hex()[:16]}...; the file is corrupt")
+    # Past the checksum the bytes are what a writer produced; the checks below guard against a
+    # faulty or foreign writer, so that a bad file still ends in MapFileError.
+    try:
+        header = json.loads(bytes(buf[PRELUDE_NBYTES:PRELUDE_NBYTES + header_nbytes])
+                            .decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        # RecursionError: absurdly nested JSON, which json.loads cannot parse
+        raise MapFileError(f"{name}: header at byte {PRELUDE_NBYTES} is not UTF-8 JSON: "
+                           f"{type(exc).__name__}: {exc}") from None
+    if not isinstance(header, dict) or not isinstance(header.get("layers"), list) \
+            or not isinstance(header.get("meta"), dict):
+        raise MapFileError(f"{name}: header at byte {PRELUDE_NBYTES}: expected an object with "
+                           f"a 'layers' list and a 'meta' object, found {str(header)[:80]}")
+    layers: dict[str, np.ndarray] = {}
+    prev_end = 0
+    for index, entry in enumerate(header["layers"]):
+        lname, dtype, shape, offset, nbytes = _layer_from_entry(
+            name, index, entry, payload_nbytes, data_start)
+        if lname in layers:
+            raise MapFileError(f"{name}: layer {lname!r} appears twice in the header")
+        if offset < prev_end:
+            raise MapFileError(f"{name}: layer {lname!r} at payload offset {offset} overlaps "
+                               f"the previous layer, which ends at {prev_end}")
+        prev_end = offset + nbytes
+        start = data_start + offset
+        count = nbytes // dtype.itemsize
+        try:
+            arr = np.frombuffer(buf, dtype=dtype, count=count, offset=start).reshape(shape)
+        except (ValueError, OverflowError) as exc:
+            # e.g. a zero-size shape with a dimension numpy cannot represent
+            raise MapFileError(f"{name}: layer {lname!r}: shape {shape} is not a valid array "
+                               f"shape: {exc}") from None
+        layers[lname] = arr.copy()
+    return dict(sorted(layers.items())), header["meta"]

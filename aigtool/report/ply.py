@@ -1,0 +1,244 @@
+"""PLY exports: the 3D base map as a point cloud, the 2D elevation map as a surface mesh.
+
+Both files are binary little-endian PLY in the world frame ``odom`` (metres, z up), with vertex
+positions as ``double`` and per-vertex ``float`` properties, and deterministic bytes (no time
+stamps or host names).
+
+- :func:`write_voxels_ply` goes through open3d's tensor API (``o3d.t.geometry.PointCloud`` with
+  custom point attributes and ``o3d.t.io.write_point_cloud``), which writes the custom
+  ``occupancy`` and ``credibility`` properties in the order they were added.
+- :func:`write_elevation_mesh_ply` writes the PLY by hand with numpy, because open3d cannot:
+  ``o3d.t.io.write_triangle_mesh`` (open3d 0.20) silently drops custom vertex attributes and
+  keeps only positions, normals, colours and texture coordinates. The file is standard PLY that
+  open3d, MeshLab and CloudCompare read (a test reads it back with open3d).
+
+open3d costs about 0.6 s to import, so it is imported inside the functions.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from aigtool.errors import OutputError
+from aigtool.report.files import write_bytes_atomic
+
+# Grey level of a mesh vertex: credibility 0 -> 230 (light), 1 -> 30 (dark), "darker = more
+# credible" as in the paper's Fig. 3; never white.
+_GREY_AT_CRED0 = 230.0
+_GREY_AT_CRED1 = 30.0
+
+_VERTEX_DTYPE = np.dtype([("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("credibility", "<f4"),
+                          ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+_FACE_DTYPE = np.dtype([("n", "u1"), ("v0", "<i4"), ("v1", "<i4"), ("v2", "<i4")])
+
+
+def _check_voxels(centers_m: npt.ArrayLike, occupancy: npt.ArrayLike,
+                  credibility: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    centers = np.asarray(centers_m, dtype=np.float64)
+    if centers.ndim != 2 or centers.shape[1] != 3:
+        raise ValueError(f"centers_m must have shape (N, 3), got {centers.shape}")
+    n = centers.shape[0]
+    occ = np.asarray(occupancy, dtype=np.float32)
+    cred = np.asarray(credibility, dtype=np.float32)
+    for label, arr in (("occupancy", occ), ("credibility", cred)):
+        if arr.shape != (n,):
+            raise ValueError(f"{label} must have shape ({n},) like centers_m, got {arr.shape}")
+    if not np.all(np.isfinite(centers)):
+        raise ValueError("centers_m must be finite")
+    return centers, occ, cred
+
+
+def _header(comment: str, n_vertices: int, vertex_props: list[tuple[str, str]],
+            n_faces: int | None = None) -> bytes:
+    lines = ["ply", "format binary_little_endian 1.0", f"comment {comment}",
+             f"element vertex {n_vertices}"]
+    lines += [f"property {typ} {name}" for typ, name in vertex_props]
+    if n_faces is not None:
+        lines += [f"element face {n_faces}", "property list uchar int vertex_indices"]
+    lines.append("end_header")
+    return ("\n".join(lines) + "\n").encode("ascii")
+
+
+def _empty_voxels_ply() -> bytes:
+    # open3d refuses to write an empty cloud ("point cloud has 0 points"); an empty base map is
+    # still a valid result, so its PLY is written here with the properties open3d would write.
+    props = [("double", "x"), ("double", "y"), ("double", "z"), ("float", "occupancy"),
+             ("float", "credibility")]
+    return _header("aigtool base-map cells (none)", 0, props)
+
+
+def write_voxels_ply(path: str | os.PathLike[str], centers_m: npt.ArrayLike,
+                     occupancy: npt.ArrayLike, credibility: npt.ArrayLike, *,
+                     force: bool = False) -> Path:
+    """Return `path` after writing base-map cells as a PLY point cloud with their occ and cred.
+
+    Parameters
+    ----------
+    path : path
+        The PLY file to write (atomically, see :func:`aigtool.report.files.write_bytes_atomic`).
+    centers_m : array_like, shape (N, 3), float
+        Cell centres in metres, world frame ``odom``; written as ``double x, y, z``.
+    occupancy : array_like, shape (N,), float
+        Occupancy in [0, 1] of each cell; written as vertex property ``float occupancy``.
+    credibility : array_like, shape (N,), float
+        Credibility in [0, 1] of each cell; written as vertex property ``float credibility``.
+    force : bool
+        Replace an existing file.
+
+    Raises
+    ------
+    ValueError
+        Bad shapes or non-finite centres.
+    OutputError
+        The file exists without `force`, open3d fails, or the file cannot be written.
+    """
+    centers, occ, cred = _check_voxels(centers_m, occupancy, credibility)
+    if centers.shape[0] == 0:
+        return write_bytes_atomic(path, _empty_voxels_ply(), force)
+    import open3d as o3d
+
+    cloud = o3d.t.geometry.PointCloud()
+    # from_numpy shares the (C-contiguous) buffers: no copy of a large cloud.
+    cloud.point.positions = o3d.core.Tensor.from_numpy(np.ascontiguousarray(centers))
+    # (N, 1) columns: open3d writes nothing for a 1-D attribute. Insertion order = file order.
+    occ_col = np.ascontiguousarray(occ.reshape(-1, 1))
+    cred_col = np.ascontiguousarray(cred.reshape(-1, 1))
+    cloud.point.occupancy = o3d.core.Tensor.from_numpy(occ_col)
+    cloud.point.credibility = o3d.core.Tensor.from_numpy(cred_col)
+    # open3d writes to a path; it writes into a private temporary directory (an ASCII name it
+    # surely handles) and the bytes then go to `path` atomically like every other output.
+    with tempfile.TemporaryDirectory(prefix="aigtool-ply-") as tmp:
+        tmp_file = Path(tmp) / "voxels.ply"
+        ok = o3d.t.io.write_point_cloud(tmp_file, cloud, write_ascii=False,
+                                        compressed=False, print_progress=False)
+        if not ok or not tmp_file.is_file():
+            raise OutputError(f"{path}: open3d could not write the point cloud "
+                              f"({centers.shape[0]} points)")
+        data = tmp_file.read_bytes()
+    return write_bytes_atomic(path, data, force)
+
+
+def elevation_mesh_arrays(elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
+                          origin_xy_m: Any, resolution_m: float
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the vertices, credibilities and triangles of the elevation surface mesh.
+
+    Parameters
+    ----------
+    elevation_m : array_like, shape (nx, ny), float
+        Elevation in metres (world frame ``odom``) of each cell, indexed ``[ix, iy]``; NaN =
+        undefined.
+    cred : array_like, shape (nx, ny), float
+        Credibility in [0, 1] of each cell.
+    origin_xy_m : (float, float)
+        World x, y in metres of the minimum corner of cell ``[0, 0]``.
+    resolution_m : float
+        Cell side in metres.
+
+    Returns
+    -------
+    vertices_m : numpy.ndarray, shape (V, 3), float64
+        One vertex per defined (finite) cell, at the cell centre ``(x0 + (ix + 0.5) * res,
+        y0 + (iy + 0.5) * res, elevation)``, in C order of ``[ix, iy]``.
+    vertex_cred : numpy.ndarray, shape (V,), float32
+        The credibility of each vertex's cell.
+    triangles : numpy.ndarray, shape (T, 3), int32
+        Two triangles per 2 x 2 block of defined cells ``a = [ix, iy]``, ``b = [ix + 1, iy]``,
+        ``c = [ix + 1, iy + 1]``, ``d = [ix, iy + 1]``: ``(a, b, c)`` and ``(a, c, d)``,
+        counter-clockwise seen from above (normals point up). Blocks in C order of ``[ix, iy]``.
+    """
+    elev = np.asarray(elevation_m, dtype=np.float64)
+    cr = np.asarray(cred, dtype=np.float32)
+    if elev.ndim != 2:
+        raise ValueError(f"elevation_m must be a 2-D array indexed [ix, iy], got shape "
+                         f"{elev.shape}")
+    if cr.shape != elev.shape:
+        raise ValueError(f"cred must have the shape of elevation_m {elev.shape}, got {cr.shape}")
+    origin = np.asarray(origin_xy_m, dtype=np.float64)
+    if origin.shape != (2,) or not np.all(np.isfinite(origin)):
+        raise ValueError(f"origin_xy_m must be two finite numbers (x, y) in metres, got "
+                         f"{origin_xy_m!r}")
+    if not (np.isfinite(resolution_m) and resolution_m > 0):
+        raise ValueError(f"resolution_m must be a positive number of metres, got {resolution_m!r}")
+    defined = np.isfinite(elev)
+    ix, iy = np.nonzero(defined)  # C order: ix major, iy minor
+    vertices = np.column_stack([origin[0] + (ix + 0.5) * resolution_m,
+                                origin[1] + (iy + 0.5) * resolution_m,
+                                elev[ix, iy]])
+    vertex_index = np.full(elev.shape, -1, dtype=np.int64)
+    vertex_index[ix, iy] = np.arange(ix.size)
+    block = defined[:-1, :-1] & defined[1:, :-1] & defined[1:, 1:] & defined[:-1, 1:]
+    bx, by = np.nonzero(block)
+    a = vertex_index[bx, by]
+    b = vertex_index[bx + 1, by]
+    c = vertex_index[bx + 1, by + 1]
+    d = vertex_index[bx, by + 1]
+    # Interleave so that the two triangles of a block are adjacent in the file.
+    triangles = np.stack([np.column_stack([a, b, c]), np.column_stack([a, c, d])], axis=1)
+    return vertices, cr[ix, iy], triangles.reshape(-1, 3).astype(np.int32)
+
+
+def elevation_mesh_ply_bytes(elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
+                             origin_xy_m: Any, resolution_m: float) -> bytes:
+    """Return the binary PLY bytes of the elevation mesh (see :func:`write_elevation_mesh_ply`)."""
+    vertices, vcred, triangles = elevation_mesh_arrays(
+        elevation_m, cred, origin_xy_m=origin_xy_m, resolution_m=resolution_m)
+    records = np.empty(vertices.shape[0], dtype=_VERTEX_DTYPE)
+    records["x"], records["y"], records["z"] = vertices.T
+    records["credibility"] = vcred
+    grey_f = _GREY_AT_CRED0 + (_GREY_AT_CRED1 - _GREY_AT_CRED0) * np.clip(
+        np.nan_to_num(vcred.astype(np.float64), nan=0.0), 0.0, 1.0)
+    grey = np.rint(grey_f).astype(np.uint8)
+    records["red"] = records["green"] = records["blue"] = grey
+    faces = np.empty(triangles.shape[0], dtype=_FACE_DTYPE)
+    faces["n"] = 3
+    faces["v0"], faces["v1"], faces["v2"] = triangles.T
+    props = [("double", "x"), ("double", "y"), ("double", "z"), ("float", "credibility"),
+             ("uchar", "red"), ("uchar", "green"), ("uchar", "blue")]
+    header = _header("aigtool elevation mesh, world frame odom, metres; vertex per defined cell "
+                     "centre, credibility in [0, 1], grey darker = more credible",
+                     records.shape[0], props, faces.shape[0])
+    return header + records.tobytes() + faces.tobytes()
+
+
+def write_elevation_mesh_ply(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
+                             cred: npt.ArrayLike, *, origin_xy_m: Any, resolution_m: float,
+                             force: bool = False) -> Path:
+    """Return `path` after writing the 2D elevation map as a PLY surface mesh.
+
+    A vertex per defined cell centre carrying ``float credibility`` and a grey colour (darker =
+    more credible), two triangles per 2 x 2 block of defined cells; see
+    :func:`elevation_mesh_arrays` for the exact vertex and triangle order. Binary little-endian,
+    written with numpy (open3d cannot write custom vertex properties of a mesh).
+
+    Parameters
+    ----------
+    path : path
+        The PLY file to write (atomically).
+    elevation_m : array_like, shape (nx, ny), float
+        Elevation in metres (world frame ``odom``) indexed ``[ix, iy]``; NaN = undefined.
+    cred : array_like, shape (nx, ny), float
+        Credibility in [0, 1] of each cell.
+    origin_xy_m : (float, float)
+        World x, y in metres of the minimum corner of cell ``[0, 0]``.
+    resolution_m : float
+        Cell side in metres.
+    force : bool
+        Replace an existing file.
+
+    Raises
+    ------
+    ValueError
+        Bad shapes or parameters.
+    OutputError
+        The file exists without `force`, or cannot be written.
+    """
+    data = elevation_mesh_ply_bytes(elevation_m, cred, origin_xy_m=origin_xy_m,
+                                    resolution_m=resolution_m)
+    return write_bytes_atomic(path, data, force)

@@ -1,0 +1,260 @@
+"""PNG pictures of the 2D maps (elevation, credibility) in the style of the paper's Fig. 3 and 4.
+
+Conventions shared by every writer here:
+
+- Map arrays are indexed ``[ix, iy]`` (x first, like the grid), cell ``[ix, iy]`` covering world
+  x in ``[x0 + ix * res, x0 + (ix + 1) * res)`` and y likewise, where ``(x0, y0) = origin_xy_m``
+  is the minimum corner of cell ``[0, 0]`` in the world frame ``odom``. ``imshow`` wants
+  ``[row, column] = [iy, ix]``, so the writers transpose and draw with ``origin="lower"``: x to
+  the right, y up, as seen from above.
+- A cell is unclassified, and drawn white, where the elevation is NaN or ``cred < cred_min``.
+- Darker means higher (elevation, Fig. 4) and more credible (credibility, Fig. 3); neither
+  colormap reaches white, so white stays reserved for unclassified cells.
+- The bytes are deterministic: fixed figure size and dpi, matplotlib's default style (a user's
+  matplotlibrc is ignored), nearest-neighbour drawing, and no PNG text metadata (no Software key,
+  no time stamp). The map area is about 550 x 450 pixels, so a map of more cells than that
+  shows a nearest-neighbour subsample (no blending of unclassified white into values); the
+  `.aig` and PLY files keep full resolution.
+
+matplotlib is imported inside the functions, so importing this module costs nothing; no pyplot
+and no global backend switch are involved (an Agg canvas is attached to each figure).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+
+from aigtool.report.files import write_bytes_atomic
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+FIGSIZE_IN = (7.0, 6.0)
+DPI = 100
+ELEVATION_CMAP = "viridis_r"
+"""Sequential, perceptually uniform; reversed so that higher cells are darker (yellow = low)."""
+CREDIBILITY_CMAP = "Blues"
+CREDIBILITY_CMAP_RANGE = (0.2, 1.0)
+"""Part of ``Blues`` used for credibility 0..1: pale blue (never white) to dark navy."""
+PATH_COLOR = "#d62728"
+UNCLASSIFIED_COLOR = "white"
+
+
+_Checked = tuple[np.ndarray, np.ndarray, tuple[float, float], "np.ndarray | None"]
+
+
+def _check_map(elevation_m: npt.ArrayLike, cred: npt.ArrayLike, origin_xy_m: Any,
+               resolution_m: float, cred_min: float,
+               path_xy_m: npt.ArrayLike | None) -> _Checked:
+    elev = np.asarray(elevation_m, dtype=np.float64)
+    cr = np.asarray(cred, dtype=np.float64)
+    if elev.ndim != 2:
+        raise ValueError(f"elevation_m must be a 2-D array indexed [ix, iy], got shape "
+                         f"{elev.shape}")
+    if cr.shape != elev.shape:
+        raise ValueError(f"cred must have the shape of elevation_m {elev.shape}, got {cr.shape}")
+    origin = np.asarray(origin_xy_m, dtype=np.float64)
+    if origin.shape != (2,) or not np.all(np.isfinite(origin)):
+        raise ValueError(f"origin_xy_m must be two finite numbers (x, y) in metres, got "
+                         f"{origin_xy_m!r}")
+    if not (math.isfinite(resolution_m) and resolution_m > 0):
+        raise ValueError(f"resolution_m must be a positive number of metres, got {resolution_m!r}")
+    if not (0.0 <= cred_min <= 1.0):
+        raise ValueError(f"cred_min must be in [0, 1], got {cred_min!r}")
+    path = None
+    if path_xy_m is not None:
+        path = np.asarray(path_xy_m, dtype=np.float64)
+        if path.ndim != 2 or path.shape[1] != 2:
+            raise ValueError(f"path_xy_m must have shape (M, 2) (x, y in metres), got "
+                             f"{path.shape}")
+    return elev, cr, (float(origin[0]), float(origin[1])), path
+
+
+def unclassified_mask(elevation_m: npt.ArrayLike, cred: npt.ArrayLike,
+                      cred_min: float) -> np.ndarray:
+    """Return the bool mask, shaped like the inputs, of the cells drawn white (unclassified).
+
+    A cell is unclassified where its elevation is NaN or its credibility is NaN or below
+    `cred_min`.
+    """
+    elev = np.asarray(elevation_m, dtype=np.float64)
+    cr = np.asarray(cred, dtype=np.float64)
+    return np.isnan(elev) | ~(cr >= cred_min)
+
+
+def _nice_length(span_m: float) -> float:
+    # 1, 2 or 5 times a power of ten, about a fifth of the span: a scale bar a reader can use.
+    target = max(span_m / 5.0, 1e-6)
+    exp = math.floor(math.log10(target))
+    for step in (5.0, 2.0, 1.0):
+        if step * 10.0**exp <= target:
+            return step * 10.0**exp
+    return 10.0**exp  # pragma: no cover - 1 * 10**exp <= target always holds
+
+
+def _length_label(length_m: float) -> str:
+    if length_m >= 1.0:
+        return f"{length_m:g} m"
+    if length_m >= 0.01:
+        return f"{length_m * 100:g} cm"
+    return f"{length_m * 1000:g} mm"
+
+
+def _default_style() -> Any:
+    # The output must not depend on the user's matplotlibrc: matplotlib's default style for the
+    # duration of building and of saving (both read rcParams), restored afterwards.
+    import matplotlib.style
+
+    return matplotlib.style.context("default")
+
+
+def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
+                origin_xy_m: Any, resolution_m: float, cred_min: float,
+                path_xy_m: npt.ArrayLike | None, title: str) -> tuple[Figure, Axes]:
+    """Return the figure and map axes of an elevation or credibility picture (not saved)."""
+    import matplotlib as mpl
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import ListedColormap, Normalize
+    from matplotlib.figure import Figure
+    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+
+    elev, cr, (x0, y0), path = _check_map(elevation_m, cred, origin_xy_m, resolution_m,
+                                          cred_min, path_xy_m)
+    nx, ny = elev.shape
+    mask = unclassified_mask(elev, cr, cred_min)
+    if kind == "elevation":
+        values = elev
+        cmap = mpl.colormaps[ELEVATION_CMAP]
+        shown = values[~mask]
+        lo, hi = (float(shown.min()), float(shown.max())) if shown.size else (0.0, 1.0)
+        if hi - lo < 1e-9:
+            # A flat map still needs a colour range; centre it on the one height.
+            lo, hi = lo - 0.05, hi + 0.05
+        norm = Normalize(vmin=lo, vmax=hi)
+        bar_label = "elevation [m]"
+    else:
+        values = cr
+        base = mpl.colormaps[CREDIBILITY_CMAP]
+        cmap = ListedColormap(base(np.linspace(*CREDIBILITY_CMAP_RANGE, 256)),
+                              name=f"{CREDIBILITY_CMAP}_aig")
+        norm = Normalize(vmin=0.0, vmax=1.0)
+        bar_label = "credibility"
+    cmap = cmap.with_extremes(bad=UNCLASSIFIED_COLOR)  # a copy: the registered one is untouched
+
+    x1, y1 = x0 + nx * resolution_m, y0 + ny * resolution_m
+    with _default_style():
+        fig = Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot()
+        if elev.size:
+            # Transpose: the arrays are [ix, iy], imshow rows are y.
+            image = np.ma.masked_array(values.T, mask=mask.T)
+            mappable: Any = ax.imshow(image, cmap=cmap, norm=norm, origin="lower",
+                                      extent=(x0, x1, y0, y1), interpolation="nearest",
+                                      aspect="equal")
+        else:
+            from matplotlib.cm import ScalarMappable
+            mappable = ScalarMappable(norm=norm, cmap=cmap)
+            ax.set_aspect("equal")
+            ax.text(0.5, 0.5, "no cells", transform=ax.transAxes, ha="center", va="center")
+        if path is not None and len(path):
+            ax.plot(path[:, 0], path[:, 1], color=PATH_COLOR, linewidth=1.2, label="robot path")
+            ax.legend(loc="upper right", fontsize="small")
+        span_x = x1 - x0 if nx else resolution_m
+        ax.set_xlim(x0, x0 + span_x)
+        ax.set_ylim(y0, y1 if ny else y0 + resolution_m)
+        length = _nice_length(span_x)
+        ax.add_artist(AnchoredSizeBar(ax.transData, length, _length_label(length),
+                                      loc="lower right", pad=0.4, borderpad=0.5, sep=3,
+                                      frameon=True, size_vertical=0))
+        ax.set_xlabel("x [m] (odom)")
+        ax.set_ylabel("y [m] (odom)")
+        ax.set_title(title)
+        # An inset in axes coordinates keeps the colour bar exactly as tall as the map after the
+        # equal aspect has shrunk it, and constrained layout makes room for it.
+        cax = ax.inset_axes((1.03, 0.0, 0.04, 1.0))
+        cbar = fig.colorbar(mappable, cax=cax)
+        cbar.set_label(bar_label)
+        if kind == "credibility":
+            # Below this line cells are unclassified and white in the map.
+            cbar.ax.axhline(cred_min, color="black", linewidth=1.0)
+    return fig, ax
+
+
+def _png_bytes(fig: Figure) -> bytes:
+    buf = io.BytesIO()
+    with _default_style():
+        # Software=None drops the only text chunk Agg adds; PNG gets no time stamp by default.
+        fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
+    return buf.getvalue()
+
+
+def write_elevation_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
+                        cred: npt.ArrayLike, *, origin_xy_m: Any, resolution_m: float,
+                        cred_min: float, path_xy_m: npt.ArrayLike | None = None,
+                        title: str = "", force: bool = False) -> Path:
+    """Return `path` after writing the elevation map as a PNG (darker = higher, Fig. 4).
+
+    Parameters
+    ----------
+    path : path
+        The PNG file to write (atomically, see :func:`aigtool.report.files.write_bytes_atomic`).
+    elevation_m : array_like, shape (nx, ny), float
+        Elevation of each cell in metres (world frame ``odom``, z up), indexed ``[ix, iy]``;
+        NaN = undefined.
+    cred : array_like, shape (nx, ny), float
+        Credibility in [0, 1] of each cell.
+    origin_xy_m : (float, float)
+        World x, y in metres of the minimum corner of cell ``[0, 0]``.
+    resolution_m : float
+        Cell side in metres.
+    cred_min : float
+        Cells with a lower credibility (or NaN elevation) are unclassified and drawn white.
+    path_xy_m : array_like, shape (M, 2), optional
+        The robot's path, world x, y in metres, drawn as a line.
+    title : str
+        Figure title.
+    force : bool
+        Replace an existing file.
+
+    Raises
+    ------
+    ValueError
+        Bad shapes or parameters (the message names the parameter).
+    OutputError
+        The file exists without `force`, or cannot be written.
+    """
+    fig, _ = _map_figure("elevation", elevation_m, cred, origin_xy_m=origin_xy_m,
+                         resolution_m=resolution_m, cred_min=cred_min, path_xy_m=path_xy_m,
+                         title=title)
+    return write_bytes_atomic(path, _png_bytes(fig), force)
+
+
+def write_credibility_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
+                          cred: npt.ArrayLike, *, origin_xy_m: Any, resolution_m: float,
+                          cred_min: float, path_xy_m: npt.ArrayLike | None = None,
+                          title: str = "", force: bool = False) -> Path:
+    """Return `path` after writing the credibility map as a PNG (darker = more credible, Fig. 3).
+
+    Takes the same arguments as :func:`write_elevation_png`; the colour scale is credibility
+    0..1 with a line at `cred_min`. Cells with NaN elevation or ``cred < cred_min`` are white.
+
+    Raises
+    ------
+    ValueError
+        Bad shapes or parameters (the message names the parameter).
+    OutputError
+        The file exists without `force`, or cannot be written.
+    """
+    fig, _ = _map_figure("credibility", elevation_m, cred, origin_xy_m=origin_xy_m,
+                         resolution_m=resolution_m, cred_min=cred_min, path_xy_m=path_xy_m,
+                         title=title)
+    return write_bytes_atomic(path, _png_bytes(fig), force)

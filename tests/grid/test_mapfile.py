@@ -1,0 +1,382 @@
+"""Tests of the `.aig` encoding: round trips, deterministic bytes, every defect a MapFileError."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import struct
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from aigtool.errors import MapFileError
+from aigtool.grid.mapfile import (
+    ALIGNMENT,
+    DIGEST_NBYTES,
+    FORMAT_VERSION,
+    MAGIC,
+    PRELUDE_NBYTES,
+    decode_map,
+    encode_map,
+)
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "map-format.md"
+
+
+def sample_layers() -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(7)
+    occ = rng.random((4, 3, 5)).astype(np.float32)
+    elevation = rng.random((6, 2))
+    elevation[1, 1] = np.nan
+    return {
+        "occ": occ,
+        "count": rng.integers(0, 60000, size=(4, 3, 5)).astype(np.uint16),
+        "t_last_ns": rng.integers(0, 2**62, size=(4, 3, 5)).astype(np.int64),
+        "mask": rng.integers(0, 16, size=(4, 3, 5)).astype(np.uint8),
+        "elevation": elevation,
+        "offsets": np.array([-3, 7, 12], dtype=np.int32),
+    }
+
+
+SAMPLE_META: dict[str, Any] = {"geometry": {"resolution_xy_m": 0.05, "shape": [4, 3, 5]},
+                               "provenance": {"input_sha256": "ab" * 32,
+                                              "tool_version": "0.1.0"}}
+
+
+def sample_bytes() -> bytes:
+    return encode_map(sample_layers(), SAMPLE_META)
+
+
+def reseal(header: dict, payload: bytes, *, version: int = FORMAT_VERSION) -> bytes:
+    """Build a file around `header` with a correct checksum, to reach the checks behind it."""
+    text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+    start = -(-(PRELUDE_NBYTES + len(text)) // ALIGNMENT) * ALIGNMENT
+    body = (struct.pack("<8sIIQ", MAGIC, version, len(text), len(payload)) + text
+            + bytes(start - PRELUDE_NBYTES - len(text)) + payload)
+    return body + hashlib.sha256(body).digest()
+
+
+def good_entry(**changes: object) -> dict:
+    entry = {"dtype": "<f4", "name": "occ", "nbytes": 8, "offset": 0, "shape": [2]}
+    entry.update(changes)
+    return entry
+
+
+# ------------------------------------------------------------------ round trips and layout
+
+def test_round_trip_keeps_values_dtypes_shapes_and_meta() -> None:
+    layers = sample_layers()
+    out, meta = decode_map(encode_map(layers, SAMPLE_META), "x.aig")
+    assert list(out) == sorted(layers)
+    for name, arr in layers.items():
+        assert out[name].dtype == arr.dtype
+        assert out[name].shape == arr.shape
+        np.testing.assert_array_equal(out[name], arr)
+        assert out[name].flags.writeable and out[name].flags.c_contiguous
+    assert meta == SAMPLE_META
+
+
+def test_nan_bit_patterns_and_special_shapes_survive() -> None:
+    layers: dict[str, Any] = {"scalar": np.float64(2.5), "empty": np.zeros((0, 4), np.float32),
+                              "flags": np.array([True, False, True]),
+                              "nan": np.array([np.nan, -np.inf])}
+    out, _ = decode_map(encode_map(layers, {}), "x")
+    assert out["scalar"].shape == () and out["scalar"] == 2.5
+    assert out["empty"].shape == (0, 4)
+    assert out["flags"].dtype == np.bool_ and out["flags"].tolist() == [True, False, True]
+    assert np.isnan(out["nan"][0]) and out["nan"][1] == -np.inf
+
+
+def test_same_inputs_give_same_bytes_whatever_the_order() -> None:
+    layers = sample_layers()
+    reordered = dict(reversed(list(layers.items())))
+    meta_reordered = {"provenance": dict(reversed(list(SAMPLE_META["provenance"].items()))),
+                      "geometry": SAMPLE_META["geometry"]}
+    assert encode_map(layers, SAMPLE_META) == encode_map(reordered, meta_reordered)
+    assert encode_map(layers, SAMPLE_META) == sample_bytes()
+
+
+def test_layout_prelude_header_alignment_and_digest() -> None:
+    data = sample_bytes()
+    magic, version, header_nbytes, payload_nbytes = struct.unpack_from("<8sIIQ", data, 0)
+    assert magic == MAGIC and version == FORMAT_VERSION == 1
+    header = json.loads(data[PRELUDE_NBYTES:PRELUDE_NBYTES + header_nbytes])
+    start = -(-(PRELUDE_NBYTES + header_nbytes) // ALIGNMENT) * ALIGNMENT
+    assert len(data) == start + payload_nbytes + DIGEST_NBYTES
+    assert data[-DIGEST_NBYTES:] == hashlib.sha256(data[:-DIGEST_NBYTES]).digest()
+    assert [e["name"] for e in header["layers"]] == sorted(sample_layers())
+    assert header["version"] == 1 and header["meta"] == SAMPLE_META
+    for entry in header["layers"]:
+        assert (start + entry["offset"]) % ALIGNMENT == 0
+        assert entry["dtype"][0] in "<|"
+    # Padding is zeros, so it cannot carry hidden state.
+    assert data[PRELUDE_NBYTES + header_nbytes:start] == bytes(start - PRELUDE_NBYTES
+                                                               - header_nbytes)
+
+
+def test_big_endian_and_non_contiguous_inputs_are_stored_little_endian_c_order() -> None:
+    base = np.arange(12, dtype=">f8").reshape(3, 4)
+    data = encode_map({"a": base.T}, {})
+    out, _ = decode_map(data, "x")
+    assert out["a"].dtype.str == "<f8"
+    np.testing.assert_array_equal(out["a"], base.T)
+    assert data == encode_map({"a": np.ascontiguousarray(base.T, dtype="<f8")}, {})
+
+
+def test_no_timestamp_or_environment_in_the_bytes() -> None:
+    text = sample_bytes()[PRELUDE_NBYTES:PRELUDE_NBYTES + 4096].decode("ascii", "replace")
+    assert not re.search(r"time|date|host|user", text.lower().replace("t_last_ns", ""))
+
+
+LAYER_DTYPES: Any = st.sampled_from([np.dtype(t) for t in (
+    np.float32, np.float64, np.int64, np.uint16, np.uint8, np.int32, np.bool_, ">i2")])
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.dictionaries(
+    st.text(min_size=1, max_size=8),
+    hnp.arrays(LAYER_DTYPES, hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=4)),
+    max_size=4))
+def test_any_numeric_layers_round_trip(layers: dict[str, np.ndarray]) -> None:
+    meta = {"names": sorted(layers)}
+    data = encode_map(layers, meta)
+    assert data == encode_map(dict(reversed(list(layers.items()))), meta)
+    out, meta_out = decode_map(data, "h")
+    assert meta_out == meta and sorted(out) == sorted(layers)
+    for name, arr in layers.items():
+        assert out[name].shape == arr.shape
+        assert out[name].dtype == arr.dtype.newbyteorder("<")
+        np.testing.assert_array_equal(out[name], arr)
+
+
+# ------------------------------------------------------------------ misuse when encoding
+
+def test_encode_refuses_non_numeric_layers_bad_names_and_bad_meta() -> None:
+    with pytest.raises(TypeError, match="layer 'words'.*numeric"):
+        encode_map({"words": np.array(["a", "b"])}, {})
+    with pytest.raises(TypeError, match="layer 'c'.*numeric"):
+        encode_map({"c": np.array([1j])}, {})
+    with pytest.raises(TypeError, match="non-empty strings"):
+        encode_map({"": np.zeros(1)}, {})
+    with pytest.raises(TypeError, match="non-empty strings"):
+        encode_map({3: np.zeros(1)}, {})  # type: ignore[dict-item]
+    with pytest.raises(TypeError, match="JSON-able"):
+        encode_map({}, {"when": object()})
+    with pytest.raises(ValueError, match="JSON cannot store"):
+        encode_map({}, {"x": float("nan")})
+
+
+# ------------------------------------------------------------------ every defect is a MapFileError
+
+def test_every_truncation_is_a_map_file_error_naming_the_file() -> None:
+    data = sample_bytes()
+    for n in range(len(data)):
+        with pytest.raises(MapFileError, match=r"^cut\.aig: ") as info:
+            decode_map(data[:n], "cut.aig")
+        if n >= PRELUDE_NBYTES:
+            assert f"truncated at byte {n}" in str(info.value)
+            assert f"expected {len(data)} bytes" in str(info.value)
+
+
+def test_every_flipped_byte_is_detected() -> None:
+    data = sample_bytes()
+    for pos in range(len(data)):
+        bad = bytearray(data)
+        bad[pos] ^= 0x10
+        with pytest.raises(MapFileError, match=r"^flip\.aig: "):
+            decode_map(bytes(bad), "flip.aig")
+
+
+def test_checksum_mismatch_names_the_digest_offset() -> None:
+    data = bytearray(sample_bytes())
+    data[-DIGEST_NBYTES - 1] ^= 0xFF  # last payload byte
+    with pytest.raises(MapFileError,
+                       match=rf"checksum mismatch.*at byte {len(data) - 32}.*corrupt"):
+        decode_map(bytes(data), "m.aig")
+
+
+def test_wrong_magic_empty_and_short_files() -> None:
+    with pytest.raises(MapFileError, match=r"^p\.png: not an aigtool map file: expected magic"):
+        decode_map(b"\x89PNG\r\n\x1a\n" + bytes(40), "p.png")
+    with pytest.raises(MapFileError, match=r"^e\.aig: empty file"):
+        decode_map(b"", "e.aig")
+    with pytest.raises(MapFileError, match=r"truncated at byte 10: the prelude"):
+        decode_map(MAGIC + b"\x01\x00", "s.aig")
+
+
+def test_newer_version_names_both_versions() -> None:
+    data = bytearray(sample_bytes())
+    struct.pack_into("<I", data, 8, FORMAT_VERSION + 1)
+    with pytest.raises(MapFileError,
+                       match=rf"version {FORMAT_VERSION + 1} at byte 8 is newer than this aigtool "
+                             rf"reads \(up to {FORMAT_VERSION}\); upgrade aigtool"):
+        decode_map(bytes(data), "new.aig")
+    # A newer file may have any layout behind the version: the check comes before everything.
+    with pytest.raises(MapFileError, match="newer"):
+        decode_map(MAGIC + struct.pack("<I", 99) + b"whatever follows", "new.aig")
+    struct.pack_into("<I", data, 8, 0)
+    with pytest.raises(MapFileError, match="invalid map format version 0 at byte 8"):
+        decode_map(bytes(data), "zero.aig")
+
+
+def test_trailing_bytes_are_refused() -> None:
+    data = sample_bytes()
+    with pytest.raises(MapFileError, match=rf"3 unexpected bytes after byte {len(data)}"):
+        decode_map(data + b"abc", "t.aig")
+
+
+def test_huge_header_length_is_refused_before_slicing() -> None:
+    data = bytearray(sample_bytes())
+    struct.pack_into("<I", data, 12, 0xFFFFFFFF)
+    with pytest.raises(MapFileError, match="header length 4294967295 at byte 12"):
+        decode_map(bytes(data), "h.aig")
+
+
+@pytest.mark.parametrize(("entry", "message"), [
+    (good_entry(dtype=">f4"), r"layer 'occ': expected a little-endian numeric dtype.*found '>f4'"),
+    (good_entry(dtype="<U1"), r"layer 'occ': expected a little-endian numeric dtype"),
+    (good_entry(dtype="|O"), r"layer 'occ': expected a little-endian numeric dtype"),
+    (good_entry(shape=[-2]), r"layer 'occ': expected shape as a list of at most 32 non-negative "
+                             r"integers, found \[-2\]"),
+    (good_entry(shape=[1] * 33), r"layer 'occ': expected shape as a list of at most 32"),
+    (good_entry(shape="2"), r"layer 'occ': expected shape as a list"),
+    (good_entry(shape=[True]), r"layer 'occ': expected shape as a list"),
+    (good_entry(nbytes=12), r"layer 'occ': nbytes is 12, expected 8 for shape \(2,\) of <f4"),
+    (good_entry(offset=3, nbytes=8), r"layer 'occ': offset 3 is not a multiple of 64"),
+    (good_entry(offset=-64), r"layer 'occ': expected non-negative integer offset"),
+    (good_entry(offset=1.5), r"layer 'occ': expected non-negative integer offset"),
+    (good_entry(offset=64), r"layer 'occ': bytes \d+\.\.\d+ run past the payload end"),
+    (good_entry(name=""), r"header layer #0: expected a non-empty string name"),
+    ({"name": "occ"}, r"header layer #0: expected an object with keys dtype, name, nbytes"),
+    ([1, 2], r"header layer #0: expected an object with keys"),
+])
+def test_bad_layer_entries_name_the_layer(entry: object, message: str) -> None:
+    data = reseal({"layers": [entry], "meta": {}, "version": 1}, bytes(64))
+    with pytest.raises(MapFileError, match=rf"^bad\.aig: {message}"):
+        decode_map(data, "bad.aig")
+
+
+def test_duplicate_and_overlapping_layers() -> None:
+    dup = reseal({"layers": [good_entry(), good_entry(offset=64)], "meta": {}}, bytes(128))
+    with pytest.raises(MapFileError, match="layer 'occ' appears twice"):
+        decode_map(dup, "d.aig")
+    overlap = reseal({"layers": [good_entry(nbytes=80, shape=[20]),
+                                 good_entry(name="x", offset=64)], "meta": {}}, bytes(128))
+    with pytest.raises(MapFileError, match="layer 'x' at payload offset 64 overlaps the previous "
+                                           "layer, which ends at 80"):
+        decode_map(overlap, "o.aig")
+
+
+def test_header_that_is_not_json_or_not_an_object() -> None:
+    body = MAGIC + struct.pack("<IIQ", 1, 5, 0) + b"{nope" + bytes(35)
+    with pytest.raises(MapFileError, match=r"header at byte 24 is not UTF-8 JSON"):
+        decode_map(body + hashlib.sha256(body).digest(), "j.aig")
+    body = MAGIC + struct.pack("<IIQ", 1, 2, 0) + b"\xff\xfe" + bytes(38)
+    with pytest.raises(MapFileError, match=r"header at byte 24 is not UTF-8 JSON"):
+        decode_map(body + hashlib.sha256(body).digest(), "u.aig")
+    deep = b"[" * 200_000 + b"]" * 200_000
+    body = MAGIC + struct.pack("<IIQ", 1, len(deep), 0) + deep
+    body += bytes(-len(body) % ALIGNMENT)
+    with pytest.raises(MapFileError, match=r"header at byte 24 is not UTF-8 JSON: RecursionError"):
+        decode_map(body + hashlib.sha256(body).digest(), "deep.aig")
+    with pytest.raises(MapFileError, match=r"expected an object with a 'layers' list and a 'meta'"):
+        decode_map(reseal({"layers": {}, "meta": {}}, b""), "l.aig")
+    with pytest.raises(MapFileError, match=r"expected an object with a 'layers' list"):
+        decode_map(reseal([1, 2], b""), "l.aig")  # type: ignore[arg-type]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=300))
+def test_arbitrary_bytes_raise_only_map_file_error(data: bytes) -> None:
+    with pytest.raises(MapFileError):
+        decode_map(data, "junk")
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1), st.integers(0, 2**64 - 1),
+       st.binary(max_size=200))
+def test_arbitrary_bytes_behind_a_valid_magic_raise_only_map_file_error(
+        version: int, header_nbytes: int, payload_nbytes: int, rest: bytes) -> None:
+    data = MAGIC + struct.pack("<IIQ", version, header_nbytes, payload_nbytes) + rest
+    with pytest.raises(MapFileError):
+        decode_map(data, "junk")
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.recursive(st.none() | st.booleans() | st.integers() | st.text(max_size=5),
+                    lambda kids: st.lists(kids, max_size=3)
+                    | st.dictionaries(st.text(max_size=4), kids, max_size=3),
+                    max_leaves=12),
+       st.binary(max_size=192))
+def test_any_sealed_json_header_raises_only_map_file_error_or_decodes(header: object,
+                                                                      payload: bytes) -> None:
+    data = reseal(header, payload)  # type: ignore[arg-type]
+    try:
+        layers, meta = decode_map(data, "sealed")
+    except MapFileError:
+        return
+    assert isinstance(layers, dict) and isinstance(meta, dict)
+
+
+# ------------------------------------------------------------------ the docs' numpy-only reader
+
+def doc_reader_source() -> str:
+    text = DOC.read_text(encoding="utf-8")
+    section = text.split("## Reading a map with numpy alone", 1)[1]
+    match = re.search(r"```python\n(.*?)```", section, re.S)
+    assert match, "docs/map-format.md lost its reader code block"
+    return match.group(1)
+
+
+def test_doc_reader_uses_only_numpy_and_the_standard_library() -> None:
+    source = doc_reader_source()
+    imported = set(re.findall(r"^(?:import|from)\s+(\w+)", source, re.M))
+    assert imported <= {"hashlib", "json", "struct", "numpy"}, imported
+    assert len([line for line in source.splitlines() if line.strip()]) <= 25
+
+
+def test_doc_reader_reads_what_encode_map_writes(tmp_path: Path) -> None:
+    namespace: dict = {}
+    exec(compile(doc_reader_source(), str(DOC), "exec"), namespace)
+    layers: dict[str, Any] = sample_layers() | {"scalar": np.float32(1.5),
+                                                "none": np.zeros((0, 2), np.uint8)}
+    path = tmp_path / "m.aig"
+    path.write_bytes(encode_map(layers, SAMPLE_META))
+    got, meta = namespace["read_aig"](path)
+    assert meta == SAMPLE_META and sorted(got) == sorted(layers)
+    for name, arr in layers.items():
+        assert got[name].dtype == arr.dtype and got[name].shape == arr.shape
+        np.testing.assert_array_equal(got[name], arr)
+    bad = bytearray(path.read_bytes())
+    bad[PRELUDE_NBYTES + 3] ^= 1
+    path.write_bytes(bytes(bad))
+    with pytest.raises(ValueError, match="checksum"):
+        namespace["read_aig"](path)
+
+
+# ------------------------------------------------------------------ the real maps
+
+def test_base_and_global_map_round_trip_byte_identically() -> None:
+    basemap = pytest.importorskip("aigtool.grid.basemap")
+    globalmap = pytest.importorskip("aigtool.grid.globalmap")
+    from aigtool.config import GridConfig
+
+    grid = GridConfig(size_xy_m=0.5, height_span_m=0.2, height_below_m=0.1)
+    bmap = basemap.BaseMap(grid, None, center_m=(0.3, -0.2, 0.0))
+    bmap.occ[1, 2, 3], bmap.cred[1, 2, 3] = 0.9, 0.7
+    bmap.project_all()
+    layers, meta = bmap.to_layers()
+    g_layers, g_meta = bmap.global_map.to_layers()
+    data = encode_map(layers | g_layers, meta | g_meta)
+    got, got_meta = decode_map(data, "both.aig")
+    again = basemap.BaseMap.from_layers(got, got_meta, None)
+    g_again = globalmap.GlobalMap.from_layers(got, got_meta)
+    layers2, meta2 = again.to_layers()
+    g_layers2, g_meta2 = g_again.to_layers()
+    assert encode_map(layers2 | g_layers2, meta2 | g_meta2) == data
