@@ -4,6 +4,10 @@ All times are int64 nanoseconds of the robot clock (ROS header stamp, or the ser
 timestamp). Angles in radians, lengths in metres, forces in newtons. `source` is the topic name or
 serial frame type the record came from. Arrays are float64 and read-only by convention.
 
+Records are plain slotted dataclasses, not frozen ones: a 10-minute log holds ~600k of them and
+a frozen dataclass's ``__init__`` costs about twice as much (it sets every field through
+``object.__setattr__``). Treat them as immutable all the same.
+
 A reader yields records in log order; :func:`sort_key` gives the order the pipeline applies them in
 (time, then sensor kind, then arrival), per docs/design-decisions.md.
 """
@@ -18,7 +22,7 @@ from numpy.typing import NDArray
 F64 = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class JointState:
     """Joint positions by name (sensor_msgs/JointState; serial encoder frame)."""
 
@@ -28,7 +32,7 @@ class JointState:
     source: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class FootForce:
     """Three-axis force at one foot, in the foot sensor frame (geometry_msgs/WrenchStamped)."""
 
@@ -38,7 +42,7 @@ class FootForce:
     source: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Range:
     """One distance reading of a point sensor (sensor_msgs/Range): 'laser' or 'ir'."""
 
@@ -52,7 +56,7 @@ class Range:
     source: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Imu:
     """Inertial box reading (sensor_msgs/Imu). orientation_xyzw is None when not estimated."""
 
@@ -64,7 +68,7 @@ class Imu:
     source: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Transform:
     """A rigid transform parent <- child (one entry of tf2_msgs/TFMessage)."""
 
@@ -77,7 +81,7 @@ class Transform:
     source: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Odometry:
     """Pose of `child` in `parent` (nav_msgs/Odometry)."""
 
@@ -89,7 +93,7 @@ class Odometry:
     source: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class LaserScan:
     """A planar scan (sensor_msgs/LaserScan); also the first echo of MultiEchoLaserScan."""
 
@@ -103,7 +107,7 @@ class LaserScan:
     source: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class PointCloud:
     """Points in the sensor frame (sensor_msgs/PointCloud2, x y z fields)."""
 
@@ -113,7 +117,7 @@ class PointCloud:
     source: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class ScanRequest:
     """Host-to-robot: point the head laser at the square region around (x, y) in the world."""
 
