@@ -166,7 +166,7 @@ class RobotConfig:
     coxa_limit_rad: float = _f(1.2, "the coxa joint moves within +-this of its mount yaw",
                                0.0, math.pi)
     femur_min_rad: float = _f(-1.2, "lowest femur elevation", -math.pi, math.pi)
-    femur_max_rad: float = _f(1.4, "highest femur elevation", -math.pi, math.pi)
+    femur_max_rad: float = _f(1.6, "highest femur elevation", -math.pi, math.pi)
     tibia_min_rad: float = _f(0.0, "smallest knee flexion (0 = leg straight)", -math.pi,
                               math.pi)
     tibia_max_rad: float = _f(2.7, "largest knee flexion", -math.pi, math.pi)

@@ -10,7 +10,8 @@ needs only numpy and the standard library)::
     16      8     uint64 payload_nbytes: length of the layer payload
     24      H     header: canonical JSON {"layers": [...], "meta": {...}, "version": 1}
     ...     pad   zero bytes up to the next multiple of ALIGNMENT (data_start)
-    data_start    payload: each layer's raw C-order bytes at data_start + layer offset
+    data_start    payload: each layer's stored bytes at data_start + layer offset: its C-order
+                  bytes as they are (codec "raw") or as one zlib stream (codec "zlib")
     ...     32    SHA-256 of every byte before it
 
 The magic and the version field (bytes 0-11) keep their meaning in every future version, so
@@ -25,6 +26,7 @@ import hashlib
 import json
 import math
 import struct
+import zlib
 from collections.abc import Mapping
 from typing import Any
 
@@ -60,7 +62,24 @@ _MAX_HEADER_NBYTES = 64 * 1024 * 1024
 
 _MAX_NDIM = 32  # numpy's limit was 32 until numpy 2.0; no map layer comes near it
 
-_LAYER_KEYS = ("dtype", "name", "nbytes", "offset", "shape")
+_LAYER_KEYS = ("codec", "dtype", "name", "nbytes", "offset", "shape", "stored_nbytes")
+
+CODECS = ("raw", "zlib")
+"""How a layer's bytes are stored: as they are, or as one zlib (RFC 1950) stream."""
+
+ZLIB_LEVEL = 1
+"""The one zlib level the writer uses, so that the bytes are deterministic (for one zlib build).
+Level 1, not zlib's default 6: on a realistic base map (docs/map-format.md) level 6 takes 2.6x
+as long to encode (2.2 s instead of 0.84 s) for a file only 16 % smaller, far over the ~1 s
+encode + decode budget; decoding speed hardly depends on the level."""
+
+_CHUNK = 1 << 20
+"""Bytes fed to or taken from zlib per call, so that (de)compression never holds more than one
+extra chunk besides the arrays and the file."""
+
+_ZLIB_MAX_RATIO = 1032
+"""No deflate stream decodes to more than 1032 bytes per stored byte (a 258-byte match per two
+bits), so a larger nbytes is corrupt and is refused before anything is allocated."""
 
 
 def _align(n: int) -> int:
@@ -85,7 +104,18 @@ def _le_array(name: str, array: npt.ArrayLike) -> np.ndarray:
     return arr.astype(arr.dtype.newbyteorder("<"), order="C", copy=False)
 
 
-def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any]) -> bytes:
+def _deflate(data: memoryview) -> list[bytes]:
+    # Streamed in chunks of a zero-copy view: nothing but the compressed output is allocated.
+    # The result equals zlib.compress(data, ZLIB_LEVEL) (zlib's output does not depend on how
+    # its input is split when nothing is flushed in between; tested).
+    compressor = zlib.compressobj(ZLIB_LEVEL)
+    parts = [compressor.compress(data[i:i + _CHUNK]) for i in range(0, len(data), _CHUNK)]
+    parts.append(compressor.flush())
+    return [part for part in parts if part]
+
+
+def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any], *,
+               compress: bool = True) -> bytes:
     """Return the `.aig` bytes of `layers` and `meta`; equal inputs give equal bytes.
 
     Parameters
@@ -97,6 +127,10 @@ def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any]) -> 
     meta : mapping
         JSON-able dict (geometry, provenance, ...). Stored as canonical JSON (sorted keys);
         tuples come back as lists. Floats must be finite.
+    compress : bool, optional
+        Store every layer as a zlib stream (level :data:`ZLIB_LEVEL`; codec ``"zlib"``), the
+        default, or as its raw bytes (codec ``"raw"``). Either way the bytes are deterministic:
+        raw files everywhere, zlib files for one zlib version (docs/map-format.md).
 
     Returns
     -------
@@ -115,14 +149,19 @@ def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any]) -> 
         if not isinstance(name, str) or not name:
             raise TypeError(f"layer names must be non-empty strings, got {name!r}")
     entries: list[dict[str, Any]] = []
-    arrays: list[np.ndarray] = []
+    stored: list[list[bytes | memoryview]] = []
     offset = 0
     for name in sorted(names):
         arr = _le_array(name, layers[name])
-        entries.append({"dtype": arr.dtype.str, "name": name, "nbytes": arr.nbytes,
-                        "offset": offset, "shape": list(arr.shape)})
-        arrays.append(arr)
-        offset = _align(offset + arr.nbytes)
+        # reshape(-1) is a view of the C-ordered array (and makes 0-d arrays 1-d).
+        view = memoryview(arr.reshape(-1).view(np.uint8).data)
+        parts: list[bytes | memoryview] = list(_deflate(view)) if compress else [view]
+        stored_nbytes = sum(len(part) for part in parts)
+        entries.append({"codec": "zlib" if compress else "raw", "dtype": arr.dtype.str,
+                        "name": name, "nbytes": arr.nbytes, "offset": offset,
+                        "shape": list(arr.shape), "stored_nbytes": stored_nbytes})
+        stored.append(parts)
+        offset = _align(offset + stored_nbytes)
     payload_nbytes = offset
     try:
         header = _canonical_json({"layers": entries, "meta": dict(meta),
@@ -132,24 +171,27 @@ def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any]) -> 
     except ValueError as exc:
         raise ValueError(f"map meta holds a value JSON cannot store: {exc}") from None
     data_start = _align(PRELUDE_NBYTES + len(header))
-    # Joined from zero-copy views of the arrays, so the peak memory is one copy of the file.
-    parts: list[bytes | memoryview] = [
+    # Joined from zero-copy views of the arrays (raw) or the compressed chunks (zlib), so the
+    # peak memory is one copy of the file besides the input.
+    chunks: list[bytes | memoryview] = [
         _PRELUDE.pack(MAGIC, FORMAT_VERSION, len(header), payload_nbytes),
         header,
         bytes(data_start - PRELUDE_NBYTES - len(header)),
     ]
-    for entry, arr in zip(entries, arrays, strict=True):
-        parts.append(memoryview(arr.reshape(-1).view(np.uint8).data))
-        parts.append(bytes(_align(entry["offset"] + arr.nbytes) - entry["offset"] - arr.nbytes))
+    for entry, parts in zip(entries, stored, strict=True):
+        chunks.extend(parts)
+        end = entry["offset"] + entry["stored_nbytes"]
+        chunks.append(bytes(_align(end) - end))
     sha = hashlib.sha256()
-    for part in parts:
-        sha.update(part)
-    parts.append(sha.digest())
-    return b"".join(parts)
+    for chunk in chunks:
+        sha.update(chunk)
+    chunks.append(sha.digest())
+    return b"".join(chunks)
 
 
 def _layer_from_entry(name: str, index: int, entry: Any, payload_nbytes: int,
-                      data_start: int) -> tuple[str, np.dtype[Any], tuple[int, ...], int, int]:
+                      data_start: int
+                      ) -> tuple[str, str, np.dtype[Any], tuple[int, ...], int, int, int]:
     where = f"{name}: header layer #{index}"
     if not isinstance(entry, dict) or sorted(entry) != list(_LAYER_KEYS):
         raise MapFileError(f"{where}: expected an object with keys {', '.join(_LAYER_KEYS)}, "
@@ -170,21 +212,80 @@ def _layer_from_entry(name: str, index: int, entry: Any, payload_nbytes: int,
         raise MapFileError(f"{where}: expected shape as a list of at most {_MAX_NDIM} "
                            f"non-negative integers, "
                            f"found {shape!r:.80}")
-    ints = [entry["offset"], entry["nbytes"]]
+    ints = [entry["offset"], entry["nbytes"], entry["stored_nbytes"]]
     if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in ints):
-        raise MapFileError(f"{where}: expected non-negative integer offset and nbytes, "
-                           f"found offset={entry['offset']!r:.40}, nbytes={entry['nbytes']!r:.40}")
-    offset, nbytes = ints
+        raise MapFileError(f"{where}: expected non-negative integer offset, nbytes and "
+                           f"stored_nbytes, found offset={entry['offset']!r:.40}, "
+                           f"nbytes={entry['nbytes']!r:.40}, "
+                           f"stored_nbytes={entry['stored_nbytes']!r:.40}")
+    offset, nbytes, stored_nbytes = ints
     expected = math.prod(shape) * dtype.itemsize
     if nbytes != expected:
         raise MapFileError(f"{where}: nbytes is {nbytes}, expected {expected} for shape "
                            f"{tuple(shape)} of {dtype_str}")
+    codec = entry["codec"]
+    if not isinstance(codec, str) or codec not in CODECS:
+        raise MapFileError(f"{where}: unknown codec {codec!r:.40}, expected one of "
+                           f"{', '.join(CODECS)}")
+    if codec == "raw" and stored_nbytes != nbytes:
+        raise MapFileError(f"{where}: stored_nbytes is {stored_nbytes}, expected nbytes "
+                           f"({nbytes}) for codec raw")
+    if codec == "zlib" and nbytes > _ZLIB_MAX_RATIO * stored_nbytes:
+        raise MapFileError(f"{where}: nbytes is {nbytes}, more than {stored_nbytes} stored zlib "
+                           f"bytes can decompress to (at most {_ZLIB_MAX_RATIO}x)")
     if offset % ALIGNMENT:
         raise MapFileError(f"{where}: offset {offset} is not a multiple of {ALIGNMENT}")
-    if offset + nbytes > payload_nbytes:
-        raise MapFileError(f"{where}: bytes {data_start + offset}..{data_start + offset + nbytes}"
-                           f" run past the payload end at byte {data_start + payload_nbytes}")
-    return lname, dtype, tuple(shape), offset, nbytes
+    if offset + stored_nbytes > payload_nbytes:
+        raise MapFileError(f"{where}: stored bytes {data_start + offset}.."
+                           f"{data_start + offset + stored_nbytes} run past the payload end at "
+                           f"byte {data_start + payload_nbytes}")
+    return lname, codec, dtype, tuple(shape), offset, nbytes, stored_nbytes
+
+
+def _inflate(stored: memoryview, nbytes: int, where: str, start: int) -> np.ndarray:
+    """Return the `nbytes` bytes the zlib stream `stored` holds, as a new uint8 array.
+
+    Decompresses chunk by chunk into one preallocated array, never asking zlib for more than the
+    bytes still missing plus one: a corrupt or malicious stream cannot allocate more than nbytes
+    (plus a chunk), however much it would expand to.
+    """
+    try:
+        out = np.empty(nbytes, dtype=np.uint8)
+    except MemoryError:
+        raise MapFileError(f"{where}: cannot allocate nbytes ({nbytes}) bytes to decompress "
+                           "into") from None
+    inflater = zlib.decompressobj()
+    pos = 0
+    consumed = 0  # input bytes handed to zlib
+    try:
+        while consumed < len(stored) and not inflater.eof:
+            tail: bytes | memoryview = stored[consumed:consumed + _CHUNK]
+            consumed += len(tail)
+            while True:
+                limit = min(_CHUNK, nbytes - pos + 1)
+                piece = inflater.decompress(tail, limit)
+                if len(piece) > nbytes - pos:
+                    raise MapFileError(f"{where}: zlib data at byte {start} decompresses to more "
+                                       f"than nbytes ({nbytes}) bytes")
+                out[pos:pos + len(piece)] = np.frombuffer(piece, dtype=np.uint8)
+                pos += len(piece)
+                tail = inflater.unconsumed_tail
+                if inflater.eof or (not tail and len(piece) < limit):
+                    break
+    except zlib.error as exc:
+        raise MapFileError(f"{where}: zlib data at byte {start} does not decompress: "
+                           f"{exc}") from None
+    if not inflater.eof:
+        raise MapFileError(f"{where}: zlib data at byte {start} ends before the end of its "
+                           f"stream ({len(stored)} stored bytes, {pos} decompressed)")
+    extra = len(inflater.unused_data) + len(stored) - consumed
+    if extra:
+        raise MapFileError(f"{where}: {extra} unexpected bytes after the zlib stream in its "
+                           f"{len(stored)} stored bytes at byte {start}")
+    if pos != nbytes:
+        raise MapFileError(f"{where}: zlib data at byte {start} decompresses to {pos} bytes, "
+                           f"expected nbytes ({nbytes})")
+    return out
 
 
 def decode_map(data: bytes, name: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -208,8 +309,9 @@ def decode_map(data: bytes, name: str) -> tuple[dict[str, np.ndarray], dict[str,
     Raises
     ------
     MapFileError
-        The data is not a map file, is truncated or corrupt, or has a newer format version. The
-        message names `name`, the byte offset or layer, what was expected and what was found.
+        The data is not a map file, is truncated or corrupt (including a zlib layer that does
+        not decompress to exactly its nbytes), or has a newer format version. The message
+        names `name`, the byte offset or layer, what was expected and what was found.
     """
     buf = memoryview(data).cast("B")
     size = len(buf)
@@ -261,24 +363,32 @@ def decode_map(data: bytes, name: str) -> tuple[dict[str, np.ndarray], dict[str,
             or not isinstance(header.get("meta"), dict):
         raise MapFileError(f"{name}: header at byte {PRELUDE_NBYTES}: expected an object with "
                            f"a 'layers' list and a 'meta' object, found {str(header)[:80]}")
-    layers: dict[str, np.ndarray] = {}
+    # Every entry is checked before any layer is decompressed.
+    entries = [_layer_from_entry(name, index, entry, payload_nbytes, data_start)
+               for index, entry in enumerate(header["layers"])]
+    seen: set[str] = set()
     prev_end = 0
-    for index, entry in enumerate(header["layers"]):
-        lname, dtype, shape, offset, nbytes = _layer_from_entry(
-            name, index, entry, payload_nbytes, data_start)
-        if lname in layers:
+    for lname, _, _, _, offset, _, stored_nbytes in entries:
+        if lname in seen:
             raise MapFileError(f"{name}: layer {lname!r} appears twice in the header")
         if offset < prev_end:
             raise MapFileError(f"{name}: layer {lname!r} at payload offset {offset} overlaps "
                                f"the previous layer, which ends at {prev_end}")
-        prev_end = offset + nbytes
+        seen.add(lname)
+        prev_end = offset + stored_nbytes
+    layers: dict[str, np.ndarray] = {}
+    for lname, codec, dtype, shape, offset, nbytes, stored_nbytes in entries:
         start = data_start + offset
-        count = nbytes // dtype.itemsize
+        layer_bytes = buf[start:start + stored_nbytes]
+        if codec == "zlib":
+            flat = _inflate(layer_bytes, nbytes, f"{name}: layer {lname!r}", start)
+        else:
+            flat = np.frombuffer(layer_bytes, dtype=np.uint8).copy()
         try:
-            arr = np.frombuffer(buf, dtype=dtype, count=count, offset=start).reshape(shape)
+            arr = flat.view(dtype).reshape(shape)
         except (ValueError, OverflowError) as exc:
             # e.g. a zero-size shape with a dimension numpy cannot represent
             raise MapFileError(f"{name}: layer {lname!r}: shape {shape} is not a valid array "
                                f"shape: {exc}") from None
-        layers[lname] = arr.copy()
+        layers[lname] = arr
     return dict(sorted(layers.items())), header["meta"]

@@ -1,0 +1,93 @@
+"""`aigtool simulate`: a virtual LAURON III on a known terrain; logs plus the terrain's survey."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from aigtool.commands.options import config_option, force_option, quiet_option
+from aigtool.config import load_config
+from aigtool.sim.outputs import FORMATS
+from aigtool.sim.terrain import TERRAIN_NAMES
+
+
+def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
+    names = tuple(v.strip() for v in value.split(",") if v.strip())
+    if not names:
+        raise click.BadParameter("give at least one format", ctx, param)
+    unknown = [n for n in names if n not in FORMATS]
+    if unknown:
+        raise click.BadParameter(f"unknown format {', '.join(unknown)}; expected a comma list "
+                                 f"of {', '.join(FORMATS)}", ctx, param)
+    if len(set(names)) != len(names):
+        raise click.BadParameter(f"a format repeats in {value!r}", ctx, param)
+    return names
+
+
+@click.command("simulate")
+@click.option("--terrain", required=True, type=click.Choice(TERRAIN_NAMES),
+              help="parcours: the indoor course of the paper's Fig. 4/6 (steps up and down, "
+              "a dead end); outdoor: uneven ground with stumps and bushes; flat; slope.")
+@click.option("--duration", "duration_s", type=float, default=None, metavar="SECONDS",
+              help="Log length [default: parcours 120, outdoor 60, flat 60, slope 60].")
+@click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=0, show_default=True,
+              help="Seed of every noise source (the terrain is fixed).")
+@click.option("--format", "formats", default="mcap", show_default=True, callback=_formats,
+              metavar="LIST", help=f"Comma list of log formats: {', '.join(FORMATS)}.")
+@click.option("--outliers", "outlier_fraction", type=click.FloatRange(0.0, 1.0), default=None,
+              metavar="FRAC", help="Share of laser/IR readings that are wrong, uniform within "
+              "range (daylight outdoors; paper IV) [default: config sim.outlier_fraction].")
+@click.option("--odometry-error", "odometry_error_pct", type=click.FloatRange(0.0, 50.0,
+              max_open=True), default=None, metavar="PCT", help="Legs slip: leg odometry "
+              "over-estimates travel by this percentage [default: config, 3].")
+@click.option("--gait", type=click.Choice(("tripod", "wave")), default=None,
+              help="Leg coordination [default: config sim.gait, tripod].")
+@click.option("--speed", "speed_mps", type=float, default=None, metavar="M/S",
+              help="Walking speed, at most robot.max_speed_mps (0.3) [default: 0.06].")
+@click.option("--with-pose", is_flag=True, help="Add /tf odom->base_link from the ground truth "
+              "at 50 Hz (off by default: the pose must come from leg odometry).")
+@click.option("--survey-noise", "survey_noise_m", type=click.FloatRange(0.0, 1.0),
+              default=None, metavar="M", help="Standard deviation of the survey heights "
+              "[default: 0.002].")
+@click.option("--survey-spacing", "survey_spacing_m", type=click.FloatRange(0.002, 1.0),
+              default=None, metavar="M", help="Point spacing of the survey [default: 0.02].")
+@click.option("--no-survey-csv", is_flag=True, help="Write survey.ply only, not survey.csv.")
+@click.option("-o", "--output", "output", required=True,
+              type=click.Path(file_okay=False, path_type=Path),
+              help="Output directory (created; refused if it exists and is not empty, unless "
+              "--force).")
+@force_option
+@quiet_option
+@config_option
+def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[str, ...],
+            outlier_fraction: float | None, odometry_error_pct: float | None, gait: str | None,
+            speed_mps: float | None, with_pose: bool, survey_noise_m: float | None,
+            survey_spacing_m: float | None, no_survey_csv: bool, output: Path, force: bool,
+            quiet: bool, config_path: Path | None) -> None:
+    """Simulate LAURON III walking a known terrain and write its logs, survey and truth.
+
+    The robot walks the terrain's path with a tripod (or wave) gait while the head scans the
+    ground about 40 cm ahead. DIR receives the log in each --format (<terrain>.mcap,
+    <terrain>_ros2/, <terrain>.bag, <terrain>.serial), survey.ply and survey.csv (the terrain
+    surface as a surveyor would measure it), truth.csv (body trajectory and every foot
+    touch-down) and sim.json (the settings, seed and tool version). The same arguments give
+    the same bytes.
+    """
+    from aigtool.sim.outputs import write_outputs
+    from aigtool.sim.simulate import settings_from_config, simulate
+
+    cfg = load_config(config_path)
+    settings = settings_from_config(
+        cfg, terrain, duration_s=duration_s, seed=seed, gait=gait, speed_mps=speed_mps,
+        odometry_error_pct=odometry_error_pct, outlier_fraction=outlier_fraction,
+        with_pose=with_pose, survey_noise_m=survey_noise_m, survey_spacing_m=survey_spacing_m)
+    sim = simulate(settings, cfg)
+    meta = write_outputs(sim, output, formats, cfg=cfg, force=force,
+                         write_survey_csv=not no_survey_csv)
+    if not quiet:
+        st = meta["stats"]
+        click.echo(f"{output}: {', '.join(meta['files'])}")
+        click.echo(f"walked {st['walked_m']:.2f} m in {settings.duration_s:g} s, "
+                   f"{st['records']} records, {st['touchdowns']} foot touch-downs, "
+                   f"{st['survey_points']} survey points")
