@@ -18,7 +18,10 @@ from aigtool.errors import AigtoolError
 # command name -> module in aigtool.commands; imported only when the command runs, so that
 # `aigtool --help` and light commands do not pay for open3d, numba or the ROS libraries.
 COMMANDS: dict[str, tuple[str, str]] = {
+    "build": ("build", "Rebuild the AIG from a log and export maps (PLY, PNG, .aig)."),
     "config": ("config_cmd", "Print the default configuration or check a config file."),
+    "info": ("info", "Show what a log holds: topics, rates, sensors used, defects."),
+    "simulate": ("simulate", "Simulate LAURON on a known terrain: logs and the terrain's survey."),
 }
 
 

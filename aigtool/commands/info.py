@@ -1,0 +1,32 @@
+"""`aigtool info LOG`: what a log holds: sensors, topics, rates, duration, defects."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from aigtool.commands.options import config_option, resolve_config
+
+
+@click.command("info")
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@config_option
+def command(log: Path, as_json: bool, config_path: Path | None) -> None:
+    """Show what LOG holds: format, duration, topics with counts and rates, defects.
+
+    LOG is an MCAP file, a ROS 2 bag (folder or .db3), a ROS 1 bag or a serial capture; the
+    format is recognised from the content. The report lists which sensors aigtool uses for
+    mapping (ranges, scans, clouds, foot forces, joints, IMU, TF, odometry), which topics it
+    ignores and why, and what is wrong with the log: bytes skipped, CRC errors, header stamps
+    going backwards, gaps over 1 s. Topic names come from the [topics] table of --config.
+    """
+    from aigtool.ingest.describe import describe_log, report_json, report_text
+
+    report = describe_log(log, cfg=resolve_config(config_path))
+    if as_json:
+        click.echo(json.dumps(report_json(report), indent=2, allow_nan=False))
+    else:
+        click.echo(report_text(report), nl=False)

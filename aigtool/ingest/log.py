@@ -1,0 +1,278 @@
+"""The shape every log reader has: :class:`LogReader`, :class:`TopicInfo`, and shared helpers.
+
+One module per format (mcapfile, rosbag2, rosbag1, serialcap) subclasses :class:`LogReader`;
+:func:`aigtool.ingest.detect.open_log` picks the subclass from the file's first bytes. A reader
+opens and indexes the log in its constructor (so that a broken file fails early, with an
+:class:`~aigtool.errors.IngestError` naming the file and the place), and yields format-neutral
+records (:mod:`aigtool.ingest.records`) from :meth:`LogReader.records` in log-time order.
+"""
+
+from __future__ import annotations
+
+import heapq
+import sys
+from abc import ABC, abstractmethod
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, ClassVar, TypeVar
+
+from aigtool.config import Config
+from aigtool.ingest.records import LogDefects, Record, Transform
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One topic of a ROS log, or one frame type of a serial capture.
+
+    Attributes
+    ----------
+    name : str
+        Topic name as the log spells it (ROS 1 topics may lack the leading slash), or the
+        serial frame type.
+    msgtype : str
+        Message type, normalised to the ROS 2 spelling ``pkg/msg/Type`` (several types of one
+        topic are joined with ``|``); for serial captures the Record type name.
+    count : int
+        Number of messages (frames) on the topic.
+    encoding : str
+        ``cdr`` (ROS 2), ``ros1`` or ``serial``; other MCAP encodings as the file names them.
+    connections : int
+        Number of connections (ROS 1) or channels (MCAP) that carry the topic.
+    definition : str
+        Where the message definition comes from: ``log`` (embedded), ``built-in`` (rosbags'
+        standard types) or ``none`` (cannot be decoded).
+    use : str
+        What aigtool makes of the topic, e.g. ``Range laser (by topic)``; empty if ignored.
+    reason : str
+        Why the topic is ignored; empty if it is used.
+    """
+
+    name: str
+    msgtype: str
+    count: int
+    encoding: str = ""
+    connections: int = 1
+    definition: str = ""
+    use: str = ""
+    reason: str = ""
+
+
+@dataclass
+class TopicUsage:
+    """What the decoding of one topic produced: records, and messages skipped with reasons."""
+
+    records: int = 0
+    skipped: Counter[str] = field(default_factory=Counter)
+
+
+class LogReader(ABC):
+    """An open log: what it holds, and its records in log-time order.
+
+    Attributes
+    ----------
+    format : str
+        Short format name: ``mcap``, ``ros2``, ``ros1`` or ``serial``.
+    path : Path
+        The file or folder the log was opened from.
+    detail : str
+        One line on the container: storage, compression, indexing, version.
+    topics : list of TopicInfo
+        Topics (ROS) or frame types (serial), sorted by name.
+    start_ns, end_ns : int or None
+        Log time of the first and of the last message, int64 ns; None for an empty log.
+    message_count : int
+        Number of messages (frames) in the log.
+    defects : LogDefects
+        What the reader noticed and skipped; complete once :meth:`records` has been consumed.
+    usage : dict of str to TopicUsage
+        Per topic: records produced and messages skipped (with the reason), filled by
+        :meth:`records`.
+    """
+
+    format: ClassVar[str] = ""
+
+    def __init__(self, path: Path, cfg: Config) -> None:
+        self.path = path
+        self.cfg = cfg
+        self.detail = ""
+        self.topics: list[TopicInfo] = []
+        self.start_ns: int | None = None
+        self.end_ns: int | None = None
+        self.message_count = 0
+        self.defects = LogDefects()
+        self.usage: dict[str, TopicUsage] = {}
+
+    @abstractmethod
+    def _records(self) -> Iterator[Record]:
+        """Yield the records of the log in log-time order (the subclass's work)."""
+
+    @abstractmethod
+    def message_times(self) -> Iterator[tuple[str, int]]:
+        """Return an iterator over (topic, log time in ns) of every message, in log-time order.
+
+        Nothing is decoded, so this is the cheap pass `aigtool info` uses for rates and gaps.
+        """
+
+    def records(self) -> Iterator[Record]:
+        """Return an iterator over the records of the log, in log-time order.
+
+        Record times (``t_ns``) are the header stamps where the message has one; they may go
+        backwards within a topic (within a child frame, on TF topics), which is counted in
+        ``defects.time_backwards``. Every call
+        reads the log again from the start and resets ``defects.time_backwards`` and
+        :attr:`usage`.
+        """
+        self.defects.time_backwards = 0
+        self.usage = {}
+        last_ns: dict[tuple[str, str], int] = {}
+        backwards = 0
+        try:
+            for rec in self._records():
+                # One stream per topic, and per child frame on TF topics: a TFMessage holds
+                # the transforms of several broadcasters, each with its own clock.
+                key = (rec.source, rec.child if type(rec) is Transform else "")
+                t = rec.t_ns
+                if t < last_ns.get(key, t):
+                    backwards += 1
+                last_ns[key] = t
+                yield rec
+        finally:
+            self.defects.time_backwards = backwards
+
+    def note(self, text: str) -> None:
+        """Add a defect note once (notes are deduplicated, in order of first occurrence)."""
+        if text not in self.defects.notes:
+            self.defects.notes.append(text)
+
+    def topic_usage(self, topic: str) -> TopicUsage:
+        """Return the usage counters of `topic`, creating them on first use."""
+        u = self.usage.get(topic)
+        if u is None:
+            u = self.usage[topic] = TopicUsage()
+        return u
+
+    def close(self) -> None:  # noqa: B027 - most readers hold no resource between calls
+        """Release what the reader holds open (files, temporary copies)."""
+
+    def __enter__(self) -> LogReader:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}({str(self.path)!r}, format={self.format!r}, "
+                f"messages={self.message_count})")
+
+
+# ---------------------------------------------------------------- ordering helpers
+
+@dataclass(frozen=True)
+class Run:
+    """A batch of items whose log times lie in [start_ns, end_ns], loaded on demand.
+
+    `load` returns the items sorted by time (stable); runs are given sorted by `start_ns`.
+    """
+
+    start_ns: int
+    end_ns: int
+    load: Callable[[], Sequence[Any]]
+
+
+def merge_runs(runs: Iterable[Run], key: Callable[[Any], int]) -> Iterator[Any]:
+    """Return the items of all runs in time order; ties keep run order, then item order.
+
+    Runs whose time ranges overlap (chunks of an MCAP file or ROS 1 bag written out of order)
+    are loaded together and merged; a run that overlaps nothing is streamed on its own, so
+    memory stays at one run for the usual file.
+
+    Parameters
+    ----------
+    runs : iterable of Run
+        Sorted by ``start_ns``.
+    key : callable
+        Returns the int64 ns log time of an item.
+    """
+    cluster: list[Run] = []
+    cluster_end = 0
+    for run in runs:
+        # A run that starts at the time the cluster ends only touches it: all of the cluster's
+        # items come first anyway (ties keep run order), so no merge is needed.
+        if cluster and run.start_ns >= cluster_end:
+            yield from _merge_cluster(cluster, key)
+            cluster = []
+        if not cluster:
+            cluster_end = run.end_ns
+        cluster.append(run)
+        cluster_end = max(cluster_end, run.end_ns)
+    if cluster:
+        yield from _merge_cluster(cluster, key)
+
+
+def _merge_cluster(cluster: list[Run], key: Callable[[Any], int]) -> Iterator[Any]:
+    if len(cluster) == 1:
+        yield from cluster[0].load()
+        return
+    # heapq.merge is stable: on equal keys the earlier iterable wins.
+    yield from heapq.merge(*(r.load() for r in cluster), key=key)
+
+
+def sort_by_time(items: list[T], key: Callable[[T], int]) -> list[T]:
+    """Return `items` sorted by `key` (stable), without sorting when already in order."""
+    times = [key(x) for x in items]
+    # Sorting sorted ints is one linear pass in timsort; items are only moved when needed.
+    if times == sorted(times):
+        return items
+    return sorted(items, key=key)
+
+
+def zstd_decompress(data: bytes) -> bytes:
+    """Return the decompressed content of zstd data (one or more frames, any frame header).
+
+    Uses the zstd module rosbags depends on (``compression.zstd`` from Python 3.14, the
+    ``backports.zstd`` package before); its errors propagate for the caller to wrap.
+    """
+    if sys.version_info >= (3, 14):
+        from compression import zstd  # type: ignore[import-not-found]
+    else:
+        from backports import zstd
+    out: bytes = zstd.decompress(data)
+    return out
+
+
+_ZSTD_CONTEXT: Any = None
+
+
+def zstd_decompress_frame(data: bytes) -> bytes:
+    """Return the content of one small zstd frame (a rosbag2 message), fast.
+
+    A reusable ``zstandard`` context is ~8x faster per message than a fresh decompressor (the
+    sqlite3 bags with message compression hold one frame per message); frames without a
+    content size, or without ``zstandard`` installed, go through :func:`zstd_decompress`.
+    """
+    global _ZSTD_CONTEXT
+    if _ZSTD_CONTEXT is None:
+        try:
+            import zstandard
+
+            _ZSTD_CONTEXT = zstandard.ZstdDecompressor()
+        except ImportError:
+            _ZSTD_CONTEXT = False
+    if _ZSTD_CONTEXT:
+        try:
+            out: bytes = _ZSTD_CONTEXT.decompress(data)
+            return out
+        except Exception:  # noqa: BLE001 - e.g. no content size in the frame header
+            pass
+    return zstd_decompress(data)
+
+
+def fmt_offset(offset: int) -> str:
+    """Return a byte offset as the error messages spell it: ``byte 3,088``."""
+    return f"byte {offset:,}"

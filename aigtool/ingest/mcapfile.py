@@ -1,0 +1,516 @@
+"""MCAP files: chunked or not, indexed or not, lz4 or zstd, ros2msg / ros2idl / ros1msg schemas.
+
+The summary section (schemas, channels, statistics, chunk indexes) is read with the ``mcap``
+library's seeking reader (``make_reader(...).get_summary()``). Messages are then read chunk by
+chunk, each chunk decompressed once and its records parsed with ``struct.unpack_from``: the
+library's per-message heap ran at ~65-80k messages/s here, too slow for the ingest budget (see
+docs/formats.md). A file without a summary or without chunk indexes (written unindexed, or cut
+off before its footer) is read by a linear scan of its records. Either way, messages come out in
+log-time order: chunks whose time ranges overlap are merged, and an unindexed file whose
+messages are out of order is sorted in memory.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import BinaryIO
+
+from aigtool.config import Config
+from aigtool.errors import IngestError
+from aigtool.ingest.log import Run, fmt_offset, merge_runs, sort_by_time, zstd_decompress
+from aigtool.ingest.ros_messages import RosConnection, RosLogReader, normalize_msgtype
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL = 0x01, 0x02, 0x03, 0x04
+OP_MESSAGE, OP_CHUNK = 0x05, 0x06
+OP_DATA_END = 0x0F
+
+_OPLEN = struct.Struct("<BQ")
+_MSG = struct.Struct("<HIQQ")
+_CHUNK = struct.Struct("<QQQI")
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+
+RawMessage = tuple[int, int, bytes]  # (log time ns, channel id, data)
+
+
+@dataclass
+class Schema:
+    """An MCAP schema: the message type and its definition."""
+
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass
+class Channel:
+    """An MCAP channel: a topic with its message encoding and schema."""
+
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+    metadata: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class _ChunkRef:
+    start_ns: int
+    end_ns: int
+    offset: int
+    length: int
+
+
+class _Body:
+    """A cursor over one record body that reports overruns with the file offset."""
+
+    __slots__ = ("buf", "pos", "base", "label")
+
+    def __init__(self, buf: bytes, base: int, label: str) -> None:
+        self.buf, self.pos, self.base, self.label = buf, 0, base, label
+
+    def _need(self, n: int, what: str) -> None:
+        if self.pos + n > len(self.buf):
+            raise IngestError(f"{self.label}: {fmt_offset(self.base + self.pos)}: record too "
+                              f"short for {what} (needs {n} bytes, {len(self.buf) - self.pos} "
+                              "left)")
+
+    def u16(self, what: str) -> int:
+        self._need(2, what)
+        (v,) = _U16.unpack_from(self.buf, self.pos)
+        self.pos += 2
+        return v
+
+    def u32(self, what: str) -> int:
+        self._need(4, what)
+        (v,) = _U32.unpack_from(self.buf, self.pos)
+        self.pos += 4
+        return v
+
+    def u64(self, what: str) -> int:
+        self._need(8, what)
+        (v,) = _U64.unpack_from(self.buf, self.pos)
+        self.pos += 8
+        return v
+
+    def blob(self, n: int, what: str) -> bytes:
+        self._need(n, what)
+        v = self.buf[self.pos:self.pos + n]
+        self.pos += n
+        return v
+
+    def string(self, what: str) -> str:
+        n = self.u32(what)
+        return self.blob(n, what).decode("utf-8", "replace")
+
+
+def _parse_schema(body: _Body) -> Schema:
+    sid = body.u16("schema id")
+    name = body.string("schema name")
+    encoding = body.string("schema encoding")
+    data = body.blob(body.u32("schema data length"), "schema data")
+    return Schema(sid, name, encoding, data)
+
+
+def _parse_channel(body: _Body) -> Channel:
+    cid = body.u16("channel id")
+    schema_id = body.u16("channel schema id")
+    topic = body.string("channel topic")
+    encoding = body.string("channel message encoding")
+    size = body.u32("channel metadata length")
+    end = body.pos + size
+    meta: dict[str, str] = {}
+    while body.pos < end:
+        key = body.string("channel metadata key")
+        meta[key] = body.string("channel metadata value")
+    return Channel(cid, schema_id, topic, encoding, meta)
+
+
+def _decompress(label: str, offset: int, compression: str, data: bytes, size: int) -> bytes:
+    try:
+        if compression == "":
+            out = data
+        elif compression == "zstd":
+            out = zstd_decompress(data)
+        elif compression == "lz4":
+            import lz4.frame
+
+            out = lz4.frame.decompress(data)
+        else:
+            raise IngestError(f"{label}: chunk at {fmt_offset(offset)}: unsupported "
+                              f"compression {compression!r} (expected zstd, lz4 or none)")
+    except IngestError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - zstd/lz4 raise their own types on bad data
+        raise IngestError(f"{label}: chunk at {fmt_offset(offset)}: bad {compression} data: "
+                          f"{' '.join(str(exc).split()) or type(exc).__name__}") from None
+    if len(out) != size:
+        raise IngestError(f"{label}: chunk at {fmt_offset(offset)}: decompressed to "
+                          f"{len(out):,} bytes, expected {size:,}")
+    return out
+
+
+class McapContainer:
+    """One MCAP file's schemas, channels, counts and messages, independent of ROS.
+
+    Parameters
+    ----------
+    source : Path or bytes
+        The file, or its content (a decompressed rosbag2 storage file).
+    label : str
+        How errors name the file.
+
+    Attributes
+    ----------
+    profile, library : str
+        From the Header record.
+    schemas, channels : dict
+        By id.
+    counts : dict of int to int
+        Messages per channel id.
+    start_ns, end_ns : int or None
+        Log time of the first and last message.
+    indexed : bool
+        Whether messages are read through the chunk indexes of the summary.
+    compressions : set of str
+        Chunk compressions seen (empty string: uncompressed).
+    chunk_count : int
+        Number of chunks.
+    """
+
+    def __init__(self, source: Path | bytes, label: str) -> None:
+        self.source = source
+        self.label = label
+        self.profile = ""
+        self.library = ""
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.counts: dict[int, int] = {}
+        self.start_ns: int | None = None
+        self.end_ns: int | None = None
+        self.indexed = False
+        self.compressions: set[str] = set()
+        self.chunk_count = 0
+        self.summary_problem = ""
+        self._chunks: list[_ChunkRef] = []
+        self._sorted = True
+        with self._open() as f:
+            self.size = f.seek(0, io.SEEK_END)
+            f.seek(0)
+            head = f.read(8)
+            if head != MCAP_MAGIC:
+                raise IngestError(f"{label}: not an MCAP file (first bytes {head.hex(' ')}, "
+                                  f"expected {MCAP_MAGIC.hex(' ')})")
+            self._read_header(f)
+            if not self._read_summary(f):
+                self._scan(f, collect=False)
+
+    # ------------------------------------------------------------ opening
+
+    def _open(self) -> BinaryIO:
+        if isinstance(self.source, bytes):
+            return io.BytesIO(self.source)
+        try:
+            return open(self.source, "rb")  # noqa: SIM115 - closed by the callers' with blocks
+        except OSError as exc:
+            raise IngestError(f"{self.label}: cannot read: {exc.strerror}") from None
+
+    def _read_header(self, f: BinaryIO) -> None:
+        rec = f.read(9)
+        if len(rec) < 9:
+            raise IngestError(f"{self.label}: {fmt_offset(8 + len(rec))}: file ends inside the "
+                              "Header record")
+        op, length = _OPLEN.unpack(rec)
+        if op != OP_HEADER:
+            raise IngestError(f"{self.label}: {fmt_offset(8)}: expected a Header record (op 1), "
+                              f"found op {op}")
+        body = f.read(min(length, 1 << 20))
+        b = _Body(body, 17, self.label)
+        self.profile = b.string("header profile")
+        self.library = b.string("header library")
+
+    def _read_summary(self, f: BinaryIO) -> bool:
+        """Read the summary with the mcap library; return False when the file needs a scan."""
+        from mcap.reader import make_reader
+
+        try:
+            f.seek(0)
+            summary = make_reader(f).get_summary()
+        except Exception as exc:  # noqa: BLE001 - no readable footer: fall back to scanning
+            self.summary_problem = f"no readable summary ({' '.join(str(exc).split())[:80]})"
+            return False
+        if summary is None:
+            self.summary_problem = "no summary section"
+            return False
+        if not summary.chunk_indexes:
+            self.summary_problem = "no chunk index"
+            return False
+        if not summary.channels:
+            self.summary_problem = "summary without channels"
+            return False
+        for s in summary.schemas.values():
+            self.schemas[s.id] = Schema(s.id, s.name, s.encoding, bytes(s.data))
+        for c in summary.channels.values():
+            self.channels[c.id] = Channel(c.id, c.schema_id, c.topic, c.message_encoding,
+                                          dict(c.metadata))
+        refs = []
+        for ci in summary.chunk_indexes:
+            if ci.chunk_start_offset + ci.chunk_length > self.size:
+                raise IngestError(f"{self.label}: chunk index points at "
+                                  f"{fmt_offset(ci.chunk_start_offset)} + {ci.chunk_length:,} "
+                                  f"bytes, past the end of the file ({self.size:,} bytes)")
+            refs.append(_ChunkRef(ci.message_start_time, ci.message_end_time,
+                                  ci.chunk_start_offset, ci.chunk_length))
+            self.compressions.add(ci.compression)
+        refs.sort(key=lambda r: (r.start_ns, r.offset))
+        self._chunks = refs
+        self.chunk_count = len(refs)
+        self.indexed = True
+        stats = summary.statistics
+        if stats is not None and stats.message_count == sum(stats.channel_message_counts.values()):
+            self.counts = {k: v for k, v in stats.channel_message_counts.items() if v}
+            if stats.message_count:
+                self.start_ns, self.end_ns = stats.message_start_time, stats.message_end_time
+        else:
+            self._count_from_chunks(f)
+        return True
+
+    def _count_from_chunks(self, f: BinaryIO) -> None:
+        counts: dict[int, int] = {}
+        lo, hi = None, None
+        for ref in self._chunks:
+            for t, cid, _ in self._chunk_messages(f, ref):
+                counts[cid] = counts.get(cid, 0) + 1
+                lo = t if lo is None or t < lo else lo
+                hi = t if hi is None or t > hi else hi
+        self.counts, self.start_ns, self.end_ns = counts, lo, hi
+
+    # ------------------------------------------------------------ chunks
+
+    def _chunk_records(self, f: BinaryIO, ref: _ChunkRef) -> tuple[bytes, int]:
+        f.seek(ref.offset)
+        rec = f.read(ref.length)
+        if len(rec) < ref.length:
+            raise IngestError(f"{self.label}: chunk at {fmt_offset(ref.offset)}: file ends after "
+                              f"{len(rec):,} of {ref.length:,} bytes")
+        op, length = _OPLEN.unpack_from(rec, 0)
+        if op != OP_CHUNK or length + 9 > ref.length:
+            raise IngestError(f"{self.label}: {fmt_offset(ref.offset)}: chunk index points at "
+                              f"op {op} of {length:,} bytes, expected a Chunk record")
+        return self._chunk_body(rec[9:9 + length], ref.offset)
+
+    def _chunk_body(self, body: bytes, offset: int) -> tuple[bytes, int]:
+        b = _Body(body, offset + 9, self.label)
+        b.u64("chunk start time")
+        b.u64("chunk end time")
+        size = b.u64("chunk uncompressed size")
+        crc = b.u32("chunk CRC")
+        compression = b.string("chunk compression")
+        n = b.u64("chunk records length")
+        data = b.blob(n, "chunk records")
+        records = _decompress(self.label, offset, compression, data, size)
+        if crc and zlib.crc32(records) != crc:
+            raise IngestError(f"{self.label}: chunk at {fmt_offset(offset)}: CRC mismatch "
+                              f"(stored {crc:#010x}, computed {zlib.crc32(records):#010x})")
+        self.compressions.add(compression)
+        return records, offset
+
+    def _parse_chunk(self, records: bytes, offset: int) -> list[RawMessage]:
+        """Return the messages of a decompressed chunk; learn its schemas and channels."""
+        out: list[RawMessage] = []
+        append = out.append
+        pos, n = 0, len(records)
+        unpack_oplen, unpack_msg = _OPLEN.unpack_from, _MSG.unpack_from
+        while pos < n:
+            if pos + 9 > n:
+                raise IngestError(f"{self.label}: chunk at {fmt_offset(offset)}: record header "
+                                  f"cut off at chunk byte {pos:,}")
+            op, length = unpack_oplen(records, pos)
+            body = pos + 9
+            end = body + length
+            if end > n:
+                raise IngestError(f"{self.label}: chunk at {fmt_offset(offset)}: record (op "
+                                  f"{op}) at chunk byte {pos:,} overruns the chunk by "
+                                  f"{end - n:,} bytes")
+            if op == OP_MESSAGE:
+                if length < 22:
+                    raise IngestError(f"{self.label}: chunk at {fmt_offset(offset)}: Message "
+                                      f"record at chunk byte {pos:,} is {length} bytes long")
+                cid, _seq, log_ns, _pub = unpack_msg(records, body)
+                append((log_ns, cid, records[body + 22:end]))
+            elif op == OP_SCHEMA:
+                s = _parse_schema(_Body(records[body:end], offset, self.label))
+                self.schemas.setdefault(s.id, s)
+            elif op == OP_CHANNEL:
+                c = _parse_channel(_Body(records[body:end], offset, self.label))
+                self.channels.setdefault(c.id, c)
+            pos = end
+        return out
+
+    def _chunk_messages(self, f: BinaryIO, ref: _ChunkRef) -> list[RawMessage]:
+        msgs = self._parse_chunk(*self._chunk_records(f, ref))
+        for t, _cid, _ in msgs:
+            if t < ref.start_ns or t > ref.end_ns:
+                raise IngestError(f"{self.label}: chunk at {fmt_offset(ref.offset)}: message "
+                                  f"log time {t} ns lies outside the chunk's indexed range "
+                                  f"[{ref.start_ns}, {ref.end_ns}]")
+        return sort_by_time(msgs, _log_time)
+
+    # ------------------------------------------------------------ linear scan
+
+    def _scan(self, f: BinaryIO, *, collect: bool) -> list[RawMessage]:
+        """Walk every record from the magic to the footer; count (and collect) messages."""
+        msgs: list[RawMessage] = []
+        counts: dict[int, int] = {}
+        lo: int | None = None
+        hi: int | None = None
+        last = -1
+        ordered = True
+        chunks = 0
+        f.seek(8)
+        pos = 8
+        while True:
+            head = f.read(9)
+            if not head:
+                raise IngestError(f"{self.label}: {fmt_offset(pos)}: file ends without a Footer "
+                                  "record (truncated?)")
+            if len(head) < 9:
+                raise IngestError(f"{self.label}: {fmt_offset(pos)}: file ends inside a record "
+                                  f"header (truncated?)")
+            op, length = _OPLEN.unpack(head)
+            if pos + 9 + length > self.size:
+                raise IngestError(f"{self.label}: {fmt_offset(pos)}: record (op {op}) of "
+                                  f"{length:,} bytes runs past the end of the file "
+                                  f"({self.size:,} bytes; truncated?)")
+            body = f.read(length)
+            batch: list[RawMessage] = []
+            if op == OP_FOOTER:
+                if f.read(8) != MCAP_MAGIC:
+                    raise IngestError(f"{self.label}: {fmt_offset(pos + 9 + length)}: expected "
+                                      "the closing MCAP magic after the Footer")
+                break
+            if op == OP_CHUNK:
+                chunks += 1
+                batch = self._parse_chunk(*self._chunk_body(body, pos))
+            elif op == OP_MESSAGE:
+                if length < 22:
+                    raise IngestError(f"{self.label}: {fmt_offset(pos)}: Message record is "
+                                      f"{length} bytes long")
+                cid, _seq, log_ns, _pub = _MSG.unpack_from(body, 0)
+                batch = [(log_ns, cid, body[22:])]
+            elif op == OP_SCHEMA:
+                s = _parse_schema(_Body(body, pos + 9, self.label))
+                self.schemas.setdefault(s.id, s)
+            elif op == OP_CHANNEL:
+                c = _parse_channel(_Body(body, pos + 9, self.label))
+                self.channels.setdefault(c.id, c)
+            for m in batch:
+                t, cid = m[0], m[1]
+                if cid not in self.channels:
+                    raise IngestError(f"{self.label}: {fmt_offset(pos)}: message on channel "
+                                      f"{cid}, which no Channel record defines")
+                counts[cid] = counts.get(cid, 0) + 1
+                if t < last:
+                    ordered = False
+                last = t
+                lo = t if lo is None or t < lo else lo
+                hi = t if hi is None or t > hi else hi
+            if collect:
+                msgs.extend(batch)
+            pos += 9 + length
+        self.counts, self.start_ns, self.end_ns = counts, lo, hi
+        self.chunk_count = chunks
+        self._sorted = ordered
+        return msgs
+
+    # ------------------------------------------------------------ messages
+
+    def messages(self) -> Iterator[RawMessage]:
+        """Return an iterator over (log time ns, channel id, data) in log-time order."""
+        with self._open() as f:
+            if self.indexed:
+                runs = (Run(r.start_ns, r.end_ns, partial(self._chunk_messages, f, r))
+                        for r in self._chunks)
+                yield from merge_runs(runs, _log_time)
+            elif self._sorted:
+                yield from self._scan_stream(f)
+            else:
+                yield from sorted(self._scan(f, collect=True), key=_log_time)
+
+    def _scan_stream(self, f: BinaryIO) -> Iterator[RawMessage]:
+        # The scan at open found the messages in order: stream them chunk by chunk.
+        f.seek(8)
+        pos = 8
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                raise IngestError(f"{self.label}: {fmt_offset(pos)}: file ends inside a record "
+                                  "header (it changed since it was opened?)")
+            op, length = _OPLEN.unpack(head)
+            if op == OP_FOOTER:
+                return
+            body = f.read(length)
+            if op == OP_CHUNK:
+                yield from self._parse_chunk(*self._chunk_body(body, pos))
+            elif op == OP_MESSAGE and length >= 22:
+                cid, _seq, log_ns, _pub = _MSG.unpack_from(body, 0)
+                yield (log_ns, cid, body[22:])
+            pos += 9 + length
+
+    @property
+    def detail(self) -> str:
+        """Return one line on the container: profile, chunks, compression, indexing, writer."""
+        comp = ", ".join(sorted(c or "uncompressed" for c in self.compressions)) or "no chunks"
+        parts = [f"profile {self.profile or '(none)'}",
+                 f"{self.chunk_count} chunk{'s' if self.chunk_count != 1 else ''} ({comp})"
+                 if self.chunk_count else "no chunks (loose messages)",
+                 "indexed" if self.indexed else f"read by linear scan: {self.summary_problem}",
+                 f"written by {self.library or 'unknown'}"]
+        return ", ".join(parts)
+
+    def connections(self, key_base: int = 0) -> list[RosConnection]:
+        """Return one RosConnection per channel; keys are ``key_base + channel id``."""
+        out = []
+        for cid in sorted(self.channels):
+            ch = self.channels[cid]
+            schema = self.schemas.get(ch.schema_id)
+            msgtype = normalize_msgtype(schema.name) if schema else ""
+            definition = schema.data.decode("utf-8", "replace") if schema else ""
+            fmt = schema.encoding if schema else ""
+            out.append(RosConnection(key_base + cid, ch.topic, msgtype, ch.message_encoding,
+                                     definition, fmt, ch.metadata.get("topic_type_hash", ""),
+                                     self.counts.get(cid, 0)))
+        return out
+
+
+def _log_time(m: RawMessage) -> int:
+    return m[0]
+
+
+class McapLog(RosLogReader):
+    """A plain MCAP file (profile ros2 or ros1) as a :class:`~aigtool.ingest.log.LogReader`."""
+
+    format = "mcap"
+
+    def __init__(self, path: Path, cfg: Config) -> None:
+        super().__init__(path, cfg)
+        self.container = McapContainer(path, str(path))
+        self.connections = self.container.connections()
+        self.ros_version = 1 if any(c.encoding == "ros1" for c in self.connections) else 2
+        self.message_count = sum(self.container.counts.values())
+        self.start_ns, self.end_ns = self.container.start_ns, self.container.end_ns
+        self.detail = f"MCAP, {self.container.detail}"
+        self._finish_open()
+
+    def _raw(self) -> Iterator[tuple[int, int, bytes]]:
+        return self.container.messages()

@@ -1,0 +1,461 @@
+"""ROS 1 bags (format 2.0): uncompressed, bz2 or lz4 chunks; indexed, or unindexed (scanned).
+
+A small record parser of its own rather than ``rosbags.rosbag1.Reader``, which fails on bags
+found in the wild (docs/formats.md lists them): an IndexData record whose ``data_len`` is wrong
+(rosbags asserts it equals 12 x count), a bag whose recording was cut off (``index_pos`` 0:
+rosbags refuses it), and messages whose chunks overlap in time (rosbags decompresses a chunk
+again for every switch between chunks). This reader
+
+- seeks to ``index_pos`` and reads the connection and chunk-info records there (so padding
+  before the index, as in PlotJuggler's fake_joint_state.bag, does not matter);
+- never needs IndexData: each chunk is decompressed once and its records walked in order, and
+  chunks are merged by the time ranges of their chunk-info records;
+- reads an unindexed bag (``index_pos`` 0) by walking its records from the start, sizing
+  IndexData records from their ``count`` field, and reports what it skipped at the end;
+- refuses the old ``#ROSRECORD V1.2`` format with one line.
+
+Message bytes are decoded by :mod:`aigtool.ingest.ros_messages` (hand-written decoders for the
+high-rate types, rosbags' ROS 1 deserialiser with the bag's definitions for the others).
+"""
+
+from __future__ import annotations
+
+import bz2
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import BinaryIO
+
+from aigtool.config import Config
+from aigtool.errors import IngestError
+from aigtool.ingest.log import Run, fmt_offset, merge_runs, sort_by_time
+from aigtool.ingest.ros_messages import RosConnection, RosLogReader, normalize_msgtype
+
+ROSBAG_MAGIC = b"#ROSBAG V2.0\n"
+ROSRECORD_MAGIC = b"#ROSRECORD V1.2"
+
+OP_MSG_DATA, OP_BAG_HEADER, OP_INDEX_DATA, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
+
+_U32 = struct.Struct("<I")
+_TIME = struct.Struct("<II")
+_NS = 1_000_000_000
+
+# A corrupt length must not make the reader allocate gigabytes.
+_MAX_HEADER = 1 << 24
+
+RawMessage = tuple[int, int, bytes]  # (log time ns, connection id, data)
+
+
+def refuse_v12(path: Path) -> IngestError:
+    """Return the error for a bag in the old ``#ROSRECORD V1.2`` format."""
+    return IngestError(f"{path}: ROS bag format 1.2 (#ROSRECORD V1.2) is not supported; "
+                       "convert it to format 2.0 first (in ROS 1: `rosbag filter OLD.bag "
+                       "NEW.bag True`)")
+
+
+def parse_fields(buf: bytes, start: int, end: int, label: str, where: int) -> dict[str, bytes]:
+    """Return the ``name=value`` fields of a record header in ``buf[start:end]``.
+
+    Parameters
+    ----------
+    buf : bytes
+        Holds the header.
+    start, end : int
+        The header bytes (after its 4-byte length).
+    label : str
+        How errors name the file.
+    where : int
+        File offset of the record, for error messages.
+    """
+    fields: dict[str, bytes] = {}
+    pos = start
+    while pos < end:
+        if pos + 4 > end:
+            raise IngestError(f"{label}: {fmt_offset(where)}: record header field length cut "
+                              "off")
+        (n,) = _U32.unpack_from(buf, pos)
+        pos += 4
+        if pos + n > end:
+            raise IngestError(f"{label}: {fmt_offset(where)}: record header field of {n:,} "
+                              f"bytes overruns the header ({end - pos:,} left)")
+        item = buf[pos:pos + n]
+        pos += n
+        eq = item.find(b"=")
+        if eq < 0:
+            raise IngestError(f"{label}: {fmt_offset(where)}: record header field without "
+                              f"'=': {item[:40]!r}")
+        fields[item[:eq].decode("latin-1")] = item[eq + 1:]
+    return fields
+
+
+def _get(fields: dict[str, bytes], name: str, size: int, label: str, where: int) -> bytes:
+    v = fields.get(name)
+    if v is None or len(v) != size:
+        found = "missing" if v is None else f"{len(v)} bytes"
+        raise IngestError(f"{label}: {fmt_offset(where)}: record header field {name!r}: "
+                          f"expected {size} bytes, found {found}")
+    return v
+
+
+def _u32(fields: dict[str, bytes], name: str, label: str, where: int) -> int:
+    return int(_U32.unpack(_get(fields, name, 4, label, where))[0])
+
+
+def _u64(fields: dict[str, bytes], name: str, label: str, where: int) -> int:
+    return int(struct.unpack("<Q", _get(fields, name, 8, label, where))[0])
+
+
+def _time(fields: dict[str, bytes], name: str, label: str, where: int) -> int:
+    sec, nsec = _TIME.unpack(_get(fields, name, 8, label, where))
+    return sec * _NS + nsec
+
+
+def _op(fields: dict[str, bytes], label: str, where: int) -> int:
+    return _get(fields, "op", 1, label, where)[0]
+
+
+@dataclass(frozen=True)
+class _Record:
+    op: int
+    fields: dict[str, bytes]
+    data: bytes
+    offset: int
+    end: int
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    pos: int
+    start_ns: int
+    end_ns: int
+    counts: dict[int, int]
+
+
+def _read_record(f: BinaryIO, pos: int, size: int, label: str, *,
+                 index_data_fix: bool = False) -> _Record:
+    """Read the record at file offset `pos` (header, then data)."""
+    f.seek(pos)
+    head = f.read(4)
+    if len(head) < 4:
+        raise IngestError(f"{label}: {fmt_offset(pos)}: file ends inside a record (truncated?)")
+    (hlen,) = _U32.unpack(head)
+    if hlen > _MAX_HEADER or pos + 4 + hlen + 4 > size:
+        raise IngestError(f"{label}: {fmt_offset(pos)}: record header length {hlen:,} runs past "
+                          f"the end of the file ({size:,} bytes; truncated or corrupt?)")
+    hbuf = f.read(hlen + 4)
+    fields = parse_fields(hbuf, 0, hlen, label, pos)
+    op = _op(fields, label, pos)
+    (dlen,) = _U32.unpack_from(hbuf, hlen)
+    if index_data_fix and op == OP_INDEX_DATA:
+        # Some writers store a wrong data_len here; the entries are 12 bytes each.
+        dlen = 12 * _u32(fields, "count", label, pos)
+    if pos + 8 + hlen + dlen > size:
+        raise IngestError(f"{label}: {fmt_offset(pos)}: record (op {op}) data of {dlen:,} bytes "
+                          f"runs past the end of the file ({size:,} bytes; truncated?)")
+    data = f.read(dlen)
+    return _Record(op, fields, data, pos, pos + 8 + hlen + dlen)
+
+
+def _decompress(label: str, pos: int, compression: str, data: bytes, size: int) -> bytes:
+    try:
+        if compression == "none":
+            out = data
+        elif compression == "bz2":
+            out = bz2.decompress(data)
+        elif compression == "lz4":
+            import lz4.frame
+
+            out = lz4.frame.decompress(data)
+        else:
+            raise IngestError(f"{label}: chunk at {fmt_offset(pos)}: unsupported compression "
+                              f"{compression!r} (expected none, bz2 or lz4)")
+    except IngestError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - bz2/lz4 raise OSError, RuntimeError, ValueError
+        raise IngestError(f"{label}: chunk at {fmt_offset(pos)}: bad {compression} data: "
+                          f"{' '.join(str(exc).split()) or type(exc).__name__}") from None
+    if len(out) != size:
+        raise IngestError(f"{label}: chunk at {fmt_offset(pos)}: decompressed to {len(out):,} "
+                          f"bytes, its header says {size:,}")
+    return out
+
+
+class Rosbag1Log(RosLogReader):
+    """A ROS 1 bag (format 2.0) as a :class:`~aigtool.ingest.log.LogReader`."""
+
+    format = "ros1"
+    ros_version = 1
+
+    def __init__(self, path: Path, cfg: Config) -> None:
+        super().__init__(path, cfg)
+        self.label = str(path)
+        self._chunks: list[_Chunk] = []
+        self._conn_meta: dict[int, RosConnection] = {}
+        self._indexed = True
+        self._scan_end = 0
+        self.compressions: set[str] = set()
+        try:
+            with open(path, "rb") as f:
+                self.size = f.seek(0, 2)
+                self._open(f)
+        except OSError as exc:
+            raise IngestError(f"{path}: cannot read: {exc.strerror}") from None
+
+    # ------------------------------------------------------------ opening
+
+    def _open(self, f: BinaryIO) -> None:
+        f.seek(0)
+        magic = f.read(len(ROSBAG_MAGIC))
+        if magic.startswith(b"#ROSRECORD"):
+            raise refuse_v12(self.path)
+        if magic != ROSBAG_MAGIC:
+            raise IngestError(f"{self.label}: not a ROS 1 bag (first bytes {magic[:13]!r}, "
+                              f"expected {ROSBAG_MAGIC!r})")
+        hdr = _read_record(f, len(ROSBAG_MAGIC), self.size, self.label)
+        if hdr.op != OP_BAG_HEADER:
+            raise IngestError(f"{self.label}: {fmt_offset(13)}: expected the bag header record "
+                              f"(op 3), found op {hdr.op}")
+        index_pos = _u64(hdr.fields, "index_pos", self.label, 13)
+        conn_count = _u32(hdr.fields, "conn_count", self.label, 13)
+        chunk_count = _u32(hdr.fields, "chunk_count", self.label, 13)
+        if hdr.fields.get("encryptor"):
+            raise IngestError(f"{self.label}: encrypted bag ({hdr.fields['encryptor']!r}) is not "
+                              "supported")
+        if index_pos == 0:
+            self._indexed = False
+            self._scan_unindexed(f, hdr.end)
+        else:
+            if index_pos > self.size:
+                raise IngestError(f"{self.label}: index_pos {index_pos:,} lies past the end of "
+                                  f"the file ({self.size:,} bytes; truncated?)")
+            pos = index_pos
+            for i in range(conn_count):
+                rec = _read_record(f, pos, self.size, self.label)
+                if rec.op != OP_CONNECTION:
+                    raise IngestError(f"{self.label}: {fmt_offset(pos)}: expected connection "
+                                      f"record {i + 1} of {conn_count} (op 7), found op {rec.op}")
+                self._add_connection(rec)
+                pos = rec.end
+            for i in range(chunk_count):
+                rec = _read_record(f, pos, self.size, self.label)
+                if rec.op != OP_CHUNK_INFO:
+                    raise IngestError(f"{self.label}: {fmt_offset(pos)}: expected chunk info "
+                                      f"record {i + 1} of {chunk_count} (op 6), found op "
+                                      f"{rec.op}")
+                self._chunks.append(self._chunk_info(rec))
+                pos = rec.end
+            for ch in self._chunks:
+                self.compressions.add(self._chunk_header(f, ch.pos))
+        self._chunks.sort(key=lambda c: (c.start_ns, c.pos))
+        counts: dict[int, int] = {}
+        for ch in self._chunks:
+            for cid, n in ch.counts.items():
+                counts[cid] = counts.get(cid, 0) + n
+        unknown = sorted(set(counts) - set(self._conn_meta))
+        if unknown:
+            raise IngestError(f"{self.label}: chunk index counts messages of connection "
+                              f"{unknown[0]}, which no connection record defines")
+        self.connections = [
+            RosConnection(c.key, c.topic, c.msgtype, c.encoding, c.definition,
+                          c.definition_format, c.digest, counts.get(c.key, 0))
+            for c in sorted(self._conn_meta.values(), key=lambda c: c.key)]
+        self.message_count = sum(counts.values())
+        nonempty = [c for c in self._chunks if sum(c.counts.values())]
+        if nonempty:
+            self.start_ns = min(c.start_ns for c in nonempty)
+            self.end_ns = max(c.end_ns for c in nonempty)
+        comp = ", ".join(sorted(self.compressions)) or "no chunks"
+        how = "indexed" if self._indexed else "not indexed: read by scanning its records"
+        self.detail = (f"ROS 1 bag v2.0, {len(self._chunks)} chunk"
+                       f"{'s' if len(self._chunks) != 1 else ''} ({comp}), {how}")
+        self._finish_open()
+
+    def _add_connection(self, rec: _Record) -> None:
+        cid = _u32(rec.fields, "conn", self.label, rec.offset)
+        topic_b = rec.fields.get("topic")
+        if topic_b is None:
+            raise IngestError(f"{self.label}: {fmt_offset(rec.offset)}: connection record "
+                              "without a topic")
+        inner = parse_fields(rec.data, 0, len(rec.data), self.label, rec.offset)
+        msgtype = inner.get("type", b"").decode("utf-8", "replace")
+        self._conn_meta.setdefault(cid, RosConnection(
+            cid, topic_b.decode("utf-8", "replace"), normalize_msgtype(msgtype), "ros1",
+            inner.get("message_definition", b"").decode("utf-8", "replace"), "ros1msg",
+            inner.get("md5sum", b"").decode("latin-1")))
+
+    def _chunk_info(self, rec: _Record) -> _Chunk:
+        ver = _u32(rec.fields, "ver", self.label, rec.offset)
+        if ver != 1:
+            raise IngestError(f"{self.label}: {fmt_offset(rec.offset)}: chunk info version {ver} "
+                              "is not supported (expected 1)")
+        chunk_pos = _u64(rec.fields, "chunk_pos", self.label, rec.offset)
+        if chunk_pos >= self.size:
+            raise IngestError(f"{self.label}: {fmt_offset(rec.offset)}: chunk_pos {chunk_pos:,} "
+                              f"lies past the end of the file")
+        count = _u32(rec.fields, "count", self.label, rec.offset)
+        if len(rec.data) < 8 * count:
+            raise IngestError(f"{self.label}: {fmt_offset(rec.offset)}: chunk info holds "
+                              f"{len(rec.data)} bytes for {count} connections")
+        counts: dict[int, int] = {}
+        for i in range(count):
+            cid, n = _TIME.unpack_from(rec.data, 8 * i)
+            counts[cid] = counts.get(cid, 0) + n
+        start = _time(rec.fields, "start_time", self.label, rec.offset)
+        end = _time(rec.fields, "end_time", self.label, rec.offset)
+        return _Chunk(chunk_pos, start, end, counts)
+
+    def _scan_unindexed(self, f: BinaryIO, pos: int) -> None:
+        """Walk the records of a bag whose index was never written; build the chunk list."""
+        while pos < self.size:
+            try:
+                rec = _read_record(f, pos, self.size, self.label, index_data_fix=True)
+            except IngestError as exc:
+                # The recorder was killed: an incomplete last record is what such a bag ends in.
+                skipped = self.size - pos
+                self.defects.bytes_skipped += skipped
+                self.note(f"bag not indexed (recording interrupted?): the last {skipped:,} bytes "
+                          f"from {fmt_offset(pos)} are not a complete record ({exc})")
+                break
+            if rec.op == OP_CONNECTION:
+                self._add_connection(rec)
+            elif rec.op == OP_CHUNK:
+                msgs = self._chunk_messages(f, pos)
+                counts: dict[int, int] = {}
+                for _t, cid, _ in msgs:
+                    counts[cid] = counts.get(cid, 0) + 1
+                if msgs:
+                    self._chunks.append(_Chunk(pos, min(m[0] for m in msgs),
+                                               max(m[0] for m in msgs), counts))
+            pos = rec.end
+        self.note("bag not indexed (index_pos is 0): read by scanning its records")
+
+    def _chunk_header(self, f: BinaryIO, pos: int) -> str:
+        """Return the compression of the chunk record at `pos`, reading its header only."""
+        f.seek(pos)
+        head = f.read(4)
+        (hlen,) = _U32.unpack(head) if len(head) == 4 else (-1,)
+        if hlen < 0 or hlen > _MAX_HEADER or pos + 8 + hlen > self.size:
+            raise IngestError(f"{self.label}: {fmt_offset(pos)}: chunk record header runs past "
+                              f"the end of the file (truncated?)")
+        fields = parse_fields(f.read(hlen), 0, hlen, self.label, pos)
+        if _op(fields, self.label, pos) != OP_CHUNK:
+            raise IngestError(f"{self.label}: {fmt_offset(pos)}: chunk info points at op "
+                              f"{_op(fields, self.label, pos)}, expected a chunk record (op 5)")
+        return fields.get("compression", b"").decode("latin-1")
+
+    # ------------------------------------------------------------ messages
+
+    def _chunk_messages(self, f: BinaryIO, pos: int) -> list[RawMessage]:
+        rec = _read_record(f, pos, self.size, self.label)
+        if rec.op != OP_CHUNK:
+            raise IngestError(f"{self.label}: {fmt_offset(pos)}: chunk info points at op "
+                              f"{rec.op}, expected a chunk record (op 5)")
+        compression = rec.fields.get("compression", b"").decode("latin-1")
+        size = _u32(rec.fields, "size", self.label, pos)
+        self.compressions.add(compression)
+        buf = _decompress(self.label, pos, compression, rec.data, size)
+        out: list[RawMessage] = []
+        append = out.append
+        i, n = 0, len(buf)
+        unpack = _U32.unpack_from
+        unpack_time = _TIME.unpack_from
+        # Message records of one writer share one header layout (op, conn, time in a fixed
+        # order, 38 bytes): learnt from the first one, checked by its field names on each
+        # record, it saves parsing the fields of every message.
+        layout: tuple[int, int, int] | None = None
+        while i < n:
+            if i + 4 > n:
+                raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: record cut off at "
+                                  f"chunk byte {i:,}")
+            (hlen,) = unpack(buf, i)
+            hend = i + 4 + hlen
+            if hend + 4 > n:
+                raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: record header at "
+                                  f"chunk byte {i:,} overruns the chunk")
+            (dlen,) = unpack(buf, hend)
+            dstart = hend + 4
+            dend = dstart + dlen
+            if dend > n:
+                raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: record data at "
+                                  f"chunk byte {i:,} overruns the chunk by {dend - n:,} bytes")
+            if layout is not None and hlen == _MSG_HEADER_LEN:
+                b = i + 4
+                at_op, at_conn, at_time = layout
+                if (buf[b + at_op - 3:b + at_op + 1] == b"op=\x02"
+                        and buf[b + at_conn - 5:b + at_conn] == b"conn="
+                        and buf[b + at_time - 5:b + at_time] == b"time="):
+                    sec, nsec = unpack_time(buf, b + at_time)
+                    append((sec * _NS + nsec, unpack(buf, b + at_conn)[0], buf[dstart:dend]))
+                    i = dend
+                    continue
+            fields = parse_fields(buf, i + 4, hend, self.label, pos)
+            op = fields.get("op")
+            if op == b"\x02" and layout is None and hlen == _MSG_HEADER_LEN:
+                layout = _message_layout(buf, i + 4, hend)
+            if op == b"\x02":
+                conn = fields.get("conn")
+                t = fields.get("time")
+                if conn is None or t is None or len(conn) != 4 or len(t) != 8:
+                    raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: message "
+                                      f"record at chunk byte {i:,} lacks conn or time")
+                sec, nsec = _TIME.unpack(t)
+                append((sec * _NS + nsec, unpack(conn, 0)[0], buf[dstart:dend]))
+            elif op == b"\x07":
+                self._add_connection(_Record(OP_CONNECTION, fields, buf[dstart:dend], pos, 0))
+            elif op is None:
+                raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: record at chunk "
+                                  f"byte {i:,} has no op field")
+            i = dend
+        return out
+
+    def _checked_chunk(self, f: BinaryIO, ch: _Chunk) -> list[RawMessage]:
+        msgs = self._chunk_messages(f, ch.pos)
+        if len(msgs) != sum(ch.counts.values()):
+            self.note(f"chunk at {fmt_offset(ch.pos)} holds {len(msgs)} messages, its chunk info "
+                      f"counts {sum(ch.counts.values())}")
+        for t, cid, _ in msgs:
+            if t < ch.start_ns or t > ch.end_ns:
+                raise IngestError(f"{self.label}: chunk at {fmt_offset(ch.pos)}: message time "
+                                  f"{t} ns lies outside the chunk's indexed range "
+                                  f"[{ch.start_ns}, {ch.end_ns}]")
+            if cid not in self._conn_meta:
+                raise IngestError(f"{self.label}: chunk at {fmt_offset(ch.pos)}: message on "
+                                  f"connection {cid}, which no connection record defines")
+        return sort_by_time(msgs, _log_time)
+
+    def _raw(self) -> Iterator[RawMessage]:
+        try:
+            f = open(self.path, "rb")  # noqa: SIM115 - closed in the finally below
+        except OSError as exc:
+            raise IngestError(f"{self.path}: cannot read: {exc.strerror}") from None
+        try:
+            runs = (Run(c.start_ns, c.end_ns, partial(self._checked_chunk, f, c))
+                    for c in self._chunks)
+            yield from merge_runs(runs, _log_time)
+        finally:
+            f.close()
+
+
+def _log_time(m: RawMessage) -> int:
+    return m[0]
+
+
+_MSG_HEADER_LEN = 38  # op=<1>, conn=<4>, time=<8>: three fields with their lengths
+
+
+def _message_layout(buf: bytes, start: int, end: int) -> tuple[int, int, int] | None:
+    """Return the offsets (from `start`) of the op, conn and time values of a message header."""
+    found: dict[bytes, int] = {}
+    pos = start
+    while pos + 4 <= end:
+        (k,) = _U32.unpack_from(buf, pos)
+        item = buf[pos + 4:pos + 4 + k]
+        eq = item.find(b"=")
+        found[item[:eq]] = pos + 4 + eq + 1 - start
+        pos += 4 + k
+    try:
+        return found[b"op"], found[b"conn"], found[b"time"]
+    except KeyError:
+        return None

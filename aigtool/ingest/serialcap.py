@@ -1,0 +1,176 @@
+"""Raw serial captures (the bytes as they came off LAURON's serial line) as a LogReader.
+
+The codec is :mod:`aigtool.ingest.serial`; this module streams a capture file through its
+:class:`~aigtool.ingest.serial.StreamDecoder` in blocks, once at open (frame counts, times,
+what was skipped) and once per :meth:`SerialCapture.records` call, so that memory stays at one
+block of records however long the capture. The "topics" of a capture are its frame types
+(``encoders``, ``feet``, ``laser``, ``ir``, ``imu``, ``scan_request``); log time is the frame's
+robot timestamp, so records come in stream order, which is log order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+from aigtool.config import LEG_NAMES, Config
+from aigtool.errors import IngestError
+from aigtool.ingest.log import LogReader, TopicInfo
+from aigtool.ingest.records import FootForce, JointState, Record
+from aigtool.ingest.serial import StreamDecoder
+
+BLOCK_BYTES = 1 << 20
+
+# What each frame type becomes, for `aigtool info`.
+_USES: dict[str, tuple[str, str]] = {
+    "encoders": ("JointState", "JointState (18 leg joints + head pan/tilt)"),
+    "feet": ("FootForce", "FootForce (6 legs)"),
+    "laser": ("Range+JointState", "Range laser (with head pan/tilt)"),
+    "ir": ("Range+JointState", "Range ir (with head pan/tilt)"),
+    "imu": ("Imu", "Imu"),
+    "scan_request": ("ScanRequest", "ScanRequest (host-to-robot, reported)"),
+}
+
+
+def _frame_key(rec: Record) -> bool:
+    """Return True for the one record of each frame that stands for the frame."""
+    if isinstance(rec, FootForce):
+        return rec.leg == LEG_NAMES[0]
+    if isinstance(rec, JointState):
+        return rec.source == "encoders"  # the head JointState of a range frame is not a frame
+    return True
+
+
+class SerialCapture(LogReader):
+    """A serial capture file as a :class:`~aigtool.ingest.log.LogReader`.
+
+    Counting the frames of a capture means decoding it; that pass is made only when the
+    summary (topics, counts, times, detail) is asked for before :meth:`records` has run, so
+    that `aigtool build` decodes a capture once.
+    """
+
+    format = "serial"
+
+    def __init__(self, path: Path, cfg: Config) -> None:
+        self._summary_done = False
+        super().__init__(path, cfg)
+        try:
+            path.stat()
+        except OSError as exc:
+            raise IngestError(f"{path}: cannot read: {exc.strerror}") from None
+
+    # The summary attributes of LogReader, computed on first use.
+    def _ensure_summary(self) -> None:
+        if not self._summary_done:
+            for _ in self._scan():
+                pass
+
+    @property  # type: ignore[override]
+    def topics(self) -> list[TopicInfo]:
+        self._ensure_summary()
+        return self._topics
+
+    @topics.setter
+    def topics(self, value: list[TopicInfo]) -> None:
+        self._topics = value
+
+    @property  # type: ignore[override]
+    def message_count(self) -> int:
+        self._ensure_summary()
+        return self._message_count
+
+    @message_count.setter
+    def message_count(self, value: int) -> None:
+        self._message_count = value
+
+    @property  # type: ignore[override]
+    def start_ns(self) -> int | None:
+        self._ensure_summary()
+        return self._start_ns
+
+    @start_ns.setter
+    def start_ns(self, value: int | None) -> None:
+        self._start_ns = value
+
+    @property  # type: ignore[override]
+    def end_ns(self) -> int | None:
+        self._ensure_summary()
+        return self._end_ns
+
+    @end_ns.setter
+    def end_ns(self, value: int | None) -> None:
+        self._end_ns = value
+
+    @property  # type: ignore[override]
+    def detail(self) -> str:
+        self._ensure_summary()
+        return self._detail
+
+    @detail.setter
+    def detail(self, value: str) -> None:
+        self._detail = value
+
+    def _scan(self) -> Iterator[Record]:
+        """Decode the capture; at the end, set the summary and the defect counts."""
+        counts: dict[str, int] = {}
+        lo: int | None = None
+        hi: int | None = None
+        dec = StreamDecoder(str(self.path))
+        for rec in self._decode(dec):
+            if _frame_key(rec):
+                counts[rec.source] = counts.get(rec.source, 0) + 1
+                t = rec.t_ns
+                lo = t if lo is None or t < lo else lo
+                hi = t if hi is None or t > hi else hi
+            yield rec
+        st = dec.stats
+        d = self.defects
+        d.bytes_skipped, d.crc_errors, d.frames_decoded = (st.bytes_skipped, st.crc_errors,
+                                                           st.frames_decoded)
+        for n, what in ((st.unknown_frames, "frames of an unknown type or protocol version "
+                         "skipped"),
+                        (st.length_errors, "frame headers with a wrong length rejected"),
+                        (st.truncated_frames, "frames cut off by the end of the capture")):
+            if n:
+                self.note(f"{n} {what}")
+        infos = []
+        for source in sorted(counts):
+            kind, use = _USES.get(source, ("?", ""))
+            infos.append(TopicInfo(source, kind, counts[source], "serial", 1, "protocol", use,
+                                   "" if use else "unknown frame type"))
+        self._topics, self._start_ns, self._end_ns = infos, lo, hi
+        self._message_count = sum(counts.values())
+        self._detail = (f"serial capture, {st.frames_decoded:,} frames, "
+                        f"{st.bytes_skipped:,} bytes skipped, {st.crc_errors:,} CRC errors")
+        self._summary_done = True
+
+    def _decode(self, dec: StreamDecoder) -> Iterator[Record]:
+        try:
+            f = open(self.path, "rb")  # noqa: SIM115 - closed in the finally below
+        except OSError as exc:
+            raise IngestError(f"{self.path}: cannot read: {exc.strerror}") from None
+        try:
+            while True:
+                try:
+                    block = f.read(BLOCK_BYTES)
+                except OSError as exc:
+                    raise IngestError(f"{self.path}: read error at byte "
+                                      f"{dec.stats.bytes_total:,}: {exc.strerror}") from None
+                if not block:
+                    break
+                yield from dec.feed(block)
+            yield from dec.close()
+        finally:
+            f.close()
+
+    def _records(self) -> Iterator[Record]:
+        for rec in self._scan():
+            if _frame_key(rec):
+                self.topic_usage(rec.source).records += 1
+            yield rec
+
+    def message_times(self) -> Iterator[tuple[str, int]]:
+        """Return an iterator over (frame type, robot time ns) of every frame."""
+        for rec in self._scan():
+            if _frame_key(rec):
+                yield rec.source, rec.t_ns
