@@ -4,28 +4,25 @@ Both files are binary little-endian PLY in the world frame ``odom`` (metres, z u
 positions as ``double`` and per-vertex ``float`` properties, and deterministic bytes (no time
 stamps or host names).
 
-- :func:`write_voxels_ply` goes through open3d's tensor API (``o3d.t.geometry.PointCloud`` with
-  custom point attributes and ``o3d.t.io.write_point_cloud``), which writes the custom
-  ``occupancy`` and ``credibility`` properties in the order they were added.
+- :func:`write_voxels_ply` writes, with numpy, the point cloud open3d's tensor API would write
+  (``double`` x, y, z, then ``float occupancy`` and ``float credibility``); importing open3d
+  would cost a build about two seconds. A test reads it back with open3d.
 - :func:`write_elevation_mesh_ply` writes the PLY by hand with numpy, because open3d cannot:
   ``o3d.t.io.write_triangle_mesh`` (open3d 0.20) silently drops custom vertex attributes and
   keeps only positions, normals, colours and texture coordinates. The file is standard PLY that
   open3d, MeshLab and CloudCompare read (a test reads it back with open3d).
 
-open3d costs about 0.6 s to import, so it is imported inside the functions.
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from aigtool.errors import OutputError
 from aigtool.report.files import write_bytes_atomic
 
 # Grey level of a mesh vertex: credibility 0 -> 230 (light), 1 -> 30 (dark), "darker = more
@@ -65,18 +62,36 @@ def _header(comment: str, n_vertices: int, vertex_props: list[tuple[str, str]],
     return ("\n".join(lines) + "\n").encode("ascii")
 
 
-def _empty_voxels_ply() -> bytes:
-    # open3d refuses to write an empty cloud ("point cloud has 0 points"); an empty base map is
-    # still a valid result, so its PLY is written here with the properties open3d would write.
-    props = [("double", "x"), ("double", "y"), ("double", "z"), ("float", "occupancy"),
-             ("float", "credibility")]
-    return _header("aigtool base-map cells (none)", 0, props)
+_VOXEL_DTYPE = np.dtype([("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("occupancy", "<f4"),
+                         ("credibility", "<f4")])
+_VOXEL_PROPS = [("double", "x"), ("double", "y"), ("double", "z"), ("float", "occupancy"),
+                ("float", "credibility")]
+
+
+def voxels_ply_bytes(centers_m: npt.ArrayLike, occupancy: npt.ArrayLike,
+                     credibility: npt.ArrayLike) -> bytes:
+    """Return the binary PLY of base-map cells with their occupancy and credibility.
+
+    The layout is the one open3d's tensor API writes for a point cloud with ``occupancy`` and
+    ``credibility`` attributes (``double`` positions, ``float`` properties, in that order), so
+    open3d, MeshLab and CloudCompare read it as such (tested).
+    """
+    centers, occ, cred = _check_voxels(centers_m, occupancy, credibility)
+    records = np.empty(centers.shape[0], dtype=_VOXEL_DTYPE)
+    records["x"], records["y"], records["z"] = centers[:, 0], centers[:, 1], centers[:, 2]
+    records["occupancy"], records["credibility"] = occ, cred
+    comment = ("aigtool base-map cells: cell centres in odom (m), occupancy and credibility "
+               "in [0, 1]" if len(records) else "aigtool base-map cells (none)")
+    return _header(comment, len(records), _VOXEL_PROPS) + records.tobytes()
 
 
 def write_voxels_ply(path: str | os.PathLike[str], centers_m: npt.ArrayLike,
                      occupancy: npt.ArrayLike, credibility: npt.ArrayLike, *,
                      force: bool = False) -> Path:
     """Return `path` after writing base-map cells as a PLY point cloud with their occ and cred.
+
+    Written with numpy rather than open3d: importing open3d costs a build about two seconds
+    (it pulls in its plotting stack), and the file is the same point cloud open3d writes.
 
     Parameters
     ----------
@@ -96,32 +111,9 @@ def write_voxels_ply(path: str | os.PathLike[str], centers_m: npt.ArrayLike,
     ValueError
         Bad shapes or non-finite centres.
     OutputError
-        The file exists without `force`, open3d fails, or the file cannot be written.
+        The file exists without `force`, or cannot be written.
     """
-    centers, occ, cred = _check_voxels(centers_m, occupancy, credibility)
-    if centers.shape[0] == 0:
-        return write_bytes_atomic(path, _empty_voxels_ply(), force)
-    import open3d as o3d
-
-    cloud = o3d.t.geometry.PointCloud()
-    # from_numpy shares the (C-contiguous) buffers: no copy of a large cloud.
-    cloud.point.positions = o3d.core.Tensor.from_numpy(np.ascontiguousarray(centers))
-    # (N, 1) columns: open3d writes nothing for a 1-D attribute. Insertion order = file order.
-    occ_col = np.ascontiguousarray(occ.reshape(-1, 1))
-    cred_col = np.ascontiguousarray(cred.reshape(-1, 1))
-    cloud.point.occupancy = o3d.core.Tensor.from_numpy(occ_col)
-    cloud.point.credibility = o3d.core.Tensor.from_numpy(cred_col)
-    # open3d writes to a path; it writes into a private temporary directory (an ASCII name it
-    # surely handles) and the bytes then go to `path` atomically like every other output.
-    with tempfile.TemporaryDirectory(prefix="aigtool-ply-") as tmp:
-        tmp_file = Path(tmp) / "voxels.ply"
-        ok = o3d.t.io.write_point_cloud(tmp_file, cloud, write_ascii=False,
-                                        compressed=False, print_progress=False)
-        if not ok or not tmp_file.is_file():
-            raise OutputError(f"{path}: open3d could not write the point cloud "
-                              f"({centers.shape[0]} points)")
-        data = tmp_file.read_bytes()
-    return write_bytes_atomic(path, data, force)
+    return write_bytes_atomic(path, voxels_ply_bytes(centers_m, occupancy, credibility), force)
 
 
 def elevation_mesh_arrays(elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,

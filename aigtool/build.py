@@ -1,0 +1,238 @@
+"""`aigtool build`: a log in, the AIG rebuilt deterministically, maps and tables out.
+
+The library side of the command: :func:`run_build` reads the log, orders its records, drives
+the pipeline and writes every output into a temporary directory that is renamed into place only
+when all of it is complete. The CLI adds the progress bar and the summary table.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aigtool import __version__
+from aigtool.config import Config
+from aigtool.errors import IngestError
+from aigtool.grid.fuzzy import RuleSet
+from aigtool.grid.globalmap import combined_raster
+from aigtool.ingest.records import Odometry, Record, Transform
+from aigtool.pipeline import Pipeline, choose_pose_source, sorted_records
+
+CHUNK_RECORDS = 20_000
+"""Records per pipeline chunk: big enough to vectorise, small enough for a lively progress bar."""
+
+LATEST_FILE = Path("aigtool-out") / "latest"
+"""Where the directory of the latest build is remembered (relative to the working directory)."""
+
+
+@dataclass
+class BuildOutcome:
+    """What a build produced."""
+
+    out_dir: Path
+    summary: dict[str, Any]
+
+
+def default_out_dir(log_path: Path) -> Path:
+    """Return ``aigtool-out/<log name>``: the log's file or folder name without its suffix."""
+    name = log_path.name
+    for suffix in (".mcap", ".bag", ".serial", ".db3", ".zstd"):
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+    return Path("aigtool-out") / (name or "log")
+
+
+def remember_latest(out_dir: Path) -> None:
+    """Record `out_dir` as the latest build, for commands that take no build path."""
+    LATEST_FILE.parent.mkdir(parents=True, exist_ok=True)
+    tmp = LATEST_FILE.with_suffix(".tmp")
+    tmp.write_text(str(out_dir.resolve()) + "\n")
+    tmp.replace(LATEST_FILE)
+
+
+def latest_build() -> Path | None:
+    """Return the directory of the latest build, or None when there is none."""
+    try:
+        text = LATEST_FILE.read_text().strip()
+    except OSError:
+        return None
+    return Path(text) if text else None
+
+
+def _chunks(items: Sequence[Record], size: int) -> Iterator[Sequence[Record]]:
+    for start in range(0, len(items), size):
+        yield items[start:start + size]
+
+
+def pose_source_for(cfg: Config, records: Sequence[Record]) -> str:
+    """Return the pose source for a log: the configured one, or for "auto" what the log has."""
+    world, body = cfg.pose.world_frame, cfg.pose.body_frame
+    has_tf = any(isinstance(r, Transform) and not r.static and r.parent.lstrip("/") == world
+                 and r.child.lstrip("/") == body for r in records)
+    has_odom = any(isinstance(r, Odometry) and r.parent.lstrip("/") == world
+                   and r.child.lstrip("/") == body for r in records)
+    return choose_pose_source(cfg.pose.source, has_tf, has_odom)
+
+
+def map_layers(pipe: Pipeline, provenance: dict[str, str]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Return the layers and meta of ``map.aig``: base map, global map and provenance."""
+    layers: dict[str, Any] = {}
+    meta: dict[str, Any] = {"aigtool": {"tool_version": __version__, "kind": "build"},
+                            "provenance": provenance}
+    if pipe.base_map is not None:
+        lb, mb = pipe.base_map.to_layers()
+        layers.update(lb)
+        meta.update(mb)
+    lg, mg = pipe.global_map.to_layers()
+    layers.update(lg)
+    meta.update(mg)
+    return layers, meta
+
+
+def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, force: bool,
+              progress: Callable[[int, int], None] | None = None,
+              t_start: float | None = None) -> BuildOutcome:
+    """Return the outcome of building the AIG of `log_path` into `out_dir`.
+
+    Parameters
+    ----------
+    log_path : Path
+        An MCAP file, a ROS 2 bag folder, a ROS 1 bag or a serial capture.
+    out_dir : Path
+        Output directory; must not exist unless `force`.
+    cfg, rules
+        Configuration and parsed fuzzy rules.
+    force : bool
+        Replace an existing `out_dir` (only once the new one is complete).
+    progress : callable, optional
+        Called as ``progress(done, total)`` in records while the pipeline runs.
+    t_start : float, optional
+        ``time.perf_counter()`` at process start, so that ``real_time_factor`` covers the whole
+        command (imports included); defaults to the start of this call.
+
+    Raises
+    ------
+    IngestError
+        The log cannot be read, or holds no sensor aigtool can map with.
+    OutputError
+        `out_dir` exists without `force`, or cannot be written.
+    """
+    from aigtool.ingest.detect import open_log
+    from aigtool.report import files as outfiles
+    from aigtool.report.provenance import provenance
+
+    t0 = time.perf_counter() if t_start is None else t_start
+    if out_dir.exists() and not force:
+        from aigtool.errors import OutputError
+        raise OutputError(f"{out_dir} exists; use --force to overwrite")
+    with open_log(log_path, cfg=cfg) as reader:
+        records = list(reader.records())
+        log_format = reader.format
+        defects = reader.defects
+    ordered, late = sorted_records(records)
+    del records
+    pose_source = pose_source_for(cfg, ordered)
+    pipe = Pipeline(cfg, rules, pose_source=pose_source)
+    done = 0
+    for chunk in _chunks(ordered, CHUNK_RECORDS):
+        pipe.feed(chunk)
+        done += len(chunk)
+        if progress is not None:
+            progress(done, len(ordered))
+    used = {k: v.used for k, v in pipe.counts.items()}
+    if pipe.base_map is None or not any(used.values()):
+        raise IngestError(_no_usable_sensor(log_path, pipe))
+    prov = provenance(log_path, cfg, rules)
+    layers, meta = map_layers(pipe, prov)
+    raster = combined_raster(pipe.global_map, pipe.base_map)
+    duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
+    summary = _summary(pipe, log_path, log_format, defects, late, raster, prov, duration_s)
+    with outfiles.atomic_output_dir(out_dir, force) as tmp:
+        outfiles.save_map(tmp / "map.aig", layers, meta, force=False)
+        _write_pictures(tmp, pipe, raster, cfg)
+        _write_plys(tmp, pipe, raster)
+        wall_s = time.perf_counter() - t0
+        summary["timing"] = {"wall_time_s": round(wall_s, 3),
+                             "real_time_factor": round(duration_s / wall_s, 2)
+                             if wall_s > 0 else None}
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    remember_latest(out_dir)
+    return BuildOutcome(out_dir, summary)
+
+
+def _no_usable_sensor(log_path: Path, pipe: Pipeline) -> str:
+    seen = {k: v for k, v in pipe.counts.items() if v.readings}
+    if not seen:
+        return (f"{log_path}: no usable sensor: no laser or IR range, scan, point cloud or foot "
+                f"force in {pipe.records_seen} records")
+    why = "; ".join(f"{k}: {v.readings} readings, {v.dropped_out_of_range} out of range, "
+                    f"{v.dropped_no_pose} without pose, {v.dropped_no_geometry} without a "
+                    f"sensor mount" for k, v in seen.items())
+    return f"{log_path}: no usable sensor: nothing could be mapped ({why})"
+
+
+def _summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any, late: int,
+             raster: Any, prov: dict[str, str], duration_s: float) -> dict[str, Any]:
+    cred = np.asarray(raster.credibility, dtype=np.float64)
+    defined = np.isfinite(raster.elevation_m)
+    classified = defined & (cred >= pipe.cfg.grid.cred_min)
+    cd = cred[defined]
+    return {
+        "log": {"path": str(log_path), "format": log_format, "duration_s": round(duration_s, 3),
+                "records": pipe.records_seen, "late_records_dropped": late,
+                "bytes_skipped": defects.bytes_skipped, "crc_errors": defects.crc_errors,
+                "time_backwards": defects.time_backwards},
+        "pose_source": pipe.pose_source,
+        "sensors": pipe.summary()["sensors"],
+        "map": {
+            "cells_defined": int(defined.sum()),
+            "cells_classified": int(classified.sum()),
+            "cells_unclassified": int((defined & ~classified).sum()),
+            "credibility_mean": round(float(cd.mean()), 6) if cd.size else None,
+            "credibility_median": round(float(np.median(cd)), 6) if cd.size else None,
+            "credibility_p10": round(float(np.percentile(cd, 10)), 6) if cd.size else None,
+            "credibility_p90": round(float(np.percentile(cd, 90)), 6) if cd.size else None,
+            "resolution_m": raster.resolution_m,
+            "extent_cells": list(raster.elevation_m.shape),
+        },
+        "liftoffs": len(pipe.liftoffs),
+        "provenance": prov,
+    }
+
+
+def _write_pictures(tmp: Path, pipe: Pipeline, raster: Any, cfg: Config) -> None:
+    from aigtool.report.png import write_credibility_png, write_elevation_png
+
+    res = raster.resolution_m
+    origin = (raster.gx0 * res, raster.gy0 * res)
+    _, traj = pipe.trajectory
+    path_xy = traj[:, :2] if len(traj) else None
+    for fn, name in ((write_elevation_png, "elevation.png"),
+                     (write_credibility_png, "credibility.png")):
+        fn(tmp / name, raster.elevation_m, raster.credibility, origin_xy_m=origin,
+           resolution_m=res, cred_min=cfg.grid.cred_min, path_xy_m=path_xy,
+           title=f"{name.split('.')[0]}: {pipe.summary()['records']} records")
+
+
+def _write_plys(tmp: Path, pipe: Pipeline, raster: Any) -> None:
+    from aigtool.report.ply import write_elevation_mesh_ply, write_voxels_ply
+
+    bmap = pipe.base_map
+    assert bmap is not None
+    occ = bmap.window_array("occ")
+    cred = bmap.window_array("cred")
+    sel = occ >= bmap.occ_min
+    idx = np.argwhere(sel)
+    res = np.asarray(bmap.resolution_m)
+    centers = (idx + np.asarray(bmap.origin_index) + 0.5) * res
+    write_voxels_ply(tmp / "map.ply", centers, occ[sel], cred[sel])
+    res_xy = raster.resolution_m
+    write_elevation_mesh_ply(tmp / "elevation.ply", raster.elevation_m, raster.credibility,
+                             origin_xy_m=(raster.gx0 * res_xy, raster.gy0 * res_xy),
+                             resolution_m=res_xy)

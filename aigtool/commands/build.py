@@ -1,0 +1,81 @@
+"""`aigtool build LOG`: rebuild the AIG from a log and export the maps."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from aigtool.commands.options import (
+    config_option,
+    force_option,
+    quiet_option,
+    resolve_config,
+    rules_option,
+)
+
+
+def show_progress(quiet: bool) -> bool:
+    """Return whether to draw a progress bar: not with --quiet, and only on a terminal."""
+    return not quiet and sys.stderr.isatty()
+
+
+def summary_table(summary: dict[str, Any]) -> str:
+    """Return the short human-readable table printed at the end of a build."""
+    log, m, timing = summary["log"], summary["map"], summary.get("timing", {})
+    lines = [f"log        {log['path']} ({log['format']}, {log['duration_s']:.1f} s, "
+             f"{log['records']} records)",
+             f"pose       {summary['pose_source']}"]
+    lines.append("sensor     readings      used   out-of-range   no-pose   cells-updated")
+    for name, s in summary["sensors"].items():
+        if s["readings"]:
+            lines.append(f"{name:<10} {s['readings']:>8} {s['used']:>9} "
+                         f"{s['dropped_out_of_range']:>14} {s['dropped_no_pose']:>9} "
+                         f"{s['cells_updated']:>15}")
+    cm = m["credibility_mean"]
+    lines.append(f"map        {m['cells_defined']} cells defined, {m['cells_classified']} "
+                 f"classified, mean credibility {cm if cm is None else f'{cm:.3f}'}")
+    if timing:
+        lines.append(f"time       {timing['wall_time_s']:.2f} s wall, "
+                     f"{timing['real_time_factor']}x real time")
+    return "\n".join(lines)
+
+
+@click.command("build")
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=None, help="Output directory (default: aigtool-out/<log name>).")
+@config_option
+@rules_option
+@force_option
+@quiet_option
+def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_path: Path | None,
+            force: bool, quiet: bool) -> None:
+    """Rebuild the advanced inference grid from LOG and export its maps.
+
+    LOG is an MCAP file, a ROS 2 bag folder, a ROS 1 bag or a raw serial capture (recognised
+    from its content). Writes map.aig, elevation.png, credibility.png, map.ply, elevation.ply
+    and summary.json into the output directory, which is remembered as the latest build.
+    """
+    t_start = time.perf_counter()
+    from aigtool.build import default_out_dir, run_build
+    from aigtool.rules import load_rules
+
+    cfg = resolve_config(config_path, rules_path)
+    rules = load_rules(cfg.rules or None)
+    target = out_dir if out_dir is not None else default_out_dir(log)
+    if show_progress(quiet):
+        with click.progressbar(length=1, label="mapping", file=sys.stderr) as bar:
+            def progress(done: int, total: int) -> None:
+                bar.length = total
+                bar.update(done - bar.pos)
+            outcome = run_build(log, target, cfg, rules, force=force, progress=progress,
+                                t_start=t_start)
+    else:
+        outcome = run_build(log, target, cfg, rules, force=force, t_start=t_start)
+    if not quiet:
+        click.echo(summary_table(outcome.summary))
+    click.echo(f"wrote {outcome.out_dir}")

@@ -1,0 +1,636 @@
+"""The one place that wires the stages together: records -> observations -> grid.
+
+`build`, `footholds` and `live` all drive :class:`Pipeline`, so they cannot drift apart. Records
+are fed in chunks in the order :func:`order_records` gives; every piece of state (pose, stance,
+head angles, IMU attitude, the grid) carries over between chunks, so feeding a log in one chunk
+or record by record gives the same map, bit for bit (tested).
+
+Inside a chunk the work is vectorised per record type: every measurement looks up the latest
+pose, joint angles and stance that came *before* it in the record order (design.md section 3:
+batches in log time order, ties by sensor then arrival), which is exactly what a record-by-record
+loop would see.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aigtool.config import LEG_NAMES, Config
+from aigtool.grid.basemap import BaseMap
+from aigtool.grid.fuzzy import (
+    SENSOR_FOOT,
+    SENSOR_IR,
+    SENSOR_LASER,
+    SENSOR_SCANNER,
+    GainTable,
+    RuleSet,
+)
+from aigtool.grid.globalmap import GlobalMap
+from aigtool.ingest.records import (
+    FootForce,
+    Imu,
+    JointState,
+    LaserScan,
+    Odometry,
+    PointCloud,
+    Range,
+    Record,
+    ScanRequest,
+    Transform,
+    kind_order,
+)
+from aigtool.robot import RobotModel
+from aigtool.robot.kinematics import LEG_JOINT_NAMES
+from aigtool.robot.observe import (
+    frame_rays_world,
+    head_rays_world,
+    motion_status,
+    scan_directions,
+    speed_mps,
+    valid_ranges,
+)
+from aigtool.robot.pose import ImuAttitude, LegOdometry
+from aigtool.robot.tf import TfTree
+from aigtool.robot.transforms import pose_from_quat
+from aigtool.rules import gain_table
+
+F64 = NDArray[np.float64]
+
+SENSOR_NAMES: dict[int, str] = {SENSOR_LASER: "laser", SENSOR_IR: "ir", SENSOR_FOOT: "foot",
+                                SENSOR_SCANNER: "scanner"}
+HEAD_FRAMES = {"laser_link": "laser", "ir_link": "ir"}
+REORDER_WINDOW_NS = 1_000_000_000
+"""A record more than this far behind the newest one seen is dropped as late (counted)."""
+
+
+# ---------------------------------------------------------------- record order
+
+def order_records(records: Iterable[Record], window_ns: int = REORDER_WINDOW_NS,
+                  late: list[int] | None = None) -> Iterator[Record]:
+    """Yield records in apply order: time, then sensor kind, then arrival.
+
+    A record is held until every record that could still precede it has arrived: one whose
+    time lies more than `window_ns` behind the newest time seen so far is released. A record
+    that arrives later than that (its time already behind the released ones) is dropped and
+    counted in ``late[0]``. The same rule runs offline and live, so a live session and the build
+    of its capture apply the same records in the same order.
+    """
+    heap: list[tuple[int, int, int, Record]] = []
+    newest = None
+    released_key: tuple[int, int, int] | None = None
+    for arrival, rec in enumerate(records):
+        key = (rec.t_ns, kind_order(rec), arrival)
+        if released_key is not None and key[:2] < released_key[:2]:
+            if late is not None:
+                late[0] += 1
+            continue
+        heapq.heappush(heap, (*key, rec))
+        newest = rec.t_ns if newest is None or rec.t_ns > newest else newest
+        while heap and heap[0][0] < newest - window_ns:
+            item = heapq.heappop(heap)
+            released_key = item[:3]
+            yield item[3]
+    while heap:
+        yield heapq.heappop(heap)[3]
+
+
+def sorted_records(records: Sequence[Record], window_ns: int = REORDER_WINDOW_NS
+                   ) -> tuple[list[Record], int]:
+    """Return `records` in the order :func:`order_records` gives, and how many were late.
+
+    The offline equivalent of :func:`order_records`. A record can only be late if its time lies
+    more than `window_ns` behind the newest time before it; when no record is (the usual case)
+    a stable sort gives the same order at a fraction of the cost of the heap.
+    """
+    n = len(records)
+    if n == 0:
+        return [], 0
+    t = np.fromiter((r.t_ns for r in records), dtype=np.int64, count=n)
+    newest_before = np.maximum.accumulate(t)[:-1]
+    if n > 1 and bool((t[1:] < newest_before - window_ns).any()):
+        late = [0]
+        out = list(order_records(records, window_ns, late))
+        return out, late[0]
+    kinds = np.fromiter((kind_order(r) for r in records), dtype=np.int64, count=n)
+    order = np.lexsort((np.arange(n), kinds, t))
+    return [records[i] for i in order.tolist()], 0
+
+
+# ---------------------------------------------------------------- statistics
+
+@dataclass
+class SensorCounts:
+    """What happened to the readings of one sensor kind."""
+
+    messages: int = 0
+    readings: int = 0
+    used: int = 0
+    dropped_out_of_range: int = 0
+    dropped_no_pose: int = 0
+    dropped_no_geometry: int = 0
+    clipped_by_window: int = 0
+    cells_updated: int = 0
+
+
+@dataclass
+class LiftOff:
+    """A foot leaving the ground: where the footholds stage decides the next step."""
+
+    t_ns: int
+    leg: str
+    foot_world_m: F64  # (3,) sole position at lift-off
+    body_pose: F64  # (4, 4) odom <- base_link
+
+
+# ---------------------------------------------------------------- the pipeline
+
+@dataclass
+class _Chunk:
+    """The records of one chunk, split by type, with their positions in the chunk."""
+
+    js_seq: list[int] = field(default_factory=list)
+    js_t: list[int] = field(default_factory=list)
+    js_angles: list[F64] = field(default_factory=list)
+    head_seq: list[int] = field(default_factory=list)
+    head_pan: list[float] = field(default_factory=list)
+    head_tilt: list[float] = field(default_factory=list)
+    ff_seq: list[int] = field(default_factory=list)
+    ff_leg: list[int] = field(default_factory=list)
+    ff_stance: list[bool] = field(default_factory=list)
+    ff_t: list[int] = field(default_factory=list)
+    imu_seq: list[int] = field(default_factory=list)
+    imu_t: list[int] = field(default_factory=list)
+    imu_gyro: list[F64] = field(default_factory=list)
+    imu_accel: list[F64] = field(default_factory=list)
+    pose_seq: list[int] = field(default_factory=list)
+    pose_t: list[int] = field(default_factory=list)
+    pose_mat: list[F64] = field(default_factory=list)
+    head_range_seq: list[int] = field(default_factory=list)
+    head_range_rec: list[Range] = field(default_factory=list)
+    other_seq: list[int] = field(default_factory=list)
+    other_rec: list[Record] = field(default_factory=list)
+
+
+class Pipeline:
+    """Records in, a base map, a global map, a trajectory and statistics out.
+
+    Parameters
+    ----------
+    cfg : Config
+        The configuration.
+    rules : RuleSet
+        Parsed fuzzy rules (``aigtool.rules.load_rules``).
+    pose_source : {"legs", "tf", "odometry"}
+        Where the body pose comes from (see :func:`choose_pose_source`).
+    on_liftoff : callable, optional
+        Called as ``on_liftoff(pipeline, event)`` at every lift-off, with the map as it stands
+        at that moment (the footholds stage).
+    """
+
+    def __init__(self, cfg: Config, rules: RuleSet, *, pose_source: str = "legs",
+                 on_liftoff: Callable[[Pipeline, LiftOff], None] | None = None,
+                 gains: GainTable | None = None) -> None:
+        if pose_source not in ("legs", "tf", "odometry"):
+            raise ValueError(f"pose_source must be legs, tf or odometry, got {pose_source!r}")
+        self.cfg = cfg
+        self.rules = rules
+        self.pose_source = pose_source
+        self.on_liftoff = on_liftoff
+        self.model = RobotModel.from_config(cfg.robot)
+        s = cfg.sensors
+        self.gains = gains if gains is not None else gain_table(
+            rules, [s.laser.quality, s.ir.quality, s.foot.quality, s.scanner.quality])
+        self.global_map = GlobalMap(cfg.grid.resolution_xy_m, cfg.grid.global_tile_cells)
+        self.base_map: BaseMap | None = None
+        self.tf = TfTree()
+        self.counts: dict[str, SensorCounts] = {n: SensorCounts() for n in SENSOR_NAMES.values()}
+        self.records_seen = 0
+        self.first_t_ns: int | None = None
+        self.last_t_ns: int | None = None
+        self.liftoffs: list[LiftOff] = []
+        self.scan_requests: list[ScanRequest] = []
+        self._traj_t: list[NDArray[np.int64]] = []
+        self._traj_p: list[F64] = []
+        # carried state
+        self._joint_index: dict[tuple[str, ...], tuple[NDArray[np.int64] | None, int, int]] = {}
+        self._angles: F64 | None = None  # (6, 3) latest leg angles
+        self._feet_b: F64 | None = None  # (6, 3) latest soles in base_link
+        self._head: tuple[float, float] | None = None
+        self._stance = np.zeros(len(LEG_NAMES), dtype=np.bool_)
+        self._rp = np.full(2, np.nan)
+        self._pose: F64 | None = None
+        self._motion = 0.0
+        self._hist_t = np.zeros(0, dtype=np.int64)
+        self._hist_xy = np.zeros((0, 2))
+        self._attitude = ImuAttitude()
+        self._imu_mount_set = False
+        self._odometry = LegOdometry()
+        self._legs = {leg: i for i, leg in enumerate(LEG_NAMES)}
+        self._force_threshold_n = cfg.sensors.foot.contact_force_n
+
+    # ------------------------------------------------------------ public
+
+    @property
+    def trajectory(self) -> tuple[NDArray[np.int64], F64]:
+        """Return the body trajectory: times (N,) int64 ns and positions (N, 3) in the world."""
+        if not self._traj_t:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+        return np.concatenate(self._traj_t), np.concatenate(self._traj_p)
+
+    @property
+    def pose(self) -> F64 | None:
+        """Return the latest body pose odom <- base_link (4x4), or None before the first one."""
+        return None if self._pose is None else self._pose.copy()
+
+    def feed(self, records: Sequence[Record]) -> None:
+        """Apply a chunk of records, already in apply order (:func:`order_records`)."""
+        if not records:
+            return
+        # Transforms that change the tree (mounts) split the chunk, so each measurement sees
+        # the tree as it stood at its place in the record order.
+        start = 0
+        for i, rec in enumerate(records):
+            if isinstance(rec, Transform) and not self._is_pose_transform(rec):
+                if i > start:
+                    self._feed_segment(records[start:i])
+                self._apply_transform(rec)
+                start = i + 1
+        if start < len(records):
+            self._feed_segment(records[start:])
+
+    def summary(self) -> dict[str, Any]:
+        """Return counts per sensor and the log's time span (JSON-able)."""
+        return {
+            "records": self.records_seen,
+            "pose_source": self.pose_source,
+            "first_t_ns": self.first_t_ns,
+            "last_t_ns": self.last_t_ns,
+            "sensors": {k: asdict(v) for k, v in self.counts.items()},
+            "liftoffs": len(self.liftoffs),
+        }
+
+    # ------------------------------------------------------------ transforms
+
+    def _is_pose_transform(self, rec: Transform) -> bool:
+        p = self.cfg.pose
+        return (not rec.static and self.pose_source == "tf"
+                and rec.parent.lstrip("/") == p.world_frame
+                and rec.child.lstrip("/") == p.body_frame)
+
+    def _apply_transform(self, rec: Transform) -> None:
+        self.tf.set(rec.parent, rec.child, rec.translation_m, rec.rotation_xyzw, rec.static)
+        if self.pose_source == "legs" and not self._imu_mount_set:
+            mount = self.tf.lookup(self.cfg.pose.body_frame, "imu_link")
+            if mount is not None and rec.child.lstrip("/") == "imu_link":
+                self._attitude.mount_rotation = mount[:3, :3].copy()
+                self._imu_mount_set = True
+        self._note_time(rec.t_ns)
+        self.records_seen += 1
+
+    def _note_time(self, t_ns: int) -> None:
+        if self.first_t_ns is None or t_ns < self.first_t_ns:
+            self.first_t_ns = t_ns
+        if self.last_t_ns is None or t_ns > self.last_t_ns:
+            self.last_t_ns = t_ns
+
+    # ------------------------------------------------------------ one segment
+
+    def _joint_layout(self, names: tuple[str, ...]) -> tuple[NDArray[np.int64] | None, int, int]:
+        layout = self._joint_index.get(names)
+        if layout is None:
+            index = {n: i for i, n in enumerate(names)}
+            legs = (np.array([index[n] for n in LEG_JOINT_NAMES], dtype=np.int64)
+                    if all(n in index for n in LEG_JOINT_NAMES) else None)
+            layout = (legs, index.get("head_pan", -1), index.get("head_tilt", -1))
+            self._joint_index[names] = layout
+        return layout
+
+    def _split(self, records: Sequence[Record]) -> _Chunk:
+        c = _Chunk()
+        world, body = self.cfg.pose.world_frame, self.cfg.pose.body_frame
+        thr = self._force_threshold_n
+        for seq, rec in enumerate(records):
+            if isinstance(rec, FootForce):
+                leg = self._legs.get(rec.leg)
+                if leg is None:
+                    continue
+                f = rec.force_n
+                c.ff_seq.append(seq)
+                c.ff_leg.append(leg)
+                c.ff_stance.append(bool(f[0] * f[0] + f[1] * f[1] + f[2] * f[2] > thr * thr))
+                c.ff_t.append(rec.t_ns)
+            elif isinstance(rec, JointState):
+                legs, pan, tilt = self._joint_layout(rec.names)
+                if legs is not None:
+                    c.js_seq.append(seq)
+                    c.js_t.append(rec.t_ns)
+                    c.js_angles.append(rec.position_rad[legs])
+                if pan >= 0 and tilt >= 0:
+                    c.head_seq.append(seq)
+                    c.head_pan.append(float(rec.position_rad[pan]))
+                    c.head_tilt.append(float(rec.position_rad[tilt]))
+            elif isinstance(rec, Range):
+                if rec.frame_id.lstrip("/") in HEAD_FRAMES or (
+                        rec.sensor in ("laser", "ir")
+                        and self.tf.lookup(body, rec.frame_id) is None):
+                    c.head_range_seq.append(seq)
+                    c.head_range_rec.append(rec)
+                else:
+                    c.other_seq.append(seq)
+                    c.other_rec.append(rec)
+            elif isinstance(rec, Imu):
+                c.imu_seq.append(seq)
+                c.imu_t.append(rec.t_ns)
+                c.imu_gyro.append(rec.angular_velocity_rps)
+                c.imu_accel.append(rec.linear_acceleration_mps2)
+            elif isinstance(rec, Transform):  # a pose transform (the others split the chunk)
+                c.pose_seq.append(seq)
+                c.pose_t.append(rec.t_ns)
+                c.pose_mat.append(pose_from_quat(rec.translation_m, rec.rotation_xyzw))
+            elif isinstance(rec, Odometry):
+                if (self.pose_source == "odometry" and rec.child.lstrip("/") == body
+                        and rec.parent.lstrip("/") == world):
+                    c.pose_seq.append(seq)
+                    c.pose_t.append(rec.t_ns)
+                    c.pose_mat.append(pose_from_quat(rec.position_m, rec.orientation_xyzw))
+            elif isinstance(rec, (LaserScan, PointCloud)):
+                c.other_seq.append(seq)
+                c.other_rec.append(rec)
+            elif isinstance(rec, ScanRequest):
+                self.scan_requests.append(rec)
+        return c
+
+    def _feed_segment(self, records: Sequence[Record]) -> None:
+        c = self._split(records)
+        self.records_seen += len(records)
+        self._note_time(records[0].t_ns)
+        self._note_time(records[-1].t_ns)
+        n_legs = len(LEG_NAMES)
+
+        # -- stance of each leg just before every record position, and lift-off events
+        ff_seq = np.asarray(c.ff_seq, dtype=np.int64)
+        ff_leg = np.asarray(c.ff_leg, dtype=np.int64)
+        ff_stance = np.asarray(c.ff_stance, dtype=np.bool_)
+
+        def stance_before(seqs: NDArray[np.int64]) -> NDArray[np.bool_]:
+            out = np.empty((len(seqs), n_legs), dtype=np.bool_)
+            for leg in range(n_legs):
+                sel = ff_leg == leg
+                s_seq, s_val = ff_seq[sel], ff_stance[sel]
+                j = np.searchsorted(s_seq, seqs, side="left") - 1
+                col = np.where(j >= 0, s_val[np.clip(j, 0, None)] if len(s_val) else False,
+                               self._stance[leg])
+                out[:, leg] = col
+            return out
+
+        # -- the pose at every pose sample
+        js_seq = np.asarray(c.js_seq, dtype=np.int64)
+        angles = (np.stack(c.js_angles).reshape(-1, n_legs, 3) if c.js_angles
+                  else np.zeros((0, n_legs, 3)))
+        feet_b = self.model.feet_fk(angles) if len(angles) else np.zeros((0, n_legs, 3))
+        if self.pose_source == "legs":
+            if c.imu_seq:
+                rp_imu = self._attitude.update(np.asarray(c.imu_t, dtype=np.int64),
+                                               np.stack(c.imu_gyro), np.stack(c.imu_accel))
+                j = np.searchsorted(np.asarray(c.imu_seq), js_seq, side="left") - 1
+                rp = np.where((j >= 0)[:, None], rp_imu[np.clip(j, 0, None)], self._rp)
+                self._rp = rp_imu[-1].copy()
+            else:
+                rp = np.repeat(self._rp[None], len(js_seq), 0)
+            poses = self._odometry.update(feet_b, stance_before(js_seq), rp)
+            pose_seq, pose_t = js_seq, np.asarray(c.js_t, dtype=np.int64)
+        else:
+            pose_seq = np.asarray(c.pose_seq, dtype=np.int64)
+            pose_t = np.asarray(c.pose_t, dtype=np.int64)
+            poses = np.stack(c.pose_mat) if c.pose_mat else np.zeros((0, 4, 4))
+
+        # -- motion status at every pose sample (speed over the last half second)
+        if len(pose_t):
+            all_t = np.concatenate([self._hist_t, pose_t])
+            all_xy = np.concatenate([self._hist_xy, poses[:, :2, 3]])
+            motion = motion_status(speed_mps(all_t, all_xy)[len(self._hist_t):],
+                                   self.cfg.robot.max_speed_mps)
+            keep = all_t >= all_t[-1] - 1_000_000_000
+            self._hist_t, self._hist_xy = all_t[keep], all_xy[keep]
+            self._traj_t.append(pose_t.copy())
+            self._traj_p.append(poses[:, :3, 3].copy())
+        else:
+            motion = np.zeros(0)
+
+        def latest_pose(seqs: NDArray[np.int64]) -> tuple[NDArray[np.int64], F64, F64,
+                                                          NDArray[np.bool_]]:
+            """Index into this segment's poses (-1 = carried), poses, motion, and validity."""
+            j = np.searchsorted(pose_seq, seqs, side="left") - 1
+            have = (j >= 0) | (self._pose is not None)
+            carried = self._pose if self._pose is not None else np.eye(4)
+            p = np.where((j >= 0)[:, None, None], poses[np.clip(j, 0, None)] if len(poses)
+                         else carried, carried)
+            m = np.where(j >= 0, motion[np.clip(j, 0, None)] if len(motion) else 0.0,
+                         self._motion)
+            return j, p, m, have
+
+        ops: list[tuple[int, int, Any]] = []  # (seq, op kind, payload); kind 0 = move
+        for k in range(len(pose_seq)):
+            ops.append((int(pose_seq[k]), 0, poses[k]))
+
+        # -- head range readings (LAURON's laser and IR on the pan-tilt head)
+        if c.head_range_seq:
+            self._head_ranges(c, ops, latest_pose)
+        # -- foot contacts and lift-offs
+        if c.ff_seq:
+            self._foot_contacts(c, ff_seq, ff_leg, ff_stance, js_seq, feet_b, ops, latest_pose)
+        # -- scans, clouds and ranges of frames known to TF
+        for seq, rec in zip(c.other_seq, c.other_rec, strict=True):
+            self._frame_measurement(seq, rec, ops, latest_pose)
+
+        # carry the state to the next segment
+        if len(js_seq):
+            self._angles = angles[-1].copy()
+            self._feet_b = feet_b[-1].copy()
+        if c.head_seq:
+            self._head = (c.head_pan[-1], c.head_tilt[-1])
+        if c.ff_seq:
+            for leg in range(n_legs):
+                sel = np.nonzero(ff_leg == leg)[0]
+                if len(sel):
+                    self._stance[leg] = ff_stance[sel[-1]]
+
+        ops.sort(key=lambda op: (op[0], op[1]))
+        self._run(ops)
+        if len(poses):
+            self._pose = poses[-1].copy()
+            self._motion = float(motion[-1])
+
+    # ------------------------------------------------------------ measurements -> ops
+
+    def _head_ranges(self, c: _Chunk, ops: list[tuple[int, int, Any]],
+                     latest_pose: Callable[..., Any]) -> None:
+        seqs = np.asarray(c.head_range_seq, dtype=np.int64)
+        recs = c.head_range_rec
+        r = np.fromiter((x.range_m for x in recs), dtype=np.float64, count=len(recs))
+        sensor = np.array([HEAD_FRAMES.get(x.frame_id.lstrip("/"), x.sensor) for x in recs])
+        # head angles just before each reading
+        h_seq = np.asarray(c.head_seq, dtype=np.int64)
+        j = np.searchsorted(h_seq, seqs, side="left") - 1
+        have_head = (j >= 0) | (self._head is not None)
+        pan0, tilt0 = self._head if self._head is not None else (0.0, 0.0)
+        jj = np.clip(j, 0, None)
+        pan = np.where(j >= 0, np.asarray(c.head_pan)[jj] if len(h_seq) else pan0, pan0)
+        tilt = np.where(j >= 0, np.asarray(c.head_tilt)[jj] if len(h_seq) else tilt0, tilt0)
+        _, poses, motion, have_pose = latest_pose(seqs)
+        for name, kind in (("laser", SENSOR_LASER), ("ir", SENSOR_IR)):
+            sel = sensor == name
+            if not sel.any():
+                continue
+            counts = self.counts[name]
+            scfg = getattr(self.cfg.sensors, name)
+            n_sel = int(sel.sum())
+            counts.messages += n_sel
+            counts.readings += n_sel
+            ok_range = valid_ranges(r, scfg.min_range_m, scfg.max_range_m)
+            counts.dropped_out_of_range += int((sel & ~ok_range).sum())
+            counts.dropped_no_geometry += int((sel & ok_range & ~have_head).sum())
+            counts.dropped_no_pose += int((sel & ok_range & have_head & ~have_pose).sum())
+            use = sel & ok_range & have_head & have_pose
+            if not use.any():
+                continue
+            origins, ends = head_rays_world(pan[use], tilt[use], r[use], poses[use],
+                                            self.model.head, name)
+            t_use = [recs[i].t_ns for i in np.nonzero(use)[0]]
+            for seq, t_ns, o, e, m in zip(seqs[use].tolist(), t_use, origins, ends,
+                                          motion[use].tolist(), strict=True):
+                ops.append((seq, 1, (kind, t_ns, o[None], e[None], m)))
+
+    def _foot_contacts(self, c: _Chunk, ff_seq: NDArray[np.int64], ff_leg: NDArray[np.int64],
+                       ff_stance: NDArray[np.bool_], js_seq: NDArray[np.int64], feet_b: F64,
+                       ops: list[tuple[int, int, Any]], latest_pose: Callable[..., Any]) -> None:
+        counts = self.counts["foot"]
+        n = len(ff_seq)
+        counts.messages += n
+        # previous stance of the same leg, for lift-off detection
+        prev = np.empty(n, dtype=np.bool_)
+        last = self._stance.copy()
+        for i in range(n):
+            prev[i] = last[ff_leg[i]]
+            last[ff_leg[i]] = ff_stance[i]
+        j = np.searchsorted(js_seq, ff_seq, side="left") - 1
+        have_js = (j >= 0) | (self._feet_b is not None)
+        jj = np.clip(j, 0, None)
+        carried = self._feet_b if self._feet_b is not None else np.zeros((len(LEG_NAMES), 3))
+        feet = np.where((j >= 0)[:, None, None], feet_b[jj] if len(feet_b) else carried,
+                        carried)
+        sole_b = feet[np.arange(n), ff_leg]
+        _, poses, motion, have_pose = latest_pose(ff_seq)
+        sole_w = np.einsum("nij,nj->ni", poses[:, :3, :3], sole_b) + poses[:, :3, 3]
+        stance = ff_stance
+        counts.readings += int(stance.sum())
+        counts.dropped_no_geometry += int((stance & ~have_js).sum())
+        counts.dropped_no_pose += int((stance & have_js & ~have_pose).sum())
+        use = stance & have_js & have_pose
+        foot_h = self.cfg.sensors.foot.foot_height_m
+        for i in np.nonzero(use)[0].tolist():
+            ops.append((int(ff_seq[i]), 2, (c.ff_t[i], sole_w[i], foot_h, float(motion[i]))))
+        lift = prev & ~ff_stance & have_js & have_pose
+        for i in np.nonzero(lift)[0].tolist():
+            ops.append((int(ff_seq[i]), 3, (c.ff_t[i], LEG_NAMES[ff_leg[i]], sole_w[i].copy(),
+                                            poses[i].copy())))
+
+    def _frame_measurement(self, seq: int, rec: Record, ops: list[tuple[int, int, Any]],
+                           latest_pose: Callable[..., Any]) -> None:
+        body = self.cfg.pose.body_frame
+        if isinstance(rec, Range):
+            name, kind = (rec.sensor, SENSOR_IR if rec.sensor == "ir" else SENSOR_LASER)
+            scfg = getattr(self.cfg.sensors, "ir" if rec.sensor == "ir" else "laser")
+            directions = np.array([[1.0, 0.0, 0.0]])
+            ranges = np.array([rec.range_m])
+            lo, hi = scfg.min_range_m, scfg.max_range_m
+            name = "ir" if rec.sensor == "ir" else "laser"
+        elif isinstance(rec, LaserScan):
+            name, kind = "scanner", SENSOR_SCANNER
+            ranges = np.asarray(rec.ranges_m, dtype=np.float64)
+            directions = scan_directions(rec.angle_min_rad, rec.angle_increment_rad, len(ranges))
+            scfg = self.cfg.sensors.scanner
+            lo = max(scfg.min_range_m, rec.range_min_m)
+            hi = min(scfg.max_range_m, rec.range_max_m) if rec.range_max_m > 0 else \
+                scfg.max_range_m
+        else:
+            assert isinstance(rec, PointCloud)
+            name, kind = "scanner", SENSOR_SCANNER
+            pts = np.asarray(rec.points_m, dtype=np.float64).reshape(-1, 3)
+            ranges = np.linalg.norm(pts, axis=1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                directions = pts / ranges[:, None]
+            scfg = self.cfg.sensors.scanner
+            lo, hi = scfg.min_range_m, scfg.max_range_m
+        counts = self.counts[name]
+        counts.messages += 1
+        counts.readings += len(ranges)
+        ok = valid_ranges(ranges, lo, hi)
+        counts.dropped_out_of_range += int((~ok).sum())
+        if not ok.any():
+            return
+        mount = self.tf.lookup(body, rec.frame_id)
+        if mount is None:
+            counts.dropped_no_geometry += int(ok.sum())
+            return
+        _, poses, motion, have = latest_pose(np.array([seq], dtype=np.int64))
+        if not have[0]:
+            counts.dropped_no_pose += int(ok.sum())
+            return
+        origin, ends = frame_rays_world(mount, poses[0], directions[ok], ranges[ok])
+        ops.append((seq, 1, (kind, rec.t_ns, np.repeat(origin[None], len(ends), 0), ends,
+                             float(motion[0]))))
+
+    # ------------------------------------------------------------ ops -> grid
+
+    def _ensure_map(self, position_m: F64) -> BaseMap:
+        if self.base_map is None:
+            self.base_map = BaseMap(self.cfg.grid, self.gains, center_m=position_m,
+                                    global_map=self.global_map)
+        return self.base_map
+
+    def _run(self, ops: list[tuple[int, int, Any]]) -> None:
+        for _seq, kind, payload in ops:
+            if kind == 0:
+                self._ensure_map(payload[:3, 3]).move_to(payload[:3, 3])
+                continue
+            bmap = self.base_map
+            if bmap is None:  # a measurement with a carried pose but no map cannot happen
+                continue
+            if kind == 1:
+                sensor, t_ns, origins, ends, motion = payload
+                st = bmap.integrate_rays(origins, ends, kind=sensor, t_ns=t_ns, motion=motion)
+                counts = self.counts[SENSOR_NAMES[sensor]]
+                counts.used += len(ends)
+                counts.clipped_by_window += st.rays_clipped
+                counts.cells_updated += st.cells_updated
+            elif kind == 2:
+                t_ns, sole, foot_h, motion = payload
+                st = bmap.integrate_foot(sole, foot_h, t_ns=t_ns, motion=motion)
+                counts = self.counts["foot"]
+                counts.used += 1
+                counts.clipped_by_window += st.rays_clipped
+                counts.cells_updated += st.cells_updated
+            else:
+                t_ns, leg, sole, pose = payload
+                event = LiftOff(t_ns, leg, sole, pose)
+                self.liftoffs.append(event)
+                if self.on_liftoff is not None:
+                    self.on_liftoff(self, event)
+
+
+def choose_pose_source(requested: str, has_world_tf: bool, has_odometry: bool) -> str:
+    """Return the pose source to use: the requested one, or for "auto" TF, odometry, then legs."""
+    if requested != "auto":
+        return requested
+    if has_world_tf:
+        return "tf"
+    if has_odometry:
+        return "odometry"
+    return "legs"
