@@ -1,0 +1,437 @@
+"""The 3D base map: a dense ring buffer of AIG cells that scrolls with the robot (paper III-B).
+
+The window covers the cell indices ``[ox, ox + nx) x [oy, oy + ny) x [oz, oz + nz)``; cell ``(gx,
+gy, gz)`` lives in the storage slot ``(gx mod nx, gy mod ny, gz mod nz)``, so a scroll changes only
+the origin and clears the slots whose cells left (grid_map's circular buffer, in 3D). Arrays are
+C-ordered ``(nx, ny, nz)``: one column (all heights of one x, y) is contiguous.
+
+The cells are one structured array ``cells`` of shape ``(nx, ny, nz)`` in C order: the 19-byte
+records of one column (all heights of one x, y) are contiguous, and one cache line holds every
+field of a cell and of its z neighbours, which is what the update reads. Fields (attributes
+``occ``, ``cred``, ... are views of them):
+
+============== ======= ==================================================================
+``t_last_ns``   int64   time of the last measurement, ``T_NEVER_NS`` before the first
+``occ``         float32 occupancy in [0, 1], starts at 0.5
+``cred``        float32 credibility in [0, 1], starts at 0
+``count``       uint16  number of measurements so far (saturates at 65535)
+``sensor_mask`` uint8   bit ``1 << kind`` for every sensor kind that contributed
+============== ======= ==================================================================
+
+plus a separate uint8 array ``_mark`` of batch scratch (0 between batches; apart, so the ray
+walk touches 1 byte per cell): 20 bytes per cell resident.
+
+Scrolling (:meth:`BaseMap.move_to`): xy recentres on the robot's cell on every call; z follows
+the body with hysteresis (see the method). Columns that leave are projected (Alg. 1, whole
+height span) into the :class:`~aigtool.grid.globalmap.GlobalMap` before they are cleared.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+
+from aigtool.config import GridConfig
+from aigtool.errors import MapFileError
+from aigtool.grid.elevation import T_NEVER_NS, ColumnElevation, column_elevation
+from aigtool.grid.globalmap import GlobalMap
+from aigtool.grid.index import MAX_COORD_M, cell_index, storage_slices, window_origin_centered
+from aigtool.grid.integrate import BatchStats, integrate_foot, integrate_rays
+
+if TYPE_CHECKING:  # pragma: no cover
+    from aigtool.grid.fuzzy import GainTable
+
+__all__ = ["BASE_LAYER_PREFIX", "CELL_DTYPE", "BaseMap", "Box", "MoveReport"]
+
+BASE_LAYER_PREFIX = "base/"
+"""Prefix of the base map's layer names in :meth:`BaseMap.to_layers`."""
+
+_FORMAT = "aigtool.basemap"
+_FORMAT_VERSION = 1
+OCC_INIT = 0.5
+"""Occupancy of a cell that was never measured."""
+
+# name -> (dtype, initial value); the order is the canonical layer order.
+_CELL_ARRAYS: tuple[tuple[str, type, Any], ...] = (
+    ("occ", np.float32, OCC_INIT),
+    ("cred", np.float32, 0.0),
+    ("count", np.uint16, 0),
+    ("t_last_ns", np.int64, T_NEVER_NS),
+    ("sensor_mask", np.uint8, 0),
+)
+CELL_DTYPE = np.dtype([("t_last_ns", "<i8"), ("occ", "<f4"), ("cred", "<f4"), ("count", "<u2"),
+                       ("sensor_mask", "u1")])
+"""The packed 19-byte cell record (field order chosen for the kernels, not the layer order)."""
+_FRESH = np.array((T_NEVER_NS, OCC_INIT, 0.0, 0, 0), dtype=CELL_DTYPE)
+
+
+@dataclass(frozen=True)
+class Box:
+    """A half-open box of cell indices ``[x0, x1) x [y0, y1) x [z0, z1)``."""
+
+    x0: int
+    x1: int
+    y0: int
+    y1: int
+    z0: int
+    z1: int
+
+    @property
+    def n_cells(self) -> int:
+        """Return the number of cells in the box."""
+        return max(0, self.x1 - self.x0) * max(0, self.y1 - self.y0) * max(0, self.z1 - self.z0)
+
+
+@dataclass(frozen=True)
+class MoveReport:
+    """What one :meth:`BaseMap.move_to` did.
+
+    Attributes
+    ----------
+    shift_cells : (int, int, int)
+        Change of the window origin in cells (x, y, z).
+    left : tuple of Box
+        Disjoint boxes of the cells (old cell indices) that left the window and were cleared.
+    columns_projected : int
+        Columns whose defined elevation was written into the global map before clearing.
+    """
+
+    shift_cells: tuple[int, int, int]
+    left: tuple[Box, ...]
+    columns_projected: int
+
+    @property
+    def moved(self) -> bool:
+        """Return whether the window moved at all."""
+        return self.shift_cells != (0, 0, 0)
+
+
+def _cells_of(length_m: float, resolution_m: float, what: str) -> int:
+    n = round(length_m / resolution_m)
+    if n < 1 or not math.isclose(n * resolution_m, length_m, rel_tol=1e-9, abs_tol=1e-12):
+        raise ValueError(f"{what} = {length_m} m is not a whole number of {resolution_m} m cells")
+    return int(n)
+
+
+class BaseMap:
+    """The scrolling 3D advanced inference grid around the robot.
+
+    Parameters
+    ----------
+    grid : GridConfig
+        Geometry and thresholds (config ``[grid]``): resolutions, window size, height span,
+        ``height_below_m``, ``z_scroll_step_m``, ``occ_min``, ``cred_min``.
+    gains : GainTable
+        Compiled fuzzy gains (``aigtool.grid.fuzzy.compile_gain_table``); its ``kernel_args``
+        go to ``k_gains`` for every updated cell.
+    center_m : (float, float, float)
+        Initial body position (world frame, metres) the window is placed around.
+    global_map : GlobalMap, optional
+        Where columns leaving the window are projected; by default a new one with the xy
+        resolution and ``grid.global_tile_cells``.
+    """
+
+    def __init__(self, grid: GridConfig, gains: GainTable, *,
+                 center_m: npt.ArrayLike = (0.0, 0.0, 0.0),
+                 global_map: GlobalMap | None = None) -> None:
+        rxy, rz = float(grid.resolution_xy_m), float(grid.resolution_z_m)
+        if not (rxy > 0 and rz > 0):
+            raise ValueError(f"resolutions must be > 0, got {rxy} and {rz}")
+        nxy = _cells_of(grid.size_xy_m, rxy, "grid.size_xy_m")
+        nz = _cells_of(grid.height_span_m, rz, "grid.height_span_m")
+        self.grid = dataclasses.replace(grid)
+        self.gains = gains
+        self.resolution_m: tuple[float, float, float] = (rxy, rxy, rz)
+        self.shape: tuple[int, int, int] = (nxy, nxy, nz)
+        self.occ_min = float(grid.occ_min)
+        self.cred_min = float(grid.cred_min)
+        self.z_step_cells = max(1, round(grid.z_scroll_step_m / rz))
+        self.z_below_cells = round(grid.height_below_m / rz)
+        if global_map is None:
+            global_map = GlobalMap(rxy, grid.global_tile_cells)
+        elif not math.isclose(global_map.resolution_m, rxy, rel_tol=1e-12):
+            raise ValueError(f"global map resolution {global_map.resolution_m} m differs from "
+                             f"the base map's {rxy} m")
+        self.global_map = global_map
+        self.cells = np.full(self.shape, _FRESH, dtype=CELL_DTYPE)
+        # Field views (strided); the record array is never reallocated, only refilled.
+        self.occ: npt.NDArray[np.float32] = self.cells["occ"]
+        self.cred: npt.NDArray[np.float32] = self.cells["cred"]
+        self.count: npt.NDArray[np.uint16] = self.cells["count"]
+        self.t_last_ns: npt.NDArray[np.int64] = self.cells["t_last_ns"]
+        self.sensor_mask: npt.NDArray[np.uint8] = self.cells["sensor_mask"]
+        self._mark = np.zeros(self.shape, dtype=np.uint8)
+        self._flat = (self.cells.reshape(-1), self._mark.reshape(-1))
+        self._touched = np.empty(4096, dtype=np.int64)
+        self._new_occ = np.empty(4096, dtype=np.float32)
+        self._new_cred = np.empty(4096, dtype=np.float32)
+        c = self._body_cell(center_m)
+        self._z_anchor = self._nearest_anchor(c[2])
+        self.origin_index: tuple[int, int, int] = (
+            window_origin_centered(c[0], nxy), window_origin_centered(c[1], nxy),
+            self._z_anchor - self.z_below_cells)
+
+    # ------------------------------------------------------------ geometry
+
+    @property
+    def z_anchor_index(self) -> int:
+        """Return the height cell index the z window is currently placed around."""
+        return self._z_anchor
+
+    @property
+    def n_cells(self) -> int:
+        """Return the number of cells of the window."""
+        return self.shape[0] * self.shape[1] * self.shape[2]
+
+    def cell_nbytes(self) -> int:
+        """Return the bytes of all per-cell arrays (cell records plus the batch scratch byte)."""
+        return self.cells.nbytes + self._mark.nbytes
+
+    def bounds_m(self) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+        """Return the window's extent ``((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi))`` in metres."""
+        return tuple(  # type: ignore[return-value]
+            (o * r, (o + n) * r) for o, n, r in zip(self.origin_index, self.shape,
+                                                     self.resolution_m, strict=True))
+
+    def contains_index(self, gx: int, gy: int, gz: int) -> bool:
+        """Return whether cell (gx, gy, gz) lies inside the window."""
+        return all(o <= g < o + n for g, o, n in zip((gx, gy, gz), self.origin_index,
+                                                      self.shape, strict=True))
+
+    def slot(self, gx: int, gy: int, gz: int) -> tuple[int, int, int]:
+        """Return the storage slot of cell (gx, gy, gz); raises IndexError outside the window."""
+        if not self.contains_index(gx, gy, gz):
+            raise IndexError(f"cell ({gx}, {gy}, {gz}) is outside the window starting at "
+                             f"{self.origin_index} of shape {self.shape}")
+        return (int(gx) % self.shape[0], int(gy) % self.shape[1], int(gz) % self.shape[2])
+
+    def cell(self, gx: int, gy: int, gz: int) -> dict[str, Any]:
+        """Return the contents of cell (gx, gy, gz) as a dict (for inspection and tests)."""
+        s = self.slot(gx, gy, gz)
+        return {name: getattr(self, name)[s].item() for name, _, _ in _CELL_ARRAYS}
+
+    def _body_cell(self, position_m: npt.ArrayLike) -> tuple[int, int, int]:
+        p = np.asarray(position_m, dtype=np.float64)
+        if p.shape != (3,) or not np.isfinite(p).all() or np.abs(p).max() > MAX_COORD_M:
+            raise ValueError(f"position must be 3 finite coordinates within +-{MAX_COORD_M:g} m, "
+                             f"got {position_m!r}")
+        return (int(cell_index(p[0], self.resolution_m[0])),
+                int(cell_index(p[1], self.resolution_m[1])),
+                int(cell_index(p[2], self.resolution_m[2])))
+
+    def _nearest_anchor(self, gz: int) -> int:
+        s = self.z_step_cells
+        return ((gz + s // 2) // s) * s
+
+    # ------------------------------------------------------------ measurements
+
+    def integrate_rays(self, origins_m: npt.ArrayLike, ends_m: npt.ArrayLike, *, kind: int,
+                       t_ns: int, motion: float) -> BatchStats:
+        """Return the statistics of one ray batch (:func:`~.integrate.integrate_rays`)."""
+        return integrate_rays(self, origins_m, ends_m, kind=kind, t_ns=t_ns, motion=motion)
+
+    def integrate_foot(self, sole_m: npt.ArrayLike, foot_height_m: float, *, t_ns: int,
+                       motion: float) -> BatchStats:
+        """Return the statistics of one foot contact (:func:`~.integrate.integrate_foot`)."""
+        return integrate_foot(self, sole_m, foot_height_m, t_ns=t_ns, motion=motion)
+
+    def elevation(self, gx0: int, gy0: int, bx: int, by: int, *, z_lo_m: float | None = None,
+                  z_hi_m: float | None = None) -> ColumnElevation:
+        """Return Alg. 1 over a block of columns (:func:`~.elevation.column_elevation`)."""
+        return column_elevation(self, gx0, gy0, bx, by, z_lo_m=z_lo_m, z_hi_m=z_hi_m)
+
+    def _flat_cells(self) -> tuple[npt.NDArray[Any], ...]:
+        return self._flat
+
+    def _keep_scratch(self, touched: npt.NDArray[np.int64], new_occ: npt.NDArray[np.float32],
+                      new_cred: npt.NDArray[np.float32]) -> None:
+        # A batch may have grown the scratch lists; keep them for the next batch.
+        self._touched, self._new_occ, self._new_cred = touched, new_occ, new_cred
+
+    # ------------------------------------------------------------ scrolling
+
+    def move_to(self, position_m: npt.ArrayLike) -> MoveReport:
+        """Return what scrolled out after moving the window to the body position `position_m`.
+
+        xy: the window is recentred so that the body's cell is at position ``n // 2`` (whole
+        cells, on every call). z: the window keeps ``height_below_m`` below an anchor height
+        that moves in whole steps of ``z_scroll_step_m``: once the body's height cell is a full
+        step or more from the anchor, the anchor jumps to the multiple of the step nearest the
+        body. The hysteresis keeps a body bobbing around a step boundary from scrolling (and
+        projecting the whole window) on every call.
+
+        Columns that leave in xy are projected into the global map (Alg. 1, whole height span),
+        then cleared. For a z shift the whole window is projected first, then the layers that
+        left are cleared.
+
+        Parameters
+        ----------
+        position_m : (float, float, float)
+            Body position, world frame ``odom``, metres.
+        """
+        c = self._body_cell(position_m)
+        nx, ny, nz = self.shape
+        ox, oy, oz = self.origin_index
+        new_ox = window_origin_centered(c[0], nx)
+        new_oy = window_origin_centered(c[1], ny)
+        anchor = self._z_anchor
+        if abs(c[2] - anchor) >= self.z_step_cells:
+            anchor = self._nearest_anchor(c[2])
+        new_oz = anchor - self.z_below_cells
+        dx, dy, dz = new_ox - ox, new_oy - oy, new_oz - oz
+        left: list[Box] = []
+        projected = 0
+        if dx or dy:
+            # Old-window columns outside the new window: an x strip and a y strip (disjoint).
+            kx0, kx1 = max(ox, new_ox), min(ox + nx, new_ox + nx)  # kept x range
+            if kx0 >= kx1:
+                strips = [(ox, ox + nx, oy, oy + ny)]
+            else:
+                strips = []
+                if kx0 > ox:
+                    strips.append((ox, kx0, oy, oy + ny))
+                if kx1 < ox + nx:
+                    strips.append((kx1, ox + nx, oy, oy + ny))
+                ky0, ky1 = max(oy, new_oy), min(oy + ny, new_oy + ny)
+                if ky0 >= ky1:
+                    strips.append((kx0, kx1, oy, oy + ny))
+                else:
+                    if ky0 > oy:
+                        strips.append((kx0, kx1, oy, ky0))
+                    if ky1 < oy + ny:
+                        strips.append((kx0, kx1, ky1, oy + ny))
+            for x0, x1, y0, y1 in strips:
+                projected += self._project(x0, y0, x1 - x0, y1 - y0)
+                left.append(Box(x0, x1, y0, y1, oz, oz + nz))
+            for x0, x1, y0, y1 in strips:
+                for sx in storage_slices(x0, x1, nx):
+                    for sy in storage_slices(y0, y1, ny):
+                        self._clear((sx, sy))
+            self.origin_index = (new_ox, new_oy, oz)
+        if dz:
+            projected += self._project(new_ox, new_oy, nx, ny)
+            if abs(dz) >= nz:
+                z0, z1 = oz, oz + nz
+            elif dz > 0:
+                z0, z1 = oz, oz + dz
+            else:
+                z0, z1 = oz + nz + dz, oz + nz
+            # Old cells that left through z: those of the columns that stayed in xy.
+            kx0, kx1 = max(ox, new_ox), min(ox + nx, new_ox + nx)
+            ky0, ky1 = max(oy, new_oy), min(oy + ny, new_oy + ny)
+            if kx0 < kx1 and ky0 < ky1:
+                left.append(Box(kx0, kx1, ky0, ky1, z0, z1))
+            for sz in storage_slices(z0, z1, nz):
+                self._clear((slice(None), slice(None), sz))
+            self.origin_index = (new_ox, new_oy, new_oz)
+            self._z_anchor = anchor
+        return MoveReport((dx, dy, dz), tuple(left), projected)
+
+    def _project(self, gx0: int, gy0: int, bx: int, by: int) -> int:
+        """Project columns of the window (Alg. 1, whole span) into the global map."""
+        col = column_elevation(self, gx0, gy0, bx, by)
+        return self.global_map.merge(gx0, gy0, col.elevation_m, col.credibility, col.t_ns)
+
+    def _clear(self, where: Any) -> None:
+        self.cells[where] = _FRESH
+        self._mark[where] = 0
+
+    def project_all(self) -> int:
+        """Return the number of columns written by projecting the whole window into the global map.
+
+        The base map is unchanged. Use it before saving or ending a run, so the global map holds
+        the window's latest surface too.
+        """
+        ox, oy, _ = self.origin_index
+        return self._project(ox, oy, self.shape[0], self.shape[1])
+
+    # ------------------------------------------------------------ map file
+
+    def window_array(self, name: str) -> npt.NDArray[Any]:
+        """Return a copy of cell layer `name` in window order.
+
+        Element ``[i, j, k]`` is cell ``(ox + i, oy + j, oz + k)``: the ring buffer unrolled, so
+        the result does not depend on the scroll history.
+        """
+        if name not in {n for n, _, _ in _CELL_ARRAYS}:
+            raise KeyError(f"no cell layer '{name}' (expected one of "
+                           f"{', '.join(n for n, _, _ in _CELL_ARRAYS)})")
+        shift = tuple(-(o % n) for o, n in zip(self.origin_index, self.shape, strict=True))
+        return np.roll(getattr(self, name), shift, axis=(0, 1, 2))
+
+    def to_layers(self) -> tuple[dict[str, npt.NDArray[Any]], dict[str, Any]]:
+        """Return the base map as named layers and a JSON-able meta dict (for ``encode_map``).
+
+        Layers ``base/occ`` float32, ``base/cred`` float32, ``base/count`` uint16,
+        ``base/t_last_ns`` int64 and ``base/sensor_mask`` uint8, each (nx, ny, nz) in window
+        order (see :meth:`window_array`). Meta ``{"base": {...}}``: format, origin index, shape,
+        resolutions, z anchor and the grid config. The global map is saved separately
+        (:meth:`GlobalMap.to_layers`); the two dicts can be merged, their names do not collide.
+        """
+        layers = {BASE_LAYER_PREFIX + name: self.window_array(name) for name, _, _ in _CELL_ARRAYS}
+        meta = {"base": {
+            "format": _FORMAT, "version": _FORMAT_VERSION,
+            "origin_index": list(self.origin_index), "shape": list(self.shape),
+            "resolution_m": list(self.resolution_m), "z_anchor_index": self._z_anchor,
+            "grid": dataclasses.asdict(self.grid), "t_never_ns": int(T_NEVER_NS),
+            "layout": "window order: element [i, j, k] is cell (ox+i, oy+j, oz+k); "
+                      "cell k covers z in [(oz+k)*rz, (oz+k+1)*rz)"}}
+        return layers, meta
+
+    @classmethod
+    def from_layers(cls, layers: Mapping[str, npt.NDArray[Any]], meta: Mapping[str, Any],
+                    gains: GainTable, *, global_map: GlobalMap | None = None,
+                    source: str = "map layers") -> BaseMap:
+        """Return the BaseMap that :meth:`to_layers` produced these layers and meta from.
+
+        Parameters
+        ----------
+        layers, meta
+            As returned by :meth:`to_layers` (possibly merged with other maps' layers).
+        gains, global_map
+            As for the constructor (the gain table is not part of the map).
+        source : str
+            Name of the file or place the layers came from, for error messages.
+
+        Raises
+        ------
+        MapFileError
+            When a layer or meta key is missing or inconsistent.
+        """
+        m = meta.get("base")
+        if not isinstance(m, Mapping) or m.get("format") != _FORMAT:
+            raise MapFileError(f"{source}: expected meta 'base' of format '{_FORMAT}', found "
+                               f"{None if not isinstance(m, Mapping) else m.get('format')!r}")
+        if m.get("version") != _FORMAT_VERSION:
+            raise MapFileError(f"{source}: base map version {m.get('version')!r} is not "
+                               f"{_FORMAT_VERSION}")
+        try:
+            grid = GridConfig(**m["grid"])
+            origin = tuple(int(v) for v in m["origin_index"])
+            shape = tuple(int(v) for v in m["shape"])
+            anchor = int(m["z_anchor_index"])
+            bmap = cls(grid, gains, global_map=global_map)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise MapFileError(f"{source}: bad base map geometry in meta: {exc}") from None
+        if shape != bmap.shape or len(origin) != 3:
+            raise MapFileError(f"{source}: base map shape {shape} does not match its grid "
+                               f"config (expected {bmap.shape})")
+        bmap.origin_index = (origin[0], origin[1], origin[2])
+        bmap._z_anchor = anchor
+        shift = tuple(o % n for o, n in zip(origin, shape, strict=True))
+        for name, dtype, _ in _CELL_ARRAYS:
+            key = BASE_LAYER_PREFIX + name
+            if key not in layers:
+                raise MapFileError(f"{source}: layer '{key}' missing")
+            arr = layers[key]
+            if arr.dtype != np.dtype(dtype) or arr.shape != shape:
+                raise MapFileError(f"{source}: layer '{key}' expected {np.dtype(dtype)} of shape "
+                                   f"{shape}, found {arr.dtype} of shape {arr.shape}")
+            getattr(bmap, name)[...] = np.roll(arr, shift, axis=(0, 1, 2))
+        return bmap

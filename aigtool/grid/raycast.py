@@ -1,0 +1,390 @@
+"""Ray traversal of the base-map window: clipping, exact 3D DDA and the batch marks.
+
+The free space of a range reading is walked with the exact voxel traversal of Amanatides and Woo
+("A fast voxel traversal algorithm for ray tracing", 1987) over the anisotropic grid (cell sides
+rx, ry, rz): it visits exactly the cells whose box the segment from the sensor origin to the hit
+point intersects, in order. The rules (docs/grid.md):
+
+* the segment is clipped to the window; parts outside are ignored; a hit outside the window
+  gives no hit (the ray then marks free cells up to where it leaves the window);
+* the cell holding the origin gets no observation, the cell holding the end point gets the hit,
+  every cell strictly between gets a free observation;
+* a crossing exactly through an edge or corner steps x first, then y, then z (deterministic; a
+  diagonal neighbour touched only at a point is skipped).
+
+The gather kernels do not update cells: they record every touched cell once in a list and keep
+its observation in a per-cell mark byte (1 = free, 3 = hit; a hit wins), which
+:mod:`aigtool.grid.integrate` turns into eq. 1-3 updates. :func:`ray_cells` exposes the traversal
+of one ray for tests and tools.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from aigtool.grid.index import MAX_COORD_M
+
+__all__ = ["RayCells", "ray_cells"]
+
+
+@numba.njit(cache=True)
+def _grow(buf: Any, need: int) -> Any:
+    """Return `buf`, or a copy at least `need` long (doubling) when it is shorter."""
+    if buf.shape[0] >= need:
+        return buf
+    cap = max(need, 2 * buf.shape[0], 1024)
+    out = np.empty(cap, dtype=buf.dtype)
+    out[: buf.shape[0]] = buf
+    return out
+
+
+# A touched-list entry packs the flat storage index (low 48 bits) with a 12-bit neighbour code,
+# so that the compute phase needs no integer division: bits 0-5 say which face neighbour (-x,
+# +x, -y, +y, -z, +z) lies inside the window, bits 6-11 whether the slot is the first or last
+# of its axis (the neighbour's slot then wraps around the ring).
+_CODE_SHIFT = 48
+_FLAT_MASK = (1 << 48) - 1
+
+
+@numba.njit(cache=True, inline="always")
+def _entry(f, cx, cy, cz, sx, sy, sz, ox, oy, oz, nx, ny, nz):  # type: ignore[no-untyped-def]
+    """Return the touched-list entry of flat slot `f` holding cell (cx, cy, cz) at (sx, sy, sz)."""
+    code = 0
+    if cx != ox:
+        code |= 1
+    if cx != ox + nx - 1:
+        code |= 2
+    if cy != oy:
+        code |= 4
+    if cy != oy + ny - 1:
+        code |= 8
+    if cz != oz:
+        code |= 16
+    if cz != oz + nz - 1:
+        code |= 32
+    if sx == 0:
+        code |= 64
+    if sx == nx - 1:
+        code |= 128
+    if sy == 0:
+        code |= 256
+    if sy == ny - 1:
+        code |= 512
+    if sz == 0:
+        code |= 1024
+    if sz == nz - 1:
+        code |= 2048
+    return f | (code << _CODE_SHIFT)
+
+
+@numba.njit(cache=True)
+def _code_tables(ox, oy, oz, nx, ny, nz):  # type: ignore[no-untyped-def]
+    """Return per-axis tables of the neighbour-code bits, indexed by window position.
+
+    ``code = xcode[gx - ox] | ycode[gy - oy] | zcode[gz - oz]`` equals :func:`_entry`'s code.
+    """
+    out = []
+    for o, size, has_lo, has_hi, first, last in ((ox, nx, 1, 2, 64, 128),
+                                                 (oy, ny, 4, 8, 256, 512),
+                                                 (oz, nz, 16, 32, 1024, 2048)):
+        t = np.zeros(size, dtype=np.int64)
+        for i in range(size):
+            slot = (o + i) % size
+            c = 0
+            if i != 0:
+                c |= has_lo
+            if i != size - 1:
+                c |= has_hi
+            if slot == 0:
+                c |= first
+            if slot == size - 1:
+                c |= last
+            t[i] = c
+        out.append(t)
+    return out[0], out[1], out[2]
+
+
+@numba.njit(cache=True)
+def _gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no-untyped-def]
+    """Walk the rays, mark each touched cell once; return (n, n_clipped, touched).
+
+    `geom` = (ox, oy, oz, nx, ny, nz) int64; `res` = (rx, ry, rz) float64; `mark` is the flat
+    per-cell mark array (0 untouched, bit 0 touched, bit 1 hit: 1 free, 3 hit); `touched`
+    receives list entries.
+    """
+    ox, oy, oz = geom[0], geom[1], geom[2]
+    nx, ny, nz = geom[3], geom[4], geom[5]
+    rx, ry, rz = res[0], res[1], res[2]
+    sxs = ny * nz  # flat stride of storage x
+    sys_ = nz  # flat stride of storage y
+    lo_x, lo_y, lo_z = ox * rx, oy * ry, oz * rz
+    hi_x, hi_y, hi_z = (ox + nx) * rx, (oy + ny) * ry, (oz + nz) * rz
+    max_cells = nx + ny + nz  # a DDA inside the box visits fewer cells than this
+    xcode, ycode, zcode = _code_tables(ox, oy, oz, nx, ny, nz)
+    n_clipped = 0
+    for i in range(origins.shape[0]):
+        px, py, pz = origins[i, 0], origins[i, 1], origins[i, 2]
+        dx, dy, dz = ends[i, 0] - px, ends[i, 1] - py, ends[i, 2] - pz
+        # Slab clipping of the segment p + t d, t in [0, 1], against the window box.
+        t0 = 0.0
+        t1 = 1.0
+        outside = False
+        for a in range(3):
+            if a == 0:
+                p, d, lo, hi = px, dx, lo_x, hi_x
+            elif a == 1:
+                p, d, lo, hi = py, dy, lo_y, hi_y
+            else:
+                p, d, lo, hi = pz, dz, lo_z, hi_z
+            if d == 0.0:
+                if p < lo or p >= hi:
+                    outside = True
+            else:
+                ta = (lo - p) / d
+                tb = (hi - p) / d
+                if ta > tb:
+                    ta, tb = tb, ta
+                if ta > t0:
+                    t0 = ta
+                if tb < t1:
+                    t1 = tb
+        # The end cell decides whether there is a hit; computed like every other cell index.
+        ex = int(math.floor(ends[i, 0] / rx))
+        ey = int(math.floor(ends[i, 1] / ry))
+        ez = int(math.floor(ends[i, 2] / rz))
+        has_hit = (ox <= ex < ox + nx) and (oy <= ey < oy + ny) and (oz <= ez < oz + nz)
+        cx = int(math.floor(px / rx))
+        cy = int(math.floor(py / ry))
+        cz = int(math.floor(pz / rz))
+        origin_in = (ox <= cx < ox + nx) and (oy <= cy < oy + ny) and (oz <= cz < oz + nz)
+        if not (origin_in and has_hit):
+            n_clipped += 1
+        if outside or t0 > t1 or (t0 == t1 and not has_hit):
+            if not has_hit:
+                continue
+            # Only rounding puts an end cell inside a box the segment misses; the reading
+            # still belongs to its cell, so walk from there (it is its own hit cell).
+            t0 = 1.0
+        if not origin_in:
+            # Enter at the clipped start; rounding at the boundary may land one cell outside.
+            cx = min(max(int(math.floor((px + t0 * dx) / rx)), ox), ox + nx - 1)
+            cy = min(max(int(math.floor((py + t0 * dy) / ry)), oy), oy + ny - 1)
+            cz = min(max(int(math.floor((pz + t0 * dz) / rz)), oz), oz + nz - 1)
+        if n + max_cells > touched.shape[0]:
+            touched = _grow(touched, n + max_cells)
+        # Per-axis DDA state; parameters t stay those of the unclipped segment.
+        if dx > 0.0:
+            stx, tmx, tdx = 1, ((cx + 1) * rx - px) / dx, rx / dx
+        elif dx < 0.0:
+            stx, tmx, tdx = -1, (cx * rx - px) / dx, -rx / dx
+        else:
+            stx, tmx, tdx = 0, np.inf, np.inf
+        if dy > 0.0:
+            sty, tmy, tdy = 1, ((cy + 1) * ry - py) / dy, ry / dy
+        elif dy < 0.0:
+            sty, tmy, tdy = -1, (cy * ry - py) / dy, -ry / dy
+        else:
+            sty, tmy, tdy = 0, np.inf, np.inf
+        if dz > 0.0:
+            stz, tmz, tdz = 1, ((cz + 1) * rz - pz) / dz, rz / dz
+        elif dz < 0.0:
+            stz, tmz, tdz = -1, (cz * rz - pz) / dz, -rz / dz
+        else:
+            stz, tmz, tdz = 0, np.inf, np.inf
+        sx = cx % nx
+        sy = cy % ny
+        sz = cz % nz
+        f = (sx * ny + sy) * nz + sz
+        skip = origin_in  # the origin's own cell gets no free observation
+        left = False
+        while True:
+            # Next boundary: the axis the ray crosses first (ties: x, then y, then z).
+            if tmx <= tmy and tmx <= tmz:
+                tnext = tmx
+                axis = 0
+            elif tmy <= tmz:
+                tnext = tmy
+                axis = 1
+            else:
+                tnext = tmz
+                axis = 2
+            if tnext > 1.0:
+                break  # the current cell holds the end point
+            if skip:
+                skip = False
+            else:
+                # Branch-free "append if new": the slot n is simply reused when not.
+                m = mark[f]
+                touched[n] = f | ((xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz]) << _CODE_SHIFT)
+                n += np.int64(m == 0)
+                mark[f] = m | 1
+            if axis == 0:
+                cx += stx
+                if cx < ox or cx >= ox + nx:
+                    left = True
+                    break
+                tmx += tdx
+                if stx > 0:
+                    if sx == nx - 1:
+                        sx = 0
+                        f -= (nx - 1) * sxs
+                    else:
+                        sx += 1
+                        f += sxs
+                else:
+                    if sx == 0:
+                        sx = nx - 1
+                        f += (nx - 1) * sxs
+                    else:
+                        sx -= 1
+                        f -= sxs
+            elif axis == 1:
+                cy += sty
+                if cy < oy or cy >= oy + ny:
+                    left = True
+                    break
+                tmy += tdy
+                if sty > 0:
+                    if sy == ny - 1:
+                        sy = 0
+                        f -= (ny - 1) * sys_
+                    else:
+                        sy += 1
+                        f += sys_
+                else:
+                    if sy == 0:
+                        sy = ny - 1
+                        f += (ny - 1) * sys_
+                    else:
+                        sy -= 1
+                        f -= sys_
+            else:
+                cz += stz
+                if cz < oz or cz >= oz + nz:
+                    left = True
+                    break
+                tmz += tdz
+                if stz > 0:
+                    if sz == nz - 1:
+                        sz = 0
+                        f -= nz - 1
+                    else:
+                        sz += 1
+                        f += 1
+                else:
+                    if sz == 0:
+                        sz = nz - 1
+                        f += nz - 1
+                    else:
+                        sz -= 1
+                        f -= 1
+        if not left and (has_hit or not skip):
+            # The end point's cell: the hit (which wins over any pass-through), or -- when
+            # rounding alone put the end outside the window -- one more free cell.
+            m = mark[f]
+            touched[n] = f | ((xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz]) << _CODE_SHIFT)
+            n += np.int64(m == 0)
+            mark[f] = m | (3 if has_hit else 1)
+    return n, n_clipped, touched
+
+
+@numba.njit(cache=True)
+def _gather_foot(mark, geom, res, sole, foot_height_m, touched, n):  # type: ignore[no-untyped-def]
+    """Mark the sole cell (hit) and the cells above it up to the foot's top (free).
+
+    Returns (n, n_clipped, touched) like :func:`_gather_rays`.
+    """
+    ox, oy, oz = geom[0], geom[1], geom[2]
+    nx, ny, nz = geom[3], geom[4], geom[5]
+    cx = int(math.floor(sole[0] / res[0]))
+    cy = int(math.floor(sole[1] / res[1]))
+    cz = int(math.floor(sole[2] / res[2]))
+    top = int(math.floor((sole[2] + foot_height_m) / res[2]))
+    if not (ox <= cx < ox + nx and oy <= cy < oy + ny):
+        return n, 1, touched
+    clipped = 1 if (cz < oz or cz >= oz + nz or top >= oz + nz) else 0
+    if n + (top - cz + 1) > touched.shape[0]:
+        touched = _grow(touched, n + (top - cz + 1))
+    sx, sy = cx % nx, cy % ny
+    base = (sx * ny + sy) * nz
+    for gz in range(max(cz, oz), min(top, oz + nz - 1) + 1):
+        sz = gz % nz
+        f = base + sz
+        if mark[f] == 0:
+            touched[n] = _entry(f, cx, cy, gz, sx, sy, sz, ox, oy, oz, nx, ny, nz)
+            n += 1
+        mark[f] |= 3 if gz == cz else 1
+    return n, clipped, touched
+
+
+@dataclass(frozen=True)
+class RayCells:
+    """The cells one ray gives observations to, in traversal order.
+
+    Attributes
+    ----------
+    cells : ndarray, shape (K, 3), int64
+        Unbounded cell indices (gx, gy, gz), from the origin side to the end.
+    hit : ndarray, shape (K,), bool
+        True for the hit cell (at most one, the last), False for free cells.
+    clipped : bool
+        Whether any part of the segment lay outside the window.
+    """
+
+    cells: npt.NDArray[np.int64]
+    hit: npt.NDArray[np.bool_]
+    clipped: bool
+
+
+def ray_cells(origin_m: npt.ArrayLike, end_m: npt.ArrayLike,
+              resolution_m: tuple[float, float, float],
+              window_origin: tuple[int, int, int],
+              window_shape: tuple[int, int, int]) -> RayCells:
+    """Return the cells that one ray from `origin_m` to the hit `end_m` observes in a window.
+
+    Runs the same gather kernel as a batch of one ray (origin cell excluded, hit cell last).
+
+    Parameters
+    ----------
+    origin_m, end_m : array_like, shape (3,)
+        Sensor origin and hit point, metres, world frame.
+    resolution_m : (float, float, float)
+        Cell sides rx, ry, rz in metres.
+    window_origin : (int, int, int)
+        Cell index of the window's lower corner.
+    window_shape : (int, int, int)
+        Window size in cells (nx, ny, nz).
+
+    Returns
+    -------
+    RayCells
+    """
+    o = np.ascontiguousarray(origin_m, dtype=np.float64).reshape(1, 3)
+    e = np.ascontiguousarray(end_m, dtype=np.float64).reshape(1, 3)
+    if not (np.isfinite(o).all() and np.isfinite(e).all()) or max(
+            np.abs(o).max(), np.abs(e).max()) > MAX_COORD_M:
+        raise ValueError(f"origin_m and end_m must be 3 finite coordinates within "
+                         f"+-{MAX_COORD_M:g} m")
+    nx, ny, nz = (int(v) for v in window_shape)
+    if min(nx, ny, nz) < 1:
+        raise ValueError(f"window_shape must be positive, got {window_shape}")
+    geom = np.array([*window_origin, nx, ny, nz], dtype=np.int64)
+    res = np.asarray(resolution_m, dtype=np.float64)
+    mark = np.zeros(nx * ny * nz, dtype=np.uint8)
+    n, clipped, touched = _gather_rays(mark, geom, res, o, e, np.empty(nx + ny + nz, np.int64), 0)
+    flat = touched[:n] & _FLAT_MASK
+    hit = (mark[flat] & 2) != 0
+    sx, rest = flat // (ny * nz), flat % (ny * nz)
+    sy, sz = rest // nz, rest % nz
+    # Slot -> cell index: the unique g in [origin, origin + n) with g mod n == slot.
+    cells = np.empty((n, 3), dtype=np.int64)
+    for a, slot in enumerate((sx, sy, sz)):
+        o_a, n_a = int(geom[a]), int(geom[3 + a])
+        cells[:, a] = o_a + np.mod(slot - o_a, n_a)
+    return RayCells(cells, hit, bool(clipped))

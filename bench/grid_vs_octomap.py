@@ -1,0 +1,312 @@
+"""Benchmark: AIG base-map insertion against OctoMap on one seeded ray set.
+
+The scene: a ground plane z = 0 with six boxes; a sensor 1 m above the ground moves 5 cm along x
+per scan; 200 scans of 1,000 rays with ranges 0.6-4 m (seeded generator, every ray a hit).
+The same rays go, in one run, into
+
+(a) OctoMap (``pyoctomap.OcTree(0.05)``, ``insertPointCloud(..., lazy_eval=True)`` per scan and
+    ``updateInnerOccupancy()`` at the end),
+(b) the AIG with 5 cm cubes (``resolution_z_m = 0.05``),
+(c) the AIG at the paper's 5 x 5 x 1 cm,
+
+with fuzzy gains, neighbourhood term and meta information (the full update), after a warm-up
+that compiles (or loads) the numba kernels; CPU time, best of 3 runs. The AIG windows scroll
+with the sensor (``move_to`` before every scan); its rate is given with and without it.
+It also measures the resident memory per cell of the default base map.
+
+Usage::
+
+    python bench/grid_vs_octomap.py [--scans 200] [--rays 1000] [--repeats 3] [--no-write]
+
+Prints the figures and rewrites the section "## Grid insertion vs OctoMap" of
+docs/performance.md (other sections are kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import os
+import platform
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from aigtool.config import Config  # noqa: E402
+from aigtool.grid import fuzzy  # noqa: E402
+from aigtool.grid.basemap import BaseMap  # noqa: E402
+
+SECTION = "## Grid insertion vs OctoMap"
+SEED = 20240531
+STEP_M = 0.05
+HEIGHT_M = 1.0
+RANGE_MIN_M, RANGE_MAX_M = 0.6, 4.0
+
+
+def make_boxes(rng: np.random.Generator, n: int = 6) -> np.ndarray:
+    """Return (n, 2, 3) axis-aligned boxes (lower, upper corner) standing on the ground."""
+    boxes = np.empty((n, 2, 3))
+    for i in range(n):
+        cx = 1.0 + i * 1.6 + rng.uniform(-0.3, 0.3)
+        cy = rng.uniform(-1.5, 1.5)
+        hx, hy = rng.uniform(0.15, 0.4, size=2)
+        h = rng.uniform(0.1, 0.6)
+        boxes[i, 0] = (cx - hx, cy - hy, 0.0)
+        boxes[i, 1] = (cx + hx, cy + hy, h)
+    return boxes
+
+
+def first_hit(origin: np.ndarray, dirs: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Return the range of the first hit of each unit ray (ground or box); inf if none."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_ground = np.where(dirs[:, 2] < 0, -origin[2] / dirs[:, 2], np.inf)
+        best = t_ground
+        inv = 1.0 / dirs
+        for lo, hi in boxes:
+            ta = (lo - origin) * inv
+            tb = (hi - origin) * inv
+            t0 = np.nanmax(np.minimum(ta, tb), axis=1)
+            t1 = np.nanmin(np.maximum(ta, tb), axis=1)
+            hit = (t1 >= t0) & (t1 > 0) & (t0 > 0)
+            best = np.where(hit & (t0 < best), t0, best)
+    return best
+
+
+def make_scans(n_scans: int, n_rays: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Return per scan the sensor origin (3,) and the hit points (n_rays, 3), seeded."""
+    rng = np.random.default_rng(SEED)
+    boxes = make_boxes(rng)
+    origins, ends = [], []
+    for k in range(n_scans):
+        o = np.array([k * STEP_M, 0.0, HEIGHT_M])
+        pts: list[np.ndarray] = []
+        have = 0
+        while have < n_rays:
+            m = 2 * n_rays
+            az = rng.uniform(-np.pi, np.pi, m)
+            # Depression angles whose ground range lies in [0.6, 4] m (boxes may shorten it).
+            dep = rng.uniform(np.arcsin(HEIGHT_M / RANGE_MAX_M), np.pi / 2, m)
+            d = np.c_[np.cos(dep) * np.cos(az), np.cos(dep) * np.sin(az), -np.sin(dep)]
+            r = first_hit(o, d, boxes)
+            ok = (r >= RANGE_MIN_M) & (r <= RANGE_MAX_M)
+            p = o + d[ok] * r[ok, None]
+            pts.append(p)
+            have += len(p)
+        origins.append(o)
+        ends.append(np.concatenate(pts)[:n_rays])
+    return origins, ends
+
+
+def rss_bytes() -> int:
+    """Return the resident set size of this process from /proc/self/status."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    return 0
+
+
+def machine() -> str:
+    """Return a one-line description of this machine and the library versions."""
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (f"{os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}, "
+            f"numpy {np.__version__}, numba {numba.__version__}")
+
+
+def gains_for(cfg: Config) -> fuzzy.GainTable:
+    """Return the gain table of the shipped rules for the configured sensor qualities."""
+    text = (REPO / "aigtool" / "grid" / "rules" / "default.rules").read_text(encoding="utf-8")
+    rules = fuzzy.parse_rules(text, "default.rules")
+    s = cfg.sensors
+    return fuzzy.compile_gain_table(rules, [s.laser.quality, s.ir.quality, s.foot.quality,
+                                            s.scanner.quality])
+
+
+def run_aig(cfg: Config, gains: fuzzy.GainTable, resolution_z_m: float,
+            origins: list[np.ndarray], ends: list[np.ndarray], repeats: int) -> dict[str, Any]:
+    """Insert every scan into a fresh base map; return the best of `repeats` runs."""
+    grid = dataclasses.replace(cfg.grid, resolution_z_m=resolution_z_m)
+    # Warm-up on a throw-away map: loads or compiles every kernel used below.
+    warm = BaseMap(grid, gains, center_m=origins[0])
+    warm.integrate_rays(origins[0], ends[0], kind=fuzzy.SENSOR_SCANNER, t_ns=1, motion=0.2)
+    warm.move_to(origins[1])
+    del warm
+    best: dict[str, Any] = {}
+    for _ in range(repeats):
+        bmap = BaseMap(grid, gains, center_m=origins[0])
+        t_ins = t_move = 0.0
+        cells = 0
+        for k, (o, e) in enumerate(zip(origins, ends, strict=True)):
+            t0 = time.process_time()
+            bmap.move_to(o)
+            t1 = time.process_time()
+            st = bmap.integrate_rays(o, e, kind=fuzzy.SENSOR_SCANNER,
+                                     t_ns=(k + 1) * 100_000_000, motion=0.2)
+            t2 = time.process_time()
+            t_move += t1 - t0
+            t_ins += t2 - t1
+            cells += st.cells_updated
+        n_rays = sum(len(e) for e in ends)
+        run = {"rays_per_s": n_rays / t_ins, "rays_per_s_with_scroll": n_rays / (t_ins + t_move),
+               "insert_s": t_ins, "move_s": t_move, "cells_per_scan": cells / len(ends),
+               "shape": bmap.shape}
+        if not best or run["rays_per_s"] > best["rays_per_s"]:
+            best = run
+    return best
+
+
+def run_octomap(origins: list[np.ndarray], ends: list[np.ndarray], repeats: int
+                ) -> dict[str, Any]:
+    """Insert every scan into a fresh OcTree(0.05); return the best of `repeats` runs."""
+    import pyoctomap
+
+    warm = pyoctomap.OcTree(0.05)
+    warm.insertPointCloud(ends[0], origins[0], max_range=-1.0, lazy_eval=True)
+    best: dict[str, Any] = {}
+    for _ in range(repeats):
+        tree = pyoctomap.OcTree(0.05)
+        t0 = time.process_time()
+        for o, e in zip(origins, ends, strict=True):
+            tree.insertPointCloud(e, o, max_range=-1.0, lazy_eval=True)
+        t1 = time.process_time()
+        tree.updateInnerOccupancy()
+        t2 = time.process_time()
+        n_rays = sum(len(e) for e in ends)
+        run = {"rays_per_s": n_rays / (t2 - t0), "insert_s": t1 - t0, "inner_s": t2 - t1,
+               "leaves": tree.getNumLeafNodes()}
+        if not best or run["rays_per_s"] > best["rays_per_s"]:
+            best = run
+    return best
+
+
+@numba.njit
+def _gain_loop(args, kinds, motion, neigh, count, age_ms, n_sensors):  # type: ignore[no-untyped-def]
+    acc = 0.0
+    for i in range(neigh.shape[0]):
+        k_cred, k_in = fuzzy.k_gains(args, kinds[i], motion[i], neigh[i], count[i], age_ms[i],
+                                     n_sensors[i])
+        acc += k_cred + k_in
+    return acc
+
+
+def gains_ns_per_call(gains: fuzzy.GainTable, n: int = 200_000) -> float:
+    """Return the CPU ns per ``k_gains`` call on seeded random inputs (best of 3)."""
+    rng = np.random.default_rng(SEED)
+    args = (np.full(n, fuzzy.SENSOR_SCANNER, dtype=np.int64), rng.uniform(0, 1, n),
+            rng.uniform(0, 1, n), rng.integers(0, 12, n), rng.uniform(0, 2000, n),
+            rng.integers(0, 3, n))
+    _gain_loop(gains.kernel_args, *(a[:10] for a in args))
+    best = np.inf
+    for _ in range(3):
+        t0 = time.process_time()
+        _gain_loop(gains.kernel_args, *args)
+        best = min(best, time.process_time() - t0)
+    return best / n * 1e9
+
+
+def memory(cfg: Config, gains: fuzzy.GainTable) -> dict[str, Any]:
+    """Return bytes per cell of the default base map: array bytes and RSS growth."""
+    # Load the kernels move_to needs on a small map first: their code is not map memory.
+    small = dataclasses.replace(cfg.grid, size_xy_m=1.0, height_span_m=0.5, height_below_m=0.3)
+    BaseMap(small, gains).move_to((1000.0, 0.0, 0.0))
+    before = rss_bytes()
+    bmap = BaseMap(cfg.grid, gains)
+    # A move beyond the window clears every cell, so every page (the zero-filled scratch
+    # byte too) is resident before RSS is read.
+    bmap.move_to((1000.0, 0.0, 0.0))
+    after = rss_bytes()
+    n = bmap.n_cells
+    return {"cells": n, "nbytes_per_cell": bmap.cell_nbytes() / n,
+            "rss_per_cell": (after - before) / n, "shape": bmap.shape}
+
+
+def write_section(text: str) -> Path:
+    """Replace (or append) the benchmark's section of docs/performance.md; return the path."""
+    path = REPO / "docs" / "performance.md"
+    old = path.read_text(encoding="utf-8") if path.exists() else "# Performance\n"
+    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
+    if pattern.search(old):
+        new = pattern.sub(lambda _: text, old, count=1)
+    else:
+        new = old.rstrip("\n") + "\n\n" + text
+    path.write_text(new, encoding="utf-8")
+    return path
+
+
+def main() -> None:
+    """Run the benchmark, print the figures and update docs/performance.md."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scans", type=int, default=200)
+    ap.add_argument("--rays", type=int, default=1000)
+    ap.add_argument("--repeats", type=int, default=3, help="runs per map; the best counts")
+    ap.add_argument("--no-write", action="store_true", help="only print")
+    ns = ap.parse_args()
+    cfg = Config()
+    gains = gains_for(cfg)
+    mem = memory(cfg, gains)
+    origins, ends = make_scans(ns.scans, ns.rays)
+    octo = run_octomap(origins, ends, ns.repeats)
+    aig5 = run_aig(cfg, gains, 0.05, origins, ends, ns.repeats)
+    aig1 = run_aig(cfg, gains, 0.01, origins, ends, ns.repeats)
+    kg_ns = gains_ns_per_call(gains)
+    kg_ms = kg_ns * aig5["cells_per_scan"] / 1e6
+    scan_ms = 1e3 * aig5["insert_s"] / ns.scans
+    t5_ms = 1e3 * ns.rays / (5 * octo["rays_per_s"])
+    date = datetime.date.today().isoformat()
+    r5, r1 = aig5["rays_per_s"] / octo["rays_per_s"], aig1["rays_per_s"] / octo["rays_per_s"]
+    lines = [
+        SECTION, "",
+        f"Measured {date} with `python bench/grid_vs_octomap.py` on {machine()}.",
+        f"Ray set: {ns.scans} scans x {ns.rays} rays, sensor 1 m above a ground plane with six "
+        f"boxes, moving {STEP_M * 100:.0f} cm per scan, ranges {RANGE_MIN_M}-{RANGE_MAX_M} m, "
+        f"seed {SEED}. AIG: full update (fuzzy gains from the shipped rules, eq. 3 "
+        f"neighbourhood, meta), single thread, numba kernels warmed up. Rates are rays per "
+        f"second of process CPU time (the machine is shared), best of {ns.repeats} runs.", "",
+        "| map | cells | rays/s | vs OctoMap | notes |",
+        "|---|---|---|---|---|",
+        f"| (a) OctoMap `OcTree(0.05)` | 5 cm cubes | {octo['rays_per_s']:,.0f} | 1.00 | "
+        f"insertPointCloud lazy_eval, updateInnerOccupancy {octo['inner_s'] * 1e3:.0f} ms "
+        f"included; {octo['leaves']:,} leaves |",
+        f"| (b) AIG | 5 cm cubes {aig5['shape']} | {aig5['rays_per_s']:,.0f} | {r5:.2f} | "
+        f"{aig5['cells_per_scan']:,.0f} cells updated per scan; with scrolling "
+        f"{aig5['rays_per_s_with_scroll']:,.0f} rays/s |",
+        f"| (c) AIG | 5 x 5 x 1 cm {aig1['shape']} | {aig1['rays_per_s']:,.0f} | {r1:.2f} | "
+        f"{aig1['cells_per_scan']:,.0f} cells updated per scan; with scrolling "
+        f"{aig1['rays_per_s_with_scroll']:,.0f} rays/s |",
+        "",
+        f"Target: (b) >= 5x OctoMap: {'met' if r5 >= 5 else 'NOT met'} ({r5:.2f}x).", "",
+        f"Where (b)'s time goes: `k_gains` costs {kg_ns:.0f} ns per call on random inputs, "
+        f"i.e. about {kg_ms:.2f} ms of the {scan_ms:.2f} ms per scan "
+        f"({aig5['cells_per_scan']:,.0f} calls); the remaining {scan_ms - kg_ms:.2f} ms are "
+        f"the ray walk, eq. 3, the meta and the writes. 5x OctoMap means {t5_ms:.2f} ms per "
+        f"scan.", "",
+        f"Memory of the default base map {mem['shape']} ({mem['cells']:,} cells): "
+        f"{mem['nbytes_per_cell']:.1f} bytes per cell in arrays (19 cell bytes + 1 scratch "
+        f"byte), RSS growth {mem['rss_per_cell']:.1f} bytes per cell once every cell was "
+        f"written (target <= 25: "
+        f"{'met' if max(mem['nbytes_per_cell'], mem['rss_per_cell']) <= 25 else 'NOT met'}).",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if not ns.no_write:
+        print(f"wrote {write_section(text)}")
+
+
+if __name__ == "__main__":
+    main()
