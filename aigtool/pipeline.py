@@ -32,6 +32,7 @@ from aigtool.grid.fuzzy import (
     RuleSet,
 )
 from aigtool.grid.globalmap import GlobalMap
+from aigtool.grid.integrate import integrate_batches
 from aigtool.ingest.records import (
     FootForce,
     Imu,
@@ -596,33 +597,79 @@ class Pipeline:
         return self.base_map
 
     def _run(self, ops: list[tuple[int, int, Any]]) -> None:
+        # Measurement batches between two window moves (or lift-offs, which read the map) go to
+        # the grid in one compiled call; the order of every update stays that of `ops`.
+        pending: list[tuple[int, Any]] = []
         for _seq, kind, payload in ops:
             if kind == 0:
-                self._ensure_map(payload[:3, 3]).move_to(payload[:3, 3])
-                continue
-            bmap = self.base_map
-            if bmap is None:  # a measurement with a carried pose but no map cannot happen
-                continue
-            if kind == 1:
-                sensor, t_ns, origins, ends, motion = payload
-                st = bmap.integrate_rays(origins, ends, kind=sensor, t_ns=t_ns, motion=motion)
-                counts = self.counts[SENSOR_NAMES[sensor]]
-                counts.used += len(ends)
-                counts.clipped_by_window += st.rays_clipped
-                counts.cells_updated += st.cells_updated
-            elif kind == 2:
-                t_ns, sole, foot_h, motion = payload
-                st = bmap.integrate_foot(sole, foot_h, t_ns=t_ns, motion=motion)
-                counts = self.counts["foot"]
-                counts.used += 1
-                counts.clipped_by_window += st.rays_clipped
-                counts.cells_updated += st.cells_updated
+                position = payload[:3, 3]
+                if self.base_map is None:
+                    self._ensure_map(position)
+                bmap = self.base_map
+                assert bmap is not None
+                if bmap.planned_origin(position)[:3] != bmap.origin_index:
+                    self._flush(pending)
+                    bmap.move_to(position)
+            elif kind in (1, 2):
+                if self.base_map is not None:
+                    pending.append((kind, payload))
             else:
+                self._flush(pending)
                 t_ns, leg, sole, pose = payload
                 event = LiftOff(t_ns, leg, sole, pose)
                 self.liftoffs.append(event)
                 if self.on_liftoff is not None:
                     self.on_liftoff(self, event)
+        self._flush(pending)
+
+    def _flush(self, pending: list[tuple[int, Any]]) -> None:
+        if not pending:
+            return
+        bmap = self.base_map
+        assert bmap is not None
+        b = len(pending)
+        is_foot = np.zeros(b, dtype=np.bool_)
+        start = np.zeros(b, dtype=np.int64)
+        stop = np.zeros(b, dtype=np.int64)
+        soles = np.zeros((b, 3))
+        heights = np.zeros(b)
+        kinds = np.zeros(b, dtype=np.int64)
+        t_ns = np.zeros(b, dtype=np.int64)
+        motion = np.zeros(b)
+        origins: list[F64] = []
+        ends: list[F64] = []
+        n_rays = 0
+        for i, (kind, payload) in enumerate(pending):
+            if kind == 1:
+                sensor, t, o, e, m = payload
+                start[i] = n_rays
+                n_rays += len(e)
+                stop[i] = n_rays
+                origins.append(o)
+                ends.append(e)
+                kinds[i] = sensor
+            else:
+                t, sole, foot_h, m = payload
+                is_foot[i] = True
+                soles[i] = sole
+                heights[i] = foot_h
+                kinds[i] = SENSOR_FOOT
+            t_ns[i] = t
+            motion[i] = m
+        stats = integrate_batches(
+            bmap, is_foot=is_foot, ray_start=start, ray_stop=stop,
+            origins_m=np.concatenate(origins) if origins else np.zeros((0, 3)),
+            ends_m=np.concatenate(ends) if ends else np.zeros((0, 3)), soles_m=soles,
+            foot_height_m=heights, kinds=kinds, t_ns=t_ns, motion=motion)
+        for name_kind, name in SENSOR_NAMES.items():
+            sel = kinds == name_kind
+            if not sel.any():
+                continue
+            counts = self.counts[name]
+            counts.used += int((stop - start)[sel & ~is_foot].sum() + (sel & is_foot).sum())
+            counts.clipped_by_window += int(stats[sel, 2].sum())
+            counts.cells_updated += int(stats[sel, 0].sum() + stats[sel, 1].sum())
+        pending.clear()
 
 
 def choose_pose_source(requested: str, has_world_tf: bool, has_odometry: bool) -> str:

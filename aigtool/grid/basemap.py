@@ -256,6 +256,20 @@ class BaseMap:
 
     # ------------------------------------------------------------ scrolling
 
+    def planned_origin(self, position_m: npt.ArrayLike) -> tuple[int, int, int, int]:
+        """Return the window origin (ox, oy, oz) and z anchor that :meth:`move_to` would set.
+
+        Pure: nothing changes. A caller batching measurements uses it to tell whether a body
+        position moves the window (and so must come between the batches before and after it).
+        """
+        c = self._body_cell(position_m)
+        nx, ny, _ = self.shape
+        anchor = self._z_anchor
+        if abs(c[2] - anchor) >= self.z_step_cells:
+            anchor = self._nearest_anchor(c[2])
+        return (window_origin_centered(c[0], nx), window_origin_centered(c[1], ny),
+                anchor - self.z_below_cells, anchor)
+
     def move_to(self, position_m: npt.ArrayLike) -> MoveReport:
         """Return what scrolled out after moving the window to the body position `position_m`.
 
@@ -275,15 +289,9 @@ class BaseMap:
         position_m : (float, float, float)
             Body position, world frame ``odom``, metres.
         """
-        c = self._body_cell(position_m)
         nx, ny, nz = self.shape
         ox, oy, oz = self.origin_index
-        new_ox = window_origin_centered(c[0], nx)
-        new_oy = window_origin_centered(c[1], ny)
-        anchor = self._z_anchor
-        if abs(c[2] - anchor) >= self.z_step_cells:
-            anchor = self._nearest_anchor(c[2])
-        new_oz = anchor - self.z_below_cells
+        new_ox, new_oy, new_oz, anchor = self.planned_origin(position_m)
         dx, dy, dz = new_ox - ox, new_oy - oy, new_oz - oz
         left: list[Box] = []
         projected = 0

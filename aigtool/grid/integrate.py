@@ -46,7 +46,7 @@ from aigtool.grid.raycast import _CODE_SHIFT, _FLAT_MASK, _gather_foot, _gather_
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.grid.basemap import BaseMap
 
-__all__ = ["AGE_NEVER_MS", "BatchStats", "integrate_foot", "integrate_rays"]
+__all__ = ["AGE_NEVER_MS", "BatchStats", "integrate_batches", "integrate_foot", "integrate_rays"]
 
 AGE_NEVER_MS = 1.0e12
 """Age in ms passed to the gains for a cell that was never measured (the table clamps it)."""
@@ -187,8 +187,8 @@ def _apply(gain_args, cells, mark, geom, touched, n, kind, t_ns, motion,  # type
     return hits, n - hits, new_occ, new_cred
 
 
-def _make_kernels(callee_digest: int) -> tuple[Any, Any]:
-    """Return the cached (rays, foot) kernels, keyed on the code of the modules they call.
+def _make_kernels(callee_digest: int) -> tuple[Any, Any, Any]:
+    """Return the cached (rays, foot, many) kernels, keyed on the code of the modules they call.
 
     numba keys a cache entry on the source of the cached function's own file only, and a cached
     entry holds the machine code of everything it calls; kernels that inline ``fuzzy.k_gains``
@@ -217,10 +217,30 @@ def _make_kernels(callee_digest: int) -> tuple[Any, Any]:
                                                t_ns, motion, new_occ, new_cred)
         return hits, free, n_clipped + 0 * callee_digest, touched, new_occ, new_cred
 
-    return rays, foot
+    @numba.njit(cache=True)
+    def many(gain_args, cells, mark, geom, res, is_foot, start, stop, origins,  # type: ignore[no-untyped-def]
+             ends, soles, foot_height_m, kinds, t_ns, motion, touched, new_occ, new_cred,
+             stats):
+        # Integrate a sequence of batches in order, exactly as one call per batch would.
+        for i in range(is_foot.shape[0]):
+            if is_foot[i]:
+                n, n_clipped, touched = _gather_foot(mark, geom, res, soles[i],
+                                                     foot_height_m[i], touched, 0)
+            else:
+                n, n_clipped, touched = _gather_rays(mark, geom, res, origins[start[i]:stop[i]],
+                                                     ends[start[i]:stop[i]], touched, 0)
+            hits, free, new_occ, new_cred = _apply(gain_args, cells, mark, geom, touched, n,
+                                                   kinds[i], t_ns[i], motion[i], new_occ,
+                                                   new_cred)
+            stats[i, 0] = hits
+            stats[i, 1] = free
+            stats[i, 2] = n_clipped
+        return 0 * callee_digest, touched, new_occ, new_cred
+
+    return rays, foot, many
 
 
-_rays_kernel, _foot_kernel = _make_kernels(_code_digest(fuzzy, raycast))
+_rays_kernel, _foot_kernel, _many_kernel = _make_kernels(_code_digest(fuzzy, raycast))
 
 
 # ---------------------------------------------------------------- validating wrappers
@@ -331,3 +351,75 @@ def integrate_foot(bmap: BaseMap, sole_m: npt.ArrayLike, foot_height_m: float, *
         np.int64(t_i), motion_f, bmap._touched, bmap._new_occ, bmap._new_cred)
     bmap._keep_scratch(touched, new_occ, new_cred)
     return BatchStats(int(hits + free), int(hits), int(free), int(clipped))
+
+
+def integrate_batches(bmap: BaseMap, *, is_foot: npt.ArrayLike, ray_start: npt.ArrayLike,
+                      ray_stop: npt.ArrayLike, origins_m: npt.ArrayLike, ends_m: npt.ArrayLike,
+                      soles_m: npt.ArrayLike, foot_height_m: npt.ArrayLike, kinds: npt.ArrayLike,
+                      t_ns: npt.ArrayLike, motion: npt.ArrayLike) -> npt.NDArray[np.int64]:
+    """Return (B, 3) hits, free cells and clipped rays of B batches integrated in order.
+
+    The same result as calling :func:`integrate_rays` and :func:`integrate_foot` once per batch,
+    in one compiled loop (a walk log has hundreds of thousands of small batches).
+
+    Parameters
+    ----------
+    bmap : BaseMap
+        Updated in place.
+    is_foot : array_like of bool, shape (B,)
+        True for a foot contact, False for a ray batch.
+    ray_start, ray_stop : array_like of int, shape (B,)
+        A ray batch's rays are ``origins_m[ray_start:ray_stop]``; ignored for foot contacts.
+    origins_m, ends_m : array_like, shape (R, 3)
+        All rays of all ray batches, world frame, metres; every ray ends in a hit.
+    soles_m : array_like, shape (B, 3)
+        Sole position of each foot contact (ignored for ray batches).
+    foot_height_m : array_like, shape (B,)
+        Foot height of each foot contact (ignored for ray batches).
+    kinds, t_ns, motion : array_like, shape (B,)
+        Sensor kind, time (int64 ns) and motion status in [0, 1] of each batch.
+    """
+    foot = np.ascontiguousarray(is_foot, dtype=np.bool_)
+    b = foot.shape[0]
+    start = np.ascontiguousarray(ray_start, dtype=np.int64)
+    stop = np.ascontiguousarray(ray_stop, dtype=np.int64)
+    origins = np.ascontiguousarray(origins_m, dtype=np.float64).reshape(-1, 3)
+    ends = np.ascontiguousarray(ends_m, dtype=np.float64).reshape(-1, 3)
+    soles = np.ascontiguousarray(soles_m, dtype=np.float64).reshape(-1, 3)
+    heights = np.ascontiguousarray(foot_height_m, dtype=np.float64)
+    kind_a = np.ascontiguousarray(kinds, dtype=np.int64)
+    t_a = np.ascontiguousarray(t_ns, dtype=np.int64)
+    motion_a = np.ascontiguousarray(motion, dtype=np.float64)
+    for name, arr in (("ray_start", start), ("ray_stop", stop), ("foot_height_m", heights),
+                      ("kinds", kind_a), ("t_ns", t_a), ("motion", motion_a)):
+        if arr.shape != (b,):
+            raise ValueError(f"{name} must have shape ({b},) like is_foot, got {arr.shape}")
+    if soles.shape != (b, 3):
+        raise ValueError(f"soles_m must have shape ({b}, 3), got {soles.shape}")
+    if origins.shape != ends.shape:
+        raise ValueError(f"origins_m and ends_m differ in shape: {origins.shape}, {ends.shape}")
+    rays = ~foot
+    if rays.any() and (start[rays].min() < 0 or stop[rays].max() > len(origins)
+                       or (stop[rays] < start[rays]).any()):
+        raise ValueError("ray_start/ray_stop must index origins_m")
+    if b and (kind_a.min() < 0 or kind_a.max() >= N_SENSOR_KINDS):
+        raise ValueError(f"kinds must be in [0, {N_SENSOR_KINDS})")
+    if b and not ((motion_a >= 0.0).all() and (motion_a <= 1.0).all()):
+        raise ValueError("motion must be in [0, 1] (speed / max speed)")
+    if not (np.isfinite(origins).all() and np.isfinite(ends).all()
+            and np.isfinite(soles[foot]).all() and np.isfinite(heights[foot]).all()
+            and (heights[foot] >= 0).all()):
+        raise ValueError("ray ends, soles and foot heights must be finite (heights >= 0)")
+    for arr in (origins, ends, soles[foot]):
+        if arr.size and np.abs(arr).max() > MAX_COORD_M:
+            raise ValueError(f"ray ends and soles must lie within +-{MAX_COORD_M:g} m")
+    stats = np.zeros((b, 3), dtype=np.int64)
+    if b == 0:
+        return stats
+    geom, res = _geometry(bmap)
+    _, touched, new_occ, new_cred = _many_kernel(
+        bmap.gains.kernel_args, *bmap._flat_cells(), geom, res, foot, start, stop, origins,
+        ends, soles, heights, kind_a, t_a, motion_a, bmap._touched, bmap._new_occ,
+        bmap._new_cred, stats)
+    bmap._keep_scratch(touched, new_occ, new_cred)
+    return stats
