@@ -234,6 +234,7 @@ class Pipeline:
         self._odometry = LegOdometry()
         self._legs = {leg: i for i, leg in enumerate(LEG_NAMES)}
         self._force_threshold_n = cfg.sensors.foot.contact_force_n
+        self._last_cell = np.full(3, np.iinfo(np.int64).min, dtype=np.int64)
 
     # ------------------------------------------------------------ public
 
@@ -313,30 +314,45 @@ class Pipeline:
         return layout
 
     def _split(self, records: Sequence[Record]) -> _Chunk:
+        # The one loop over every record: `type(rec) is` tests, most frequent types first, and
+        # bound list appends, because a 10-minute walk has 370,000 records.
         c = _Chunk()
         world, body = self.cfg.pose.world_frame, self.cfg.pose.body_frame
-        thr = self._force_threshold_n
+        thr2 = self._force_threshold_n ** 2
+        legs = self._legs
+        ff_seq, ff_leg, ff_stance, ff_t = c.ff_seq.append, c.ff_leg.append, \
+            c.ff_stance.append, c.ff_t.append
+        js_seq, js_t, js_angles = c.js_seq.append, c.js_t.append, c.js_angles.append
+        head_seq, head_pan, head_tilt = c.head_seq.append, c.head_pan.append, c.head_tilt.append
+        layouts = self._joint_index
         for seq, rec in enumerate(records):
-            if isinstance(rec, FootForce):
-                leg = self._legs.get(rec.leg)
+            kind = type(rec)
+            if kind is FootForce:
+                leg = legs.get(rec.leg)  # type: ignore[union-attr]
                 if leg is None:
                     continue
-                f = rec.force_n
-                c.ff_seq.append(seq)
-                c.ff_leg.append(leg)
-                c.ff_stance.append(bool(f[0] * f[0] + f[1] * f[1] + f[2] * f[2] > thr * thr))
-                c.ff_t.append(rec.t_ns)
-            elif isinstance(rec, JointState):
-                legs, pan, tilt = self._joint_layout(rec.names)
-                if legs is not None:
-                    c.js_seq.append(seq)
-                    c.js_t.append(rec.t_ns)
-                    c.js_angles.append(rec.position_rad[legs])
+                f = rec.force_n  # type: ignore[union-attr]
+                fx, fy, fz = float(f[0]), float(f[1]), float(f[2])
+                ff_seq(seq)
+                ff_leg(leg)
+                ff_stance(fx * fx + fy * fy + fz * fz > thr2)
+                ff_t(rec.t_ns)
+            elif kind is JointState:
+                layout = layouts.get(rec.names)  # type: ignore[union-attr]
+                if layout is None:
+                    layout = self._joint_layout(rec.names)  # type: ignore[union-attr]
+                leg_idx, pan, tilt = layout
+                pos = rec.position_rad  # type: ignore[union-attr]
+                if leg_idx is not None:
+                    js_seq(seq)
+                    js_t(rec.t_ns)
+                    js_angles(pos[leg_idx])
                 if pan >= 0 and tilt >= 0:
-                    c.head_seq.append(seq)
-                    c.head_pan.append(float(rec.position_rad[pan]))
-                    c.head_tilt.append(float(rec.position_rad[tilt]))
-            elif isinstance(rec, Range):
+                    head_seq(seq)
+                    head_pan(float(pos[pan]))
+                    head_tilt(float(pos[tilt]))
+            elif kind is Range:
+                assert isinstance(rec, Range)
                 if rec.frame_id.lstrip("/") in HEAD_FRAMES or (
                         rec.sensor in ("laser", "ir")
                         and self.tf.lookup(body, rec.frame_id) is None):
@@ -345,25 +361,29 @@ class Pipeline:
                 else:
                     c.other_seq.append(seq)
                     c.other_rec.append(rec)
-            elif isinstance(rec, Imu):
+            elif kind is Imu:
+                assert isinstance(rec, Imu)
                 c.imu_seq.append(seq)
                 c.imu_t.append(rec.t_ns)
                 c.imu_gyro.append(rec.angular_velocity_rps)
                 c.imu_accel.append(rec.linear_acceleration_mps2)
-            elif isinstance(rec, Transform):  # a pose transform (the others split the chunk)
+            elif kind is Transform:  # a pose transform (the others split the chunk)
+                assert isinstance(rec, Transform)
                 c.pose_seq.append(seq)
                 c.pose_t.append(rec.t_ns)
                 c.pose_mat.append(pose_from_quat(rec.translation_m, rec.rotation_xyzw))
-            elif isinstance(rec, Odometry):
+            elif kind is Odometry:
+                assert isinstance(rec, Odometry)
                 if (self.pose_source == "odometry" and rec.child.lstrip("/") == body
                         and rec.parent.lstrip("/") == world):
                     c.pose_seq.append(seq)
                     c.pose_t.append(rec.t_ns)
                     c.pose_mat.append(pose_from_quat(rec.position_m, rec.orientation_xyzw))
-            elif isinstance(rec, (LaserScan, PointCloud)):
+            elif kind is LaserScan or kind is PointCloud:
                 c.other_seq.append(seq)
                 c.other_rec.append(rec)
-            elif isinstance(rec, ScanRequest):
+            elif kind is ScanRequest:
+                assert isinstance(rec, ScanRequest)
                 self.scan_requests.append(rec)
         return c
 
@@ -436,19 +456,18 @@ class Pipeline:
                          self._motion)
             return j, p, m, have
 
-        ops: list[tuple[int, int, Any]] = []  # (seq, op kind, payload); kind 0 = move
-        for k in range(len(pose_seq)):
-            ops.append((int(pose_seq[k]), 0, poses[k]))
-
+        batches = _Batches()
+        liftoffs: list[tuple[int, LiftOff]] = []
         # -- head range readings (LAURON's laser and IR on the pan-tilt head)
         if c.head_range_seq:
-            self._head_ranges(c, ops, latest_pose)
+            self._head_ranges(c, batches, latest_pose)
         # -- foot contacts and lift-offs
         if c.ff_seq:
-            self._foot_contacts(c, ff_seq, ff_leg, ff_stance, js_seq, feet_b, ops, latest_pose)
+            self._foot_contacts(c, ff_seq, ff_leg, ff_stance, js_seq, feet_b, batches,
+                                liftoffs, latest_pose)
         # -- scans, clouds and ranges of frames known to TF
         for seq, rec in zip(c.other_seq, c.other_rec, strict=True):
-            self._frame_measurement(seq, rec, ops, latest_pose)
+            self._frame_measurement(seq, rec, batches, latest_pose)
 
         # carry the state to the next segment
         if len(js_seq):
@@ -462,15 +481,14 @@ class Pipeline:
                 if len(sel):
                     self._stance[leg] = ff_stance[sel[-1]]
 
-        ops.sort(key=lambda op: (op[0], op[1]))
-        self._run(ops)
+        self._run(batches.table(), pose_seq, poses[:, :3, 3], liftoffs)
         if len(poses):
             self._pose = poses[-1].copy()
             self._motion = float(motion[-1])
 
     # ------------------------------------------------------------ measurements -> ops
 
-    def _head_ranges(self, c: _Chunk, ops: list[tuple[int, int, Any]],
+    def _head_ranges(self, c: _Chunk, batches: _Batches,
                      latest_pose: Callable[..., Any]) -> None:
         seqs = np.asarray(c.head_range_seq, dtype=np.int64)
         recs = c.head_range_rec
@@ -503,14 +521,14 @@ class Pipeline:
                 continue
             origins, ends = head_rays_world(pan[use], tilt[use], r[use], poses[use],
                                             self.model.head, name)
-            t_use = [recs[i].t_ns for i in np.nonzero(use)[0]]
-            for seq, t_ns, o, e, m in zip(seqs[use].tolist(), t_use, origins, ends,
-                                          motion[use].tolist(), strict=True):
-                ops.append((seq, 1, (kind, t_ns, o[None], e[None], m)))
+            t_use = np.fromiter((recs[i].t_ns for i in np.nonzero(use)[0]), dtype=np.int64)
+            batches.add_rays(seqs[use], np.full(len(t_use), kind), t_use, motion[use], origins,
+                             ends, np.ones(len(t_use), dtype=np.int64))
 
     def _foot_contacts(self, c: _Chunk, ff_seq: NDArray[np.int64], ff_leg: NDArray[np.int64],
                        ff_stance: NDArray[np.bool_], js_seq: NDArray[np.int64], feet_b: F64,
-                       ops: list[tuple[int, int, Any]], latest_pose: Callable[..., Any]) -> None:
+                       batches: _Batches, liftoffs: list[tuple[int, LiftOff]],
+                       latest_pose: Callable[..., Any]) -> None:
         counts = self.counts["foot"]
         n = len(ff_seq)
         counts.messages += n
@@ -535,14 +553,15 @@ class Pipeline:
         counts.dropped_no_pose += int((stance & have_js & ~have_pose).sum())
         use = stance & have_js & have_pose
         foot_h = self.cfg.sensors.foot.foot_height_m
-        for i in np.nonzero(use)[0].tolist():
-            ops.append((int(ff_seq[i]), 2, (c.ff_t[i], sole_w[i], foot_h, float(motion[i]))))
+        ff_t = np.asarray(c.ff_t, dtype=np.int64)
+        batches.add_feet(ff_seq[use], ff_t[use], sole_w[use], np.full(int(use.sum()), foot_h),
+                         motion[use])
         lift = prev & ~ff_stance & have_js & have_pose
         for i in np.nonzero(lift)[0].tolist():
-            ops.append((int(ff_seq[i]), 3, (c.ff_t[i], LEG_NAMES[ff_leg[i]], sole_w[i].copy(),
-                                            poses[i].copy())))
+            liftoffs.append((int(ff_seq[i]), LiftOff(int(ff_t[i]), LEG_NAMES[ff_leg[i]],
+                                                     sole_w[i].copy(), poses[i].copy())))
 
-    def _frame_measurement(self, seq: int, rec: Record, ops: list[tuple[int, int, Any]],
+    def _frame_measurement(self, seq: int, rec: Record, batches: _Batches,
                            latest_pose: Callable[..., Any]) -> None:
         body = self.cfg.pose.body_frame
         if isinstance(rec, Range):
@@ -585,8 +604,8 @@ class Pipeline:
             counts.dropped_no_pose += int(ok.sum())
             return
         origin, ends = frame_rays_world(mount, poses[0], directions[ok], ranges[ok])
-        ops.append((seq, 1, (kind, rec.t_ns, np.repeat(origin[None], len(ends), 0), ends,
-                             float(motion[0]))))
+        batches.add_rays(np.array([seq]), np.array([kind]), np.array([rec.t_ns]), motion[:1],
+                         np.repeat(origin[None], len(ends), 0), ends, np.array([len(ends)]))
 
     # ------------------------------------------------------------ ops -> grid
 
@@ -596,80 +615,114 @@ class Pipeline:
                                     global_map=self.global_map)
         return self.base_map
 
-    def _run(self, ops: list[tuple[int, int, Any]]) -> None:
-        # Measurement batches between two window moves (or lift-offs, which read the map) go to
-        # the grid in one compiled call; the order of every update stays that of `ops`.
-        pending: list[tuple[int, Any]] = []
-        for _seq, kind, payload in ops:
-            if kind == 0:
-                position = payload[:3, 3]
+    def _run(self, table: dict[str, Any], pose_seq: NDArray[np.int64], positions: F64,
+             liftoffs: list[tuple[int, LiftOff]]) -> None:
+        # The batches between two barriers -- a body position that moves the window, or a
+        # lift-off, which reads the map -- go to the grid in one compiled call; every update
+        # keeps its place in the record order. A position can only move the window when the
+        # body has entered another cell, so only those positions are looked at one by one.
+        res = np.asarray(self.cfg.grid.resolution_xy_m, dtype=np.float64)
+        res3 = np.array([res, res, self.cfg.grid.resolution_z_m])
+        cells = np.floor(positions / res3).astype(np.int64) if len(positions) else \
+            np.zeros((0, 3), dtype=np.int64)
+        prev = np.concatenate([self._last_cell[None], cells[:-1]]) if len(cells) else cells
+        changed = np.nonzero((cells != prev).any(axis=1))[0]
+        if len(cells):
+            self._last_cell = cells[-1].copy()
+        barriers = sorted([(int(pose_seq[k]), 0, int(k)) for k in changed.tolist()]
+                          + [(seq, 1, i) for i, (seq, _) in enumerate(liftoffs)])
+        b_seq = table["seq"]
+        done = 0
+        for seq, what, index in barriers:
+            upto = int(np.searchsorted(b_seq, seq, side="left"))
+            self._flush(table, done, upto)
+            done = upto
+            if what == 0:
+                position = positions[index]
                 if self.base_map is None:
                     self._ensure_map(position)
                 bmap = self.base_map
                 assert bmap is not None
                 if bmap.planned_origin(position)[:3] != bmap.origin_index:
-                    self._flush(pending)
                     bmap.move_to(position)
-            elif kind in (1, 2):
-                if self.base_map is not None:
-                    pending.append((kind, payload))
             else:
-                self._flush(pending)
-                t_ns, leg, sole, pose = payload
-                event = LiftOff(t_ns, leg, sole, pose)
+                event = liftoffs[index][1]
                 self.liftoffs.append(event)
                 if self.on_liftoff is not None:
                     self.on_liftoff(self, event)
-        self._flush(pending)
+        self._flush(table, done, len(b_seq))
 
-    def _flush(self, pending: list[tuple[int, Any]]) -> None:
-        if not pending:
+    def _flush(self, table: dict[str, Any], lo: int, hi: int) -> None:
+        if hi <= lo:
             return
         bmap = self.base_map
-        assert bmap is not None
-        b = len(pending)
-        is_foot = np.zeros(b, dtype=np.bool_)
-        start = np.zeros(b, dtype=np.int64)
-        stop = np.zeros(b, dtype=np.int64)
-        soles = np.zeros((b, 3))
-        heights = np.zeros(b)
-        kinds = np.zeros(b, dtype=np.int64)
-        t_ns = np.zeros(b, dtype=np.int64)
-        motion = np.zeros(b)
-        origins: list[F64] = []
-        ends: list[F64] = []
-        n_rays = 0
-        for i, (kind, payload) in enumerate(pending):
-            if kind == 1:
-                sensor, t, o, e, m = payload
-                start[i] = n_rays
-                n_rays += len(e)
-                stop[i] = n_rays
-                origins.append(o)
-                ends.append(e)
-                kinds[i] = sensor
-            else:
-                t, sole, foot_h, m = payload
-                is_foot[i] = True
-                soles[i] = sole
-                heights[i] = foot_h
-                kinds[i] = SENSOR_FOOT
-            t_ns[i] = t
-            motion[i] = m
+        assert bmap is not None  # a measurement needs a pose, and the first pose made the map
+        sl = slice(lo, hi)
+        kinds = table["kind"][sl]
+        is_foot = table["is_foot"][sl]
+        start, stop = table["start"][sl], table["stop"][sl]
         stats = integrate_batches(
             bmap, is_foot=is_foot, ray_start=start, ray_stop=stop,
-            origins_m=np.concatenate(origins) if origins else np.zeros((0, 3)),
-            ends_m=np.concatenate(ends) if ends else np.zeros((0, 3)), soles_m=soles,
-            foot_height_m=heights, kinds=kinds, t_ns=t_ns, motion=motion)
-        for name_kind, name in SENSOR_NAMES.items():
-            sel = kinds == name_kind
-            if not sel.any():
-                continue
-            counts = self.counts[name]
-            counts.used += int((stop - start)[sel & ~is_foot].sum() + (sel & is_foot).sum())
-            counts.clipped_by_window += int(stats[sel, 2].sum())
-            counts.cells_updated += int(stats[sel, 0].sum() + stats[sel, 1].sum())
-        pending.clear()
+            origins_m=table["origins"], ends_m=table["ends"], soles_m=table["sole"][sl],
+            foot_height_m=table["height"][sl], kinds=kinds, t_ns=table["t"][sl],
+            motion=table["motion"][sl])
+        used = np.where(is_foot, 1, stop - start)
+        for kind, name in SENSOR_NAMES.items():
+            sel = kinds == kind
+            if sel.any():
+                counts = self.counts[name]
+                counts.used += int(used[sel].sum())
+                counts.clipped_by_window += int(stats[sel, 2].sum())
+                counts.cells_updated += int(stats[sel, 0].sum() + stats[sel, 1].sum())
+
+
+class _Batches:
+    """The measurement batches of one segment, gathered as arrays and sorted by record order."""
+
+    def __init__(self) -> None:
+        self.parts: list[dict[str, Any]] = []
+        self.origins: list[F64] = []
+        self.ends: list[F64] = []
+        self.n_rays = 0
+
+    def add_rays(self, seq: NDArray[np.int64], kind: NDArray[np.int64], t_ns: NDArray[np.int64],
+                 motion: F64, origins: F64, ends: F64, rays_per_batch: NDArray[np.int64]) -> None:
+        """Add ray batches; batch i owns the next rays_per_batch[i] rows of origins/ends."""
+        stop = self.n_rays + np.cumsum(rays_per_batch)
+        start = stop - rays_per_batch
+        self.n_rays = int(stop[-1]) if len(stop) else self.n_rays
+        self.origins.append(origins)
+        self.ends.append(ends)
+        n = len(seq)
+        self.parts.append({"seq": seq, "kind": kind, "t": t_ns, "motion": motion,
+                           "is_foot": np.zeros(n, dtype=np.bool_), "start": start, "stop": stop,
+                           "sole": np.zeros((n, 3)), "height": np.zeros(n)})
+
+    def add_feet(self, seq: NDArray[np.int64], t_ns: NDArray[np.int64], soles: F64,
+                 heights: F64, motion: F64) -> None:
+        """Add foot-contact batches."""
+        n = len(seq)
+        zeros = np.zeros(n, dtype=np.int64)
+        self.parts.append({"seq": seq, "kind": np.full(n, SENSOR_FOOT), "t": t_ns,
+                           "motion": motion, "is_foot": np.ones(n, dtype=np.bool_),
+                           "start": zeros, "stop": zeros, "sole": soles, "height": heights})
+
+    def table(self) -> dict[str, Any]:
+        """Return every batch as columns sorted by record position (one batch per record)."""
+        keys = ("seq", "kind", "t", "motion", "is_foot", "start", "stop", "sole", "height")
+        dtypes = (np.int64, np.int64, np.int64, np.float64, np.bool_, np.int64, np.int64,
+                  np.float64, np.float64)
+        if self.parts:
+            cols = {k: np.concatenate([np.asarray(p[k], dtype=d) for p in self.parts])
+                    for k, d in zip(keys, dtypes, strict=True)}
+        else:
+            cols = {k: np.zeros((0, 3) if k == "sole" else 0, dtype=d)
+                    for k, d in zip(keys, dtypes, strict=True)}
+        order = np.argsort(cols["seq"], kind="stable")
+        out = {k: np.ascontiguousarray(v[order]) for k, v in cols.items()}
+        out["origins"] = np.concatenate(self.origins) if self.origins else np.zeros((0, 3))
+        out["ends"] = np.concatenate(self.ends) if self.ends else np.zeros((0, 3))
+        return out
 
 
 def choose_pose_source(requested: str, has_world_tf: bool, has_odometry: bool) -> str:

@@ -159,7 +159,13 @@ class BaseMap:
             raise ValueError(f"global map resolution {global_map.resolution_m} m differs from "
                              f"the base map's {rxy} m")
         self.global_map = global_map
-        self.cells = np.full(self.shape, _FRESH, dtype=CELL_DTYPE)
+        # One fresh column as raw bytes: filling with it is a plain byte copy, several times
+        # faster than numpy assigning a structured record cell by cell (window creation and
+        # every scroll clear whole columns).
+        self._fresh_column = np.full(nz, _FRESH, dtype=CELL_DTYPE).view(np.uint8)
+        self.cells = np.empty(self.shape, dtype=CELL_DTYPE)
+        self._cell_bytes = self.cells.view(np.uint8).reshape(nxy, nxy, -1)
+        self._cell_bytes[...] = self._fresh_column
         # Field views (strided); the record array is never reallocated, only refilled.
         self.occ: npt.NDArray[np.float32] = self.cells["occ"]
         self.cred: npt.NDArray[np.float32] = self.cells["cred"]
@@ -347,7 +353,10 @@ class BaseMap:
         return self.global_map.merge(gx0, gy0, col.elevation_m, col.credibility, col.t_ns)
 
     def _clear(self, where: Any) -> None:
-        self.cells[where] = _FRESH
+        if len(where) == 2:  # whole columns
+            self._cell_bytes[where] = self._fresh_column
+        else:
+            self.cells[where] = _FRESH
         self._mark[where] = 0
 
     def project_all(self) -> int:
