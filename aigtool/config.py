@@ -1,8 +1,9 @@
 """Every parameter of aigtool as a typed dataclass; TOML loading and commented TOML output.
 
 Defaults are the paper's values where it gives them (LAURON III, section II and III) and the
-decisions of docs/design-decisions.md where it does not. A config file may set any subset of the
-keys; an unknown key or an out-of-range value is a :class:`ConfigError` naming the key and the file.
+decisions in docs/ (pipeline.md, grid.md, fuzzy-rules.md, robot.md) where it does not. A config
+file may set any subset of the keys; an unknown key or an out-of-range value is a
+:class:`ConfigError` naming the key and the file.
 """
 
 from __future__ import annotations
@@ -433,7 +434,7 @@ def _emit(obj: Any, table: str, doc: str, out: list[str]) -> None:
 
 def dump_toml(cfg: Config) -> str:
     """Return `cfg` as commented TOML that :func:`load_config` reads back to an equal Config."""
-    out = [f"# aigtool configuration. Every key is optional; these are the defaults.",
+    out = ["# aigtool configuration. Every key is optional; these are the defaults.",
            "# Units: metres, radians, newtons, seconds unless a key says otherwise."]
     _emit(cfg, "", "", out)
     return "\n".join(out) + "\n"

@@ -75,7 +75,8 @@ def test_partial_config_overrides_one_key(tmp_path: Path) -> None:
         ("[grid]\nglobal_tile_cells = 12.5\n", r"'grid\.global_tile_cells' must be a whole number"),
         ("[pose]\nsource = 'gps'\n", r"'pose\.source' = 'gps' is not one of auto, tf"),
         ("[robot.legs.XX]\nmount_x_m = 0\n", r"unknown key 'robot\.legs\.XX'"),
-        ("[sensors.laser]\nmin_range_m = 6.0\n", r"'sensors\.laser\.min_range_m' = 6\.0 must be below"),
+        ("[sensors.laser]\nmin_range_m = 6.0\n",
+         r"'sensors\.laser\.min_range_m' = 6\.0 must be below"),
         ("[grid\n", r"invalid TOML"),
     ],
 )

@@ -9,7 +9,7 @@ a frozen dataclass's ``__init__`` costs about twice as much (it sets every field
 ``object.__setattr__``). Treat them as immutable all the same.
 
 A reader yields records in log order; :func:`sort_key` gives the order the pipeline applies them in
-(time, then sensor kind, then arrival), per docs/design-decisions.md.
+(time, then sensor kind, then arrival), per docs/pipeline.md.
 """
 
 from __future__ import annotations
