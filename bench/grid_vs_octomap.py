@@ -27,9 +27,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
-import os
-import platform
-import re
 import sys
 import time
 from pathlib import Path
@@ -40,6 +37,9 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
+
+from common import machine, rss_bytes, write_section  # noqa: E402
 
 from aigtool.config import Config  # noqa: E402
 from aigtool.grid import fuzzy  # noqa: E402
@@ -104,28 +104,6 @@ def make_scans(n_scans: int, n_rays: int) -> tuple[list[np.ndarray], list[np.nda
         origins.append(o)
         ends.append(np.concatenate(pts)[:n_rays])
     return origins, ends
-
-
-def rss_bytes() -> int:
-    """Return the resident set size of this process from /proc/self/status."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) * 1024
-    return 0
-
-
-def machine() -> str:
-    """Return a one-line description of this machine and the library versions."""
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (f"{os.cpu_count()} CPUs ({cpu}), Python {platform.python_version()}, "
-            f"numpy {np.__version__}, numba {numba.__version__}")
 
 
 def gains_for(cfg: Config) -> fuzzy.GainTable:
@@ -235,19 +213,6 @@ def memory(cfg: Config, gains: fuzzy.GainTable) -> dict[str, Any]:
             "rss_per_cell": (after - before) / n, "shape": bmap.shape}
 
 
-def write_section(text: str) -> Path:
-    """Replace (or append) the benchmark's section of docs/performance.md; return the path."""
-    path = REPO / "docs" / "performance.md"
-    old = path.read_text(encoding="utf-8") if path.exists() else "# Performance\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.S | re.M)
-    if pattern.search(old):
-        new = pattern.sub(lambda _: text, old, count=1)
-    else:
-        new = old.rstrip("\n") + "\n\n" + text
-    path.write_text(new, encoding="utf-8")
-    return path
-
-
 def main() -> None:
     """Run the benchmark, print the figures and update docs/performance.md."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -271,7 +236,8 @@ def main() -> None:
     r5, r1 = aig5["rays_per_s"] / octo["rays_per_s"], aig1["rays_per_s"] / octo["rays_per_s"]
     lines = [
         SECTION, "",
-        f"Measured {date} with `python bench/grid_vs_octomap.py` on {machine()}.",
+        f"Measured {date} with `python bench/grid_vs_octomap.py` on {machine()}, "
+        f"numba {numba.__version__}.",
         f"Ray set: {ns.scans} scans x {ns.rays} rays, sensor 1 m above a ground plane with six "
         f"boxes, moving {STEP_M * 100:.0f} cm per scan, ranges {RANGE_MIN_M}-{RANGE_MAX_M} m, "
         f"seed {SEED}. AIG: full update (fuzzy gains from the shipped rules, eq. 3 "
@@ -305,7 +271,7 @@ def main() -> None:
     text = "\n".join(lines)
     print(text)
     if not ns.no_write:
-        print(f"wrote {write_section(text)}")
+        print(f"wrote {write_section(SECTION, text)}")
 
 
 if __name__ == "__main__":

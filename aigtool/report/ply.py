@@ -24,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from aigtool.report.files import write_bytes_atomic
+from aigtool.report.maparrays import check_map2d
 
 # Grey level of a mesh vertex: credibility 0 -> 230 (light), 1 -> 30 (dark), "darker = more
 # credible" as in the paper's Fig. 3; never white.
@@ -145,19 +146,8 @@ def elevation_mesh_arrays(elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
         ``c = [ix + 1, iy + 1]``, ``d = [ix, iy + 1]``: ``(a, b, c)`` and ``(a, c, d)``,
         counter-clockwise seen from above (normals point up). Blocks in C order of ``[ix, iy]``.
     """
-    elev = np.asarray(elevation_m, dtype=np.float64)
-    cr = np.asarray(cred, dtype=np.float32)
-    if elev.ndim != 2:
-        raise ValueError(f"elevation_m must be a 2-D array indexed [ix, iy], got shape "
-                         f"{elev.shape}")
-    if cr.shape != elev.shape:
-        raise ValueError(f"cred must have the shape of elevation_m {elev.shape}, got {cr.shape}")
-    origin = np.asarray(origin_xy_m, dtype=np.float64)
-    if origin.shape != (2,) or not np.all(np.isfinite(origin)):
-        raise ValueError(f"origin_xy_m must be two finite numbers (x, y) in metres, got "
-                         f"{origin_xy_m!r}")
-    if not (np.isfinite(resolution_m) and resolution_m > 0):
-        raise ValueError(f"resolution_m must be a positive number of metres, got {resolution_m!r}")
+    elev, cr, origin = check_map2d(elevation_m, cred, origin_xy_m, resolution_m,
+                                   cred_dtype=np.float32)
     defined = np.isfinite(elev)
     ix, iy = np.nonzero(defined)  # C order: ix major, iy minor
     vertices = np.column_stack([origin[0] + (ix + 0.5) * resolution_m,

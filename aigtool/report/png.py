@@ -32,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from aigtool.report.files import write_bytes_atomic
+from aigtool.report.maparrays import check_map2d
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -54,19 +55,7 @@ _Checked = tuple[np.ndarray, np.ndarray, tuple[float, float], "np.ndarray | None
 def _check_map(elevation_m: npt.ArrayLike, cred: npt.ArrayLike, origin_xy_m: Any,
                resolution_m: float, cred_min: float,
                path_xy_m: npt.ArrayLike | None) -> _Checked:
-    elev = np.asarray(elevation_m, dtype=np.float64)
-    cr = np.asarray(cred, dtype=np.float64)
-    if elev.ndim != 2:
-        raise ValueError(f"elevation_m must be a 2-D array indexed [ix, iy], got shape "
-                         f"{elev.shape}")
-    if cr.shape != elev.shape:
-        raise ValueError(f"cred must have the shape of elevation_m {elev.shape}, got {cr.shape}")
-    origin = np.asarray(origin_xy_m, dtype=np.float64)
-    if origin.shape != (2,) or not np.all(np.isfinite(origin)):
-        raise ValueError(f"origin_xy_m must be two finite numbers (x, y) in metres, got "
-                         f"{origin_xy_m!r}")
-    if not (math.isfinite(resolution_m) and resolution_m > 0):
-        raise ValueError(f"resolution_m must be a positive number of metres, got {resolution_m!r}")
+    elev, cr, origin = check_map2d(elevation_m, cred, origin_xy_m, resolution_m)
     if not (0.0 <= cred_min <= 1.0):
         raise ValueError(f"cred_min must be in [0, 1], got {cred_min!r}")
     path = None
