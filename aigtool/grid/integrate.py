@@ -121,6 +121,11 @@ def _apply(gain_args, cells, mark, geom, touched, n, kind, t_ns, motion,  # type
         new_cred = _grow(new_cred, n)
     hits = 0
     bit = np.int64(1) << kind
+    # The gains of the previous cell: consecutive cells of a ray through space never seen, or
+    # seen by the same earlier scans, often have exactly the same inputs (bit for bit), and the
+    # table lookup costs more than the comparison.
+    last_neigh, last_count, last_age, last_ns = -1.0, np.int64(-1), -1.0, np.int64(-1)
+    last_kc, last_ki = 0.0, 0.0
     for j in range(n):
         e = touched[j]
         f = e & _FLAT_MASK
@@ -165,10 +170,16 @@ def _apply(gain_args, cells, mark, geom, touched, n, kind, t_ns, motion,  # type
             age_ms = dt / 1.0e6 if dt > 0 else 0.0
         m = np.int64(c.sensor_mask)
         n_sensors = (m & 1) + ((m >> 1) & 1) + ((m >> 2) & 1) + ((m >> 3) & 1)
-        k_cred, k_in = k_gains(gain_args, kind, motion, neigh, count, age_ms, n_sensors)
-        # The table interpolates; keep a hair of overshoot from leaving [0, 1].
-        k_cred = min(max(k_cred, 0.0), 1.0)
-        k_in = min(max(k_in, 0.0), 1.0)
+        if (neigh == last_neigh and count == last_count and age_ms == last_age
+                and n_sensors == last_ns):
+            k_cred, k_in = last_kc, last_ki
+        else:
+            k_cred, k_in = k_gains(gain_args, kind, motion, neigh, count, age_ms, n_sensors)
+            # The table interpolates; keep a hair of overshoot from leaving [0, 1].
+            k_cred = min(max(k_cred, 0.0), 1.0)
+            k_in = min(max(k_in, 0.0), 1.0)
+            last_neigh, last_count, last_age, last_ns = neigh, count, age_ms, n_sensors
+            last_kc, last_ki = k_cred, k_in
         new_occ[j] = (1.0 - k_in) * np.float64(c.occ) + k_in * obs
         new_cred[j] = (1.0 - k_in) * np.float64(c.cred) + k_in * k_cred
         if obs == 1.0:
