@@ -174,6 +174,10 @@ def _no_usable_sensor(log_path: Path, pipe: Pipeline) -> str:
     why = "; ".join(f"{k}: {v.readings} readings, {v.dropped_out_of_range} out of range, "
                     f"{v.dropped_no_pose} without pose, {v.dropped_no_geometry} without a "
                     f"sensor mount" for k, v in seen.items())
+    if pipe.unmounted_frames:
+        frames = ", ".join(sorted(pipe.unmounted_frames))
+        why += (f"; frame(s) {frames} not connected to {pipe.cfg.pose.body_frame} by /tf or "
+                f"/tf_static")
     return f"{log_path}: no usable sensor: nothing could be mapped ({why})"
 
 

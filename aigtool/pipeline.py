@@ -216,6 +216,7 @@ class Pipeline:
         self.last_t_ns: int | None = None
         self.liftoffs: list[LiftOff] = []
         self.scan_requests: list[ScanRequest] = []
+        self.unmounted_frames: set[str] = set()  # sensor frames TF never connected to the body
         self._traj_t: list[NDArray[np.int64]] = []
         self._traj_p: list[F64] = []
         # carried state
@@ -598,6 +599,7 @@ class Pipeline:
         mount = self.tf.lookup(body, rec.frame_id)
         if mount is None:
             counts.dropped_no_geometry += int(ok.sum())
+            self.unmounted_frames.add(rec.frame_id.lstrip("/"))
             return
         _, poses, motion, have = latest_pose(np.array([seq], dtype=np.int64))
         if not have[0]:
