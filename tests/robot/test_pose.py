@@ -48,6 +48,25 @@ def test_stance_feet_fixed_give_the_body_motion(dx: float, dy: float, dyaw: floa
     np.testing.assert_allclose(rel_est[:3, :3], rel[:3, :3], atol=1e-9)
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(-0.5, 0.5),
+       st.floats(-0.2, 0.2), st.floats(-0.2, 0.2))
+def test_without_imu_the_feet_give_the_full_rotation(dx: float, dy: float, dyaw: float,
+                                                      roll: float, pitch: float) -> None:
+    start = pose_from_rpy([0.0, 0.0, 0.2], [0.0, 0.0, 0.0])
+    world_feet = MODEL.nominal_feet_m @ start[:3, :3].T + start[:3, 3]
+    feet, truth = [], []
+    for k in range(11):
+        f = k / 10
+        pose = pose_from_rpy([dx * f, dy * f, 0.2], [roll * f, pitch * f, dyaw * f])
+        truth.append(pose)
+        feet.append(body_frame_feet(world_feet, pose))
+    out = LegOdometry().update(np.array(feet), np.ones((11, 6), bool), np.full((11, 2), np.nan))
+    rel = np.linalg.inv(truth[0]) @ truth[-1]
+    rel_est = np.linalg.inv(out[0]) @ out[-1]
+    np.testing.assert_allclose(rel_est, rel, atol=1e-9)
+
+
 def test_world_origin_puts_the_lowest_stance_foot_on_z0() -> None:
     odo = LegOdometry()
     out = odo.update(MODEL.nominal_feet_m[None], np.ones((1, 6), bool), np.zeros((1, 2)))
