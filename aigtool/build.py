@@ -19,10 +19,11 @@ import numpy as np
 from aigtool import __version__
 from aigtool.config import Config
 from aigtool.errors import IngestError
+from aigtool.footholds import DecisionRecorder, foot_map_cells
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
 from aigtool.ingest.records import Odometry, Record, Transform
-from aigtool.pipeline import Pipeline, choose_pose_source, sorted_records
+from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source, sorted_records
 
 CHUNK_RECORDS = 20_000
 """Records per pipeline chunk: big enough to vectorise, small enough for a lively progress bar."""
@@ -68,6 +69,53 @@ def latest_build() -> Path | None:
 def _chunks(items: Sequence[Record], size: int) -> Iterator[Sequence[Record]]:
     for start in range(0, len(items), size):
         yield items[start:start + size]
+
+
+@dataclass
+class LogData:
+    """A log read whole and put in apply order (:func:`aigtool.pipeline.sorted_records`)."""
+
+    ordered: list[Record]
+    late: int
+    format: str
+    defects: Any
+
+
+def read_log(log_path: Path, cfg: Config) -> LogData:
+    """Return the records of `log_path` in apply order, with the late count, format and defects.
+
+    Raises
+    ------
+    IngestError
+        The log cannot be read.
+    """
+    from aigtool.ingest.detect import open_log
+
+    with open_log(log_path, cfg=cfg) as reader:
+        records = list(reader.records())
+        log_format = reader.format
+        defects = reader.defects
+    ordered, late = sorted_records(records)
+    return LogData(ordered, late, log_format, defects)
+
+
+def run_pipeline(ordered: Sequence[Record], cfg: Config, rules: RuleSet, *,
+                 on_liftoff: Callable[[Pipeline, LiftOff], None] | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> Pipeline:
+    """Return the pipeline after feeding it `ordered` (in chunks of :data:`CHUNK_RECORDS`).
+
+    The one replay loop: ``build`` and ``footholds`` (when it recomputes) both use it, so a
+    replay sees exactly what the build saw. `on_liftoff` goes to :class:`Pipeline`;
+    `progress` is called as ``progress(done, total)`` in records.
+    """
+    pipe = Pipeline(cfg, rules, pose_source=pose_source_for(cfg, ordered), on_liftoff=on_liftoff)
+    done = 0
+    for chunk in _chunks(ordered, CHUNK_RECORDS):
+        pipe.feed(chunk)
+        done += len(chunk)
+        if progress is not None:
+            progress(done, len(ordered))
+    return pipe
 
 
 def pose_source_for(cfg: Config, records: Sequence[Record]) -> str:
@@ -123,28 +171,18 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
     OutputError
         `out_dir` exists without `force`, or cannot be written.
     """
-    from aigtool.ingest.detect import open_log
     from aigtool.report import files as outfiles
+    from aigtool.report.decisions import decision_counts, write_decisions
     from aigtool.report.provenance import provenance
 
     t0 = time.perf_counter() if t_start is None else t_start
     if out_dir.exists() and not force:
         from aigtool.errors import OutputError
         raise OutputError(f"{out_dir} exists; use --force to overwrite")
-    with open_log(log_path, cfg=cfg) as reader:
-        records = list(reader.records())
-        log_format = reader.format
-        defects = reader.defects
-    ordered, late = sorted_records(records)
-    del records
-    pose_source = pose_source_for(cfg, ordered)
-    pipe = Pipeline(cfg, rules, pose_source=pose_source)
-    done = 0
-    for chunk in _chunks(ordered, CHUNK_RECORDS):
-        pipe.feed(chunk)
-        done += len(chunk)
-        if progress is not None:
-            progress(done, len(ordered))
+    log = read_log(log_path, cfg)
+    ordered, late, log_format, defects = log.ordered, log.late, log.format, log.defects
+    recorder = DecisionRecorder(cfg.footholds)
+    pipe = run_pipeline(ordered, cfg, rules, on_liftoff=recorder, progress=progress)
     used = {k: v.used for k, v in pipe.counts.items()}
     if pipe.base_map is None or not any(used.values()):
         raise IngestError(_no_usable_sensor(log_path, pipe))
@@ -153,10 +191,13 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
     raster = combined_raster(pipe.global_map, pipe.base_map)
     duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
     summary = _summary(pipe, log_path, log_format, defects, late, raster, prov, duration_s)
+    summary["footholds"] = decision_counts(recorder.decisions)
     with outfiles.atomic_output_dir(out_dir, force) as tmp:
         outfiles.save_map(tmp / "map.aig", layers, meta, force=False)
         _write_pictures(tmp, pipe, raster, cfg)
         _write_plys(tmp, pipe, raster)
+        write_decisions(tmp, recorder.decisions, cfg.footholds, prov,
+                        n_cells=foot_map_cells(cfg.footholds.map_size_m, cfg.footholds.cell_m))
         wall_s = time.perf_counter() - t0
         summary["timing"] = {"wall_time_s": round(wall_s, 3),
                              "real_time_factor": round(duration_s / wall_s, 2)

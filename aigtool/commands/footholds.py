@@ -1,0 +1,194 @@
+"""`aigtool footholds`: the foothold decisions of a build (paper Alg. 2), printed or written."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from aigtool.commands.options import config_option, force_option, resolve_config
+from aigtool.config import LEG_NAMES
+from aigtool.report.decisions import DecisionsError
+
+FORMATS = ("table", "csv", "json")
+
+
+def parse_legs(text: str) -> tuple[str, ...]:
+    """Return the legs of `--leg`: ``all`` or a comma list of LF, LM, LR, RF, RM, RR."""
+    if text.strip().lower() == "all":
+        return LEG_NAMES
+    legs = tuple(p.strip().upper() for p in text.split(","))
+    bad = [p for p in legs if p not in LEG_NAMES]
+    if bad or not legs:
+        raise DecisionsError(f"--leg: unknown leg {', '.join(bad) or repr(text)}; expected all "
+                             f"or a comma list of {', '.join(LEG_NAMES)}")
+    return tuple(leg for leg in LEG_NAMES if leg in legs)
+
+
+def parse_step(text: str | None) -> tuple[float, float] | None:
+    """Return the `--step DX,DY` pair in metres, or None."""
+    if text is None:
+        return None
+    parts = text.split(",")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        dx, dy = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise DecisionsError(f"--step: expected DX,DY in metres, got {text!r}") from None
+    if not (abs(dx) < 10 and abs(dy) < 10):
+        raise DecisionsError(f"--step: a step must be shorter than 10 m, got {text!r}")
+    return dx, dy
+
+
+def _build_dir(build: Path | None) -> Path:
+    from aigtool.build import latest_build
+
+    if build is None:
+        build = latest_build()
+        if build is None:
+            raise DecisionsError("no build given and no latest build (aigtool-out/latest); run "
+                                 "`aigtool build LOG` or pass --build DIR")
+    if not build.is_dir():
+        raise DecisionsError(f"{build}: no such build directory")
+    if not (build / "summary.json").is_file():
+        raise DecisionsError(f"{build}: not a build directory (no summary.json)")
+    return build
+
+
+def _summary(build: Path) -> dict[str, Any]:
+    path = build / "summary.json"
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+        log_path = obj["log"]["path"]
+        if not isinstance(log_path, str):
+            raise TypeError("log.path is not a string")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise DecisionsError(f"{path}: expected JSON with \"log\".\"path\": {exc}") from None
+    return obj
+
+
+def _replay(build: Path, cfg: Any, step: tuple[float, float] | None,
+            quiet: bool) -> tuple[list[dict[str, Any]], list[Any]]:
+    """Return rows and Decisions recomputed by replaying the build's log."""
+    from aigtool.build import read_log, run_pipeline
+    from aigtool.footholds import DecisionRecorder
+    from aigtool.report.decisions import decision_rows
+    from aigtool.rules import load_rules
+
+    summary = _summary(build)
+    log_path = Path(summary["log"]["path"])
+    if not log_path.exists():
+        raise DecisionsError(f"{build / 'summary.json'}: the build's log {log_path} "
+                             "(\"log\".\"path\") does not exist; run from the directory the "
+                             "build was made in")
+    rules = load_rules(cfg.rules or None)
+    try:
+        recorder = DecisionRecorder(cfg.footholds, step_body_xy_m=step)
+    except ValueError as exc:
+        raise DecisionsError(f"footholds options: {exc}") from None
+    if not quiet:
+        click.echo(f"replaying {log_path}", err=True)
+    run_pipeline(read_log(log_path, cfg).ordered, cfg, rules, on_liftoff=recorder)
+    return decision_rows(recorder.decisions), recorder.decisions
+
+
+@click.command("footholds")
+@click.option("--leg", "leg_text", default="all", show_default=True,
+              help="Legs to show: all, or a comma list of LF, LM, LR, RF, RM, RR.")
+@click.option("--build", "build", type=click.Path(path_type=Path), default=None,
+              help="Build directory (default: the latest build).")
+@click.option("--format", "fmt", type=click.Choice(FORMATS), default="table", show_default=True,
+              help="Output format.")
+@click.option("--plot", "plot", type=click.IntRange(min=0), default=None, metavar="N",
+              help="Draw decision N (its index column) as a PNG (to -o, default "
+                   "decision-N.png).")
+@click.option("-o", "--output", "output", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Write to FILE instead of printing.")
+@click.option("--cred-min", type=click.FloatRange(0.0, 1.0), default=None,
+              help="Override footholds.cred_min (replays the log).")
+@click.option("--size", "size_m", type=click.FloatRange(0.05, 5.0), default=None, metavar="M",
+              help="Override footholds.map_size_m, metres (replays the log).")
+@click.option("--k-l", "k_l", type=click.Choice(("paper",)), default=None,
+              help="Override footholds.k_l (replays the log).")
+@click.option("--step", "step_text", default=None, metavar="DX,DY",
+              help="Fixed step vector, metres, in the body's heading frame (x forward, y left) "
+                   "(replays the log).")
+@click.option("--quiet", "-q", is_flag=True, help="No progress note on stderr.")
+@config_option
+@force_option
+def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, output: Path | None,
+            cred_min: float | None, size_m: float | None, k_l: str | None,
+            step_text: str | None, quiet: bool, config_path: Path | None, force: bool) -> None:
+    """Foothold decisions (paper Alg. 2) of a build: one row per step and leg.
+
+    Reads decisions.csv of the build (default: the latest). With --cred-min, --size, --k-l or
+    --step, replays the build's log through the pipeline with the changed parameters (pass the
+    build's --config too) and reports the recomputed decisions; the build is not changed.
+    """
+    from aigtool.report.decisions import (
+        DECISIONS_CSV,
+        FOOTHOLDS_AIG,
+        decisions_csv,
+        decisions_json,
+        decisions_table,
+        load_foot_maps,
+        read_decisions_csv,
+        write_decision_png,
+    )
+    from aigtool.report.files import write_bytes_atomic
+
+    legs = parse_legs(leg_text)
+    step = parse_step(step_text)
+    bdir = _build_dir(build)
+    cfg = resolve_config(config_path)
+    overrides: dict[str, Any] = {k: v for k, v in (("cred_min", cred_min), ("map_size_m", size_m),
+                                   ("k_l", k_l)) if v is not None}
+    cfg.footholds = dataclasses.replace(cfg.footholds, **overrides)
+    replay = bool(overrides) or step is not None or not (bdir / DECISIONS_CSV).is_file()
+    decisions: list[Any] = []
+    if replay:
+        rows, decisions = _replay(bdir, cfg, step, quiet)
+    else:
+        rows = read_decisions_csv(bdir / DECISIONS_CSV)
+    if plot is not None:
+        match = [r for r in rows if r["index"] == plot]
+        if not match:
+            raise DecisionsError(f"{bdir}: no decision {plot} (there are {len(rows)}, "
+                                 f"0..{len(rows) - 1})")
+        r = match[0]
+        if decisions:
+            fm = decisions[plot].foot_map
+            elev, cred, origin, cell_m = fm.elevation_m, fm.credibility, fm.origin_xy_m, fm.cell_m
+        else:
+            layers, cell_m = load_foot_maps(bdir / FOOTHOLDS_AIG)
+            if plot >= layers["footmap/elevation_m"].shape[0]:
+                raise DecisionsError(f"{bdir / FOOTHOLDS_AIG}: no foot map {plot}")
+            elev = layers["footmap/elevation_m"][plot]
+            cred = layers["footmap/credibility"][plot]
+            origin = layers["footmap/origin_xy_m"][plot]
+        chosen = None if r["foothold"] == "none" else (r["chosen_x"], r["chosen_y"])
+        target = output if output is not None else Path(f"decision-{plot}.png")
+        write_decision_png(target, elev, cred, origin_xy_m=origin, cell_m=cell_m,
+                           nominal_xy_m=(r["nominal_x"], r["nominal_y"]), chosen_xy_m=chosen,
+                           title=f"decision {plot}: {r['leg']} at {r['t_ns'] * 1e-9:.3f} s, "
+                                 f"cred(L) {r['cred_L']:.3f}", force=force)
+        click.echo(f"wrote {target}")
+        return
+    shown = [r for r in rows if r["leg"] in legs]
+    if fmt == "csv":
+        text = decisions_csv(shown)
+    elif fmt == "json":
+        text = decisions_json(shown, {"build": str(bdir), "replayed": replay,
+                                      "footholds": dataclasses.asdict(cfg.footholds)})
+    else:
+        text = decisions_table(shown)
+    if output is not None:
+        write_bytes_atomic(output, text.encode(), force)
+        click.echo(f"wrote {output}")
+    else:
+        sys.stdout.write(text)

@@ -1,0 +1,198 @@
+"""Eq. 4-6 and Alg. 2: the credibility of a foot map and the foothold chosen in it.
+
+Design brief section 3 fixes the reading:
+
+- cred(L), eq. 4: ``min(mean, median)`` of the cell credibilities of L, an undefined cell
+  counting 0. ``cred(L) <= cred_min`` carries a scan request for the region of L.
+- The choice, eq. 5-6: the distance of eq. 5 is normalised by the largest distance in L, so
+  the weight of a cell is ``1 / (1 + d / d_max)`` (``k_l = "paper"``): a border cell needs twice
+  the credibility of a centre cell. The score of a cell is ``cred * weight``. Undefined cells
+  are never chosen; when no cell is defined the decision is "none" and the nominal position is
+  kept. Ties go to the cell nearest P_v, then to the lower flat index (``i * n + j``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from aigtool.footholds.footmap import FootMap
+
+__all__ = ["K_L_CHOICES", "Choice", "Decision", "choose", "decide", "distance_weights",
+           "map_credibility"]
+
+F64 = npt.NDArray[np.float64]
+K_L_CHOICES = ("paper",)
+"""Distance weightings of eq. 5 that :func:`distance_weights` knows ("paper" = eq. 6)."""
+
+
+def map_credibility(credibility: npt.ArrayLike) -> float:
+    """Return cred(L) of eq. 4: min(mean, median) of the cell credibilities, NaN counting 0.
+
+    Parameters
+    ----------
+    credibility : array_like of float, any shape, at least one element
+        Cell credibilities in [0, 1]; NaN (an undefined cell) counts as 0.
+    """
+    c = np.nan_to_num(np.asarray(credibility, dtype=np.float64).ravel(), nan=0.0)
+    if c.size == 0:
+        raise ValueError("credibility must hold at least one cell")
+    return float(min(c.mean(), np.median(c)))
+
+
+def distance_weights(distance_m: npt.ArrayLike, k_l: str = "paper") -> F64:
+    """Return the eq. 5 factor of every cell, shaped like `distance_m`.
+
+    ``k_l = "paper"``: eq. 6 with the distance normalised by the largest one,
+    ``1 / (1 + d / d_max)`` -- 1 at P_v, 1/2 at the farthest cell. All distances 0 give 1.
+    """
+    if k_l not in K_L_CHOICES:
+        raise ValueError(f"k_l must be one of {', '.join(K_L_CHOICES)}, got {k_l!r}")
+    d = np.asarray(distance_m, dtype=np.float64)
+    d_max = float(d.max()) if d.size else 0.0
+    if d_max <= 0.0:
+        return np.ones_like(d)
+    return 1.0 / (1.0 + d / d_max)
+
+
+@dataclass(frozen=True)
+class Choice:
+    """The result of eq. 5 over one foot map.
+
+    Attributes
+    ----------
+    cell : (int, int) or None
+        Index ``[i, j]`` of the chosen cell; None when no cell is defined.
+    score : ndarray, shape (n, n), float64
+        ``cred * weight`` of every cell; -inf where undefined.
+    """
+
+    cell: tuple[int, int] | None
+    score: F64
+
+
+def choose(elevation_m: npt.ArrayLike, credibility: npt.ArrayLike, distance_m: npt.ArrayLike,
+           k_l: str = "paper") -> Choice:
+    """Return the cell of eq. 5 (with eq. 6) among the defined cells of a foot map.
+
+    Parameters
+    ----------
+    elevation_m : array_like, shape (n, m), float
+        Cell heights; NaN = undefined (never chosen).
+    credibility : array_like, shape (n, m), float
+        Cell credibilities in [0, 1].
+    distance_m : array_like, shape (n, m), float
+        Distance of each cell centre to P_v (metres, xy).
+    k_l : {"paper"}
+        The distance weighting (:func:`distance_weights`).
+    """
+    elev = np.asarray(elevation_m, dtype=np.float64)
+    cred = np.asarray(credibility, dtype=np.float64)
+    dist = np.asarray(distance_m, dtype=np.float64)
+    if elev.ndim != 2 or cred.shape != elev.shape or dist.shape != elev.shape:
+        raise ValueError(f"elevation_m, credibility and distance_m must share one 2D shape, got "
+                         f"{elev.shape}, {cred.shape}, {dist.shape}")
+    defined = np.isfinite(elev)
+    score = np.where(defined, np.nan_to_num(cred, nan=0.0) * distance_weights(dist, k_l),
+                     -np.inf)
+    if not defined.any():
+        return Choice(None, score)
+    flat_index = np.arange(elev.size)
+    # lexsort: last key first -- highest score, then nearest, then lower index.
+    order = np.lexsort((flat_index, dist.ravel(), -score.ravel()))
+    best = int(order[0])
+    i, j = divmod(best, elev.shape[1])
+    return Choice((i, j), score)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One foothold decision of Alg. 2: a leg about to step.
+
+    Attributes
+    ----------
+    index : int
+        Position in the run's decision list (time order).
+    t_ns : int
+        Lift-off time, int64 ns.
+    leg : str
+        LF, LM, LR, RF, RM or RR.
+    nominal_m : ndarray, shape (3,)
+        P_v = P_a + step vector; z = the lifting foot's height (world ``odom``, metres).
+    chosen_m : ndarray, shape (3,)
+        P_p: centre x, y of the chosen cell and its height; NaN when no cell is defined.
+    cred_l : float
+        cred(L), eq. 4.
+    scan_request : bool
+        ``cred_l <= cred_min``.
+    n_defined, n_cells : int
+        Defined cells of L, and all its cells.
+    chosen_cell : (int, int) or None
+        Index of the chosen cell in the foot map.
+    foot_map : FootMap
+        L as it stood at lift-off.
+    step_xy_m : ndarray, shape (2,)
+        The step vector used (world x, y, metres).
+    """
+
+    index: int
+    t_ns: int
+    leg: str
+    nominal_m: F64
+    chosen_m: F64
+    cred_l: float
+    scan_request: bool
+    n_defined: int
+    n_cells: int
+    chosen_cell: tuple[int, int] | None
+    foot_map: FootMap
+    step_xy_m: F64
+
+    @property
+    def foothold(self) -> str:
+        """Return "chosen" when a cell was chosen, "none" when no cell of L was defined."""
+        return "none" if self.chosen_cell is None else "chosen"
+
+    @property
+    def height_m(self) -> float:
+        """Return the chosen height (world z, metres), NaN for "none"."""
+        return float(self.chosen_m[2])
+
+
+def decide(fmap: FootMap, nominal_m: npt.ArrayLike, *, cred_min: float, k_l: str = "paper",
+           index: int = 0, t_ns: int = 0, leg: str = "",
+           step_xy_m: npt.ArrayLike = (0.0, 0.0)) -> Decision:
+    """Return the decision of Alg. 2 for foot map `fmap` around the nominal position.
+
+    Parameters
+    ----------
+    fmap : FootMap
+        L around P_v (:func:`aigtool.footholds.footmap.foot_map`).
+    nominal_m : (float, float, float)
+        P_v in the world frame (metres); its x, y should be the centre of `fmap`.
+    cred_min : float
+        Scan-request threshold of eq. 4 (config ``footholds.cred_min``).
+    k_l : {"paper"}
+        Distance weighting of eq. 5.
+    index, t_ns, leg, step_xy_m
+        Carried into the decision unchanged.
+    """
+    p_v = np.asarray(nominal_m, dtype=np.float64)
+    if p_v.shape != (3,):
+        raise ValueError(f"nominal_m must be (x, y, z), got shape {p_v.shape}")
+    centres = fmap.centres_xy_m
+    dist = np.hypot(centres[..., 0] - p_v[0], centres[..., 1] - p_v[1])
+    cred_l = map_credibility(fmap.credibility)
+    choice = choose(fmap.elevation_m, fmap.credibility, dist, k_l)
+    if choice.cell is None:
+        chosen = np.full(3, np.nan)
+    else:
+        i, j = choice.cell
+        chosen = np.array([centres[i, j, 0], centres[i, j, 1], fmap.elevation_m[i, j]])
+    return Decision(index=int(index), t_ns=int(t_ns), leg=str(leg), nominal_m=p_v.copy(),
+                    chosen_m=chosen, cred_l=cred_l, scan_request=bool(cred_l <= cred_min),
+                    n_defined=int(fmap.defined.sum()), n_cells=int(fmap.elevation_m.size),
+                    chosen_cell=choice.cell, foot_map=fmap,
+                    step_xy_m=np.asarray(step_xy_m, dtype=np.float64).copy())

@@ -1,0 +1,332 @@
+"""Foothold decisions as files: ``decisions.csv``, ``footholds.aig``, JSON, a table, a PNG.
+
+``decisions.csv`` holds one row per lift-off decision in time order, columns exactly
+:data:`COLUMNS` (metres, world frame ``odom``; ``chosen_*`` and ``height_m`` empty when no cell
+of L is defined; ``scan_request`` ``true``/``false``; ``foothold`` ``chosen`` or ``none``;
+``nominal_z`` is the lifting foot's height). Numbers are written with fixed decimals (6 for
+metres and credibility), so the bytes are deterministic.
+
+``footholds.aig`` (the ``.aig`` container of :func:`aigtool.report.files.save_map`) holds layers
+``footmap/elevation_m`` float32 (N, n, n), ``footmap/credibility`` float32 (N, n, n),
+``footmap/origin_xy_m`` float64 (N, 2) (minimum corner of cell [0, 0]), ``footmap/chosen_cell``
+int64 (N, 2) (-1 for none) and meta ``{"footmap": {"cell_m", "n", "count", "footholds": the
+config section}, "provenance": ...}``. Foot-map arrays are indexed ``[i, j]`` = ``[x, y]``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+
+from aigtool.config import LEG_NAMES, FootholdConfig
+from aigtool.errors import AigtoolError
+from aigtool.report.files import load_map, save_map, write_bytes_atomic
+
+if TYPE_CHECKING:  # pragma: no cover
+    from aigtool.footholds import Decision
+
+__all__ = ["COLUMNS", "DECISIONS_CSV", "FOOTHOLDS_AIG", "DecisionsError", "decision_counts",
+           "decision_rows", "decisions_csv", "decisions_json", "decisions_table",
+           "footholds_layers", "load_foot_maps", "read_decisions_csv", "write_decision_png",
+           "write_decisions"]
+
+COLUMNS = ("index", "t_ns", "leg", "nominal_x", "nominal_y", "nominal_z", "chosen_x", "chosen_y",
+           "chosen_z", "height_m", "cred_L", "scan_request", "n_defined", "n_cells", "foothold")
+"""The columns of ``decisions.csv``, in order."""
+DECISIONS_CSV = "decisions.csv"
+FOOTHOLDS_AIG = "footholds.aig"
+_FLOAT_COLUMNS = ("nominal_x", "nominal_y", "nominal_z", "chosen_x", "chosen_y", "chosen_z",
+                  "height_m", "cred_L")
+_INT_COLUMNS = ("index", "t_ns", "n_defined", "n_cells")
+
+
+class DecisionsError(AigtoolError):
+    """A decisions file or build directory is missing, malformed or inconsistent."""
+
+
+Row = dict[str, Any]
+
+
+def decision_rows(decisions: Sequence[Decision]) -> list[Row]:
+    """Return one dict per decision with the :data:`COLUMNS` as keys (floats NaN when none)."""
+    rows = []
+    for d in decisions:
+        rows.append({
+            "index": d.index, "t_ns": d.t_ns, "leg": d.leg,
+            "nominal_x": float(d.nominal_m[0]), "nominal_y": float(d.nominal_m[1]),
+            "nominal_z": float(d.nominal_m[2]), "chosen_x": float(d.chosen_m[0]),
+            "chosen_y": float(d.chosen_m[1]), "chosen_z": float(d.chosen_m[2]),
+            "height_m": d.height_m, "cred_L": d.cred_l, "scan_request": d.scan_request,
+            "n_defined": d.n_defined, "n_cells": d.n_cells, "foothold": d.foothold})
+    return rows
+
+
+def _fmt(v: float) -> str:
+    return "" if not math.isfinite(v) else f"{v:.6f}"
+
+
+def decisions_csv(rows: Sequence[Row]) -> str:
+    """Return the text of ``decisions.csv`` for `rows` (header line, ``\\n`` line ends)."""
+    out = [",".join(COLUMNS)]
+    for r in rows:
+        cells = []
+        for c in COLUMNS:
+            v = r[c]
+            if c in _FLOAT_COLUMNS:
+                cells.append(_fmt(float(v)))
+            elif c == "scan_request":
+                cells.append("true" if v else "false")
+            else:
+                cells.append(str(v))
+        out.append(",".join(cells))
+    return "\n".join(out) + "\n"
+
+
+def decisions_json(rows: Sequence[Row], meta: Mapping[str, Any] | None = None) -> str:
+    """Return ``{"decisions": [...], **meta}`` as indented JSON (NaN written as null)."""
+    clean = [{c: (None if isinstance(r[c], float) and not math.isfinite(r[c]) else
+                  round(r[c], 6) if isinstance(r[c], float) else r[c]) for c in COLUMNS}
+             for r in rows]
+    obj: dict[str, Any] = dict(meta or {})
+    obj["decisions"] = clean
+    return json.dumps(obj, indent=2, sort_keys=True) + "\n"
+
+
+def decisions_table(rows: Sequence[Row]) -> str:
+    """Return a fixed-width table of `rows`, one line per decision, for the terminal."""
+    head = (f"{'index':>5} {'t_s':>9} {'leg':<3} {'nominal x y z [m]':>23} "
+            f"{'chosen x y z [m]':>23} {'cred_L':>6} {'scan':<4} {'defined':>7}")
+    lines = [head]
+
+    def xyz(x: float, y: float, z: float) -> str:
+        if not math.isfinite(x):
+            return f"{'none':>23}"
+        return f"{x:7.3f} {y:7.3f} {z:7.3f}"
+
+    for r in rows:
+        lines.append(f"{r['index']:>5} {r['t_ns'] * 1e-9:9.3f} {r['leg']:<3} "
+                     f"{xyz(r['nominal_x'], r['nominal_y'], r['nominal_z'])} "
+                     f"{xyz(r['chosen_x'], r['chosen_y'], r['chosen_z'])} "
+                     f"{r['cred_L']:6.3f} {'yes' if r['scan_request'] else 'no':<4} "
+                     f"{r['n_defined']:>3}/{r['n_cells']}")
+    return "\n".join(lines) + "\n"
+
+
+def decision_counts(decisions: Sequence[Decision]) -> dict[str, Any]:
+    """Return the counts for ``summary.json``: decisions, chosen, none, scan requests, per leg."""
+    per_leg = {leg: sum(1 for d in decisions if d.leg == leg) for leg in LEG_NAMES}
+    return {"decisions": len(decisions),
+            "chosen": sum(1 for d in decisions if d.foothold == "chosen"),
+            "none": sum(1 for d in decisions if d.foothold == "none"),
+            "scan_requests": sum(1 for d in decisions if d.scan_request),
+            "per_leg": per_leg}
+
+
+def footholds_layers(decisions: Sequence[Decision], cfg: FootholdConfig,
+                     provenance: Mapping[str, str] | None = None, *, n_cells: int
+                     ) -> tuple[dict[str, npt.NDArray[Any]], dict[str, Any]]:
+    """Return the layers and meta of ``footholds.aig`` (see the module docstring).
+
+    `n_cells` is the side of a foot map in cells (``aigtool.footholds.foot_map_cells``), given
+    by the caller so that the layers have their shape even when there is no decision.
+    """
+    n = n_cells
+    k = len(decisions)
+    elev = np.full((k, n, n), np.nan, dtype=np.float32)
+    cred = np.zeros((k, n, n), dtype=np.float32)
+    origin = np.zeros((k, 2), dtype=np.float64)
+    chosen = np.full((k, 2), -1, dtype=np.int64)
+    for i, d in enumerate(decisions):
+        elev[i] = d.foot_map.elevation_m
+        cred[i] = d.foot_map.credibility
+        origin[i] = d.foot_map.origin_xy_m
+        if d.chosen_cell is not None:
+            chosen[i] = d.chosen_cell
+    layers: dict[str, npt.NDArray[Any]] = {"footmap/elevation_m": elev, "footmap/credibility": cred,
+              "footmap/origin_xy_m": origin, "footmap/chosen_cell": chosen}
+    meta: dict[str, Any] = {"footmap": {"cell_m": float(cfg.cell_m), "n": n, "count": k,
+                                        "footholds": dataclasses.asdict(cfg)}}
+    if provenance is not None:
+        meta["provenance"] = dict(provenance)
+    return layers, meta
+
+
+def write_decisions(out_dir: str | os.PathLike[str], decisions: Sequence[Decision],
+                    cfg: FootholdConfig, provenance: Mapping[str, str] | None = None, *,
+                    n_cells: int, force: bool = False) -> tuple[Path, Path]:
+    """Return the paths after writing ``decisions.csv`` and ``footholds.aig`` into `out_dir`.
+
+    Raises
+    ------
+    OutputError
+        A file exists without `force`, or cannot be written.
+    """
+    out = Path(out_dir)
+    csv_path = write_bytes_atomic(out / DECISIONS_CSV,
+                                  decisions_csv(decision_rows(decisions)).encode(), force)
+    layers, meta = footholds_layers(decisions, cfg, provenance, n_cells=n_cells)
+    aig_path = save_map(out / FOOTHOLDS_AIG, layers, meta, force=force)
+    return csv_path, aig_path
+
+
+def read_decisions_csv(path: str | os.PathLike[str]) -> list[Row]:
+    """Return the rows of a ``decisions.csv`` (typed: ints, floats with NaN, bool, str).
+
+    Raises
+    ------
+    DecisionsError
+        Missing or unreadable file, wrong header, or a bad value (names the line and column).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise DecisionsError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DecisionsError(f"{path}: cannot read: {exc}") from None
+    reader = csv.reader(io.StringIO(text))
+    header = next(reader, None)
+    if header is None or tuple(header) != COLUMNS:
+        raise DecisionsError(f"{path}: line 1: expected header {','.join(COLUMNS)}, found "
+                             f"{'nothing' if header is None else ','.join(header)}")
+    rows: list[Row] = []
+    for line_no, cells in enumerate(reader, start=2):
+        if not cells:
+            continue
+        if len(cells) != len(COLUMNS):
+            raise DecisionsError(f"{path}: line {line_no}: expected {len(COLUMNS)} values, "
+                                 f"found {len(cells)}")
+        row: Row = {}
+        for c, v in zip(COLUMNS, cells, strict=True):
+            try:
+                if c in _INT_COLUMNS:
+                    row[c] = int(v)
+                elif c in _FLOAT_COLUMNS:
+                    row[c] = float(v) if v != "" else math.nan
+                elif c == "scan_request":
+                    if v not in ("true", "false"):
+                        raise ValueError(f"expected true or false, found {v!r}")
+                    row[c] = v == "true"
+                else:
+                    row[c] = v
+            except ValueError as exc:
+                raise DecisionsError(f"{path}: line {line_no}, column {c}: {exc}") from None
+        rows.append(row)
+    return rows
+
+
+def load_foot_maps(path: str | os.PathLike[str]) -> tuple[dict[str, npt.NDArray[Any]], float]:
+    """Return the ``footmap/*`` layers of a ``footholds.aig`` and its cell size in metres.
+
+    Raises
+    ------
+    MapFileError
+        The file is not a readable map file.
+    DecisionsError
+        A layer or the cell size is missing or has the wrong shape.
+    """
+    layers, meta = load_map(path)
+    fm = meta.get("footmap")
+    if not isinstance(fm, Mapping) or "cell_m" not in fm:
+        raise DecisionsError(f"{path}: meta 'footmap' with 'cell_m' missing")
+    want = {"footmap/elevation_m": 3, "footmap/credibility": 3, "footmap/origin_xy_m": 2}
+    for name, ndim in want.items():
+        if name not in layers or layers[name].ndim != ndim:
+            raise DecisionsError(f"{path}: layer '{name}' with {ndim} axes missing")
+    k = layers["footmap/elevation_m"].shape[0]
+    if layers["footmap/credibility"].shape != layers["footmap/elevation_m"].shape or \
+            layers["footmap/origin_xy_m"].shape != (k, 2):
+        raise DecisionsError(f"{path}: footmap layers disagree in shape")
+    return {k2: v for k2, v in layers.items() if k2.startswith("footmap/")}, float(fm["cell_m"])
+
+
+def write_decision_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
+                       credibility: npt.ArrayLike, *, origin_xy_m: Any, cell_m: float,
+                       nominal_xy_m: Any, chosen_xy_m: Any | None, title: str = "",
+                       force: bool = False) -> Path:
+    """Return `path` after drawing one decision's foot map as a PNG: heights and credibilities.
+
+    Two panels side by side (x right, y up, as seen from above): the foot map's heights
+    (darker = higher, undefined cells white) and its credibilities (darker = more credible),
+    each with the nominal position P_v (cross) and the chosen cell (square outline) marked.
+
+    Parameters
+    ----------
+    path : path
+        The PNG to write (atomically).
+    elevation_m, credibility : array_like, shape (n, n)
+        The foot map, indexed [x, y]; NaN height = undefined.
+    origin_xy_m : (float, float)
+        World x, y (metres) of the minimum corner of cell [0, 0].
+    cell_m : float
+        Cell side, metres.
+    nominal_xy_m : (float, float)
+        P_v, world x, y.
+    chosen_xy_m : (float, float) or None
+        Centre of the chosen cell; None for "no foothold".
+    title : str
+        Figure title.
+    force : bool
+        Replace an existing file.
+    """
+    import matplotlib as mpl
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import ListedColormap, Normalize
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Rectangle
+
+    from aigtool.report.png import (
+        CREDIBILITY_CMAP,
+        CREDIBILITY_CMAP_RANGE,
+        ELEVATION_CMAP,
+        _default_style,
+        _png_bytes,
+    )
+
+    elev = np.asarray(elevation_m, dtype=np.float64)
+    cred = np.asarray(credibility, dtype=np.float64)
+    if elev.ndim != 2 or cred.shape != elev.shape:
+        raise ValueError(f"elevation_m and credibility must share one 2D shape, got "
+                         f"{elev.shape} and {cred.shape}")
+    x0, y0 = float(origin_xy_m[0]), float(origin_xy_m[1])
+    nx, ny = elev.shape
+    extent = (x0, x0 + nx * cell_m, y0, y0 + ny * cell_m)
+    defined = np.isfinite(elev)
+    lo, hi = (float(elev[defined].min()), float(elev[defined].max())) if defined.any() \
+        else (0.0, 1.0)
+    if hi - lo < 1e-9:
+        lo, hi = lo - 0.01, hi + 0.01
+    cmaps = [mpl.colormaps[ELEVATION_CMAP].with_extremes(bad="white"),
+             ListedColormap(mpl.colormaps[CREDIBILITY_CMAP](np.linspace(*CREDIBILITY_CMAP_RANGE,
+                                                                         256)))]
+    with _default_style():
+        fig = Figure(figsize=(10.0, 4.6), dpi=100, layout="constrained")
+        FigureCanvasAgg(fig)
+        axes = fig.subplots(1, 2)
+        panels = ((np.ma.masked_array(elev.T, mask=~defined.T), Normalize(lo, hi),
+                   "height [m]"), (cred.T, Normalize(0.0, 1.0), "credibility"))
+        for ax, (values, norm, label), cmap in zip(axes, panels, cmaps, strict=True):
+            im = ax.imshow(values, cmap=cmap, norm=norm, origin="lower", extent=extent,
+                           interpolation="nearest", aspect="equal")
+            fig.colorbar(im, ax=ax, label=label, shrink=0.9)
+            ax.plot([nominal_xy_m[0]], [nominal_xy_m[1]], marker="x", color="#d62728",
+                    markersize=10, mew=2, linestyle="none", label="nominal P_v")
+            if chosen_xy_m is not None:
+                ax.add_patch(Rectangle((chosen_xy_m[0] - cell_m / 2, chosen_xy_m[1] - cell_m / 2),
+                                       cell_m, cell_m, fill=False, edgecolor="#ff7f0e",
+                                       linewidth=2.5, label="chosen P_p"))
+            ax.set_xlabel("x [m] (odom)")
+            ax.set_ylabel("y [m] (odom)")
+            ax.legend(loc="upper right", fontsize="small")
+        fig.suptitle(title)
+    return write_bytes_atomic(path, _png_bytes(fig), force)

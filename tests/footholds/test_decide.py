@@ -1,0 +1,100 @@
+"""Eq. 4-6 on hand-made foot maps: exact answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from aigtool.footholds import FootMap, choose, decide, distance_weights, map_credibility
+
+
+def test_eq4_mean_below_median() -> None:
+    # mean 0.4, median 0.5
+    assert map_credibility([0.0, 0.5, 0.5, 0.6, 0.4]) == pytest.approx(0.4)
+
+
+def test_eq4_median_below_mean() -> None:
+    # one very credible cell lifts the mean (0.28) above the median (0.1)
+    assert map_credibility([0.1, 0.1, 0.1, 0.1, 1.0]) == pytest.approx(0.1)
+
+
+def test_eq4_undefined_cells_count_zero() -> None:
+    cred = np.array([[0.8, np.nan], [np.nan, 0.8]])
+    # mean 0.4, median (0, 0, 0.8, 0.8) = 0.4
+    assert map_credibility(cred) == pytest.approx(0.4)
+    assert map_credibility(np.full((3, 3), np.nan)) == 0.0
+
+
+@given(arrays(np.float64, st.integers(1, 49), elements=st.floats(0.0, 1.0)))
+def test_eq4_is_at_most_mean_and_median(c: np.ndarray) -> None:
+    v = map_credibility(c)
+    assert 0.0 <= v <= 1.0
+    assert v <= c.mean() + 1e-12 and v <= np.median(c) + 1e-12
+
+
+def test_eq6_weights() -> None:
+    w = distance_weights(np.array([0.0, 0.5, 1.0]))
+    np.testing.assert_allclose(w, [1.0, 1 / 1.5, 0.5])
+    np.testing.assert_array_equal(distance_weights(np.zeros(4)), np.ones(4))
+    with pytest.raises(ValueError, match="k_l"):
+        distance_weights(np.ones(2), "linear")
+
+
+def _map(elev: np.ndarray, cred: np.ndarray, cell_m: float = 0.05) -> FootMap:
+    n = elev.shape[0]
+    return FootMap(elev, cred, np.array([-n * cell_m / 2, -n * cell_m / 2]), cell_m, (-1.0, 1.0))
+
+
+def test_border_cell_needs_twice_the_centre_credibility() -> None:
+    n = 7
+    elev = np.zeros((n, n))
+    cred = np.zeros((n, n))
+    cred[3, 3] = 0.3  # centre
+    cred[0, 0] = 0.6  # a corner: the farthest cell, weight 1/2
+    d = decide(_map(elev, cred), (0.0, 0.0, 0.0), cred_min=0.25)
+    # 0.6 * 0.5 == 0.3 * 1: a tie, which goes to the cell nearest P_v
+    assert d.chosen_cell == (3, 3)
+    cred[0, 0] = 0.61
+    d = decide(_map(elev, cred), (0.0, 0.0, 0.0), cred_min=0.25)
+    assert d.chosen_cell == (0, 0)
+    np.testing.assert_allclose(d.chosen_m, [-0.15, -0.15, 0.0])
+
+
+def test_ties_go_to_the_nearest_then_the_lower_index() -> None:
+    elev = np.zeros((3, 3))
+    cred = np.full((3, 3), 0.5)
+    cred[1, 1] = 0.0
+    dist = np.array([[2.0, 1.0, 2.0], [1.0, 0.0, 1.0], [2.0, 1.0, 2.0]])
+    # the four edge cells score 0.5 / 1.5 each, the corners 0.25: lowest index among edges
+    assert choose(elev, cred, dist).cell == (0, 1)
+
+
+def test_undefined_cells_are_never_chosen() -> None:
+    elev = np.full((3, 3), np.nan)
+    cred = np.full((3, 3), 0.9)
+    elev[2, 2] = 0.1
+    cred[2, 2] = 0.05
+    d = decide(_map(elev, cred), (0.0, 0.0, 0.0), cred_min=0.25)
+    assert d.chosen_cell == (2, 2) and d.foothold == "chosen" and d.height_m == 0.1
+    assert d.n_defined == 1 and d.n_cells == 9
+
+
+def test_all_undefined_gives_none_and_keeps_the_nominal() -> None:
+    d = decide(_map(np.full((7, 7), np.nan), np.zeros((7, 7))), (1.0, 2.0, 0.3), cred_min=0.25,
+               leg="LF", t_ns=5)
+    assert d.foothold == "none" and d.chosen_cell is None
+    assert all(math.isnan(v) for v in d.chosen_m) and math.isnan(d.height_m)
+    np.testing.assert_array_equal(d.nominal_m, [1.0, 2.0, 0.3])
+    assert d.cred_l == 0.0 and d.scan_request and d.n_defined == 0
+
+
+def test_scan_request_at_or_below_cred_min() -> None:
+    cred = np.full((3, 3), 0.25)
+    elev = np.zeros((3, 3))
+    assert decide(_map(elev, cred), (0, 0, 0), cred_min=0.25).scan_request
+    assert not decide(_map(elev, cred), (0, 0, 0), cred_min=0.24).scan_request
