@@ -302,6 +302,24 @@ class GlobalMap:
         return gmap
 
 
+def default_box(global_map: GlobalMap, base_map: BaseMap | None = None
+                ) -> tuple[int, int, int, int] | None:
+    """Return the half-open cell box (gx0, gy0, gx1, gy1) of the global map's defined cells and
+    the base map's window, or None when there is neither."""
+    boxes = []
+    gb = global_map.defined_bounds()
+    if gb is not None:
+        boxes.append(gb)
+    if base_map is not None:
+        ox, oy, _ = base_map.origin_index
+        nx, ny, _ = base_map.shape
+        boxes.append((ox, oy, ox + nx, oy + ny))
+    if not boxes:
+        return None
+    return (min(b[0] for b in boxes), min(b[1] for b in boxes),
+            max(b[2] for b in boxes), max(b[3] for b in boxes))
+
+
 def combined_raster(global_map: GlobalMap, base_map: BaseMap | None = None, *,
                     box: tuple[int, int, int, int] | None = None) -> Raster:
     """Return the 2D raster of the global map overlaid with the base map's window (Alg. 1).
@@ -330,19 +348,7 @@ def combined_raster(global_map: GlobalMap, base_map: BaseMap | None = None, *,
         raise ValueError(f"base map resolution {base_map.resolution_m[0]} m differs from the "
                          f"global map's {global_map.resolution_m} m")
     if box is None:
-        boxes = []
-        gb = global_map.defined_bounds()
-        if gb is not None:
-            boxes.append(gb)
-        if base_map is not None:
-            ox, oy, _ = base_map.origin_index
-            nx, ny, _ = base_map.shape
-            boxes.append((ox, oy, ox + nx, oy + ny))
-        if not boxes:
-            box = (0, 0, 0, 0)
-        else:
-            box = (min(b[0] for b in boxes), min(b[1] for b in boxes),
-                   max(b[2] for b in boxes), max(b[3] for b in boxes))
+        box = default_box(global_map, base_map) or (0, 0, 0, 0)
     gx0, gy0, gx1, gy1 = (_check_int("box", v) for v in box)
     if gx1 < gx0 or gy1 < gy0:
         raise ValueError(f"box must have gx1 >= gx0 and gy1 >= gy0, got {box}")

@@ -196,9 +196,10 @@ def read_decisions_csv(path: str | os.PathLike[str]) -> list[Row]:
         raise DecisionsError(f"{path}: cannot read: {exc}") from None
     reader = csv.reader(io.StringIO(text))
     header = next(reader, None)
-    if header is None or tuple(header) != COLUMNS:
+    if header is None or tuple(h.strip() for h in header) != COLUMNS:
         raise DecisionsError(f"{path}: line 1: expected header {','.join(COLUMNS)}, found "
-                             f"{'nothing' if header is None else ','.join(header)}")
+                             f"{'nothing' if header is None else ','.join(header)[:200]}")
+    legs = set(LEG_NAMES)
     rows: list[Row] = []
     for line_no, cells in enumerate(reader, start=2):
         if not cells:
@@ -207,20 +208,37 @@ def read_decisions_csv(path: str | os.PathLike[str]) -> list[Row]:
             raise DecisionsError(f"{path}: line {line_no}: expected {len(COLUMNS)} values, "
                                  f"found {len(cells)}")
         row: Row = {}
-        for c, v in zip(COLUMNS, cells, strict=True):
+        for c, raw in zip(COLUMNS, cells, strict=True):
+            v = raw.strip()
             try:
                 if c in _INT_COLUMNS:
                     row[c] = int(v)
                 elif c in _FLOAT_COLUMNS:
                     row[c] = float(v) if v != "" else math.nan
                 elif c == "scan_request":
-                    if v not in ("true", "false"):
+                    if v.lower() not in ("true", "false"):
                         raise ValueError(f"expected true or false, found {v!r}")
-                    row[c] = v == "true"
+                    row[c] = v.lower() == "true"
+                elif c == "leg":
+                    if v not in legs:
+                        raise ValueError(f"expected a leg of {', '.join(LEG_NAMES)}, found {v!r}")
+                    row[c] = v
+                elif c == "foothold":
+                    if v not in ("chosen", "none"):
+                        raise ValueError(f"expected chosen or none, found {v!r}")
+                    row[c] = v
                 else:
                     row[c] = v
             except ValueError as exc:
-                raise DecisionsError(f"{path}: line {line_no}, column {c}: {exc}") from None
+                msg = str(exc) if str(exc).startswith("expected") else \
+                    f"expected a number, found {v!r}"
+                raise DecisionsError(f"{path}: line {line_no}, column {c}: {msg}") from None
+        if row["foothold"] == "chosen" and not all(
+                math.isfinite(row[f"chosen_{a}"]) for a in "xyz"):
+            raise DecisionsError(f"{path}: line {line_no}: foothold 'chosen' but chosen_x/y/z "
+                                 f"are not all numbers")
+        if not (math.isfinite(row["nominal_x"]) and math.isfinite(row["nominal_y"])):
+            raise DecisionsError(f"{path}: line {line_no}: nominal_x/y must be numbers")
         rows.append(row)
     return rows
 

@@ -40,8 +40,9 @@ import numpy as np
 import numpy.typing as npt
 
 from aigtool.errors import MapFileError
+from aigtool.grid.basemap import BaseMap
 from aigtool.grid.elevation import T_NEVER_NS
-from aigtool.grid.globalmap import GlobalMap, Raster
+from aigtool.grid.globalmap import GlobalMap, Raster, combined_raster, default_box
 from aigtool.report.files import load_map, write_bytes_atomic
 
 __all__ = [
@@ -315,35 +316,17 @@ def _base_window(layers: Mapping[str, np.ndarray], meta: Mapping[str, Any],
     return _Window(origin, shape, res, occ_min)  # type: ignore[arg-type]
 
 
-def _base_columns(layers: Mapping[str, np.ndarray], win: _Window
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return Alg. 1 over the whole window: elevation (f64, NaN), credibility (f64), t_ns."""
-    occ = layers["base/occ"]
-    # float32 occ against the float64 threshold, as the kernel compares (numpy 2 would compare
-    # a float32 array with a Python float in float32).
-    solid = occ.astype(np.float64) >= win.occ_min
-    has = solid.any(axis=2)
-    nz = win.shape[2]
-    top = nz - 1 - np.argmax(solid[:, :, ::-1], axis=2)
-    elev = np.where(has, (win.origin[2] + top + 0.5) * win.resolution_m[2], np.nan)
-    cred = np.take_along_axis(layers["base/cred"], top[:, :, None], axis=2)[:, :, 0]
-    cred = np.where(has, cred.astype(np.float64), 0.0)
-    t_ns = layers["base/t_last_ns"].max(axis=2) if nz else np.full(has.shape, T_NEVER_NS)
-    return elev, cred, t_ns
-
-
-def _default_box(gmap: GlobalMap, win: _Window | None) -> tuple[int, int, int, int] | None:
-    boxes = []
-    gb = gmap.defined_bounds()
-    if gb is not None:
-        boxes.append(gb)
-    if win is not None:
-        boxes.append((win.origin[0], win.origin[1], win.origin[0] + win.shape[0],
-                      win.origin[1] + win.shape[1]))
-    if not boxes:
-        return None
-    return (min(b[0] for b in boxes), min(b[1] for b in boxes),
-            max(b[2] for b in boxes), max(b[3] for b in boxes))
+def _maps(layers: Mapping[str, np.ndarray], meta: Mapping[str, Any],
+          source: str) -> tuple[GlobalMap, BaseMap | None]:
+    """Return the global map and (when the file has one) the base map of a map file."""
+    gmap = GlobalMap.from_layers(layers, meta, source=source)
+    if _base_window(layers, meta, source) is None:
+        return gmap, None
+    # the gain table only serves measurements; comparing maps integrates none
+    try:
+        return gmap, BaseMap.from_layers(layers, meta, None, global_map=gmap, source=source)
+    except ValueError as exc:  # geometry the BaseMap refuses (e.g. resolutions that differ)
+        raise MapFileError(f"{source}: inconsistent base map: {exc}") from None
 
 
 def map_raster(layers: Mapping[str, np.ndarray], meta: Mapping[str, Any], *,
@@ -351,9 +334,9 @@ def map_raster(layers: Mapping[str, np.ndarray], meta: Mapping[str, Any], *,
                source: str = "map layers") -> Raster:
     """Return the combined 2D raster of a map file's layers (global map + base-map window).
 
-    The same values as ``combined_raster(GlobalMap.from_layers(...), BaseMap.from_layers(...))``
-    (tested), computed with numpy alone: inside the window a column's Alg. 1 elevation (whole
-    span) replaces the global value where it is defined and at least as new.
+    :func:`aigtool.grid.globalmap.combined_raster` of the file's maps: inside the window a
+    column's Alg. 1 elevation (whole span) replaces the global value where it is defined and at
+    least as new.
 
     Parameters
     ----------
@@ -369,34 +352,8 @@ def map_raster(layers: Mapping[str, np.ndarray], meta: Mapping[str, Any], *,
     MapFileError
         Missing or inconsistent layers or meta.
     """
-    gmap = GlobalMap.from_layers(layers, meta, source=source)
-    win = _base_window(layers, meta, source)
-    if win is not None and not math.isclose(win.resolution_m[0], gmap.resolution_m,
-                                            rel_tol=1e-12):
-        raise MapFileError(f"{source}: base map resolution {win.resolution_m[0]} m differs from "
-                           f"the global map's {gmap.resolution_m} m")
-    if box is None:
-        box = _default_box(gmap, win) or (0, 0, 0, 0)
-    gx0, gy0, gx1, gy1 = box
-    out = gmap.raster(gx0, gy0, gx1 - gx0, gy1 - gy0)
-    if win is None:
-        return out
-    ox, oy, _ = win.origin
-    nx, ny, _ = win.shape
-    x_lo, x_hi = max(gx0, ox), min(gx1, ox + nx)
-    y_lo, y_hi = max(gy0, oy), min(gy1, oy + ny)
-    if x_lo >= x_hi or y_lo >= y_hi:
-        return out
-    elev, cred, t_ns = _base_columns(layers, win)
-    s = (slice(x_lo - ox, x_hi - ox), slice(y_lo - oy, y_hi - oy))
-    elev, cred, t_ns = elev[s], cred[s], t_ns[s]
-    d = (slice(x_lo - gx0, x_hi - gx0), slice(y_lo - gy0, y_hi - gy0))
-    g_elev, g_t = out.elevation_m[d], out.t_ns[d]
-    use = np.isfinite(elev) & (~np.isfinite(g_elev) | (t_ns >= g_t))
-    out.elevation_m[d] = np.where(use, elev.astype(np.float32), g_elev)
-    out.credibility[d] = np.where(use, cred.astype(np.float32), out.credibility[d])
-    out.t_ns[d] = np.where(use, t_ns, g_t)
-    return out
+    gmap, bmap = _maps(layers, meta, source)
+    return combined_raster(gmap, bmap, box=box)
 
 
 # ---------------------------------------------------------------- comparison
@@ -409,17 +366,15 @@ def _compare_2d(la: Mapping[str, np.ndarray], ma: Mapping[str, Any], na: str,
                 lb: Mapping[str, np.ndarray], mb: Mapping[str, Any], nb: str,
                 tol_h: float, tol_c: float, exact: bool) -> Diff2D | None:
     """Return the 2D comparison over the union box, None when that box is over MAX_BOX_CELLS."""
-    ga = GlobalMap.from_layers(la, ma, source=na)
-    gb = GlobalMap.from_layers(lb, mb, source=nb)
-    boxes = [b for b in (_default_box(ga, _base_window(la, ma, na)),
-                         _default_box(gb, _base_window(lb, mb, nb))) if b is not None]
+    (ga, ba), (gb, bb) = _maps(la, ma, na), _maps(lb, mb, nb)
+    boxes = [b for b in (default_box(ga, ba), default_box(gb, bb)) if b is not None]
     box = ((min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes),
             max(b[3] for b in boxes)) if boxes else (0, 0, 0, 0))
     n_box = (box[2] - box[0]) * (box[3] - box[1])
     if n_box > MAX_BOX_CELLS:
         return None
-    ra = map_raster(la, ma, box=box, source=na)
-    rb = map_raster(lb, mb, box=box, source=nb)
+    ra = combined_raster(ga, ba, box=box)
+    rb = combined_raster(gb, bb, box=box)
     res = ra.resolution_m
     ea, eb = ra.elevation_m.astype(np.float64), rb.elevation_m.astype(np.float64)
     ca, cb = ra.credibility.astype(np.float64), rb.credibility.astype(np.float64)

@@ -33,7 +33,6 @@ height of the survey points in each cell). The definitions are in ``docs/metrics
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -46,6 +45,7 @@ import numpy.typing as npt
 
 from aigtool.config import LEG_NAMES, Config
 from aigtool.errors import AigtoolError, MapFileError
+from aigtool.report.decisions import COLUMNS, DecisionsError, read_decisions_csv
 from aigtool.report.survey import Survey, rasterise_survey
 
 __all__ = [
@@ -63,9 +63,7 @@ DEFAULT_CORRIDOR_M = 0.35
 DEFAULT_OBSTACLE_M = 0.03
 DEFAULT_EDGE_M = 0.03
 
-DECISION_COLUMNS = ("index", "t_ns", "leg", "nominal_x", "nominal_y", "nominal_z", "chosen_x",
-                    "chosen_y", "chosen_z", "height_m", "cred_L", "scan_request", "n_defined",
-                    "n_cells", "foothold")
+DECISION_COLUMNS = COLUMNS
 OUTCOMES = ("expected", "collision", "early", "none", "unsurveyed")
 
 
@@ -213,7 +211,9 @@ def _float(text: str) -> float:
 
 
 def read_decisions(path: Path) -> Decisions:
-    """Return the decisions in the ``decisions.csv`` at `path`.
+    """Return the decisions in the ``decisions.csv`` at `path`, as arrays.
+
+    Parsing and validation are :func:`aigtool.report.decisions.read_decisions_csv`'s.
 
     Raises
     ------
@@ -222,70 +222,25 @@ def read_decisions(path: Path) -> Decisions:
         malformed; the message names the file, line and column.
     """
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MetricsError(f"{path}: no such decisions file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MetricsError(f"{path}: cannot read decisions: {exc}") from None
-    rows = list(csv.reader(text.splitlines()))
-    if not rows or tuple(c.strip() for c in rows[0]) != DECISION_COLUMNS:
-        found = ",".join(rows[0]) if rows else "an empty file"
-        raise MetricsError(f"{path}: line 1: expected the header {','.join(DECISION_COLUMNS)}, "
-                           f"found {found[:200]}")
-    cols: dict[str, list[Any]] = {c: [] for c in DECISION_COLUMNS}
-    legs = set(LEG_NAMES)
-    for lineno, row in enumerate(rows[1:], start=2):
-        if not row:
-            continue
-        if len(row) != len(DECISION_COLUMNS):
-            raise MetricsError(f"{path}: line {lineno}: expected {len(DECISION_COLUMNS)} fields, "
-                               f"found {len(row)}")
-        for name, value in zip(DECISION_COLUMNS, row, strict=True):
-            value = value.strip()
-            try:
-                if name in ("index", "t_ns", "n_defined", "n_cells"):
-                    parsed: Any = int(value)
-                elif name == "leg":
-                    if value not in legs:
-                        raise ValueError(f"a leg of {', '.join(LEG_NAMES)}")
-                    parsed = value
-                elif name == "scan_request":
-                    if value.lower() not in ("true", "false"):
-                        raise ValueError("true or false")
-                    parsed = value.lower() == "true"
-                elif name == "foothold":
-                    if value not in ("chosen", "none"):
-                        raise ValueError("chosen or none")
-                    parsed = value
-                else:
-                    parsed = _float(value)
-            except ValueError as exc:
-                want = str(exc) if name in ("leg", "scan_request", "foothold") else "a number"
-                raise MetricsError(f"{path}: line {lineno}, column {name}: expected {want}, "
-                                   f"found {value!r}") from None
-            cols[name].append(parsed)
-    chosen = np.array(cols["foothold"], dtype=object) == "chosen"
-    chosen_m = np.stack([np.asarray(cols[f"chosen_{a}"], dtype=np.float64)
-                         for a in "xyz"], axis=1) if chosen.size else np.zeros((0, 3))
-    bad = chosen & ~np.isfinite(chosen_m).all(axis=1)
-    if bad.any():
-        raise MetricsError(f"{path}: line {int(np.flatnonzero(bad)[0]) + 2}: foothold 'chosen' "
-                           f"but chosen_x/y/z are not all numbers")
-    nominal_m = np.stack([np.asarray(cols[f"nominal_{a}"], dtype=np.float64)
-                          for a in "xyz"], axis=1) if chosen.size else np.zeros((0, 3))
-    if not np.isfinite(nominal_m[:, :2]).all():
-        line = int(np.flatnonzero(~np.isfinite(nominal_m[:, :2]).all(axis=1))[0]) + 2
-        raise MetricsError(f"{path}: line {line}: nominal_x/y must be numbers")
+        rows = read_decisions_csv(path)
+    except DecisionsError as exc:
+        raise MetricsError(str(exc)) from None
+
+    def col(name: str, dtype: Any) -> npt.NDArray[Any]:
+        return np.asarray([r[name] for r in rows], dtype=dtype)
+
+    def xyz(prefix: str) -> F64:
+        if not rows:
+            return np.zeros((0, 3))
+        return np.stack([col(f"{prefix}_{a}", np.float64) for a in "xyz"], axis=1)
+
+    chosen = np.asarray([r["foothold"] == "chosen" for r in rows], dtype=np.bool_)
     return Decisions(
-        index=np.asarray(cols["index"], dtype=np.int64),
-        t_ns=np.asarray(cols["t_ns"], dtype=np.int64),
-        leg=np.asarray(cols["leg"], dtype=np.str_),
-        nominal_m=nominal_m, chosen_m=np.where(chosen[:, None], chosen_m, np.nan),
-        cred_l=np.asarray(cols["cred_L"], dtype=np.float64),
-        scan_request=np.asarray(cols["scan_request"], dtype=np.bool_),
-        n_defined=np.asarray(cols["n_defined"], dtype=np.int64),
-        n_cells=np.asarray(cols["n_cells"], dtype=np.int64),
-        chosen=chosen.astype(np.bool_), path=path)
+        index=col("index", np.int64), t_ns=col("t_ns", np.int64), leg=col("leg", np.str_),
+        nominal_m=xyz("nominal"), chosen_m=np.where(chosen[:, None], xyz("chosen"), np.nan),
+        cred_l=col("cred_L", np.float64), scan_request=col("scan_request", np.bool_),
+        n_defined=col("n_defined", np.int64), n_cells=col("n_cells", np.int64),
+        chosen=chosen, path=path)
 
 
 @dataclass(frozen=True)

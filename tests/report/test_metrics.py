@@ -136,7 +136,7 @@ def test_foothold_outcomes_from_truth_like_rows(tmp_path: Path) -> None:
 def test_read_decisions_errors_name_file_line_and_column(tmp_path: Path) -> None:
     f = tmp_path / "d.csv"
     f.write_text("index,t_ns,leg\n")
-    with pytest.raises(MetricsError, match=r"d\.csv: line 1: expected the header index,t_ns"):
+    with pytest.raises(MetricsError, match=r"d\.csv: line 1: expected header index,t_ns"):
         read_decisions(f)
     write_decisions(f, [{"leg": "LF", "x": 0.1, "y": 0.1, "z": 0.0}])
     text = f.read_text().replace(",LF,", ",XX,")
@@ -146,7 +146,7 @@ def test_read_decisions_errors_name_file_line_and_column(tmp_path: Path) -> None
     f.write_text(text.replace(",XX,", ",LF,").replace("chosen\n", "maybe\n"))
     with pytest.raises(MetricsError, match=r"line 2, column foothold: expected chosen or none"):
         read_decisions(f)
-    with pytest.raises(MetricsError, match=r"missing\.csv: no such decisions file"):
+    with pytest.raises(MetricsError, match=r"missing\.csv: no such file"):
         read_decisions(tmp_path / "missing.csv")
 
 
