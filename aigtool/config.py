@@ -266,6 +266,16 @@ class PoseConfig:
 
 
 @dataclass
+class DiffConfig:
+    """Tolerances of `aigtool diff` (golden-map comparison in CI, docs/ci.md)."""
+
+    tol_height_m: float = _f(0.001, "cells whose heights differ by more than this differ "
+                                    "(a tenth of the 1 cm height cell)", 0.0, 100.0)
+    tol_cred: float = _f(0.001, "cells whose credibility or occupancy differ by more than this "
+                                "differ", 0.0, 1.0)
+
+
+@dataclass
 class Config:
     """The complete configuration."""
 
@@ -276,6 +286,7 @@ class Config:
     footholds: FootholdConfig = _sub(FootholdConfig, "foothold selection")
     topics: TopicsConfig = _sub(TopicsConfig, "topic names in ROS logs")
     pose: PoseConfig = _sub(PoseConfig, "pose estimation")
+    diff: DiffConfig = _sub(DiffConfig, "map comparison (aigtool diff)")
     sim: SimConfig = _sub(SimConfig, "the simulator (`aigtool simulate`)")
 
     def sha256(self) -> str:

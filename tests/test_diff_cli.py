@@ -156,3 +156,21 @@ def test_process_exit_code(maps: dict[str, Path]) -> None:
                            str(maps["higher"])], capture_output=True, text=True, check=False)
     assert proc.returncode == 1, proc.stderr
     assert "DIFFERENT" in proc.stdout
+
+
+def test_tolerances_come_from_the_config(maps: dict[str, Path], tmp_path: Path) -> None:
+    cfg = tmp_path / "ci.toml"
+    cfg.write_text("[diff]\ntol_height_m = 0.01\n")
+    code, out, _ = run(maps["a"], maps["higher"], "--config", cfg)
+    assert code == 0 and "equal (tolerance: height 10.000 mm" in out.splitlines()[2]
+    # the command line wins over the file
+    code, out, _ = run(maps["a"], maps["higher"], "--config", cfg, "--tol-height", "0.001")
+    assert code == 1
+
+
+def test_bad_config_is_exit_2_one_line(maps: dict[str, Path], tmp_path: Path) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[diff]\ntol_cred = 3\n")
+    code, _, err = run(maps["a"], maps["same"], "--config", cfg)
+    assert code == 2
+    assert err == f"Error: {cfg}: key 'diff.tol_cred' = 3 is out of range [0.0, 1.0]\n"

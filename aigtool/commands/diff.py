@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from aigtool.commands.options import config_option
+from aigtool.config import load_config
 from aigtool.errors import AigtoolError
 
 EXIT_EQUAL = 0
@@ -24,9 +26,10 @@ class DiffError(click.ClickException):
 @click.argument("a", type=click.Path(path_type=Path))
 @click.argument("b", type=click.Path(path_type=Path))
 @click.option("--tol-height", "tol_height_m", type=float, default=None, metavar="M",
-              help="Height tolerance in metres (default 0.001 = 1 mm).")
+              help="Height tolerance in metres [default: config diff.tol_height_m, 0.001].")
 @click.option("--tol-cred", "tol_cred", type=float, default=None, metavar="C",
-              help="Credibility and occupancy tolerance (default 0.001).")
+              help="Credibility and occupancy tolerance [default: config diff.tol_cred, "
+                   "0.001].")
 @click.option("--exact", is_flag=True,
               help="Every layer bit for bit and the meta equal (provenance aside); "
                    "compares count, time and sensor mask too.")
@@ -35,8 +38,10 @@ class DiffError(click.ClickException):
 @click.option("--png", "png_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               metavar="FILE", help="Write a picture of where the maps differ.")
 @click.option("--force", is_flag=True, help="Overwrite an existing --png file.")
+@config_option
 def command(a: Path, b: Path, tol_height_m: float | None, tol_cred: float | None, exact: bool,
-            provenance: bool, png_path: Path | None, force: bool) -> None:
+            provenance: bool, png_path: Path | None, force: bool,
+            config_path: Path | None) -> None:
     """Compare two maps and exit 0 when equal within tolerance, 1 when not, 2 on error.
 
     A and B are .aig files or build directories of `aigtool build` (their map.aig). The 2D
@@ -46,13 +51,12 @@ def command(a: Path, b: Path, tol_height_m: float | None, tol_cred: float | None
     gives the number of differing cells and the largest differences with their world position.
     Wiring it into CI, tolerances and golden maps: docs/ci.md.
     """
-    from aigtool.report.diff import (
-        DEFAULT_TOL_CRED,
-        DEFAULT_TOL_HEIGHT_M,
-        diff_files,
-        format_summary,
-        write_diff_png,
-    )
+    from aigtool.report.diff import diff_files, format_summary, write_diff_png
+
+    try:
+        tolerances = load_config(config_path).diff
+    except AigtoolError as exc:
+        raise DiffError(str(exc)) from None
 
     if exact and (tol_height_m is not None or tol_cred is not None):
         raise click.UsageError("--exact compares bit for bit; it takes no --tol-height or "
@@ -66,9 +70,9 @@ def command(a: Path, b: Path, tol_height_m: float | None, tol_cred: float | None
         raise DiffError(f"{png_path} exists; use --force to overwrite")
     try:
         result = diff_files(a, b,
-                            tol_height_m=DEFAULT_TOL_HEIGHT_M if tol_height_m is None
+                            tol_height_m=tolerances.tol_height_m if tol_height_m is None
                             else tol_height_m,
-                            tol_cred=DEFAULT_TOL_CRED if tol_cred is None else tol_cred,
+                            tol_cred=tolerances.tol_cred if tol_cred is None else tol_cred,
                             exact=exact, provenance=provenance)
         click.echo(format_summary(result))
         if png_path is not None:

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from aigtool.config import DiffConfig
 from aigtool.errors import MapFileError
 from aigtool.grid.basemap import BaseMap
 from aigtool.grid.elevation import T_NEVER_NS
@@ -50,10 +51,10 @@ __all__ = [
     "MapDiff", "compare_maps", "diff_files", "format_summary", "load_diff_input", "map_raster",
     "resolve_map_path", "write_diff_png"]
 
-DEFAULT_TOL_HEIGHT_M = 1e-3
+DEFAULT_TOL_HEIGHT_M = DiffConfig().tol_height_m
 """Default height tolerance: 1 mm, a tenth of the 1 cm height cell (a real change moves a
 surface by at least one cell, i.e. 10 mm; float noise across platforms is far below 1 mm)."""
-DEFAULT_TOL_CRED = 1e-3
+DEFAULT_TOL_CRED = DiffConfig().tol_cred
 """Default tolerance of credibility and occupancy (unitless, in [0, 1])."""
 
 MAP_FILE_NAME = "map.aig"
