@@ -244,20 +244,30 @@ def _is_cdr_le(buf: bytes) -> bool:
     return len(buf) >= 4 and buf[0] == 0 and buf[1] == 1
 
 
+def _little_endian_or(fast: Decoder, generic: Decoder) -> Decoder:
+    """Return a decoder that runs `fast` on little-endian CDR and `generic` on anything else.
+
+    The fast decoders read little-endian CDR only; big-endian CDR (legal, rare) goes to the
+    rosbags deserialiser.
+    """
+    def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
+        return fast(buf, log_ns) if _is_cdr_le(buf) else generic(buf, log_ns)
+
+    return decode
+
+
 def _f64_array(buf: bytes, count: int, offset: int) -> NDArray[np.float64]:
     if offset + 8 * count > len(buf):
         raise DecodeError(f"{count} float64 at offset {offset} overrun {len(buf)} bytes")
     return np.frombuffer(buf, "<f8", count, offset).astype(np.float64)
 
 
-def _joint_state_decoder(topic: str, cdr: bool, generic: Decoder | None) -> Decoder:
+def _joint_state_decoder(topic: str, cdr: bool) -> Decoder:
     # The names block is the same in every message of a topic: compare bytes, parse once.
     cache: list[Any] = [b"", ()]
 
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         if cdr:
-            if not _is_cdr_le(buf):
-                return generic(buf, log_ns) if generic else "not little-endian CDR"
             stamp, _frame, pos = _cdr_header(buf)
             pos += (4 - pos) & 3
         else:
@@ -299,11 +309,9 @@ def _joint_state_decoder(topic: str, cdr: bool, generic: Decoder | None) -> Deco
     return decode
 
 
-def _wrench_decoder(topic: str, leg: str | None, cdr: bool, generic: Decoder | None) -> Decoder:
+def _wrench_decoder(topic: str, leg: str | None, cdr: bool) -> Decoder:
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         if cdr:
-            if not _is_cdr_le(buf):
-                return generic(buf, log_ns) if generic else "not little-endian CDR"
             stamp, frame, pos = _cdr_header(buf)
             pos += (4 - pos) & 7
         else:
@@ -335,11 +343,9 @@ def _range_sensor(sensor: str | None, radiation: int) -> str | None:
 _ULTRASOUND_SKIP = "ULTRASOUND Range on a topic that is neither topics.laser nor topics.ir"
 
 
-def _range_decoder(topic: str, sensor: str | None, cdr: bool, generic: Decoder | None) -> Decoder:
+def _range_decoder(topic: str, sensor: str | None, cdr: bool) -> Decoder:
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         if cdr:
-            if not _is_cdr_le(buf):
-                return generic(buf, log_ns) if generic else "not little-endian CDR"
             stamp, frame, pos = _cdr_header(buf)
             if pos >= len(buf):
                 raise DecodeError("message ends before radiation_type")
@@ -361,11 +367,9 @@ def _range_decoder(topic: str, sensor: str | None, cdr: bool, generic: Decoder |
     return decode
 
 
-def _imu_decoder(topic: str, cdr: bool, generic: Decoder | None) -> Decoder:
+def _imu_decoder(topic: str, cdr: bool) -> Decoder:
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         if cdr:
-            if not _is_cdr_le(buf):
-                return generic(buf, log_ns) if generic else "not little-endian CDR"
             stamp, frame, pos = _cdr_header(buf)
             pos += (4 - pos) & 7
         else:
@@ -379,14 +383,9 @@ def _imu_decoder(topic: str, cdr: bool, generic: Decoder | None) -> Decoder:
     return decode
 
 
-def _tf_decoder(topic: str, static: bool, cdr: bool, generic: Decoder | None) -> Decoder:
+def _tf_decoder(topic: str, static: bool, cdr: bool) -> Decoder:
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
-        if cdr:
-            if not _is_cdr_le(buf):
-                return generic(buf, log_ns) if generic else "not little-endian CDR"
-            pos = 4
-        else:
-            pos = 0
+        pos = 4 if cdr else 0  # after the CDR encapsulation header
         (n,) = _U32.unpack_from(buf, pos)
         pos += 4
         out: list[Record] = []
@@ -411,11 +410,9 @@ def _tf_decoder(topic: str, static: bool, cdr: bool, generic: Decoder | None) ->
     return decode
 
 
-def _odometry_decoder(topic: str, cdr: bool, generic: Decoder | None) -> Decoder:
+def _odometry_decoder(topic: str, cdr: bool) -> Decoder:
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         if cdr:
-            if not _is_cdr_le(buf):
-                return generic(buf, log_ns) if generic else "not little-endian CDR"
             stamp, frame, pos = _cdr_header(buf)
             child, pos = _cdr_string(buf, pos)
             pos += (4 - pos) & 7
@@ -430,11 +427,9 @@ def _odometry_decoder(topic: str, cdr: bool, generic: Decoder | None) -> Decoder
     return decode
 
 
-def _scan_decoder(topic: str, multi_echo: bool, cdr: bool, generic: Decoder | None) -> Decoder:
+def _scan_decoder(topic: str, multi_echo: bool, cdr: bool) -> Decoder:
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         if cdr:
-            if not _is_cdr_le(buf):
-                return generic(buf, log_ns) if generic else "not little-endian CDR"
             stamp, frame, pos = _cdr_header(buf)
             pos += (4 - pos) & 3
         else:
@@ -906,18 +901,20 @@ def make_decoder(conn: RosConnection, cfg: Config,
     if not resolved.standard or msgtype not in FAST_TYPES:
         return generic, usage, resolved
     if msgtype == JOINT_STATE:
-        return _joint_state_decoder(topic, cdr, generic), usage, resolved
-    if msgtype == WRENCH_STAMPED:
-        return _wrench_decoder(topic, leg, cdr, generic), usage, resolved
-    if msgtype == RANGE:
-        return _range_decoder(topic, sensor, cdr, generic), usage, resolved
-    if msgtype == IMU:
-        return _imu_decoder(topic, cdr, generic), usage, resolved
-    if msgtype in (TF_MESSAGE, TF1_MESSAGE):
-        return _tf_decoder(topic, static, cdr, generic), usage, resolved
-    if msgtype == ODOMETRY:
-        return _odometry_decoder(topic, cdr, generic), usage, resolved
-    return _scan_decoder(topic, msgtype == MULTI_ECHO, cdr, generic), usage, resolved
+        fast = _joint_state_decoder(topic, cdr)
+    elif msgtype == WRENCH_STAMPED:
+        fast = _wrench_decoder(topic, leg, cdr)
+    elif msgtype == RANGE:
+        fast = _range_decoder(topic, sensor, cdr)
+    elif msgtype == IMU:
+        fast = _imu_decoder(topic, cdr)
+    elif msgtype in (TF_MESSAGE, TF1_MESSAGE):
+        fast = _tf_decoder(topic, static, cdr)
+    elif msgtype == ODOMETRY:
+        fast = _odometry_decoder(topic, cdr)
+    else:
+        fast = _scan_decoder(topic, msgtype == MULTI_ECHO, cdr)
+    return (_little_endian_or(fast, generic) if cdr else fast), usage, resolved
 
 
 class RosLogReader(LogReader):

@@ -93,7 +93,7 @@ def compare_fast_with_rosbags(log: Any, cfg: Config) -> dict[str, int]:
         assert_same_output(dec(data, log_ns), generic_output(conn, data, log_ns, cfg, resolver))
         if conn.msgtype == rm.WRENCH_STAMPED:
             # The leg from a foot topic: compare the values too.
-            fast = rm._wrench_decoder(conn.topic, "LF", conn.encoding == "cdr", None)
+            fast = rm._wrench_decoder(conn.topic, "LF", conn.encoding == "cdr")
             assert_same_output(fast(data, log_ns),
                                generic_output(conn, data, log_ns, cfg, resolver, leg="LF"))
         done[conn.msgtype] = done.get(conn.msgtype, 0) + 1
