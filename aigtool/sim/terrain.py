@@ -30,6 +30,10 @@ __all__ = ["TERRAIN_NAMES", "Box", "Cylinder", "Ellipsoid", "Plane", "SineGround
 _INF = math.inf
 
 
+_PARALLEL_REACH_M = 1000.0
+"""No ray of a terrain is followed further than this (the laser's range is 5 m)."""
+
+
 def _interval_box(o: F64, d: F64, lo: tuple[float, ...], hi: tuple[float, ...]
                   ) -> tuple[F64, F64]:
     """Return the ray parameter interval [t0, t1] inside an axis-aligned slab box."""
@@ -42,8 +46,11 @@ def _interval_box(o: F64, d: F64, lo: tuple[float, ...], hi: tuple[float, ...]
             b = (hi[axis] - oa) / da
             near = np.minimum(a, b)
             far = np.maximum(a, b)
-            # A ray parallel to the slab is inside it for every t or for none.
-            par = da == 0.0
+            # A ray parallel to the slab is inside it for every t or for none. "Parallel"
+            # includes a component too small to move the coordinate by half an ulp within
+            # _PARALLEL_REACH_M: in floating point such a ray stays on its coordinate, and the
+            # heights along it must agree with the slab's verdict.
+            par = (da == 0.0) | (np.abs(da) * _PARALLEL_REACH_M < 0.5 * np.spacing(np.abs(oa)))
             inside = (oa >= lo[axis]) & (oa <= hi[axis])
             near = np.where(par, np.where(inside, -_INF, _INF), near)
             far = np.where(par, np.where(inside, _INF, -_INF), far)
