@@ -432,3 +432,18 @@ def test_laser_scan_record_from_multi_echo_without_echo_is_nan() -> None:
     rec = one(rm.record_from_object(rm.MULTI_ECHO, Msg(), "/h", 0))
     assert isinstance(rec, LaserScan) and rec.frame_id == "laser"
     assert np.array_equal(rec.ranges_m, [1.5, math.nan, 3.0], equal_nan=True)
+
+
+def _cdr_range_big_endian(radiation: int = 1, stamp: tuple[int, int] = (5, 6)) -> bytes:
+    body = struct.pack(">4siII8s", b"\x00\x00\x00\x00", *stamp, 8, b"ir_link\x00")
+    body += bytes([radiation]) + b"\x00\x00\x00" + struct.pack(">4f", 0.5, 0.1, 0.8, 0.25)
+    return body
+
+
+def test_big_endian_cdr_goes_to_the_generic_decoder_with_the_same_result() -> None:
+    conn = rm.RosConnection(1, "/ir/range", rm.RANGE, "cdr")
+    dec, _, _ = rm.make_decoder(conn, Config(), rm.TypeResolver(2))
+    assert dec is not None
+    little = one(dec(_cdr_range(False), 99))
+    big = one(dec(_cdr_range_big_endian(), 99))
+    assert big == little
