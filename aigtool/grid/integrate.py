@@ -198,8 +198,8 @@ def _apply(gain_args, cells, mark, geom, touched, n, kind, t_ns, motion,  # type
     return hits, n - hits, new_occ, new_cred
 
 
-def _make_kernels(callee_digest: int) -> tuple[Any, Any, Any]:
-    """Return the cached (rays, foot, many) kernels, keyed on the code of the modules they call.
+def _make_kernels(callee_digest: int) -> Any:
+    """Return the cached batch kernel, keyed on the code of the modules they call.
 
     numba keys a cache entry on the source of the cached function's own file only, and a cached
     entry holds the machine code of everything it calls; kernels that inline ``fuzzy.k_gains``
@@ -208,25 +208,6 @@ def _make_kernels(callee_digest: int) -> tuple[Any, Any, Any]:
     numba hashes into the cache key. (``_apply`` is therefore not cached on its own.) The closure
     must hold nothing but the int: a captured dispatcher would not pickle stably.
     """
-
-    @numba.njit(cache=True)
-    def rays(gain_args, cells, mark, geom, res, origins, ends, kind, t_ns,  # type: ignore[no-untyped-def]
-             motion, touched, new_occ, new_cred):
-        # Integrate one ray batch; return (hits, free, clipped) and the scratch arrays.
-        n, n_clipped, touched = _gather_rays(mark, geom, res, origins, ends, touched, 0)
-        hits, free, new_occ, new_cred = _apply(gain_args, cells, mark, geom, touched, n, kind,
-                                               t_ns, motion, new_occ, new_cred)
-        # "0 * callee_digest" makes the digest a closure variable of this kernel (see above).
-        return hits, free, n_clipped + 0 * callee_digest, touched, new_occ, new_cred
-
-    @numba.njit(cache=True)
-    def foot(gain_args, cells, mark, geom, res, sole, foot_height_m, kind, t_ns,  # type: ignore[no-untyped-def]
-             motion, touched, new_occ, new_cred):
-        # Integrate one foot contact; return (hits, free, clipped) and the scratch arrays.
-        n, n_clipped, touched = _gather_foot(mark, geom, res, sole, foot_height_m, touched, 0)
-        hits, free, new_occ, new_cred = _apply(gain_args, cells, mark, geom, touched, n, kind,
-                                               t_ns, motion, new_occ, new_cred)
-        return hits, free, n_clipped + 0 * callee_digest, touched, new_occ, new_cred
 
     @numba.njit(cache=True)
     def many(gain_args, cells, mark, geom, res, is_foot, start, stop, origins,  # type: ignore[no-untyped-def]
@@ -248,10 +229,10 @@ def _make_kernels(callee_digest: int) -> tuple[Any, Any, Any]:
             stats[i, 2] = n_clipped
         return 0 * callee_digest, touched, new_occ, new_cred
 
-    return rays, foot, many
+    return many
 
 
-_rays_kernel, _foot_kernel, _many_kernel = _make_kernels(_code_digest(fuzzy, raycast))
+_many_kernel = _make_kernels(_code_digest(fuzzy, raycast))
 
 
 # ---------------------------------------------------------------- validating wrappers
@@ -316,12 +297,7 @@ def integrate_rays(bmap: BaseMap, origins_m: npt.ArrayLike, ends_m: npt.ArrayLik
         raise ValueError("origins_m and ends_m must be finite")
     if origins.size and max(np.abs(origins).max(), np.abs(ends).max()) > MAX_COORD_M:
         raise ValueError(f"origins_m and ends_m must lie within +-{MAX_COORD_M:g} m")
-    geom, res = _geometry(bmap)
-    hits, free, clipped, touched, new_occ, new_cred = _rays_kernel(
-        bmap.gains.kernel_args, *bmap._flat_cells(), geom, res, origins, ends, np.int64(kind_i),
-        np.int64(t_i), motion_f, bmap._touched, bmap._new_occ, bmap._new_cred)
-    bmap._keep_scratch(touched, new_occ, new_cred)
-    return BatchStats(int(hits + free), int(hits), int(free), int(clipped))
+    return _one_batch(bmap, False, origins, ends, np.zeros(3), 0.0, kind_i, t_i, motion_f)
 
 
 def integrate_foot(bmap: BaseMap, sole_m: npt.ArrayLike, foot_height_m: float, *, t_ns: int,
@@ -356,12 +332,19 @@ def integrate_foot(bmap: BaseMap, sole_m: npt.ArrayLike, foot_height_m: float, *
     h = float(foot_height_m)
     if not (math.isfinite(h) and 0.0 <= h <= MAX_COORD_M):
         raise ValueError(f"foot_height_m must be finite and >= 0, got {foot_height_m!r}")
-    geom, res = _geometry(bmap)
-    hits, free, clipped, touched, new_occ, new_cred = _foot_kernel(
-        bmap.gains.kernel_args, *bmap._flat_cells(), geom, res, sole, h, np.int64(kind_i),
-        np.int64(t_i), motion_f, bmap._touched, bmap._new_occ, bmap._new_cred)
-    bmap._keep_scratch(touched, new_occ, new_cred)
-    return BatchStats(int(hits + free), int(hits), int(free), int(clipped))
+    return _one_batch(bmap, True, np.zeros((0, 3)), np.zeros((0, 3)), sole, h, kind_i, t_i,
+                      motion_f)
+
+
+def _one_batch(bmap: BaseMap, is_foot: bool, origins: npt.NDArray[np.float64],
+               ends: npt.NDArray[np.float64], sole: npt.NDArray[np.float64], foot_height_m: float,
+               kind: int, t_ns: int, motion: float) -> BatchStats:
+    """Return the statistics of one validated batch (a batch sequence of length one)."""
+    hits, free, clipped = (int(v) for v in integrate_batches(
+        bmap, is_foot=[is_foot], ray_start=[0], ray_stop=[len(ends)], origins_m=origins,
+        ends_m=ends, soles_m=sole.reshape(1, 3), foot_height_m=[foot_height_m], kinds=[kind],
+        t_ns=[t_ns], motion=[motion])[0])
+    return BatchStats(hits + free, hits, free, clipped)
 
 
 def integrate_batches(bmap: BaseMap, *, is_foot: npt.ArrayLike, ray_start: npt.ArrayLike,

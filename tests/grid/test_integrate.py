@@ -231,9 +231,8 @@ def test_kernel_cache_key_follows_the_code_it_inlines() -> None:
     # numba keys cache entries on the cached function's own file; the kernels inline code of
     # fuzzy and raycast, so a digest of that code must be their only closure variable.
     digest = integrate._code_digest(fuzzy, raycast)
-    for kernel in (integrate._rays_kernel, integrate._foot_kernel):
-        cells = [c.cell_contents for c in kernel.py_func.__closure__]
-        assert cells == [digest]
+    cells = [c.cell_contents for c in integrate._many_kernel.py_func.__closure__]
+    assert cells == [digest]
 
     def module_with(body: str) -> types.ModuleType:
         mod = types.ModuleType("aigtool_digest_probe")
