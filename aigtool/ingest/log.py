@@ -20,6 +20,7 @@ from types import TracebackType
 from typing import Any, ClassVar, TypeVar
 
 from aigtool.config import Config
+from aigtool.errors import IngestError
 from aigtool.ingest.records import LogDefects, Record, Transform
 
 T = TypeVar("T")
@@ -271,6 +272,66 @@ def zstd_decompress_frame(data: bytes) -> bytes:
         except Exception:  # noqa: BLE001 - e.g. no content size in the frame header
             pass
     return zstd_decompress(data)
+
+
+def _lz4_decompress(data: bytes) -> bytes:
+    import lz4.frame
+
+    out: bytes = lz4.frame.decompress(data)
+    return out
+
+
+def _bz2_decompress(data: bytes) -> bytes:
+    import bz2
+
+    return bz2.decompress(data)
+
+
+_CHUNK_CODECS: dict[str, Callable[[bytes], bytes]] = {
+    "zstd": zstd_decompress, "bz2": _bz2_decompress, "lz4": _lz4_decompress}
+
+
+def decompress_chunk(label: str, offset: int, compression: str, data: bytes, size: int, *,
+                     raw: str, codecs: Sequence[str]) -> bytes:
+    """Return the content of a compressed chunk (MCAP, ROS 1), checked against its header.
+
+    Parameters
+    ----------
+    label, offset
+        The file and the chunk's byte offset, for error messages.
+    compression : str
+        The chunk's compression as the file names it.
+    data : bytes
+        The chunk's stored bytes.
+    size : int
+        The decompressed size the chunk header gives.
+    raw : str
+        The name the format uses for "not compressed" (``""`` in MCAP, ``"none"`` in ROS 1).
+    codecs : sequence of str
+        The compressions the format allows (of zstd, bz2, lz4).
+
+    Raises
+    ------
+    IngestError
+        Unsupported compression, data the codec rejects, or a size other than the header's.
+    """
+    where = f"{label}: chunk at {fmt_offset(offset)}"
+    if compression == raw:
+        out = data
+    elif compression in codecs:
+        try:
+            out = _CHUNK_CODECS[compression](data)
+        except Exception as exc:  # noqa: BLE001 - each codec raises its own types on bad data
+            raise IngestError(f"{where}: bad {compression} data: "
+                              f"{' '.join(str(exc).split()) or type(exc).__name__}") from None
+    else:
+        names = [*codecs, raw or "none"]
+        raise IngestError(f"{where}: unsupported compression {compression!r} (expected "
+                          f"{', '.join(names[:-1])} or {names[-1]})")
+    if len(out) != size:
+        raise IngestError(f"{where}: decompressed to {len(out):,} bytes, its header says "
+                          f"{size:,}")
+    return out
 
 
 def fmt_offset(offset: int) -> str:

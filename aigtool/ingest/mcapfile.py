@@ -23,7 +23,13 @@ from typing import BinaryIO
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest.log import Run, fmt_offset, merge_runs, sort_by_time, zstd_decompress
+from aigtool.ingest.log import (
+    Run,
+    decompress_chunk,
+    fmt_offset,
+    merge_runs,
+    sort_by_time,
+)
 from aigtool.ingest.ros_messages import RosConnection, RosLogReader, normalize_msgtype
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -134,30 +140,6 @@ def _parse_channel(body: _Body) -> Channel:
         key = body.string("channel metadata key")
         meta[key] = body.string("channel metadata value")
     return Channel(cid, schema_id, topic, encoding, meta)
-
-
-def _decompress(label: str, offset: int, compression: str, data: bytes, size: int) -> bytes:
-    try:
-        if compression == "":
-            out = data
-        elif compression == "zstd":
-            out = zstd_decompress(data)
-        elif compression == "lz4":
-            import lz4.frame
-
-            out = lz4.frame.decompress(data)
-        else:
-            raise IngestError(f"{label}: chunk at {fmt_offset(offset)}: unsupported "
-                              f"compression {compression!r} (expected zstd, lz4 or none)")
-    except IngestError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - zstd/lz4 raise their own types on bad data
-        raise IngestError(f"{label}: chunk at {fmt_offset(offset)}: bad {compression} data: "
-                          f"{' '.join(str(exc).split()) or type(exc).__name__}") from None
-    if len(out) != size:
-        raise IngestError(f"{label}: chunk at {fmt_offset(offset)}: decompressed to "
-                          f"{len(out):,} bytes, expected {size:,}")
-    return out
 
 
 class McapContainer:
@@ -318,7 +300,8 @@ class McapContainer:
         compression = b.string("chunk compression")
         n = b.u64("chunk records length")
         data = b.blob(n, "chunk records")
-        records = _decompress(self.label, offset, compression, data, size)
+        records = decompress_chunk(self.label, offset, compression, data, size, raw="",
+                                   codecs=("zstd", "lz4"))
         if crc and zlib.crc32(records) != crc:
             raise IngestError(f"{self.label}: chunk at {fmt_offset(offset)}: CRC mismatch "
                               f"(stored {crc:#010x}, computed {zlib.crc32(records):#010x})")

@@ -20,7 +20,6 @@ high-rate types, rosbags' ROS 1 deserialiser with the bag's definitions for the 
 
 from __future__ import annotations
 
-import bz2
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -30,7 +29,7 @@ from typing import BinaryIO
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest.log import Run, fmt_offset, merge_runs, sort_by_time
+from aigtool.ingest.log import Run, decompress_chunk, fmt_offset, merge_runs, sort_by_time
 from aigtool.ingest.ros_messages import RosConnection, RosLogReader, normalize_msgtype
 
 ROSBAG_MAGIC = b"#ROSBAG V2.0\n"
@@ -156,30 +155,6 @@ def _read_record(f: BinaryIO, pos: int, size: int, label: str, *,
                           f"runs past the end of the file ({size:,} bytes; truncated?)")
     data = f.read(dlen)
     return _Record(op, fields, data, pos, pos + 8 + hlen + dlen)
-
-
-def _decompress(label: str, pos: int, compression: str, data: bytes, size: int) -> bytes:
-    try:
-        if compression == "none":
-            out = data
-        elif compression == "bz2":
-            out = bz2.decompress(data)
-        elif compression == "lz4":
-            import lz4.frame
-
-            out = lz4.frame.decompress(data)
-        else:
-            raise IngestError(f"{label}: chunk at {fmt_offset(pos)}: unsupported compression "
-                              f"{compression!r} (expected none, bz2 or lz4)")
-    except IngestError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - bz2/lz4 raise OSError, RuntimeError, ValueError
-        raise IngestError(f"{label}: chunk at {fmt_offset(pos)}: bad {compression} data: "
-                          f"{' '.join(str(exc).split()) or type(exc).__name__}") from None
-    if len(out) != size:
-        raise IngestError(f"{label}: chunk at {fmt_offset(pos)}: decompressed to {len(out):,} "
-                          f"bytes, its header says {size:,}")
-    return out
 
 
 class Rosbag1Log(RosLogReader):
@@ -355,7 +330,8 @@ class Rosbag1Log(RosLogReader):
         compression = rec.fields.get("compression", b"").decode("latin-1")
         size = _u32(rec.fields, "size", self.label, pos)
         self.compressions.add(compression)
-        buf = _decompress(self.label, pos, compression, rec.data, size)
+        buf = decompress_chunk(self.label, pos, compression, rec.data, size, raw="none",
+                               codecs=("bz2", "lz4"))
         out: list[RawMessage] = []
         append = out.append
         i, n = 0, len(buf)
