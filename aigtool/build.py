@@ -95,7 +95,8 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
         records = list(reader.records())
         log_format = reader.format
         defects = reader.defects
-    ordered, late = sorted_records(records)
+        window = reader.reorder_window_ns
+    ordered, late = sorted_records(records) if window is None else sorted_records(records, window)
     return LogData(ordered, late, log_format, defects)
 
 
@@ -171,8 +172,6 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
     OutputError
         `out_dir` exists without `force`, or cannot be written.
     """
-    from aigtool.report import files as outfiles
-    from aigtool.report.decisions import decision_counts, write_decisions
     from aigtool.report.provenance import provenance
 
     t0 = time.perf_counter() if t_start is None else t_start
@@ -180,18 +179,46 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
         from aigtool.errors import OutputError
         raise OutputError(f"{out_dir} exists; use --force to overwrite")
     log = read_log(log_path, cfg)
-    ordered, late, log_format, defects = log.ordered, log.late, log.format, log.defects
     recorder = DecisionRecorder(cfg.footholds)
-    pipe = run_pipeline(ordered, cfg, rules, on_liftoff=recorder, progress=progress)
+    pipe = run_pipeline(log.ordered, cfg, rules, on_liftoff=recorder, progress=progress)
+    summary = write_build(out_dir, pipe, recorder, log_path=log_path, log_format=log.format,
+                          defects=log.defects, late=log.late,
+                          prov=provenance(log_path, cfg, rules), force=force, t0=t0)
+    remember_latest(out_dir)
+    return BuildOutcome(out_dir, summary)
+
+
+def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, log_path: Path,
+                log_format: str, defects: Any, late: int, prov: dict[str, str], force: bool,
+                t0: float, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Write every output of a finished pipeline into `out_dir` at once; return the summary.
+
+    The files appear together (a temporary directory renamed into place) and only if all of
+    them could be written. `extra` goes into summary.json beside the build's own sections
+    (``aigtool live`` adds its session figures there); ``timing`` covers the time since `t0`
+    (a ``time.perf_counter()`` value).
+
+    Raises
+    ------
+    IngestError
+        Nothing could be mapped (no usable sensor).
+    OutputError
+        `out_dir` exists without `force`, or cannot be written.
+    """
+    from aigtool.report import files as outfiles
+    from aigtool.report.decisions import decision_counts, write_decisions
+
+    cfg = pipe.cfg
     used = {k: v.used for k, v in pipe.counts.items()}
     if pipe.base_map is None or not any(used.values()):
         raise IngestError(_no_usable_sensor(log_path, pipe))
-    prov = provenance(log_path, cfg, rules)
     layers, meta = map_layers(pipe, prov)
     raster = combined_raster(pipe.global_map, pipe.base_map)
     duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
     summary = _summary(pipe, log_path, log_format, defects, late, raster, prov, duration_s)
     summary["footholds"] = decision_counts(recorder.decisions)
+    if extra:
+        summary.update(extra)
     with outfiles.atomic_output_dir(out_dir, force) as tmp:
         outfiles.save_map(tmp / "map.aig", layers, meta, force=False)
         _write_pictures(tmp, pipe, raster, cfg)
@@ -203,8 +230,7 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
                              "real_time_factor": round(duration_s / wall_s, 2)
                              if wall_s > 0 else None}
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    remember_latest(out_dir)
-    return BuildOutcome(out_dir, summary)
+    return summary
 
 
 def _no_usable_sensor(log_path: Path, pipe: Pipeline) -> str:
@@ -252,17 +278,25 @@ def _summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any, late
 
 
 def _write_pictures(tmp: Path, pipe: Pipeline, raster: Any, cfg: Config) -> None:
+    _, traj = pipe.trajectory
+    draw_pictures(tmp, raster, traj, cfg, f"{pipe.summary()['records']} records")
+
+
+def draw_pictures(out_dir: Path, raster: Any, trajectory_m: Any, cfg: Config, what: str) -> None:
+    """Write ``elevation.png`` and ``credibility.png`` of `raster` with the robot's path.
+
+    `trajectory_m` is the body trajectory (N, 3) in the world; `what` ends the titles.
+    """
     from aigtool.report.png import write_credibility_png, write_elevation_png
 
     res = raster.resolution_m
     origin = (raster.gx0 * res, raster.gy0 * res)
-    _, traj = pipe.trajectory
-    path_xy = traj[:, :2] if len(traj) else None
+    path_xy = trajectory_m[:, :2] if len(trajectory_m) else None
     for fn, name in ((write_elevation_png, "elevation.png"),
                      (write_credibility_png, "credibility.png")):
-        fn(tmp / name, raster.elevation_m, raster.credibility, origin_xy_m=origin,
+        fn(out_dir / name, raster.elevation_m, raster.credibility, origin_xy_m=origin,
            resolution_m=res, cred_min=cfg.grid.cred_min, path_xy_m=path_xy,
-           title=f"{name.split('.')[0]}: {pipe.summary()['records']} records")
+           title=f"{name.split('.')[0]}: {what}")
 
 
 def _write_plys(tmp: Path, pipe: Pipeline, raster: Any) -> None:

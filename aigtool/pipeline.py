@@ -72,6 +72,60 @@ REORDER_WINDOW_NS = 1_000_000_000
 
 # ---------------------------------------------------------------- record order
 
+class RecordOrder:
+    """The release rule of :func:`order_records`, one record at a time (for a live stream).
+
+    :meth:`push` takes a record as it arrives, with an optional `tag` that comes back with it
+    (a live session passes the arrival time); :meth:`ready` returns the records that can no
+    longer be preceded by one still to come, in apply order; :meth:`drain` returns the rest at
+    the end of the stream. ``late`` counts the records dropped for arriving too late.
+    """
+
+    def __init__(self, window_ns: int = REORDER_WINDOW_NS) -> None:
+        if window_ns < 0:
+            raise ValueError(f"window_ns must be >= 0, got {window_ns}")
+        self.window_ns = window_ns
+        self.late = 0
+        self._heap: list[tuple[int, int, int, Record, Any]] = []
+        self._newest: int | None = None
+        self._released: tuple[int, int] | None = None
+        self._arrival = 0
+
+    def push(self, rec: Record, tag: Any = None) -> None:
+        """Take the next record of the stream; drop it (counted) if it comes too late."""
+        arrival = self._arrival
+        self._arrival += 1
+        t, kind = rec.t_ns, kind_order(rec)
+        if self._released is not None and (t, kind) < self._released:
+            self.late += 1
+            return
+        heapq.heappush(self._heap, (t, kind, arrival, rec, tag))
+        if self._newest is None or t > self._newest:
+            self._newest = t
+
+    def ready(self) -> list[tuple[Record, Any]]:
+        """Return the records (with their tags) that are due, in apply order."""
+        out: list[tuple[Record, Any]] = []
+        heap = self._heap
+        if self._newest is None:
+            return out
+        limit = self._newest - self.window_ns
+        while heap and heap[0][0] < limit:
+            t, kind, _, rec, tag = heapq.heappop(heap)
+            self._released = (t, kind)
+            out.append((rec, tag))
+        return out
+
+    def drain(self) -> list[tuple[Record, Any]]:
+        """Return every record still held, in apply order (the end of the stream)."""
+        out: list[tuple[Record, Any]] = []
+        while self._heap:
+            t, kind, _, rec, tag = heapq.heappop(self._heap)
+            self._released = (t, kind)
+            out.append((rec, tag))
+        return out
+
+
 def order_records(records: Iterable[Record], window_ns: int = REORDER_WINDOW_NS,
                   late: list[int] | None = None) -> Iterator[Record]:
     """Yield records in apply order: time, then sensor kind, then arrival.
@@ -79,26 +133,18 @@ def order_records(records: Iterable[Record], window_ns: int = REORDER_WINDOW_NS,
     A record is held until every record that could still precede it has arrived: one whose
     time lies more than `window_ns` behind the newest time seen so far is released. A record
     that arrives later than that (its time already behind the released ones) is dropped and
-    counted in ``late[0]``. The same rule runs offline and live, so a live session and the build
-    of its capture apply the same records in the same order.
+    counted in ``late[0]``. The same rule (:class:`RecordOrder`) runs offline and live, so a
+    live session and the build of its capture apply the same records in the same order.
     """
-    heap: list[tuple[int, int, int, Record]] = []
-    newest = None
-    released_key: tuple[int, int, int] | None = None
-    for arrival, rec in enumerate(records):
-        key = (rec.t_ns, kind_order(rec), arrival)
-        if released_key is not None and key[:2] < released_key[:2]:
-            if late is not None:
-                late[0] += 1
-            continue
-        heapq.heappush(heap, (*key, rec))
-        newest = rec.t_ns if newest is None or rec.t_ns > newest else newest
-        while heap and heap[0][0] < newest - window_ns:
-            item = heapq.heappop(heap)
-            released_key = item[:3]
-            yield item[3]
-    while heap:
-        yield heapq.heappop(heap)[3]
+    order = RecordOrder(window_ns)
+    for rec in records:
+        order.push(rec)
+        for r, _ in order.ready():
+            yield r
+    for r, _ in order.drain():
+        yield r
+    if late is not None:
+        late[0] += order.late
 
 
 def sorted_records(records: Sequence[Record], window_ns: int = REORDER_WINDOW_NS

@@ -43,7 +43,7 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
               "over-estimates travel by this percentage [default: config, 3].")
 @click.option("--gait", type=click.Choice(("tripod", "wave")), default=None,
               help="Leg coordination [default: config sim.gait, tripod].")
-@click.option("--speed", "speed_mps", type=float, default=None, metavar="M/S",
+@click.option("--walk-speed", "speed_mps", type=float, default=None, metavar="M/S",
               help="Walking speed, at most robot.max_speed_mps (0.3) [default: 0.06].")
 @click.option("--with-pose", is_flag=True, help="Add /tf odom->base_link from the ground truth "
               "at 50 Hz (off by default: the pose must come from leg odometry).")
@@ -53,18 +53,35 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
 @click.option("--survey-spacing", "survey_spacing_m", type=click.FloatRange(0.002, 1.0),
               default=None, metavar="M", help="Point spacing of the survey [default: 0.02].")
 @click.option("--no-survey-csv", is_flag=True, help="Write survey.ply only, not survey.csv.")
-@click.option("-o", "--output", "output", required=True,
+@click.option("--serial", "serial", is_flag=True,
+              help="Be a virtual robot: open a pseudo-terminal, print its device path, and "
+              "stream the walk over it in real time as serial protocol v1 frames, answering "
+              "the scan requests it receives (for `aigtool live`). Stops on Ctrl-C.")
+@click.option("--speed", "time_factor", type=click.FloatRange(0.0, 1000.0, min_open=True),
+              default=1.0, show_default=True, metavar="N",
+              help="With --serial: stream N times faster than real time.")
+@click.option("--link", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="With --serial: also make a symbolic link to the device here (a stable name, "
+              "like /dev/serial/by-id/...), so that a restarted robot is found again.")
+@click.option("--exit-at-end", is_flag=True,
+              help="With --serial: exit when the walk is over instead of keeping the port open.")
+@click.option("--timing", "timing_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="With --serial: write t_ns,type,mono_ns of every frame sent "
+              "(CLOCK_MONOTONIC after the write), for latency benchmarks.")
+@click.option("-o", "--output", "output", default=None,
               type=click.Path(file_okay=False, path_type=Path),
               help="Output directory (created; refused if it exists and is not empty, unless "
-              "--force).")
+              "--force). Required unless --serial; with --serial it receives the survey, "
+              "truth.csv and sim.json of the run.")
 @force_option
 @quiet_option
 @config_option
 def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[str, ...],
             outlier_fraction: float | None, odometry_error_pct: float | None, gait: str | None,
             speed_mps: float | None, with_pose: bool, survey_noise_m: float | None,
-            survey_spacing_m: float | None, no_survey_csv: bool, output: Path, force: bool,
-            quiet: bool, config_path: Path | None) -> None:
+            survey_spacing_m: float | None, no_survey_csv: bool, serial: bool,
+            time_factor: float, link: Path | None, exit_at_end: bool, timing_path: Path | None,
+            output: Path | None, force: bool, quiet: bool, config_path: Path | None) -> None:
     """Simulate LAURON III walking a known terrain and write its logs, survey and truth.
 
     The robot walks the terrain's path with a tripod (or wave) gait while the head scans the
@@ -73,6 +90,8 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
     surface as a surveyor would measure it), truth.csv (body trajectory and every foot
     touch-down) and sim.json (the settings, seed and tool version). The same arguments give
     the same bytes.
+
+    With --serial the robot walks live instead: see `aigtool live`.
     """
     from aigtool.sim.outputs import write_outputs
     from aigtool.sim.simulate import settings_from_config, simulate
@@ -82,6 +101,17 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
         cfg, terrain, duration_s=duration_s, seed=seed, gait=gait, speed_mps=speed_mps,
         odometry_error_pct=odometry_error_pct, outlier_fraction=outlier_fraction,
         with_pose=with_pose, survey_noise_m=survey_noise_m, survey_spacing_m=survey_spacing_m)
+    if serial:
+        _serve(settings, cfg, output, force, no_survey_csv, time_factor, link, exit_at_end,
+               timing_path, quiet)
+        return
+    for name, value in (("--link", link), ("--timing", timing_path)):
+        if value is not None:
+            raise click.UsageError(f"{name} needs --serial")
+    if exit_at_end or time_factor != 1.0:
+        raise click.UsageError("--speed and --exit-at-end need --serial")
+    if output is None:
+        raise click.UsageError("Missing option '-o' / '--output' (required unless --serial).")
     sim = simulate(settings, cfg)
     meta = write_outputs(sim, output, formats, cfg=cfg, force=force,
                          write_survey_csv=not no_survey_csv)
@@ -91,3 +121,51 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
         click.echo(f"walked {st['walked_m']:.2f} m in {settings.duration_s:g} s, "
                    f"{st['records']} records, {st['touchdowns']} foot touch-downs, "
                    f"{st['survey_points']} survey points")
+
+
+def _serve(settings: object, cfg: object, output: Path | None, force: bool, no_survey_csv: bool,
+           time_factor: float, link: Path | None, exit_at_end: bool, timing_path: Path | None,
+           quiet: bool) -> None:
+    import os
+    import sys
+
+    from aigtool.errors import AigtoolError
+    from aigtool.sim.stream import VirtualRobot, open_pty, serve_pty
+
+    def say(msg: str) -> None:
+        if not quiet:
+            click.echo(f"simulate: {msg}", err=True)
+
+    robot = VirtualRobot(settings, cfg)  # type: ignore[arg-type]
+    if output is not None:
+        from aigtool.sim.outputs import write_outputs
+        from aigtool.sim.simulate import simulate
+
+        write_outputs(simulate(settings, cfg), output, (), cfg=cfg,  # type: ignore[arg-type]
+                      force=force, write_survey_csv=not no_survey_csv)
+        say(f"{output}: survey, truth.csv and sim.json of the run")
+    master, path = open_pty(link)
+    timing = None
+    try:
+        if timing_path is not None:
+            try:
+                timing = timing_path.open("w")
+            except OSError as exc:
+                raise AigtoolError(f"{timing_path}: cannot write: {exc.strerror}") from None
+        # The device path on stdout, alone on its line, so that a script can read it.
+        click.echo(path)
+        sys.stdout.flush()
+        say(f"virtual robot on {path}" + (f" (link {link})" if link else "")
+            + f"; {robot.frames_total} frames over {settings.duration_s:g} s of walk"  # type: ignore[attr-defined]
+            + (f" at {time_factor:g}x" if time_factor != 1.0 else "")
+            + "; waiting for a reader (aigtool live --port " + str(link or path) + ")")
+        st = serve_pty(robot, master, speed=time_factor, timing=timing, hold=not exit_at_end,
+                       on_event=say)
+        say(f"stopped: {st.frames_written} frames sent, {st.frames_dropped} dropped, "
+            f"{st.requests} scan requests received")
+    finally:
+        os.close(master)
+        if timing is not None:
+            timing.close()
+        if link is not None and link.is_symlink():
+            link.unlink(missing_ok=True)

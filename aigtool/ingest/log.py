@@ -93,9 +93,14 @@ class LogReader(ABC):
     usage : dict of str to TopicUsage
         Per topic: records produced and messages skipped (with the reason), filled by
         :meth:`records`.
+    reorder_window_ns : int or None
+        How far behind the newest record one may arrive and still be put in its place
+        (:class:`aigtool.pipeline.RecordOrder`); None: the pipeline's default, for logs whose
+        messages were recorded as they arrived from several publishers.
     """
 
     format: ClassVar[str] = ""
+    reorder_window_ns: ClassVar[int | None] = None
 
     def __init__(self, path: Path, cfg: Config) -> None:
         self.path = path

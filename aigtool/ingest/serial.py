@@ -119,6 +119,7 @@ _IMU_FRAME_ID = "imu_link"
 # Header after the sync: version, type, length, t_ns, header CRC.
 _HDR = struct.Struct("<BBHqH")
 _U16 = struct.Struct("<H")
+_I64 = struct.Struct("<q")
 _SYNC_HDR = struct.Struct("<2sBBHq")
 _JOINT_PAYLOAD = struct.Struct("<20i")
 _FOOT_PAYLOAD = struct.Struct("<18i")
@@ -631,6 +632,8 @@ def _build(data: bytes, positions: list[int], types: list[int]) -> list[Record]:
         return []
     # Hundreds of thousands of new objects that all stay alive: the cyclic garbage collector
     # would rescan them again and again (half the decode time), and none of them forms a cycle.
+    if len(positions) <= _FEW_FRAMES:
+        return _build_few(data, positions, types)
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
@@ -638,6 +641,45 @@ def _build(data: bytes, positions: list[int], types: list[int]) -> list[Record]:
     finally:
         if gc_was_enabled:
             gc.enable()
+
+
+_FEW_FRAMES = 24
+"""Up to this many frames per chunk (a live stream) are decoded one by one: the per-type
+gathering of :func:`_build_records` costs more than it saves on a handful of frames."""
+
+
+def _counts_i4(data: bytes, offset: int, n: int) -> NDArray[np.int32]:
+    return np.frombuffer(data, dtype="<i4", count=n, offset=offset)
+
+
+def _build_few(data: bytes, positions: list[int], types: list[int]) -> list[Record]:
+    """Return the same records as :func:`_build_records`, decoding frame by frame."""
+    out: list[Record] = []
+    for p, ftype in zip(positions, types, strict=True):
+        t = _I64.unpack_from(data, p + 6)[0]
+        q = p + HEADER_SIZE
+        source = FRAME_SOURCES[FrameType(ftype)]
+        if ftype == FrameType.ENCODERS:
+            out.append(JointState(t, JOINT_NAMES, _readonly(_counts_i4(data, q, 20)
+                                                            * JOINT_LSB_RAD), source))
+        elif ftype == FrameType.FEET:
+            force = _readonly(_counts_i4(data, q, 18).reshape(6, 3) * FORCE_LSB_N)
+            for j, leg in enumerate(LEG_NAMES):
+                out.append(FootForce(t, leg, force[j], source))
+        elif ftype in (FrameType.LASER, FrameType.IR):
+            pan, tilt, r, lo, hi, fov = _RANGE_PAYLOAD.unpack_from(data, q)
+            angles = _readonly(np.array([pan, tilt], dtype=np.int32) * JOINT_LSB_RAD)
+            out.append(JointState(t, HEAD_JOINT_NAMES, angles, source))
+            out.append(Range(t, source, _RANGE_FRAME_IDS[source], r, lo, hi, fov, source))
+        elif ftype == FrameType.IMU:
+            counts = _counts_i4(data, q, 6)
+            out.append(Imu(t, _IMU_FRAME_ID, None, _readonly(counts[:3] * GYRO_LSB_RPS),
+                           _readonly(counts[3:] * ACCEL_LSB_MPS2), source))
+        else:  # FrameType.SCAN_REQUEST, the only other type _walk accepts
+            x, y, size = _SCAN_PAYLOAD.unpack_from(data, q)
+            center = _readonly(np.array([x, y], dtype=np.int32) * POSITION_LSB_M)
+            out.append(ScanRequest(t, center, float(np.uint32(size) * POSITION_LSB_M), source))
+    return out
 
 
 def _build_records(data: bytes, positions: list[int], types: list[int]) -> list[Record]:

@@ -50,6 +50,10 @@ class SerialCapture(LogReader):
     """
 
     format = "serial"
+    # One robot clock stamps every frame and the frames leave in time order
+    # (docs/serial-protocol.md, "Order"): nothing is held back for reordering, which is also
+    # the rule `aigtool live` applies to the same bytes as they arrive.
+    reorder_window_ns = 0
 
     def __init__(self, path: Path, cfg: Config) -> None:
         self._summary_done = False

@@ -36,9 +36,9 @@ if TYPE_CHECKING:  # pragma: no cover
     from aigtool.footholds import Decision
 
 __all__ = ["COLUMNS", "DECISIONS_CSV", "FOOTHOLDS_AIG", "DecisionsError", "decision_counts",
-           "decision_rows", "decisions_csv", "decisions_json", "decisions_table",
-           "footholds_layers", "load_foot_maps", "read_decisions_csv", "write_decision_png",
-           "write_decisions"]
+           "decision_json_line", "decision_rows", "decisions_csv", "decisions_json",
+           "decisions_table", "footholds_layers", "load_foot_maps", "read_decisions_csv",
+           "write_decision_png", "write_decisions"]
 
 COLUMNS = ("index", "t_ns", "leg", "nominal_x", "nominal_y", "nominal_z", "chosen_x", "chosen_y",
            "chosen_z", "height_m", "cred_L", "scan_request", "n_defined", "n_cells", "foothold")
@@ -94,12 +94,19 @@ def decisions_csv(rows: Sequence[Row]) -> str:
 
 def decisions_json(rows: Sequence[Row], meta: Mapping[str, Any] | None = None) -> str:
     """Return ``{"decisions": [...], **meta}`` as indented JSON (NaN written as null)."""
-    clean = [{c: (None if isinstance(r[c], float) and not math.isfinite(r[c]) else
-                  round(r[c], 6) if isinstance(r[c], float) else r[c]) for c in COLUMNS}
-             for r in rows]
     obj: dict[str, Any] = dict(meta or {})
-    obj["decisions"] = clean
+    obj["decisions"] = [_json_row(r) for r in rows]
     return json.dumps(obj, indent=2, sort_keys=True) + "\n"
+
+
+def _json_row(r: Row) -> dict[str, Any]:
+    return {c: (None if isinstance(r[c], float) and not math.isfinite(r[c]) else
+                round(r[c], 6) if isinstance(r[c], float) else r[c]) for c in COLUMNS}
+
+
+def decision_json_line(row: Row) -> str:
+    """Return one decision as a one-line JSON object, the keys of ``--format json``'s entries."""
+    return json.dumps(_json_row(row), sort_keys=True, separators=(",", ":"))
 
 
 def decisions_table(rows: Sequence[Row]) -> str:

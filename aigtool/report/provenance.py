@@ -134,9 +134,14 @@ def provenance(input_path: str | os.PathLike[str], config: Config,
         ``{"config_sha256", "input_sha256", "rules_sha256", "tool_version"}`` (hex digests and
         ``aigtool.__version__``). Key order is sorted; no time, no host name.
     """
+    return provenance_of_digest(sha256_file(input_path), config, rules)
+
+
+def provenance_of_digest(input_sha256: str, config: Config, rules: Any) -> dict[str, str]:
+    """Return :func:`provenance` for an input known by its SHA-256 (a stream being received)."""
     return {
         "config_sha256": config.sha256(),
-        "input_sha256": sha256_file(input_path),
+        "input_sha256": input_sha256,
         "rules_sha256": rules_sha256(rules),
         "tool_version": aigtool.__version__,
     }

@@ -20,8 +20,9 @@ from aigtool.sim.gait import GRAVITY_MPS2, BodyState, WalkPlan
 
 F64 = NDArray[np.float64]
 
-__all__ = ["LASER_FOV_RAD", "IR_FOV_RAD", "RangeReadings", "foot_forces", "head_scan",
-           "imu_readings", "joint_angles", "quantize", "range_readings", "range_noise_sigma"]
+__all__ = ["LASER_FOV_RAD", "IR_FOV_RAD", "RangeDraws", "RangeReadings", "foot_forces",
+           "head_scan", "imu_readings", "joint_angles", "quantize", "range_draws",
+           "range_readings", "range_noise_sigma"]
 
 LASER_FOV_RAD = 0.002
 """Divergence of the laser spot, written into sensor_msgs/Range.field_of_view."""
@@ -136,28 +137,49 @@ class RangeReadings:
     direction: F64        # (N, 3) unit beam direction in odom
 
 
+@dataclass(frozen=True)
+class RangeDraws:
+    """The random numbers behind N readings of one range sensor, drawn in a fixed order."""
+
+    noise: F64    # (N,) standard normal: the range noise in units of its sigma
+    outlier: F64  # (N,) uniform [0, 1): a reading is an outlier where this < the fraction
+    wrong: F64    # (N,) uniform within [min_range, max_range): the outlier's value
+
+    def __getitem__(self, sel: slice) -> RangeDraws:
+        return RangeDraws(self.noise[sel], self.outlier[sel], self.wrong[sel])
+
+
+def range_draws(n: int, sensor: RangeSensorConfig, rng: np.random.Generator) -> RangeDraws:
+    """Return the draws of `n` readings: normals, then uniforms, then outlier values."""
+    noise = rng.normal(0.0, 1.0, n)
+    outlier = rng.random(n)
+    wrong = rng.uniform(sensor.min_range_m, sensor.max_range_m, n)
+    return RangeDraws(noise, outlier, wrong)
+
+
 def range_readings(plan: WalkPlan, body: BodyState, pan_rad: F64, tilt_rad: F64,
                    sensor_name: str, sensor: RangeSensorConfig, outlier_fraction: float,
-                   rng: np.random.Generator) -> RangeReadings:
+                   rng: np.random.Generator | RangeDraws) -> RangeReadings:
     """Return the laser or IR readings for head angles at the body states.
 
     The beam is intersected exactly with the terrain. A reading has Gaussian noise of
     :func:`range_noise_sigma`; a hit beyond max range, or no hit, is reported as +inf
     (REP 117: no detection); a share `outlier_fraction` of the readings (daylight reflections,
-    paper IV) is replaced by a value drawn uniformly within [min_range, max_range].
+    paper IV) is replaced by a value drawn uniformly within [min_range, max_range]. `rng` is a
+    Generator, or the :func:`range_draws` of these readings (a streamed run draws the numbers of
+    the whole run at once and takes them in slices, so it reads the same values as one call).
     """
     origin_b, laser_b, ir_b = head_beams(pan_rad, tilt_rad, plan.model.head)
     dir_b = laser_b if sensor_name == "laser" else ir_b
     origin = np.einsum("nij,nj->ni", body.rotation, origin_b) + body.position_m
     direction = np.einsum("nij,nj->ni", body.rotation, dir_b)
     true_r = plan.terrain.raycast(origin, direction, sensor.max_range_m)
-    noise = rng.normal(0.0, 1.0, true_r.shape)
+    draws = rng if isinstance(rng, RangeDraws) else range_draws(true_r.shape[0], sensor, rng)
     finite = np.isfinite(true_r)
-    measured = np.where(finite, true_r + noise * range_noise_sigma(
+    measured = np.where(finite, true_r + draws.noise * range_noise_sigma(
         np.where(finite, true_r, 0.0), sensor), math.inf)
     measured = np.where(finite & (measured > sensor.max_range_m), math.inf, measured)
     measured = np.where(finite, np.maximum(measured, 0.0), measured)
-    outlier = rng.random(true_r.shape) < outlier_fraction
-    wrong = rng.uniform(sensor.min_range_m, sensor.max_range_m, true_r.shape)
-    measured = np.where(outlier, wrong, measured)
+    outlier = draws.outlier < outlier_fraction
+    measured = np.where(outlier, draws.wrong, measured)
     return RangeReadings(measured, true_r, outlier, origin, direction)

@@ -125,7 +125,7 @@ def _check(st: SimSettings, cfg: Config) -> None:
     if not (math.isfinite(st.duration_s) and 0.0 < st.duration_s <= 86400.0):
         raise bad("--duration", st.duration_s, "seconds in (0, 86400]")
     if not 0.0 < st.speed_mps <= cfg.robot.max_speed_mps:
-        raise bad("--speed", st.speed_mps,
+        raise bad("--walk-speed", st.speed_mps,
                   f"m/s in (0, {cfg.robot.max_speed_mps}] (robot.max_speed_mps)")
     if not 0.0 <= st.odometry_error_pct < 50.0:
         raise bad("--odometry-error", st.odometry_error_pct, "percent in [0, 50)")
@@ -207,15 +207,32 @@ def _survey(terrain: Terrain, spacing_m: float, noise_m: float,
     return np.column_stack([gx.ravel(), gy.ravel(), z.ravel()])
 
 
-def simulate(settings: SimSettings, cfg: Config) -> Simulation:
-    """Return the simulated run of `settings` with the robot and sensors of `cfg`.
+RANGE_SENSORS: tuple[tuple[str, int, int, str, float], ...] = (
+    ("laser", LASER_PERIOD_NS, LASER_OFFSET_NS, "laser", LASER_FOV_RAD),
+    ("ir", IR_PERIOD_NS, IR_OFFSET_NS, "ir", IR_FOV_RAD),
+)
+"""Range sensors on the head: name, period, clock offset, config section, field of view."""
 
-    Raises
-    ------
-    AigtoolError
-        Invalid settings, or a robot geometry that cannot walk the terrain.
+
+@dataclass(frozen=True)
+class PreparedRun:
+    """What a run fixes before its range readings: the walk, the seeded streams, the 50 Hz data.
+
+    The 50 Hz arrays hold the head's default scan in `q20`'s last two columns.
     """
-    _check(settings, cfg)
+
+    plan: WalkPlan
+    rngs: dict[str, np.random.Generator]
+    t_j: NDArray[np.int64]   # (N,) joint, foot and IMU ticks
+    body_j: BodyState        # the body at those ticks
+    q20: F64                 # (N, 20) quantised encoder angles (JOINT_NAMES order)
+    forces: F64              # (N, 6, 3)
+    gyro: F64                # (N, 3)
+    acc: F64                 # (N, 3)
+
+
+def prepare_run(settings: SimSettings, cfg: Config) -> PreparedRun:
+    """Return the walk and 50 Hz measurements of a run (shared by the batch and streamed runs)."""
     terrain = make_terrain(settings.terrain)
     model = RobotModel.from_config(cfg.robot)
     sim_cfg = cfg.sim
@@ -227,30 +244,43 @@ def simulate(settings: SimSettings, cfg: Config) -> Simulation:
     rngs = dict(zip(_SEED_STREAMS, (np.random.default_rng(s) for s in
                                     np.random.SeedSequence(settings.seed).spawn(
                                         len(_SEED_STREAMS))), strict=True))
-
-    # ---- 50 Hz: joints, feet, IMU
     t_j = _ticks(settings.duration_s, JOINT_PERIOD_NS, 0)
     tau_j = _tau(t_j)
     body_j = plan.body_state(tau_j)
     feet_w, stance = plan.feet(tau_j, body_j)
     legs_q = joint_angles(plan, tau_j, body_j, feet_w)
     pan_j, tilt_j = head_scan(tau_j, plan, sim_cfg)
-    res = sim_cfg.encoder_resolution_rad
     q20 = quantize(np.concatenate([legs_q.reshape(-1, 18), pan_j[:, None], tilt_j[:, None]],
-                                  axis=1), res)
+                                  axis=1), sim_cfg.encoder_resolution_rad)
     forces = foot_forces(plan, tau_j, body_j, stance, sim_cfg, rngs["forces"])
     gyro, acc = imu_readings(body_j, sim_cfg, rngs["imu"])
+    return PreparedRun(plan, rngs, t_j, body_j, q20, forces, gyro, acc)
+
+
+def simulate(settings: SimSettings, cfg: Config) -> Simulation:
+    """Return the simulated run of `settings` with the robot and sensors of `cfg`.
+
+    Raises
+    ------
+    AigtoolError
+        Invalid settings, or a robot geometry that cannot walk the terrain.
+    """
+    _check(settings, cfg)
+    run = prepare_run(settings, cfg)
+    plan, rngs, sim_cfg, res = run.plan, run.rngs, cfg.sim, cfg.sim.encoder_resolution_rad
+    model, terrain = plan.model, plan.terrain
+    t_j, body_j, q20 = run.t_j, run.body_j, run.q20
+    forces, gyro, acc = run.forces, run.gyro, run.acc
 
     # ---- range sensors on the head
     ranges: list[tuple[NDArray[np.int64], str, F64, F64, F64, float]] = []
-    for name, period, offset, sensor, fov in (
-            ("laser", LASER_PERIOD_NS, LASER_OFFSET_NS, cfg.sensors.laser, LASER_FOV_RAD),
-            ("ir", IR_PERIOD_NS, IR_OFFSET_NS, cfg.sensors.ir, IR_FOV_RAD)):
+    for name, period, offset, sensor, fov in RANGE_SENSORS:
+        sensor_cfg = getattr(cfg.sensors, sensor)
         t_r = _ticks(settings.duration_s, period, offset)
         tau_r = _tau(t_r)
         body_r = plan.body_state(tau_r)
         pan, tilt = head_scan(tau_r, plan, sim_cfg)
-        readings = range_readings(plan, body_r, pan, tilt, name, sensor,
+        readings = range_readings(plan, body_r, pan, tilt, name, sensor_cfg,
                                   settings.outlier_fraction, rngs[name])
         ranges.append((t_r, name, quantize(pan, res), quantize(tilt, res), readings.range_m,
                        fov))

@@ -108,7 +108,8 @@ def test_outliers_and_odometric_error_options() -> None:
 
 
 def test_settings_are_checked() -> None:
-    with pytest.raises(AigtoolError, match=r"--speed = 0.5 is invalid: expected m/s in \(0, 0.3\]"):
+    with pytest.raises(AigtoolError,
+                       match=r"--walk-speed = 0.5 is invalid: expected m/s in \(0, 0.3\]"):
         settings_from_config(CFG, "flat", speed_mps=0.5)
     with pytest.raises(AigtoolError, match="unknown terrain 'moon'"):
         settings_from_config(CFG, "moon")

@@ -1,0 +1,597 @@
+"""`aigtool live`: the build pipeline on a serial line, as the frames arrive.
+
+A reader thread does nothing but take bytes off the port, append them to the capture file and
+hand them over with their arrival time; the main thread decodes them (protocol v1), puts the
+records in apply order (:class:`aigtool.pipeline.RecordOrder` with the serial stream's rule, as
+``build`` does for a capture) and feeds the :class:`aigtool.pipeline.Pipeline` with whatever has
+arrived, so the batches grow by themselves when the machine falls behind. At every lift-off
+the footholds stage decides with the map as it stands; the decision goes to stdout as one JSON
+line and, when cred(L) <= cred_min, a scan request goes back to the robot (paper III-C).
+
+Map snapshots are written by a background thread from copies, so that writing them does not
+hold up the next decision; the final map is written the way ``build`` writes it, from the same
+pipeline state that ``build`` reaches on the capture: ``aigtool build capture.serial`` gives the
+same ``map.aig``, byte for byte.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from aigtool.config import Config
+from aigtool.errors import AigtoolError, OutputError
+from aigtool.footholds import DecisionRecorder
+from aigtool.grid.fuzzy import RuleSet
+from aigtool.ingest.records import FootForce, JointState, LogDefects, Range, Record
+from aigtool.ingest.serial import FrameType, ScanRequestFrame, StreamDecoder, encode_frame
+from aigtool.pipeline import LiftOff, Pipeline, RecordOrder, choose_pose_source
+
+__all__ = ["LiveOptions", "LiveResult", "PortError", "open_port", "run_live", "warm_up"]
+
+SERIAL_REORDER_WINDOW_NS = 0
+"""The serial stream's order rule (docs/serial-protocol.md, "Order"); ``build`` uses the same."""
+FLUSH_EVERY_S = 0.5
+"""The capture is flushed (and synced to disk) at least this often."""
+SILENCE_S = 2.0
+"""A line without a byte for this long is reported as silent."""
+STATUS_EVERY_S = 0.5
+READ_BYTES = 65536
+
+
+class PortError(AigtoolError):
+    """The serial port cannot be opened or was lost."""
+
+
+@dataclass
+class LiveOptions:
+    """What `aigtool live` was asked to do."""
+
+    port: str
+    out_dir: Path
+    baud: int = 460_800
+    record: Path | None = None          # default: out_dir / "capture.serial"
+    snapshot_every_s: float = 10.0      # 0: only the final map
+    reconnect_s: float = 10.0
+    force: bool = False
+    timing: Path | None = None          # per-frame latency log, for the benchmark
+
+    @property
+    def capture_path(self) -> Path:
+        return self.record if self.record is not None else self.out_dir / "capture.serial"
+
+
+@dataclass
+class LiveResult:
+    """How a session ended and what it saw."""
+
+    summary: dict[str, Any]
+    lost_port: str | None = None        # why the session ended on a lost port, else None
+
+
+def open_port(name: str, baud: int) -> Any:
+    """Return the opened port (pyserial), or raise :class:`PortError` naming it."""
+    import serial
+
+    try:
+        return serial.Serial(name, baud, timeout=0, write_timeout=0.5, exclusive=True)
+    except serial.SerialException as exc:
+        raise PortError(f"{name}: {_port_reason(exc)}") from None
+    except (OSError, ValueError) as exc:
+        raise PortError(f"{name}: cannot open the port: {exc}") from None
+
+
+def _port_reason(exc: Exception) -> str:
+    import errno
+
+    code = getattr(exc, "errno", None)
+    text = str(exc)
+    if code == errno.ENOENT or "No such file" in text:
+        return "no such port"
+    if code == errno.EACCES or "Permission denied" in text:
+        return ("permission denied (add yourself to the group that owns the device, e.g. "
+                "dialout, and log in again)")
+    if code in (errno.EBUSY, errno.EAGAIN) or "exclusively lock" in text:
+        return "port busy: another program has it open"
+    if "Could not configure port" in text or code == errno.ENOTTY:
+        return f"not a serial port ({text})"
+    return f"cannot open the port: {text}"
+
+
+# ---------------------------------------------------------------- the reader thread
+
+
+class _Reader(threading.Thread):
+    """Bytes off the port, into the capture file and the queue, with their arrival time."""
+
+    def __init__(self, opts: LiveOptions, port: Any, capture: IO[bytes] | None,
+                 out: queue.SimpleQueue[tuple[int, bytes]],
+                 say: Callable[[str], None]) -> None:
+        super().__init__(name="aigtool-live-reader", daemon=True)
+        self.opts = opts
+        self.port = port
+        self.capture = capture
+        self.out = out
+        self.say = say
+        self.stop = threading.Event()
+        self.lost: str | None = None        # set when the port is gone for good
+        self.reconnects = 0
+        self.last_byte_mono = time.monotonic()
+        self.bytes_in = 0
+        self._write_lock = threading.Lock()
+        self._last_flush = time.monotonic()
+
+    def run(self) -> None:
+        import select
+
+        import serial
+
+        while not self.stop.is_set():
+            try:
+                ready, _, _ = select.select([self.port.fileno()], [], [], 0.05)
+                data = self.port.read(READ_BYTES) if ready else b""
+            except (serial.SerialException, OSError, ValueError, TypeError) as exc:
+                if not self._reconnect(exc):
+                    break
+                continue
+            now = time.monotonic()
+            if data:
+                mono = time.monotonic_ns()
+                self.last_byte_mono = now
+                self.bytes_in += len(data)
+                if self.capture is not None:
+                    self.capture.write(data)
+                self.out.put((mono, data))
+            if self.capture is not None and now - self._last_flush >= FLUSH_EVERY_S:
+                self._flush()
+        self._flush()
+
+    def _flush(self) -> None:
+        self._last_flush = time.monotonic()
+        if self.capture is None:
+            return
+        self.capture.flush()
+        with contextlib.suppress(OSError):
+            os.fsync(self.capture.fileno())
+
+    def _reconnect(self, exc: Exception) -> bool:
+        port = self.opts.port
+        self._flush()
+        with contextlib.suppress(Exception):
+            self.port.close()
+        budget = self.opts.reconnect_s
+        self.say(f"{port}: port lost ({exc}); retrying for {budget:g} s")
+        t0 = time.monotonic()
+        while not self.stop.is_set():
+            try:
+                new = open_port(port, self.opts.baud)
+            except PortError as err:
+                if time.monotonic() - t0 >= budget:
+                    self.lost = (f"{port}: port lost and not back within {budget:g} s "
+                                 f"({str(err).removeprefix(port + ': ')})")
+                    return False
+                self.stop.wait(0.2)
+                continue
+            with self._write_lock:
+                self.port = new
+            self.reconnects += 1
+            self.say(f"{port}: reconnected after {time.monotonic() - t0:.1f} s")
+            return True
+        return False
+
+    def send(self, data: bytes) -> bool:
+        """Write `data` to the robot; False if the port is not there to take it."""
+        with self._write_lock:
+            try:
+                self.port.write(data)
+                return True
+            except Exception:  # the reader thread notices a lost port and reconnects
+                return False
+
+
+# ---------------------------------------------------------------- snapshots
+
+
+class _Snapshots:
+    """Writes map snapshots from a forked child process, so the session does not wait for them.
+
+    ``fork`` gives the child a copy-on-write image of the map as it stands, at the cost of
+    copying the page tables (a few milliseconds) instead of copying and packing the ~100 MB
+    base map in the session's thread; the child packs, compresses and draws, renames the files
+    into place and exits. A snapshot due while the previous one is still being written is
+    skipped (counted).
+    """
+
+    def __init__(self, out_dir: Path, cfg: Config) -> None:
+        self.out_dir = out_dir
+        self.cfg = cfg
+        self.written = 0
+        self.skipped = 0
+        self.failed = 0
+        self._pid: int | None = None
+
+    @property
+    def busy(self) -> bool:
+        if self._pid is None:
+            return False
+        pid, status = os.waitpid(self._pid, os.WNOHANG)
+        if pid == 0:
+            return True
+        self._reap(status)
+        return False
+
+    def _reap(self, status: int) -> None:
+        if os.waitstatus_to_exitcode(status) == 0:
+            self.written += 1
+        else:
+            self.failed += 1
+        self._pid = None
+
+    def start(self, pipe: Pipeline, prov: dict[str, str]) -> None:
+        if self.busy:
+            self.skipped += 1
+            return
+        if not hasattr(os, "fork"):
+            self._write(pipe, prov)
+            self.written += 1
+            return
+        pid = os.fork()
+        if pid == 0:  # the child: write, and leave without running any of the parent's exits
+            code = 1
+            try:
+                self._write(pipe, prov)
+                code = 0
+            except BaseException:
+                pass
+            finally:
+                os._exit(code)
+        self._pid = pid
+
+    def _write(self, pipe: Pipeline, prov: dict[str, str]) -> None:
+        from aigtool.build import draw_pictures, map_layers
+        from aigtool.grid.globalmap import combined_raster
+        from aigtool.report.files import save_map
+
+        tmp = self.out_dir / f".snapshot-{os.getpid()}.tmp"
+        tmp.mkdir(exist_ok=True)
+        layers, meta = map_layers(pipe, prov)
+        save_map(tmp / "map.aig", layers, meta, force=True)
+        raster = combined_raster(pipe.global_map, pipe.base_map)
+        _, traj = pipe.trajectory
+        draw_pictures(tmp, raster, traj, self.cfg, f"{pipe.records_seen} records (live)")
+        for name in ("map.aig", "elevation.png", "credibility.png"):
+            os.replace(tmp / name, self.out_dir / name)
+        tmp.rmdir()
+
+    def wait(self) -> None:
+        if self._pid is not None:
+            _, status = os.waitpid(self._pid, 0)
+            self._reap(status)
+
+
+# ---------------------------------------------------------------- the session
+
+
+@dataclass
+class _Stats:
+    frames_prev: int = 0
+    t_prev: float = field(default_factory=time.monotonic)
+    latencies_ms: deque[float] = field(default_factory=lambda: deque(maxlen=20_000))
+    decision_ms: list[float] = field(default_factory=list)
+    scan_requests_sent: int = 0
+    scan_requests_failed: int = 0
+    silent_periods: int = 0
+
+
+def _frame_type(rec: Record) -> int | None:
+    """Return the frame type a record stands for (one record per frame), else None."""
+    if isinstance(rec, FootForce):
+        return int(FrameType.FEET) if rec.leg == "LF" else None
+    if isinstance(rec, JointState):
+        return int(FrameType.ENCODERS) if rec.source == "encoders" else None
+    if isinstance(rec, Range):
+        return int(FrameType.LASER) if rec.sensor == "laser" else int(FrameType.IR)
+    t = type(rec).__name__
+    return int(FrameType.IMU) if t == "Imu" else None
+
+
+def warm_up(rules: RuleSet) -> None:
+    """Run the pipeline and the footholds stage once on a few simulated seconds.
+
+    The compiled kernels are compiled (or loaded from their cache) on first use, which takes
+    about a second: done here, before the port opens, instead of while the first frames wait.
+    The kernels do not depend on the configuration, so the default robot walks here.
+    """
+    from aigtool.ingest.serial import decode_bytes
+    from aigtool.sim.simulate import settings_from_config, simulate
+
+    cfg = Config()
+    sim = simulate(settings_from_config(cfg, "parcours", duration_s=4.0), cfg)
+    records, _ = decode_bytes(sim.serial_bytes)
+    recorder = DecisionRecorder(cfg.footholds)
+    pipe = Pipeline(cfg, rules, pose_source="legs", on_liftoff=recorder)
+    for start in range(0, len(records), 7):
+        pipe.feed(records[start:start + 7])
+
+
+def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
+             emit: Callable[[str], None], say: Callable[[str], None],
+             status: Callable[[str], None] | None = None,
+             t_start: float | None = None) -> LiveResult:
+    """Run a live session until SIGINT/SIGTERM or a lost port; write the final outputs.
+
+    Parameters
+    ----------
+    opts : LiveOptions
+    cfg, rules
+        Configuration and fuzzy rules, as for ``build``.
+    emit : callable
+        Receives each decision as a one-line JSON string (stdout).
+    say : callable
+        Receives one-line messages (port lost, silent line, snapshots failing).
+    status : callable, optional
+        Receives the status line every half second (only when stderr is a terminal).
+
+    Raises
+    ------
+    PortError
+        The port cannot be opened.
+    OutputError
+        The output directory or the capture exists (without ``force``) or cannot be written.
+    """
+    from aigtool.build import remember_latest, write_build
+    from aigtool.report.decisions import decision_json_line, decision_rows
+    from aigtool.report.provenance import provenance_of_digest
+
+    t0 = time.perf_counter() if t_start is None else t_start
+    out_dir = opts.out_dir
+    capture_path = opts.capture_path
+    _check_outputs(out_dir, capture_path, opts.force)
+    # Fail fast on a wrong port, before anything is created or compiled; then warm up with
+    # the port closed (a UART's few kilobytes of buffer would overflow meanwhile) and open it
+    # for good.
+    open_port(opts.port, opts.baud).close()
+    _prepare_outputs(out_dir, capture_path, opts.force)
+    warm_up(rules)
+    port = open_port(opts.port, opts.baud)
+    try:
+        capture = capture_path.open("wb")
+    except OSError as exc:
+        port.close()
+        raise OutputError(f"{capture_path}: cannot write: {exc.strerror or exc}") from None
+    timing = None
+    if opts.timing is not None:
+        try:
+            timing = opts.timing.open("w")
+        except OSError as exc:
+            port.close()
+            capture.close()
+            raise OutputError(f"{opts.timing}: cannot write: {exc.strerror or exc}") from None
+        timing.write("kind,t_ns,type,recv_mono_ns,done_mono_ns\n")
+
+    recorder = DecisionRecorder(cfg.footholds)
+    stats = _Stats()
+    feet_arrival: dict[int, int] = {}
+    decoder = StreamDecoder(opts.port)
+    newest_t = {"t": 0}
+    reader_box: dict[str, _Reader] = {}
+
+    def on_liftoff(pipe: Pipeline, event: LiftOff) -> None:
+        recorder(pipe, event)
+        d = recorder.decisions[-1]
+        row = decision_rows([d])[0]
+        emit(decision_json_line(row))
+        done = time.monotonic_ns()
+        recv = feet_arrival.get(event.t_ns)
+        if recv is not None:
+            stats.decision_ms.append((done - recv) * 1e-6)
+            if timing is not None:
+                timing.write(f"decision,{event.t_ns},{int(FrameType.FEET)},{recv},{done}\n")
+        if d.scan_request:
+            frame = encode_frame(ScanRequestFrame(newest_t["t"], d.nominal_m[:2],
+                                                  cfg.footholds.map_size_m))
+            if reader_box["r"].send(frame):
+                stats.scan_requests_sent += 1
+            else:
+                stats.scan_requests_failed += 1
+
+    pipe = Pipeline(cfg, rules, pose_source=choose_pose_source(cfg.pose.source, False, False),
+                    on_liftoff=on_liftoff)
+    order = RecordOrder(SERIAL_REORDER_WINDOW_NS)
+    sha = hashlib.sha256()
+    chunks: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
+    reader = _Reader(opts, port, capture, chunks, say)
+    reader_box["r"] = reader
+    snapshots = _Snapshots(out_dir, cfg)
+    stop = threading.Event()
+
+    def _on_signal(signum: int, _frame: Any) -> None:
+        stop.set()
+        # A second Ctrl-C stops at once (outputs stay as they were: complete or absent).
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # Short GIL slices: the snapshot thread must not hold up a decision for long.
+    old_switch = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)
+
+    def apply(items: list[tuple[Record, Any]], at_end: bool = False) -> None:
+        if not items:
+            return
+        recs = [r for r, _ in items]
+        for r, tag in items:
+            if isinstance(r, FootForce):
+                feet_arrival[r.t_ns] = tag
+        pipe.feed(recs)
+        done = time.monotonic_ns()
+        # The newest records wait for a later one (the order rule); at the end of the session
+        # they are applied when it stops, which says nothing about the latency.
+        kind = "frame_at_end" if at_end else "frame"
+        for r, tag in items:
+            ft = _frame_type(r)
+            if ft is None:
+                continue
+            if not at_end:
+                stats.latencies_ms.append((done - tag) * 1e-6)
+            if timing is not None:
+                timing.write(f"{kind},{r.t_ns},{ft},{tag},{done}\n")
+        feet_arrival.clear()
+
+    reader.start()
+    last_status = last_snapshot = time.monotonic()
+    silent = False
+    try:
+        while not stop.is_set():
+            try:
+                first = chunks.get(timeout=0.05)
+            except queue.Empty:
+                first = None
+            batch = [first] if first is not None else []
+            while True:
+                try:
+                    batch.append(chunks.get_nowait())
+                except queue.Empty:
+                    break
+            for mono, data in batch:
+                sha.update(data)
+                for rec in decoder.feed(data):
+                    order.push(rec, mono)
+                    if rec.t_ns > newest_t["t"]:
+                        newest_t["t"] = rec.t_ns
+            apply(order.ready())
+            now = time.monotonic()
+            if not batch and reader.lost is not None:
+                break
+            if not batch and not reader.is_alive() and reader.lost is None:
+                break
+            gap = now - reader.last_byte_mono
+            if gap >= SILENCE_S and not silent and reader.lost is None:
+                silent = True
+                stats.silent_periods += 1
+                say(f"{opts.port}: no data for {gap:.0f} s (is the robot sending?)")
+            elif silent and gap < SILENCE_S:
+                silent = False
+                say(f"{opts.port}: data again")
+            if opts.snapshot_every_s > 0 and now - last_snapshot >= opts.snapshot_every_s:
+                last_snapshot = now
+                failed = snapshots.failed
+                if pipe.base_map is not None:
+                    snapshots.start(pipe, provenance_of_digest(sha.hexdigest(), cfg, rules))
+                if snapshots.failed > failed:
+                    say(f"{out_dir}: a map snapshot could not be written")
+            if status is not None and now - last_status >= STATUS_EVERY_S:
+                status(_status_line(decoder, stats, chunks.qsize(), now - last_status,
+                                    len(recorder.decisions)))
+                last_status = now
+    finally:
+        reader.stop.set()
+        reader.join()
+        signal.signal(signal.SIGINT, old_handlers[signal.SIGINT])
+        signal.signal(signal.SIGTERM, old_handlers[signal.SIGTERM])
+        sys.setswitchinterval(old_switch)
+        # What the reader took off the line after the loop stopped is in the capture: apply it.
+        while True:
+            try:
+                mono, data = chunks.get_nowait()
+            except queue.Empty:
+                break
+            sha.update(data)
+            for rec in decoder.feed(data):
+                order.push(rec, mono)
+        with contextlib.suppress(Exception):
+            reader.port.close()
+        capture.close()
+        snapshots.wait()
+    for rec in decoder.close():
+        order.push(rec, time.monotonic_ns())
+    apply(order.ready(), at_end=True)
+    apply(order.drain(), at_end=True)
+    if timing is not None:
+        timing.close()
+
+    dstats = decoder.stats
+    defects = LogDefects(bytes_skipped=dstats.bytes_skipped, crc_errors=dstats.crc_errors,
+                         frames_decoded=dstats.frames_decoded)
+    lat = np.asarray(stats.latencies_ms)
+    dec = np.asarray(stats.decision_ms)
+    live_summary = {"live": {
+        "port": opts.port, "capture": str(capture_path), "bytes_received": dstats.bytes_total,
+        "frames_decoded": dstats.frames_decoded, "bytes_skipped": dstats.bytes_skipped,
+        "crc_errors": dstats.crc_errors, "length_errors": dstats.length_errors,
+        "unknown_frames": dstats.unknown_frames, "truncated_frames": dstats.truncated_frames,
+        "reconnects": reader.reconnects, "silent_periods": stats.silent_periods,
+        "scan_requests_sent": stats.scan_requests_sent,
+        "scan_requests_failed": stats.scan_requests_failed,
+        "snapshots_written": snapshots.written, "snapshots_skipped": snapshots.skipped,
+        "snapshots_failed": snapshots.failed,
+        "latency_ms": _percentiles(lat), "decision_latency_ms": _percentiles(dec),
+        "ended": "port lost" if reader.lost else "stopped"}}
+    prov = provenance_of_digest(sha.hexdigest(), cfg, rules)
+    final_tmp = out_dir / ".final"
+    summary = write_build(final_tmp, pipe, recorder, log_path=capture_path,
+                          log_format="serial", defects=defects, late=order.late, prov=prov,
+                          force=True, t0=t0, extra=live_summary)
+    for member in sorted(final_tmp.iterdir()):
+        os.replace(member, out_dir / member.name)
+    final_tmp.rmdir()
+    remember_latest(out_dir)
+    return LiveResult(summary, reader.lost)
+
+
+def _check_outputs(out_dir: Path, capture: Path, force: bool) -> None:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError(f"{out_dir}: exists and is not a directory")
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
+        raise OutputError(f"{out_dir} exists and is not empty; use --force to overwrite")
+    if capture.exists() and not force:
+        raise OutputError(f"{capture} exists; use --force to overwrite")
+
+
+def _prepare_outputs(out_dir: Path, capture: Path, force: bool) -> None:
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        capture.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out_dir}: cannot create: {exc.strerror or exc}") from None
+    if force:
+        import shutil
+
+        for p in [out_dir / "summary.json", out_dir / ".final",
+                  *out_dir.glob(".snapshot-*.tmp")]:
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                p.unlink(missing_ok=True)
+
+
+def _percentiles(values: np.ndarray) -> dict[str, float | int | None]:
+    if values.size == 0:
+        return {"count": 0, "p50": None, "p99": None, "max": None}
+    return {"count": int(values.size), "p50": round(float(np.percentile(values, 50)), 3),
+            "p99": round(float(np.percentile(values, 99)), 3),
+            "max": round(float(values.max()), 3)}
+
+
+def _status_line(decoder: StreamDecoder, stats: _Stats, depth: int, dt: float,
+                 decisions: int) -> str:
+    s = decoder.stats
+    rate = (s.frames_decoded - stats.frames_prev) / dt if dt > 0 else 0.0
+    stats.frames_prev = s.frames_decoded
+    recent = list(stats.latencies_ms)[-500:]
+    lat = f"{np.percentile(recent, 50):.1f}/{np.percentile(recent, 99):.1f} ms" if recent else "-"
+    return (f"{rate:7.0f} frames/s  {s.frames_decoded} frames  skipped {s.bytes_skipped} B  "
+            f"CRC errors {s.crc_errors}  queue {depth}  latency p50/p99 {lat}  "
+            f"decisions {decisions}  scan requests {stats.scan_requests_sent}")
