@@ -78,7 +78,7 @@ def main() -> None:
         sim = work / "walk"
         speed = PARCOURS_M / duration_s * 0.98
         aigtool("simulate", "--terrain", "parcours", "--duration", f"{duration_s:g}",
-                "--speed", f"{speed:.5f}", "--format", "mcap,ros2,ros1,serial",
+                "--walk-speed", f"{speed:.5f}", "--format", "mcap,ros2,ros1,serial",
                 "--no-survey-csv", "-o", str(sim), "--quiet")
         aigtool("build", str(sim / FORMATS["serial"]), "-o", str(work / "warm"), "--quiet")
         for label, folder, dur in ((f"{args.minutes:g}-minute walk", sim, duration_s),

@@ -57,3 +57,42 @@ def test_a_record_slightly_behind_is_reordered_not_dropped() -> None:
     out, late = sorted_records(recs, W)
     assert late == 0
     assert [r.t_ns for r in out] == [0, 500, 900]
+
+
+def test_a_serial_capture_applies_the_stream_rule_window_zero(tmp_path) -> None:
+    """Frames of one time may come in any order; a frame behind the newest time is late."""
+    from aigtool.build import read_log
+    from aigtool.config import load_config
+    from aigtool.ingest.records import Imu
+    from aigtool.ingest.serial import FootFrame, ImuFrame, JointFrame, encode_frame
+
+    def frames(t: int) -> list[bytes]:
+        return [encode_frame(FootFrame(t, np.zeros((6, 3)))),            # feet before ...
+                encode_frame(ImuFrame(t, np.zeros(3), [0.0, 0.0, 9.81])),  # ... the IMU
+                encode_frame(JointFrame(t, np.zeros(20)))]
+
+    ms = 1_000_000
+    data = b"".join(frames(100 * ms) + frames(120 * ms) + frames(110 * ms) + frames(140 * ms))
+    path = tmp_path / "x.serial"
+    path.write_bytes(data)
+    log = read_log(path, load_config(None))
+    # The frames at 110 ms came after those at 120 ms, which wait (the newest time) while
+    # 110's foot frame, behind the newest, is applied at once: its IMU and encoder records,
+    # arriving after it, would have to go before an applied record, and are late (2).
+    assert log.late == 2
+    times = [r.t_ns for r in log.ordered]
+    assert times == sorted(times)
+    assert times.count(110 * ms) == 6
+    # Within one time: JointState, Imu, FootForce (design.md section 3), whatever the arrival.
+    first = log.ordered[:8]
+    assert [type(r).__name__ for r in first] == ["JointState", "Imu"] + ["FootForce"] * 6
+    assert isinstance(first[1], Imu)
+    # A ROS log's window would have put all of them in place.
+    late = [0]
+    assert len(list(order_records(log_records(path), late=late))) == 32 and late[0] == 0
+
+
+def log_records(path):  # type: ignore[no-untyped-def]
+    from aigtool.ingest.serial import decode_bytes
+
+    return decode_bytes(path.read_bytes())[0]

@@ -371,3 +371,28 @@ def test_snapshots_are_complete_maps_while_the_session_runs(tmp_path: Path) -> N
     assert live.stop() == 0
     robot.stop()
     assert live.summary()["live"]["snapshots_written"] >= 1
+
+
+def test_the_status_line_shows_on_a_terminal(tmp_path: Path) -> None:
+    import select
+
+    robot = Robot(tmp_path, duration_s=60.0, speed=2.0)
+    term_master, term_slave = os.openpty()  # the user's terminal, for live's stderr
+    proc = subprocess.Popen([*AIGTOOL, "live", "--port", robot.port, "-o", str(tmp_path / "o")],
+                            stdout=subprocess.DEVNULL, stderr=term_slave, env=ENV, cwd=tmp_path)
+    os.close(term_slave)
+    seen = b""
+    t0 = time.monotonic()
+    try:
+        while b"frames/s" not in seen or b"CRC errors" not in seen:
+            assert time.monotonic() - t0 < 60, seen.decode(errors="replace")
+            if select.select([term_master], [], [], 0.2)[0]:
+                seen += os.read(term_master, 4096)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=60) == 0
+        robot.stop()
+        os.close(term_master)
+    line = seen.decode(errors="replace").split("\r")[-1]
+    for part in ("frames/s", "skipped", "CRC errors", "queue", "latency p50/p99", "decisions"):
+        assert part in line, line
