@@ -263,6 +263,15 @@ class PoseConfig:
                      choices=("auto", "tf", "odometry", "legs"))
     world_frame: str = _f("odom", "world frame, z up")
     body_frame: str = _f("base_link", "body frame, x forward")
+    calibrate_at_rest: bool = _f(True, "leg odometry: while the robot stands still on all feet "
+                                       "at the start of the log, take the ground as level and "
+                                       "calibrate the IMU's gyro and accelerometer biases "
+                                       "(docs/robot.md)")
+    rest_tilt_max_rad: float = _f(0.02, "at rest, the largest angle between the accelerometer's "
+                                        "gravity and the feet's level-ground attitude taken "
+                                        "for accelerometer bias (0.2 m/s^2); beyond it the "
+                                        "ground is taken as sloping and only the gyro is "
+                                        "calibrated", 0.0, 0.5)
 
 
 @dataclass

@@ -56,7 +56,7 @@ from aigtool.robot.observe import (
     speed_mps,
     valid_ranges,
 )
-from aigtool.robot.pose import ImuAttitude, LegOdometry
+from aigtool.robot.pose import ImuAttitude, LegOdometry, RestDetector
 from aigtool.robot.tf import TfTree
 from aigtool.robot.transforms import pose_from_quat
 from aigtool.rules import gain_table
@@ -230,9 +230,11 @@ class Pipeline:
         self._motion = 0.0
         self._hist_t = np.zeros(0, dtype=np.int64)
         self._hist_xy = np.zeros((0, 2))
-        self._attitude = ImuAttitude()
+        self._attitude = ImuAttitude(rest_tilt_max_rad=cfg.pose.rest_tilt_max_rad)
         self._imu_mount_set = False
         self._odometry = LegOdometry()
+        self._rest = RestDetector()
+        self._rest_rp = np.full(2, np.nan)  # the rest attitude at the latest joint sample
         self._legs = {leg: i for i, leg in enumerate(LEG_NAMES)}
         self._force_threshold_n = cfg.sensors.foot.contact_force_n
         self._last_cell = np.full(3, np.iinfo(np.int64).min, dtype=np.int64)
@@ -417,15 +419,26 @@ class Pipeline:
                   else np.zeros((0, n_legs, 3)))
         feet_b = self.model.feet_fk(angles) if len(angles) else np.zeros((0, n_legs, 3))
         if self.pose_source == "legs":
+            stance_js = stance_before(js_seq)
+            # the feet's attitude where the robot stands still at the start (IMU calibration)
+            rest_js = (self._rest.update(feet_b, stance_js) if self.cfg.pose.calibrate_at_rest
+                       else np.full((len(js_seq), 2), np.nan))
             if c.imu_seq:
+                imu_seq = np.asarray(c.imu_seq, dtype=np.int64)
+                k = np.searchsorted(js_seq, imu_seq, side="left") - 1
+                rest_imu = np.where((k >= 0)[:, None], rest_js[np.clip(k, 0, None)]
+                                    if len(rest_js) else self._rest_rp, self._rest_rp)
                 rp_imu = self._attitude.update(np.asarray(c.imu_t, dtype=np.int64),
-                                               np.stack(c.imu_gyro), np.stack(c.imu_accel))
-                j = np.searchsorted(np.asarray(c.imu_seq), js_seq, side="left") - 1
+                                               np.stack(c.imu_gyro), np.stack(c.imu_accel),
+                                               rest_imu)
+                j = np.searchsorted(imu_seq, js_seq, side="left") - 1
                 rp = np.where((j >= 0)[:, None], rp_imu[np.clip(j, 0, None)], self._rp)
                 self._rp = rp_imu[-1].copy()
             else:
                 rp = np.repeat(self._rp[None], len(js_seq), 0)
-            poses = self._odometry.update(feet_b, stance_before(js_seq), rp)
+            if len(rest_js):
+                self._rest_rp = rest_js[-1].copy()
+            poses = self._odometry.update(feet_b, stance_js, rp)
             pose_seq, pose_t = js_seq, np.asarray(c.js_t, dtype=np.int64)
         else:
             pose_seq = np.asarray(c.pose_seq, dtype=np.int64)

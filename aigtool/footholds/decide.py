@@ -156,6 +156,11 @@ class Decision:
         return "none" if self.chosen_cell is None else "chosen"
 
     @property
+    def lift_m(self) -> F64:
+        """Return P_a, the lifting foot's sole at lift-off (world, metres): P_v less the step."""
+        return self.nominal_m - np.array([self.step_xy_m[0], self.step_xy_m[1], 0.0])
+
+    @property
     def height_m(self) -> float:
         """Return the chosen height (world z, metres), NaN for "none"."""
         return float(self.chosen_m[2])

@@ -1,10 +1,12 @@
 """Foothold decisions as files: ``decisions.csv``, ``footholds.aig``, JSON, a table, a PNG.
 
 ``decisions.csv`` holds one row per lift-off decision in time order, columns exactly
-:data:`COLUMNS` (metres, world frame ``odom``; ``chosen_*`` and ``height_m`` empty when no cell
-of L is defined; ``scan_request`` ``true``/``false``; ``foothold`` ``chosen`` or ``none``;
-``nominal_z`` is the lifting foot's height). Numbers are written with fixed decimals (6 for
-metres and credibility), so the bytes are deterministic.
+:data:`COLUMNS` (metres, world frame ``odom``; ``lift_*`` is P_a, the lifting foot's sole at
+lift-off, and ``nominal_* = lift_* + step`` is P_v, so ``nominal_z`` is the lifting foot's
+height; ``chosen_*`` and ``height_m`` empty when no cell of L is defined; ``scan_request``
+``true``/``false``; ``foothold`` ``chosen`` or ``none``). A file of an older build, without the
+``lift_*`` columns, reads with them NaN. Numbers are written with fixed decimals (6 for metres
+and credibility), so the bytes are deterministic.
 
 ``footholds.aig`` (the ``.aig`` container of :func:`aigtool.report.files.save_map`) holds layers
 ``footmap/elevation_m`` float32 (N, n, n), ``footmap/credibility`` float32 (N, n, n),
@@ -40,13 +42,17 @@ __all__ = ["COLUMNS", "DECISIONS_CSV", "FOOTHOLDS_AIG", "DecisionsError", "decis
            "footholds_layers", "load_foot_maps", "read_decisions_csv", "write_decision_png",
            "write_decisions"]
 
-COLUMNS = ("index", "t_ns", "leg", "nominal_x", "nominal_y", "nominal_z", "chosen_x", "chosen_y",
-           "chosen_z", "height_m", "cred_L", "scan_request", "n_defined", "n_cells", "foothold")
+COLUMNS = ("index", "t_ns", "leg", "lift_x", "lift_y", "lift_z", "nominal_x", "nominal_y",
+           "nominal_z", "chosen_x", "chosen_y", "chosen_z", "height_m", "cred_L", "scan_request",
+           "n_defined", "n_cells", "foothold")
 """The columns of ``decisions.csv``, in order."""
+_COLUMNS_WITHOUT_LIFT = tuple(c for c in COLUMNS if not c.startswith("lift_"))
+"""The columns of a ``decisions.csv`` written before the lift-off position was recorded; read
+with ``lift_*`` NaN."""
 DECISIONS_CSV = "decisions.csv"
 FOOTHOLDS_AIG = "footholds.aig"
-_FLOAT_COLUMNS = ("nominal_x", "nominal_y", "nominal_z", "chosen_x", "chosen_y", "chosen_z",
-                  "height_m", "cred_L")
+_FLOAT_COLUMNS = ("lift_x", "lift_y", "lift_z", "nominal_x", "nominal_y", "nominal_z", "chosen_x",
+                  "chosen_y", "chosen_z", "height_m", "cred_L")
 _INT_COLUMNS = ("index", "t_ns", "n_defined", "n_cells")
 
 
@@ -63,6 +69,8 @@ def decision_rows(decisions: Sequence[Decision]) -> list[Row]:
     for d in decisions:
         rows.append({
             "index": d.index, "t_ns": d.t_ns, "leg": d.leg,
+            "lift_x": float(d.lift_m[0]), "lift_y": float(d.lift_m[1]),
+            "lift_z": float(d.lift_m[2]),
             "nominal_x": float(d.nominal_m[0]), "nominal_y": float(d.nominal_m[1]),
             "nominal_z": float(d.nominal_m[2]), "chosen_x": float(d.chosen_m[0]),
             "chosen_y": float(d.chosen_m[1]), "chosen_z": float(d.chosen_m[2]),
@@ -196,19 +204,21 @@ def read_decisions_csv(path: str | os.PathLike[str]) -> list[Row]:
         raise DecisionsError(f"{path}: cannot read: {exc}") from None
     reader = csv.reader(io.StringIO(text))
     header = next(reader, None)
-    if header is None or tuple(h.strip() for h in header) != COLUMNS:
+    names = None if header is None else tuple(h.strip() for h in header)
+    if names not in (COLUMNS, _COLUMNS_WITHOUT_LIFT):
         raise DecisionsError(f"{path}: line 1: expected header {','.join(COLUMNS)}, found "
                              f"{'nothing' if header is None else ','.join(header)[:200]}")
+    assert names is not None
     legs = set(LEG_NAMES)
     rows: list[Row] = []
     for line_no, cells in enumerate(reader, start=2):
         if not cells:
             continue
-        if len(cells) != len(COLUMNS):
-            raise DecisionsError(f"{path}: line {line_no}: expected {len(COLUMNS)} values, "
+        if len(cells) != len(names):
+            raise DecisionsError(f"{path}: line {line_no}: expected {len(names)} values, "
                                  f"found {len(cells)}")
-        row: Row = {}
-        for c, raw in zip(COLUMNS, cells, strict=True):
+        row: Row = {"lift_x": math.nan, "lift_y": math.nan, "lift_z": math.nan}
+        for c, raw in zip(names, cells, strict=True):
             v = raw.strip()
             try:
                 if c in _INT_COLUMNS:

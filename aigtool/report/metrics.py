@@ -18,14 +18,20 @@ height of the survey points in each cell). The definitions are in ``docs/metrics
 - **error vs credibility**: |error| in credibility bins over every defined and surveyed cell
   (unclassified ones included, since that is where low credibility lives), and Spearman's rank
   correlation between credibility and |error| over the same cells.
-- **footholds** (from ``decisions.csv``): each chosen foothold is judged by the survey height
-  in its cell, ``dz = survey - chosen_z``: ``expected`` when ``|dz| <= tolerance_m``,
-  ``collision`` when the terrain is higher (``dz > tolerance_m``: the foot strikes it before
-  it expects to), ``early`` (early positive) when it is lower (``dz < -tolerance_m``: the foot
-  expects the ground too early). Fractions are of the judged decisions; decisions without a
-  foothold ("none") and chosen cells without survey data are counted separately. Upward,
-  downward and level steps are told apart by the survey height at the chosen cell against the
-  lifting foot's height (``nominal_z``), with the edge threshold.
+- **footholds** (from ``decisions.csv``): each chosen foothold is judged by the surveyed
+  ground where the foot comes down against the height it expects there, ``dz = survey -
+  expected``: ``expected`` when ``|dz| <= tolerance_m``, ``collision`` when the terrain is
+  higher (``dz > tolerance_m``: the foot strikes it before it expects to), ``early`` (early
+  positive) when it is lower (``dz < -tolerance_m``: the foot expects the ground too early).
+  With a truth that lists the feet (``truth.csv`` touch-downs) and decisions that carry P_a
+  (``lift_*``), the judgement is in the *foot frame* (:class:`FootFrame`): the foot moves from
+  where it truly stands by the step the robot planned, ``chosen - lift``, and expects the
+  ground ``chosen_z - lift_z`` above its own height. Otherwise it is in the *map frame*: the
+  survey height in the chosen cell against ``chosen_z``; the foot-frame report gives the
+  map-frame figures too (``map_frame``). Fractions are of the judged decisions; decisions
+  without a foothold ("none") and footholds without survey data are counted separately.
+  Upward, downward and level steps are told apart by the survey height there against the
+  lifting foot's height, with the edge threshold.
 - **edges**: a height jump of more than ``edge_m`` (3 cm) between two side-neighbouring survey
   cells; the edge lies on their shared side. The distance of a foothold to the nearest edge is
   measured from its x, y to the nearest edge midpoint.
@@ -52,7 +58,8 @@ __all__ = [
     "DECISION_COLUMNS", "Decisions", "MapGrid", "MetricsError", "MetricsResult",
     "classify_footholds", "compute_metrics", "distance_to_edges", "edge_points",
     "foothold_metrics", "format_table", "load_build_map", "map_metrics", "path_from_decisions",
-    "read_decisions", "read_truth", "read_truth_path", "StartPose", "to_json",
+    "read_decisions", "read_truth", "read_truth_feet", "read_truth_path", "StartPose",
+    "FootFrame", "TruthFeet", "foot_frame", "to_json",
     "write_metrics_png",
 ]
 
@@ -178,8 +185,9 @@ class Decisions:
     ----------
     index, t_ns : ndarray, shape (N,), int64
     leg : ndarray, shape (N,), str
-    nominal_m, chosen_m : ndarray, shape (N, 3), float64
-        World x, y, z in metres; chosen is NaN where no foothold was chosen.
+    lift_m, nominal_m, chosen_m : ndarray, shape (N, 3), float64
+        World x, y, z in metres of P_a (the lifting foot at lift-off; NaN in a file of an
+        older build), P_v and P_p; chosen is NaN where no foothold was chosen.
     cred_l : ndarray, shape (N,), float64
     scan_request : ndarray, shape (N,), bool
     n_defined, n_cells : ndarray, shape (N,), int64
@@ -192,6 +200,7 @@ class Decisions:
     index: npt.NDArray[np.int64]
     t_ns: npt.NDArray[np.int64]
     leg: npt.NDArray[np.str_]
+    lift_m: F64
     nominal_m: F64
     chosen_m: F64
     cred_l: F64
@@ -237,7 +246,8 @@ def read_decisions(path: Path) -> Decisions:
     chosen = np.asarray([r["foothold"] == "chosen" for r in rows], dtype=np.bool_)
     return Decisions(
         index=col("index", np.int64), t_ns=col("t_ns", np.int64), leg=col("leg", np.str_),
-        nominal_m=xyz("nominal"), chosen_m=np.where(chosen[:, None], xyz("chosen"), np.nan),
+        lift_m=xyz("lift"), nominal_m=xyz("nominal"),
+        chosen_m=np.where(chosen[:, None], xyz("chosen"), np.nan),
         cred_l=col("cred_L", np.float64), scan_request=col("scan_request", np.bool_),
         n_defined=col("n_defined", np.int64), n_cells=col("n_cells", np.int64),
         chosen=chosen, path=path)
@@ -327,6 +337,114 @@ def read_truth(path: Path) -> tuple[F64, StartPose]:
         ground = 0.0
     start = StartPose(float(xy[0, 0]), float(xy[0, 1]), float(yaw[0]), ground)
     return np.ascontiguousarray(xy), start
+
+
+@dataclass(frozen=True)
+class TruthFeet:
+    """The true foot touch-downs of a simulator ``truth.csv`` (its ``touchdown`` rows).
+
+    Attributes
+    ----------
+    t_ns : ndarray, shape (M,), int64
+    leg : ndarray, shape (M,), str
+    xyz_m : ndarray, shape (M, 3), float64
+        The sole where it came down (the first rows: where each foot stands at the start), in
+        the truth's frame, or in the log's ``odom`` frame after :meth:`to_odom`.
+    """
+
+    t_ns: npt.NDArray[np.int64]
+    leg: npt.NDArray[np.str_]
+    xyz_m: F64
+
+    def to_odom(self, start: StartPose) -> TruthFeet:
+        """Return the touch-downs moved into a leg-odometry log's ``odom`` frame."""
+        return TruthFeet(self.t_ns, self.leg, start.to_odom(self.xyz_m))
+
+    def standing(self, leg: npt.ArrayLike, t_ns: npt.ArrayLike) -> F64:
+        """Return where each `leg` stood (its latest touch-down at or before `t_ns`), (N, 3).
+
+        NaN where the truth has no touch-down of that leg by then.
+        """
+        legs = np.asarray(leg, dtype=np.str_)
+        times = np.asarray(t_ns, dtype=np.int64)
+        out = np.full((len(legs), 3), np.nan)
+        for name in np.unique(legs).tolist():
+            sel = self.leg == name
+            t, xyz = self.t_ns[sel], self.xyz_m[sel]
+            order = np.argsort(t, kind="stable")
+            t, xyz = t[order], xyz[order]
+            rows = np.flatnonzero(legs == name)
+            k = np.searchsorted(t, times[rows], side="right") - 1
+            ok = k >= 0
+            out[rows[ok]] = xyz[k[ok]]
+        return out
+
+
+def read_truth_feet(path: Path) -> TruthFeet | None:
+    """Return the touch-down rows of a ``truth.csv`` (None when it has none or no ``leg``).
+
+    Raises
+    ------
+    MetricsError
+        The file cannot be read or a touch-down value is malformed (naming file and line).
+    """
+    import pandas as pd
+
+    try:
+        frame = pd.read_csv(path, dtype={"kind": str, "leg": str})
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError,
+            UnicodeDecodeError) as exc:
+        raise MetricsError(f"{path}: not a truth.csv table: {exc}") from None
+    if not {"kind", "t_ns", "leg", "x", "y", "z"} <= set(frame.columns):
+        return None
+    touch = frame[frame["kind"] == "touchdown"]
+    if touch.empty:
+        return None
+    cols = []
+    for name in ("t_ns", "x", "y", "z"):
+        col = pd.to_numeric(touch[name], errors="coerce")
+        if col.isna().any():
+            row = int(np.flatnonzero(col.isna().to_numpy())[0])
+            raise MetricsError(f"{path}: line {int(touch.index[row]) + 2}, column {name}: "
+                               f"expected a number, found {touch[name].iloc[row]!r}")
+        cols.append(col.to_numpy(dtype=np.float64))
+    return TruthFeet(cols[0].astype(np.int64), touch["leg"].to_numpy(dtype=np.str_),
+                     np.stack(cols[1:], axis=1))
+
+
+@dataclass(frozen=True)
+class FootFrame:
+    """Where the decided footholds lie for the foot that makes the step (robot's own frame).
+
+    The robot moves a foot from where it stands, P_a, by the step it planned in its own
+    estimate, ``chosen - lift``; the foot comes down at ``P_a,true + (chosen - lift)`` and
+    expects the ground at ``z_a,true + (chosen_z - lift_z)``. The odometry's drift since the
+    start does not enter, only its drift between mapping and stepping, which the paper's
+    experiment measures (section IV, footnote 3). The heading error of the odometry is
+    neglected, and so is the slip of the foot since its touch-down.
+
+    Attributes
+    ----------
+    target_m : ndarray, shape (N, 3)
+        True x, y where the chosen foothold lies, and the height the foot expects there;
+        NaN where a decision has no chosen cell, no ``lift_*`` or no truth for its foot.
+    nominal_xy_m : ndarray, shape (N, 2)
+        True x, y of P_v.
+    lift_z_m : ndarray, shape (N,)
+        True height of the lifting foot.
+    """
+
+    target_m: F64
+    nominal_xy_m: F64
+    lift_z_m: F64
+
+
+def foot_frame(dec: Decisions, feet: TruthFeet) -> FootFrame:
+    """Return the decisions' footholds in the frame of the foot making the step."""
+    true_a = feet.standing(dec.leg, dec.t_ns)
+    target = true_a + (dec.chosen_m - dec.lift_m)
+    nominal = true_a[:, :2] + (dec.nominal_m[:, :2] - dec.lift_m[:, :2])
+    return FootFrame(target, nominal, true_a[:, 2].copy())
 
 
 def read_truth_path(path: Path) -> F64:
@@ -551,18 +669,38 @@ def map_metrics(grid: MapGrid, survey_z_m: npt.ArrayLike, *,
 
 # ---------------------------------------------------------------- foothold metrics
 
-def classify_footholds(dec: Decisions, survey_z_m: npt.ArrayLike, gx0: int, gy0: int,
-                       resolution_m: float, tolerance_m: float = DEFAULT_TOLERANCE_M
-                       ) -> tuple[npt.NDArray[np.str_], F64]:
-    """Return each decision's outcome and ``dz = survey - chosen_z`` (metres, NaN if unjudged).
+def _where_judged(dec: Decisions, frame: FootFrame | None) -> tuple[F64, F64, F64, F64]:
+    """Return the chosen x, y and expected z, the nominal x, y and the lifting foot's z.
 
-    Outcomes (N,): "expected", "collision", "early", "none" (no foothold chosen) or
-    "unsurveyed" (no survey height in the chosen cell).
+    In the map frame (`frame` None) these are the decision's own values; in the foot frame
+    (:class:`FootFrame`) a decision without a foot-frame position keeps its map-frame ones.
+    """
+    chosen_xy, chosen_z = dec.chosen_m[:, :2], dec.chosen_m[:, 2]
+    nominal_xy, lift_z = dec.nominal_m[:, :2], dec.nominal_m[:, 2]
+    if frame is None:
+        return chosen_xy, chosen_z, nominal_xy, lift_z
+    ok: npt.NDArray[np.bool_] = np.asarray(np.isfinite(frame.target_m).all(axis=1))
+    return (np.where(ok[:, None], frame.target_m[:, :2], chosen_xy),
+            np.where(ok, frame.target_m[:, 2], chosen_z),
+            np.where(ok[:, None], frame.nominal_xy_m, nominal_xy),
+            np.where(ok, frame.lift_z_m, lift_z))
+
+
+def classify_footholds(dec: Decisions, survey_z_m: npt.ArrayLike, gx0: int, gy0: int,
+                       resolution_m: float, tolerance_m: float = DEFAULT_TOLERANCE_M, *,
+                       frame: FootFrame | None = None) -> tuple[npt.NDArray[np.str_], F64]:
+    """Return each decision's outcome and ``dz = survey - expected z`` (metres, NaN if unjudged).
+
+    Map frame (`frame` None): the survey height in the chosen cell against ``chosen_z``. Foot
+    frame: the survey height where the foot truly comes down against the height it expects
+    there (:class:`FootFrame`). Outcomes (N,): "expected", "collision", "early", "none" (no
+    foothold chosen) or "unsurveyed" (no survey height there).
     """
     if not (math.isfinite(tolerance_m) and tolerance_m >= 0):
         raise ValueError(f"tolerance_m must be >= 0, got {tolerance_m!r}")
-    surveyed = sample_raster(survey_z_m, gx0, gy0, resolution_m, dec.chosen_m[:, :2])
-    dz = surveyed - dec.chosen_m[:, 2]
+    xy, expected_z, _, _ = _where_judged(dec, frame)
+    surveyed = sample_raster(survey_z_m, gx0, gy0, resolution_m, xy)
+    dz = surveyed - expected_z
     out = np.full(len(dec), "unsurveyed", dtype="<U10")
     out[~dec.chosen] = "none"
     judged = dec.chosen & np.isfinite(dz)
@@ -592,7 +730,8 @@ def _median(v: F64) -> float | None:
 
 def foothold_metrics(dec: Decisions, survey_z_m: npt.ArrayLike, gx0: int, gy0: int,
                      resolution_m: float, *, tolerance_m: float = DEFAULT_TOLERANCE_M,
-                     edge_m: float = DEFAULT_EDGE_M) -> dict[str, Any]:
+                     edge_m: float = DEFAULT_EDGE_M,
+                     frame: FootFrame | None = None) -> dict[str, Any]:
     """Return the foothold metrics, overall, per leg and per step kind (module docstring).
 
     Returns
@@ -603,13 +742,17 @@ def foothold_metrics(dec: Decisions, survey_z_m: npt.ArrayLike, gx0: int, gy0: i
         ``unsurveyed``, ``scan_request_share``, ``edge_distance`` (medians in metres of the
         chosen and nominal footholds, and the shares within one cell of an edge),
         ``mean_dz_m``, ``per_leg`` {leg: same keys} and ``steps`` {"up", "down", "level"}.
+        All judged in the map frame, or with `frame` in the foot frame (:class:`FootFrame`);
+        ``frame`` says which.
     """
-    outcome, dz = classify_footholds(dec, survey_z_m, gx0, gy0, resolution_m, tolerance_m)
+    outcome, dz = classify_footholds(dec, survey_z_m, gx0, gy0, resolution_m, tolerance_m,
+                                     frame=frame)
+    chosen_xy, _, nominal_xy, lift_z = _where_judged(dec, frame)
     edges = edge_points(survey_z_m, gx0, gy0, resolution_m, edge_m)
-    d_chosen = distance_to_edges(dec.chosen_m[:, :2], edges)
-    d_nominal = distance_to_edges(dec.nominal_m[:, :2], edges)
-    z_at_chosen = sample_raster(survey_z_m, gx0, gy0, resolution_m, dec.chosen_m[:, :2])
-    rise = z_at_chosen - dec.nominal_m[:, 2]
+    d_chosen = distance_to_edges(chosen_xy, edges)
+    d_nominal = distance_to_edges(nominal_xy, edges)
+    z_at_chosen = sample_raster(survey_z_m, gx0, gy0, resolution_m, chosen_xy)
+    rise = z_at_chosen - lift_z
     kind = np.full(len(dec), "", dtype="<U5")
     with np.errstate(invalid="ignore"):
         kind[rise > edge_m] = "up"
@@ -632,6 +775,7 @@ def foothold_metrics(dec: Decisions, survey_z_m: npt.ArrayLike, gx0: int, gy0: i
 
     every = np.ones(len(dec), dtype=np.bool_)
     out = summary(every)
+    out["frame"] = "map" if frame is None else "foot"
     out["tolerance_m"] = float(tolerance_m)
     out["edge_m"] = float(edge_m)
     out["edges"] = int(len(edges))
@@ -731,12 +875,15 @@ def compute_metrics(build_dir: Path, survey: Survey, cfg: Config, *,
     survey_pts = survey.points_m
     frame = "survey taken as given, in the map's odom frame"
     path_xy: F64 | None
+    feet: TruthFeet | None = None
     if truth_path is not None:
         path_xy, start = read_truth(truth_path)
+        feet = read_truth_feet(truth_path)
         path_source = str(truth_path)
         if align and pose_source == "legs":
             survey_pts = start.to_odom(survey_pts)
             path_xy = start.to_odom(path_xy)
+            feet = None if feet is None else feet.to_odom(start)
             frame = (f"survey and path moved into the log's odom frame (leg odometry starts at "
                      f"the body): start x {start.x_m:.3f} m, y {start.y_m:.3f} m, yaw "
                      f"{start.yaw_rad:.4f} rad, ground z {start.ground_z_m:.3f} m from the truth")
@@ -774,9 +921,26 @@ def compute_metrics(build_dir: Path, survey: Survey, cfg: Config, *,
                      f"{x0:.2f}..{x1:.2f} m, y {y0:.2f}..{y1:.2f} m): is it in the map's frame?")
     outcomes = None
     if dec is not None:
+        ff = None
+        if feet is not None and np.isfinite(dec.lift_m).all(axis=1).any():
+            ff = foot_frame(dec, feet)
+        elif truth_path is not None:
+            notes.append("footholds judged in the map frame: the decisions carry no lift_* "
+                         "(an older build) or the truth no touch-downs")
         report["footholds"] = foothold_metrics(dec, survey_z, grid.gx0, grid.gy0, res,
-                                               tolerance_m=tolerance_m, edge_m=edge_m)
-        outcomes, _ = classify_footholds(dec, survey_z, grid.gx0, grid.gy0, res, tolerance_m)
+                                               tolerance_m=tolerance_m, edge_m=edge_m,
+                                               frame=ff)
+        outcomes, _ = classify_footholds(dec, survey_z, grid.gx0, grid.gy0, res, tolerance_m,
+                                         frame=ff)
+        if ff is not None:
+            # the same decisions judged at their map coordinates, for comparison
+            mf = foothold_metrics(dec, survey_z, grid.gx0, grid.gy0, res,
+                                  tolerance_m=tolerance_m, edge_m=edge_m)
+            report["footholds"]["map_frame"] = {
+                **{k: mf[k] for k in ("judged", "expected", "collision", "early",
+                                      "expected_n", "collision_n", "early_n", "mean_dz_m")},
+                "up": {k: mf["steps"]["up"][k] for k in ("count", "expected", "collision",
+                                                          "early")}}
     else:
         report["footholds"] = {"count": 0, "judged": 0, "expected": None, "collision": None,
                                "early": None, "none": 0, "unsurveyed": 0,
@@ -854,7 +1018,15 @@ def format_table(report: Mapping[str, Any]) -> str:
     if f["count"]:
         lines.append(f"footholds     {f['count']} decisions: {f['judged']} judged, {f['none']} "
                      f"without foothold, {f['unsurveyed']} chosen cells unsurveyed; tolerance "
-                     f"{f['tolerance_m'] * 100:g} cm, edges > {f['edge_m'] * 100:g} cm")
+                     f"{f['tolerance_m'] * 100:g} cm, edges > {f['edge_m'] * 100:g} cm; judged "
+                     + ("where the foot comes down (foot frame)" if f.get("frame") == "foot"
+                        else "at the chosen cell (map frame)"))
+        m = f.get("map_frame")
+        if m:
+            lines.append(f"  at the chosen cells instead (map frame): expected "
+                         f"{_pct(m['expected'])}, collision {_pct(m['collision'])}, early "
+                         f"{_pct(m['early'])}; up steps {m['up']['count']}: expected "
+                         f"{_pct(m['up']['expected'])}, collision {_pct(m['up']['collision'])}")
         lines.append("  group         n  expected collision    early   scan  mean dz cm  "
                      "edge dist cm chosen/nominal")
         groups = [(leg, g) for leg, g in f["per_leg"].items()] + [("all", f)] + \

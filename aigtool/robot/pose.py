@@ -6,7 +6,12 @@ were in stance at the previous sample and still are, matched with their world an
 body pose: roll and pitch come from the IMU (gravity in the accelerometer, smoothed with the
 gyro by a complementary filter); yaw and the translation from a least-squares fit of the stance
 feet (2D Kabsch on the yaw-free rotated feet). Without an IMU a full 3D Kabsch fit gives the
-rotation. A leg that touches down gets its anchor from the pose at that moment.
+rotation. A leg that touches down gets its anchor from the pose at that moment; at an
+instantaneous exchange of supporting feet the body moves on by its last displacement.
+
+The IMU's biases are calibrated while the robot stands still on all feet at the start of the
+log (:class:`RestDetector`, :class:`ImuAttitude`): the ground it starts on is taken as level,
+as the world's origin is taken at its height (docs/robot.md).
 
 All kernels run over arrays of samples and carry their state between calls, so feeding a log in
 one piece or frame by frame gives the same poses.
@@ -28,12 +33,62 @@ COMPLEMENTARY_ALPHA_PER_S = 0.35
 rest towards gravity); short enough to follow slopes, long enough to ignore step jolts."""
 
 
+REST_MIN_S = 0.5
+"""A rest shorter than this calibrates nothing: too few samples to average the sensors' noise."""
+
+REST_FOOT_TOL_M = 0.002
+"""At rest no sole moves farther than this (in base_link) from where it stood when the rest
+began: a few encoder steps at the length of a leg."""
+
+
 @numba.njit(cache=True)
-def _attitude_kernel(t_ns: NDArray[np.int64], gyro: F64, accel: F64, state: F64,
-                     out_rp: F64) -> None:  # pragma: no cover - compiled
-    # state: [have, t_last_ns, roll, pitch]
+def _attitude_kernel(t_ns: NDArray[np.int64], gyro: F64, accel: F64, rest_rp: F64,
+                     tilt_max: float, state: F64, out_rp: F64) -> None:  # pragma: no cover
+    # state: [have, t_last_ns, roll, pitch, calibration (0 none yet, 1 collecting, 2 over),
+    #         rest samples, t_rest_start_ns, gyro sum (3), accel sum (3), rest roll, pitch sums,
+    #         gyro bias (3), accel bias (3), t_rest_end_ns, accelerometer calibrated (0/1)]
     for i in range(t_ns.shape[0]):
-        ax, ay, az = accel[i, 0], accel[i, 1], accel[i, 2]
+        at_rest = not (math.isnan(rest_rp[i, 0]) or math.isnan(rest_rp[i, 1]))
+        if at_rest and state[4] < 2.0:
+            # standing still: sum the sensors (their means give the biases when the rest ends)
+            if state[4] == 0.0:
+                state[4] = 1.0
+                state[6] = t_ns[i]
+            state[5] += 1.0
+            for c in range(3):
+                state[7 + c] += gyro[i, c]
+                state[10 + c] += accel[i, c]
+            state[13] += rest_rp[i, 0]
+            state[14] += rest_rp[i, 1]
+            state[21] = t_ns[i]
+        elif state[4] == 1.0:
+            state[4] = 2.0
+            n = state[5]
+            if (state[21] - state[6]) * 1e-9 >= REST_MIN_S:
+                # the gyro reads its bias at rest, on any ground
+                for c in range(3):
+                    state[15 + c] = state[7 + c] / n
+                # gravity as the accelerometer should have seen it at the feet's attitude on
+                # level ground; a larger tilt than a bias can explain means a sloping ground
+                r0, p0 = state[13] / n, state[14] / n
+                am = np.array([state[10] / n, state[11] / n, state[12] / n])
+                g = math.sqrt(am[0] * am[0] + am[1] * am[1] + am[2] * am[2])
+                up = np.array([-math.sin(p0), math.cos(p0) * math.sin(r0),
+                               math.cos(p0) * math.cos(r0)])
+                cos_tilt = (am[0] * up[0] + am[1] * up[1] + am[2] * up[2]) / max(g, 1e-12)
+                tilt = math.acos(min(1.0, max(-1.0, cos_tilt)))
+                if g > 0.0 and tilt <= tilt_max:
+                    for c in range(3):
+                        state[18 + c] = am[c] - g * up[c]
+                    state[22] = 1.0
+                    state[2] = r0
+                    state[3] = p0
+        ax = accel[i, 0] - state[18]
+        ay = accel[i, 1] - state[19]
+        az = accel[i, 2] - state[20]
+        gx = gyro[i, 0] - state[15]
+        gy = gyro[i, 1] - state[16]
+        gz = gyro[i, 2] - state[17]
         roll_a = math.atan2(ay, az)
         pitch_a = math.atan2(-ax, math.sqrt(ay * ay + az * az))
         if state[0] == 0.0:
@@ -50,9 +105,8 @@ def _attitude_kernel(t_ns: NDArray[np.int64], gyro: F64, accel: F64, state: F64,
             cp = math.cos(p)
             if abs(cp) < 1e-6:
                 cp = 1e-6
-            droll = gyro[i, 0] + math.sin(r) * math.tan(p) * gyro[i, 1] \
-                + math.cos(r) * math.tan(p) * gyro[i, 2]
-            dpitch = math.cos(r) * gyro[i, 1] - math.sin(r) * gyro[i, 2]
+            droll = gx + math.sin(r) * math.tan(p) * gy + math.cos(r) * math.tan(p) * gz
+            dpitch = math.cos(r) * gy - math.sin(r) * gz
             keep = COMPLEMENTARY_ALPHA_PER_S ** dt
             roll = keep * (r + droll * dt) + (1.0 - keep) * roll_a
             pitch = keep * (p + dpitch * dt) + (1.0 - keep) * pitch_a
@@ -68,17 +122,125 @@ class ImuAttitude:
     """Roll and pitch of the body from accelerometer and gyro (complementary filter).
 
     `mount_rotation` rotates IMU-frame vectors into base_link (from /tf_static or identity).
+
+    Calibration at rest: while the robot stands still at the start of the log (`rest_rp` given,
+    see :class:`RestDetector`) the samples are summed. When the rest ends, if it lasted at least
+    :data:`REST_MIN_S`: the mean gyro reading is the gyro's bias; and if the mean specific
+    force is within `rest_tilt_max_rad` of gravity at the attitude the feet give on level
+    ground, the difference is the accelerometer's bias and the attitude restarts from the
+    feet's. A larger difference than an accelerometer bias can explain means the ground is not
+    level: then only the gyro is calibrated. Both biases are subtracted from every later
+    sample. Only the accelerometer bias across gravity is observable this way, which is the
+    part that tilts the attitude.
     """
 
     mount_rotation: F64 = field(default_factory=lambda: np.eye(3))
-    _state: F64 = field(default_factory=lambda: np.zeros(4))
+    rest_tilt_max_rad: float = 0.02
+    _state: F64 = field(default_factory=lambda: np.zeros(23))
 
-    def update(self, t_ns: NDArray[np.int64], gyro_rps: F64, accel_mps2: F64) -> F64:
-        """Return roll and pitch (N, 2) in radians after each of N IMU samples (frame base_link)."""
+    @property
+    def gyro_bias_rps(self) -> F64:
+        """Return the gyro bias found at rest (zero before or without a calibration), base_link."""
+        return self._state[15:18].copy()
+
+    @property
+    def accel_bias_mps2(self) -> F64:
+        """Return the accelerometer bias found at rest (zero before or without one), base_link."""
+        return self._state[18:21].copy()
+
+    @property
+    def calibrated(self) -> tuple[bool, bool]:
+        """Return whether the gyro and the accelerometer have been calibrated at rest."""
+        done = self._state[4] == 2.0 and (self._state[21] - self._state[6]) * 1e-9 >= REST_MIN_S
+        return bool(done), bool(self._state[22] == 1.0)
+
+    def update(self, t_ns: NDArray[np.int64], gyro_rps: F64, accel_mps2: F64,
+               rest_rp_rad: F64 | None = None) -> F64:
+        """Return roll and pitch (N, 2) in radians after each of N IMU samples (frame base_link).
+
+        `rest_rp_rad` (N, 2): the feet's roll and pitch where the robot stands still at the
+        start of the log, NaN elsewhere; None: no rest calibration.
+        """
         g = np.ascontiguousarray(gyro_rps @ self.mount_rotation.T, dtype=np.float64)
         a = np.ascontiguousarray(accel_mps2 @ self.mount_rotation.T, dtype=np.float64)
+        if rest_rp_rad is None:
+            rest = np.full((len(t_ns), 2), np.nan)
+        else:
+            rest = np.ascontiguousarray(rest_rp_rad, dtype=np.float64)
         out = np.empty((len(t_ns), 2))
-        _attitude_kernel(np.ascontiguousarray(t_ns, dtype=np.int64), g, a, self._state, out)
+        _attitude_kernel(np.ascontiguousarray(t_ns, dtype=np.int64), g, a, rest,
+                         float(self.rest_tilt_max_rad), self._state, out)
+        return out
+
+
+def feet_plane_rp(feet_b_m: F64) -> tuple[float, float]:
+    """Return the roll and pitch (radians) of a body standing on level ground on these soles.
+
+    A least-squares plane z = a + b x + c y through the soles (K >= 3, base_link); its upward
+    normal is the world's z axis seen from the body. NaN when the soles do not span a plane.
+    """
+    f = np.asarray(feet_b_m, dtype=np.float64)
+    design = np.column_stack([np.ones(len(f)), f[:, 0], f[:, 1]])
+    if len(f) < 3 or np.linalg.matrix_rank(design) < 3:
+        return math.nan, math.nan
+    _a, b, c = np.linalg.lstsq(design, f[:, 2], rcond=None)[0]
+    n = np.array([-b, -c, 1.0])
+    n /= np.linalg.norm(n)
+    return math.atan2(n[1], n[2]), math.atan2(-n[0], math.hypot(n[1], n[2]))
+
+
+@dataclass
+class RestDetector:
+    """Whether the robot stands still at the start of the log, with the attitude its feet give.
+
+    The rest begins at the first joint sample with every foot loaded, provided no sole has
+    moved since the log's first joint sample, and lasts while every foot stays loaded and no
+    sole moves more than :data:`REST_FOOT_TOL_M` from where it stood when the rest began. It
+    happens once: a log that starts walking has none, and a stop later on is not one (the
+    ground under it need not be level). The ground the robot starts on is taken as level, as
+    the world's origin is taken at its height (docs/robot.md).
+    """
+
+    phase: int = 0  # 0 before the first loaded sample, 1 at rest, 2 over (or never)
+    first: F64 | None = None
+    feet: F64 | None = None
+    rp: tuple[float, float] = (math.nan, math.nan)
+
+    def update(self, feet_b_m: F64, stance: NDArray[np.bool_]) -> F64:
+        """Return the feet's roll and pitch (N, 2) at joint samples at rest, NaN elsewhere."""
+        feet = np.asarray(feet_b_m, dtype=np.float64)
+        st = np.asarray(stance, dtype=np.bool_)
+        n = len(feet)
+        out = np.full((n, 2), np.nan)
+        if self.phase == 2 or n == 0:
+            return out
+        if self.first is None:
+            self.first = feet[0].copy()
+        start = 0
+        if self.phase == 0:
+            full = st.all(axis=1)
+            moved = np.linalg.norm(feet - self.first, axis=2).max(axis=1) > REST_FOOT_TOL_M
+            bad = moved | (st.any(axis=1) & ~full)
+            i_bad = int(np.argmax(bad)) if bad.any() else n
+            i_full = int(np.argmax(full)) if full.any() else n
+            if i_bad <= i_full and i_bad < n:
+                self.phase = 2
+                return out
+            if i_full == n:
+                return out
+            self.phase = 1
+            self.feet = feet[i_full].copy()
+            self.rp = feet_plane_rp(self.feet)
+            start = i_full
+        assert self.feet is not None
+        ok = st[start:].all(axis=1) & (np.linalg.norm(feet[start:] - self.feet, axis=2)
+                                       .max(axis=1) <= REST_FOOT_TOL_M)
+        if math.isnan(self.rp[0]):
+            ok[:] = False
+        end = int(np.argmin(ok)) if not ok.all() else len(ok)
+        out[start:start + end] = self.rp
+        if end < len(ok):
+            self.phase = 2
         return out
 
 
@@ -96,22 +258,18 @@ def _rot_rp(roll: float, pitch: float) -> F64:  # pragma: no cover - compiled
 @numba.njit(cache=True)
 def _leg_odometry_kernel(feet_b: F64, stance: NDArray[np.bool_], rp: F64, pose: F64,
                          anchors: F64, anchored: NDArray[np.bool_], yaw_state: F64,
-                         out: F64) -> None:  # pragma: no cover - compiled
+                         step_state: F64, out: F64) -> None:  # pragma: no cover - compiled
     n_legs = feet_b.shape[1]
     for i in range(feet_b.shape[0]):
         have_rp = not (math.isnan(rp[i, 0]) or math.isnan(rp[i, 1]))
-        # pairs of (anchor in world, foot in body) for legs anchored and still in stance; at an
-        # instantaneous exchange of supporting feet (none of them stays down) the feet that
-        # were down until now stand in, since they have only just begun to lift
+        # pairs of (anchor in world, foot in body) for legs anchored and still in stance
         use = np.zeros(n_legs, dtype=np.bool_)
         k = 0
+        n_anchored = 0
         for leg in range(n_legs):
-            if anchored[leg] and stance[i, leg]:
-                use[leg] = True
-                k += 1
-        if k == 0:
-            for leg in range(n_legs):
-                if anchored[leg]:
+            if anchored[leg]:
+                n_anchored += 1
+                if stance[i, leg]:
                     use[leg] = True
                     k += 1
         if k >= 1:
@@ -176,12 +334,22 @@ def _leg_odometry_kernel(feet_b: F64, stance: NDArray[np.bool_], rp: F64, pose: 
             for j in range(k):
                 t += p_w[j] - rot @ q_b[j]
             t /= k
+            for c in range(3):
+                step_state[c] = t[c] - pose[c, 3]
             pose[:3, :3] = rot
             pose[:3, 3] = t
-        elif have_rp:
-            cy, sy = math.cos(yaw_state[0]), math.sin(yaw_state[0])
-            rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-            pose[:3, :3] = rz @ _rot_rp(rp[i, 0], rp[i, 1])
+        else:
+            if have_rp:
+                cy, sy = math.cos(yaw_state[0]), math.sin(yaw_state[0])
+                rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+                pose[:3, :3] = rz @ _rot_rp(rp[i, 0], rp[i, 1])
+            if n_anchored > 0:
+                # an instantaneous exchange of supporting feet: none of the feet that carried
+                # the body is still down (the force flags lag the lift-off, so those feet are
+                # already swinging) and the new ones have no anchor yet; the body moves on by
+                # its last sample's displacement, and the new feet are anchored from there
+                for c in range(3):
+                    pose[c, 3] += step_state[c]
         # anchors follow the stance flags of this sample
         for leg in range(n_legs):
             if stance[i, leg]:
@@ -207,6 +375,7 @@ class LegOdometry:
     anchors: F64 = field(default_factory=lambda: np.zeros((6, 3)))
     anchored: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(6, dtype=np.bool_))
     yaw: F64 = field(default_factory=lambda: np.zeros(1))
+    step: F64 = field(default_factory=lambda: np.zeros(3))
 
     def update(self, feet_b_m: F64, stance: NDArray[np.bool_], rp_rad: F64) -> F64:
         """Return body poses (N, 4, 4) in the world for N joint samples.
@@ -233,5 +402,6 @@ class LegOdometry:
             self.pose[:3, :3] = r0
             self.pose[:3, 3] = (0.0, 0.0, -float(down[loaded, 2].min()))
         out = np.empty((len(feet), 4, 4))
-        _leg_odometry_kernel(feet, st, rp, self.pose, self.anchors, self.anchored, self.yaw, out)
+        _leg_odometry_kernel(feet, st, rp, self.pose, self.anchors, self.anchored, self.yaw,
+                             self.step, out)
         return out

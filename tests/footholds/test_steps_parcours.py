@@ -80,3 +80,21 @@ def test_chosen_heights_near_the_truth(parcours_build: tuple[Path, Path]) -> Non
     share = float(np.mean(np.array(errors) <= 0.02))
     assert len(errors) > 60 and any(ups)
     assert share >= 0.9, share
+
+
+def test_lift_is_the_lifting_foot_and_its_height_does_not_drift(
+        parcours_build: tuple[Path, Path]) -> None:
+    """lift_* is P_a (P_v less the step); against the truth's foot standing there, its height
+    stays within 1 cm over the walk: the calibrated IMU leaves leg odometry no z drift."""
+    build, truth_csv = parcours_build
+    rows = read_decisions_csv(build / "decisions.csv")
+    truth = pd.read_csv(truth_csv)
+    td = truth[truth.kind == "touchdown"]
+    ground = float(td[td.t_ns == td.t_ns.min()].z.min())
+    dz = []
+    for r in rows:
+        assert r["lift_z"] == r["nominal_z"]
+        g = td[(td.leg == r["leg"]) & (td.t_ns <= r["t_ns"])]
+        dz.append(r["lift_z"] - (float(g.z.iloc[-1]) - ground))
+    assert len(dz) > 60
+    assert float(np.mean(np.abs(dz) <= 0.01)) >= 0.95, np.max(np.abs(dz))

@@ -17,11 +17,13 @@ from aigtool.report.metrics import (
     corridor_mask,
     distance_to_edges,
     edge_points,
+    foot_frame,
     foothold_metrics,
     map_metrics,
     path_from_decisions,
     read_decisions,
     read_truth,
+    read_truth_feet,
     to_json,
 )
 
@@ -88,7 +90,9 @@ def write_decisions(path: Path, rows: list[dict[str, object]]) -> Path:
     for i, r in enumerate(rows):
         chosen = r.get("chosen", True)
         cx, cy, cz = r.get("chosen_xyz", (r["x"], r["y"], r["z"]))  # type: ignore[misc]
-        vals = {"index": i, "t_ns": 1_000_000_000 + i * 10_000_000, "leg": r["leg"],
+        lx, ly, lz = r.get("lift", ("", "", ""))  # type: ignore[misc]
+        vals = {"index": i, "t_ns": r.get("t_ns", 1_000_000_000 + i * 10_000_000),
+                "leg": r["leg"], "lift_x": lx, "lift_y": ly, "lift_z": lz,
                 "nominal_x": r["x"], "nominal_y": r["y"], "nominal_z": r.get("nz", 0.0),
                 "chosen_x": cx if chosen else "", "chosen_y": cy if chosen else "",
                 "chosen_z": cz if chosen else "", "height_m": cz if chosen else "",
@@ -131,6 +135,59 @@ def test_foothold_outcomes_from_truth_like_rows(tmp_path: Path) -> None:
     f2 = foothold_metrics(dec, survey, 0, 0, RES, tolerance_m=0.07)
     assert f2["expected"] == 1.0
     assert '"collision": 0.0' in to_json({"x": f2})
+
+
+def test_foot_frame_judges_where_the_drifted_robot_puts_its_foot(tmp_path: Path) -> None:
+    # a step of 8 cm from x = 0.5 m. The odometry has drifted +4 cm in x and +1 cm in z by
+    # the time of the decision, and the map drifted with it: it puts the edge at 0.54 m. The
+    # foot stands truly at x = 0.32 m on the floor (the truth's touch-down), the robot thinks
+    # at 0.36 m, z 0.01, and plans to step 15 cm onto the floor cell at 0.51 m (its map: floor,
+    # z 0.01); it really comes down at 0.47 m, on the floor, where it expected it.
+    survey = np.zeros((20, 10))
+    survey[10:, :] = 0.08
+    truth = tmp_path / "truth.csv"
+    truth.write_text("kind,t_ns,leg,x,y,z,roll,pitch,yaw\n"
+                     "body,1000000000,,0.0,0.0,0.18,0,0,0\n"
+                     "touchdown,1000000000,LF,0.0,0.225,0.0,,,\n"
+                     "touchdown,1500000000,LF,0.32,0.225,0.0,,,\n"
+                     "touchdown,3000000000,LF,0.62,0.225,0.08,,,\n")
+    rows = [{"leg": "LF", "t_ns": 2_000_000_000, "lift": (0.36, 0.225, 0.01),
+             "x": 0.48, "y": 0.225, "z": 0.0, "nz": 0.01, "chosen_xyz": (0.51, 0.225, 0.01)},
+            # the same plan onto the mapped step top at 0.56 m (truly 0.52 m, on the step)
+            {"leg": "LF", "t_ns": 2_000_000_000, "lift": (0.36, 0.225, 0.01),
+             "x": 0.48, "y": 0.225, "z": 0.0, "nz": 0.01, "chosen_xyz": (0.56, 0.225, 0.09)},
+            # a mapped floor cell that truly lies on the step: the foot hits it
+            {"leg": "LF", "t_ns": 2_000_000_000, "lift": (0.36, 0.225, 0.01),
+             "x": 0.48, "y": 0.225, "z": 0.0, "nz": 0.01, "chosen_xyz": (0.56, 0.225, 0.01)}]
+    dec = read_decisions(write_decisions(tmp_path / "decisions.csv", rows))
+    feet = read_truth_feet(truth)
+    assert feet is not None and len(feet.t_ns) == 3
+    np.testing.assert_allclose(feet.standing(["LF", "LF"], [1_200_000_000, 2_000_000_000]),
+                               [[0.0, 0.225, 0.0], [0.32, 0.225, 0.0]])
+    ff = foot_frame(dec, feet)
+    np.testing.assert_allclose(ff.target_m[0], [0.47, 0.225, 0.0], atol=1e-12)
+    np.testing.assert_allclose(ff.target_m[1], [0.52, 0.225, 0.08], atol=1e-12)
+    in_map, _ = classify_footholds(dec, survey, 0, 0, RES, 0.02)
+    in_foot, dz = classify_footholds(dec, survey, 0, 0, RES, 0.02, frame=ff)
+    # at its map coordinates the first foothold looks like a collision (0.51 m is on the step)
+    assert in_map.tolist() == ["collision", "expected", "collision"]
+    assert in_foot.tolist() == ["expected", "expected", "collision"]
+    assert dz[0] == pytest.approx(0.0) and dz[2] == pytest.approx(0.08)
+    f = foothold_metrics(dec, survey, 0, 0, RES, frame=ff)
+    assert f["frame"] == "foot" and f["expected"] == pytest.approx(2 / 3)
+    # up and level are told apart by the true rise from the lifting foot
+    assert f["steps"]["up"]["count"] == 2 and f["steps"]["level"]["count"] == 1
+    assert foothold_metrics(dec, survey, 0, 0, RES)["frame"] == "map"
+
+
+def test_decisions_of_an_older_build_read_without_lift(tmp_path: Path) -> None:
+    f = write_decisions(tmp_path / "d.csv", [{"leg": "LF", "x": 0.1, "y": 0.1, "z": 0.0}])
+    lines = f.read_text().splitlines()
+    cols = lines[0].split(",")
+    keep = [i for i, c in enumerate(cols) if not c.startswith("lift_")]
+    f.write_text("\n".join(",".join(line.split(",")[i] for i in keep) for line in lines) + "\n")
+    dec = read_decisions(f)
+    assert len(dec) == 1 and np.isnan(dec.lift_m).all() and dec.nominal_m[0, 0] == 0.1
 
 
 def test_read_decisions_errors_name_file_line_and_column(tmp_path: Path) -> None:

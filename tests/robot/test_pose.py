@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from aigtool.config import Config
 from aigtool.robot import RobotModel
-from aigtool.robot.pose import ImuAttitude, LegOdometry
+from aigtool.robot.pose import ImuAttitude, LegOdometry, RestDetector, feet_plane_rp
 from aigtool.robot.tf import TfTree
 from aigtool.robot.transforms import pose_from_rpy, rpy_to_matrix, rpy_to_quat_xyzw
 
@@ -155,3 +155,126 @@ def test_tf_tree_lookups() -> None:
     np.testing.assert_allclose(back @ m, np.eye(4), atol=1e-12)
     assert tf.lookup("base_link", "nowhere") is None
     assert np.array_equal(tf.lookup("x", "x"), np.eye(4))
+
+
+def test_exchange_of_tripods_does_not_follow_the_feet_that_already_lift() -> None:
+    """At an instantaneous exchange the force flags lag: the feet that carried the body are
+    already swinging (here 2 mm up and 1 mm ahead) when the new tripod first reads loaded.
+    The body moves on at its pace, so neither the pose nor the new anchors take the swing in."""
+    tripod_a = np.array([True, False, True, False, True, False])
+    world = MODEL.nominal_feet_m.copy()
+    world[:, 2] -= MODEL.nominal_feet_m[:, 2].min()
+    body = np.array([0.0, 0.0, -MODEL.nominal_feet_m[:, 2].min()])
+    feet_b, stance, truth = [], [], []
+    step, half = 0.004, 25
+    for k in range(300):
+        phase_a = (k // half) % 2 == 0
+        st_flags = tripod_a if phase_a else ~tripod_a
+        body = body + np.array([step, 0.0, 0.0])
+        seen = world.copy()
+        if k % half == 0 and k > 0:
+            seen[~st_flags] += [0.001, 0.0, 0.002]  # just lifted, flags already switched
+        elif k > 0:
+            world[~st_flags, 0] += 2 * step
+            seen = world.copy()
+        feet_b.append(seen - body)
+        stance.append(st_flags)
+        truth.append(body.copy())
+    out = LegOdometry().update(np.array(feet_b), np.array(stance), np.zeros((300, 2)))
+    est = out[:, :3, 3] - out[0, :3, 3]
+    np.testing.assert_allclose(est, np.array(truth) - truth[0], atol=1e-9)
+
+
+def imu_at_rest(n: int, rpy: list[float], gyro_bias: np.ndarray, accel_bias: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    t = np.arange(n, dtype=np.int64) * 20_000_000
+    acc = rpy_to_matrix(rpy).T @ np.array([0.0, 0.0, 9.81]) + accel_bias
+    return t, np.repeat(gyro_bias[None], n, 0), np.repeat(acc[None], n, 0)
+
+
+def test_rest_on_level_ground_calibrates_gyro_and_accelerometer() -> None:
+    roll, pitch = 0.03, -0.02
+    gb, ab = np.array([0.004, -0.009, 0.02]), np.array([0.05, -0.07, 0.02])
+    t, gyro, acc = imu_at_rest(300, [roll, pitch, 0.4], gb, ab)
+    rest = np.full((300, 2), np.nan)
+    rest[:50] = (roll, pitch)  # 0.98 s standing still, the feet's attitude on level ground
+    att = ImuAttitude()
+    rp = att.update(t, gyro, acc, rest)
+    assert att.calibrated == (True, True)
+    np.testing.assert_allclose(att.gyro_bias_rps, gb, atol=1e-12)
+    # only the part across gravity is observable, and that is what is removed
+    up = rpy_to_matrix([roll, pitch, 0.0]).T @ np.array([0.0, 0.0, 1.0])
+    across = ab - (ab @ up) * up
+    np.testing.assert_allclose(att.accel_bias_mps2 - (att.accel_bias_mps2 @ up) * up, across,
+                               atol=1e-6)
+    np.testing.assert_allclose(rp[50:], np.repeat([[roll, pitch]], 250, 0), atol=1e-6)
+    # without the calibration the biases tilt the attitude
+    plain = ImuAttitude().update(t, gyro, acc)
+    assert np.abs(plain[-1] - [roll, pitch]).max() > 0.005
+
+
+def test_rest_on_sloping_ground_calibrates_the_gyro_only() -> None:
+    gb = np.array([0.004, -0.009, 0.02])
+    t, gyro, acc = imu_at_rest(600, [0.0, 0.08, 0.0], gb, np.zeros(3))
+    rest = np.full((600, 2), np.nan)
+    rest[:50] = (0.0, 0.0)  # the feet stand on a 0.08 rad slope: they look level to the body
+    att = ImuAttitude(rest_tilt_max_rad=0.02)
+    rp = att.update(t, gyro, acc, rest)
+    assert att.calibrated == (True, False)
+    np.testing.assert_allclose(att.gyro_bias_rps, gb, atol=1e-12)
+    assert np.all(att.accel_bias_mps2 == 0.0)
+    # the attitude settles on the accelerometer's, now free of the gyro's pull
+    np.testing.assert_allclose(rp[-1], [0.0, 0.08], atol=1e-6)
+
+
+def test_a_short_rest_calibrates_nothing() -> None:
+    t, gyro, acc = imu_at_rest(100, [0.0, 0.0, 0.0], np.array([0.01, 0, 0]), np.zeros(3))
+    rest = np.full((100, 2), np.nan)
+    rest[:10] = (0.0, 0.0)  # 0.18 s
+    att = ImuAttitude()
+    rp = att.update(t, gyro, acc, rest)
+    assert att.calibrated == (False, False) and np.all(att.gyro_bias_rps == 0.0)
+    np.testing.assert_array_equal(rp, ImuAttitude().update(t, gyro, acc))
+
+
+def test_rest_calibration_chunked_equals_one_call() -> None:
+    t, gyro, acc = imu_at_rest(120, [0.01, 0.02, 0.0], np.array([0.003, 0.002, 0.0]),
+                               np.array([0.04, 0.03, 0.0]))
+    rest = np.full((120, 2), np.nan)
+    rest[:40] = (0.01, 0.02)
+    one = ImuAttitude().update(t, gyro, acc, rest)
+    att = ImuAttitude()
+    parts = [att.update(t[i:i + 7], gyro[i:i + 7], acc[i:i + 7], rest[i:i + 7])
+             for i in range(0, 120, 7)]
+    np.testing.assert_array_equal(np.concatenate(parts), one)
+
+
+def test_feet_plane_gives_the_attitude_on_level_ground() -> None:
+    rot = rpy_to_matrix([0.05, -0.08, 0.7])
+    feet_b = MODEL.nominal_feet_m @ rot  # level world feet seen from the tilted body (R^T p)
+    roll, pitch = feet_plane_rp(feet_b)
+    assert roll == pytest.approx(0.05, abs=1e-12) and pitch == pytest.approx(-0.08, abs=1e-12)
+    assert math.isnan(feet_plane_rp(feet_b[:2])[0])
+
+
+def test_rest_is_the_still_stand_at_the_start_only() -> None:
+    n = 40
+    feet = np.repeat(MODEL.nominal_feet_m[None], n, 0)
+    stance = np.ones((n, 6), bool)
+    stance[0] = False            # no force reading yet
+    stance[20:25, ::2] = False   # a tripod lifts
+    det = RestDetector()
+    rest = det.update(feet[:10], stance[:10])
+    rest = np.concatenate([rest, det.update(feet[10:], stance[10:])])
+    at_rest = ~np.isnan(rest[:, 0])
+    assert at_rest.tolist() == [False] + [True] * 19 + [False] * 20  # not again at 25-39
+    np.testing.assert_allclose(rest[1], feet_plane_rp(MODEL.nominal_feet_m), atol=1e-15)
+    # a log that starts walking has no rest
+    walking = RestDetector().update(feet, np.tile([True, False] * 3, (n, 1)))
+    assert np.isnan(walking).all()
+    # nor has one whose feet move before they are all loaded
+    moved = feet.copy()
+    moved[1:] += [0.01, 0.0, 0.0]
+    st2 = stance.copy()
+    st2[1] = False
+    assert np.isnan(RestDetector().update(moved, st2)).all()
