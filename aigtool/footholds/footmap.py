@@ -93,8 +93,10 @@ def cell_centres_xy_m(origin_xy_m: npt.ArrayLike, n: int, cell_m: float) -> F64:
     """
     o = np.asarray(origin_xy_m, dtype=np.float64)
     k = (np.arange(n, dtype=np.float64) + 0.5) * cell_m
-    xs, ys = np.meshgrid(o[0] + k, o[1] + k, indexing="ij")
-    return np.stack([xs, ys], axis=-1)
+    out = np.empty((n, n, 2))
+    out[..., 0] = (o[0] + k)[:, None]
+    out[..., 1] = (o[1] + k)[None, :]
+    return out
 
 
 def foot_map(base_map: BaseMap | None, global_map: GlobalMap | None, center_xy_m: npt.ArrayLike,
