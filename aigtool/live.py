@@ -17,6 +17,7 @@ same ``map.aig``, byte for byte.
 from __future__ import annotations
 
 import contextlib
+import gc
 import hashlib
 import os
 import queue
@@ -380,11 +381,12 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
             port.close()
             capture.close()
             raise OutputError(f"{opts.timing}: cannot write: {exc.strerror or exc}") from None
-        timing.write("kind,t_ns,type,recv_mono_ns,done_mono_ns\n")
+        timing.write("kind,t_ns,type,recv_mono_ns,picked_mono_ns,start_mono_ns,done_mono_ns\n")
 
     recorder = DecisionRecorder(cfg.footholds)
     stats = _Stats()
-    feet_arrival: dict[int, int] = {}
+    # t_ns of a foot frame being applied -> (received, picked up by this thread, feed start)
+    feet_arrival: dict[int, tuple[int, int, int]] = {}
     decoder = StreamDecoder(opts.port)
     newest_t = {"t": 0}
     reader_box: dict[str, _Reader] = {}
@@ -395,11 +397,12 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
         row = decision_rows([d])[0]
         emit(decision_json_line(row))
         done = time.monotonic_ns()
-        recv = feet_arrival.get(event.t_ns)
-        if recv is not None:
-            stats.decision_ms.append((done - recv) * 1e-6)
+        stamps = feet_arrival.get(event.t_ns)
+        if stamps is not None:
+            stats.decision_ms.append((done - stamps[0]) * 1e-6)
             if timing is not None:
-                timing.write(f"decision,{event.t_ns},{int(FrameType.FEET)},{recv},{done}\n")
+                timing.write(f"decision,{event.t_ns},{int(FrameType.FEET)},{stamps[0]},"
+                             f"{stamps[1]},{stamps[2]},{done}\n")
         if d.scan_request:
             frame = encode_frame(ScanRequestFrame(newest_t["t"], d.nominal_m[:2],
                                                   cfg.footholds.map_size_m))
@@ -432,24 +435,29 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
         if not items:
             return
         recs = [r for r, _ in items]
-        for r, tag in items:
+        start = time.monotonic_ns()
+        for r, (recv, picked) in items:
             if isinstance(r, FootForce):
-                feet_arrival[r.t_ns] = tag
+                feet_arrival[r.t_ns] = (recv, picked, start)
         pipe.feed(recs)
         done = time.monotonic_ns()
         # The newest records wait for a later one (the order rule); at the end of the session
         # they are applied when it stops, which says nothing about the latency.
         kind = "frame_at_end" if at_end else "frame"
-        for r, tag in items:
+        for r, (recv, picked) in items:
             ft = _frame_type(r)
             if ft is None:
                 continue
             if not at_end:
-                stats.latencies_ms.append((done - tag) * 1e-6)
+                stats.latencies_ms.append((done - recv) * 1e-6)
             if timing is not None:
-                timing.write(f"{kind},{r.t_ns},{ft},{tag},{done}\n")
+                timing.write(f"{kind},{r.t_ns},{ft},{recv},{picked},{start},{done}\n")
         feet_arrival.clear()
 
+    # Everything alive now (modules, the warmed-up kernels, the configuration) is moved out of
+    # the cyclic collector's sight, so that its full collections stay short during the session.
+    gc.collect()
+    gc.freeze()
     reader.start()
     last_status = last_snapshot = time.monotonic()
     silent = False
@@ -465,10 +473,11 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
                     batch.append(chunks.get_nowait())
                 except queue.Empty:
                     break
+            picked = time.monotonic_ns()
             for mono, data in batch:
                 sha.update(data)
                 for rec in decoder.feed(data):
-                    order.push(rec, mono)
+                    order.push(rec, (mono, picked))
                     if rec.t_ns > newest_t["t"]:
                         newest_t["t"] = rec.t_ns
             apply(order.ready())
@@ -510,13 +519,14 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
                 break
             sha.update(data)
             for rec in decoder.feed(data):
-                order.push(rec, mono)
+                order.push(rec, (mono, mono))
         with contextlib.suppress(Exception):
             reader.port.close()
         capture.close()
         snapshots.wait()
     for rec in decoder.close():
-        order.push(rec, time.monotonic_ns())
+        now_ns = time.monotonic_ns()
+        order.push(rec, (now_ns, now_ns))
     apply(order.ready(), at_end=True)
     apply(order.drain(), at_end=True)
     if timing is not None:

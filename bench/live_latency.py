@@ -71,6 +71,7 @@ def run_once(work: Path, speed: float, duration_s: float, snapshot_every_s: floa
     sent = pd.read_csv(work / "robot.csv")
     got = pd.read_csv(work / "live.csv")
     frames = got[got.kind == "frame"].merge(sent, on=["t_ns", "type"], how="inner")
+    at_end = got[got.kind == "frame_at_end"].merge(sent, on=["t_ns", "type"], how="inner")
     decisions = got[got.kind == "decision"].merge(sent, on=["t_ns", "type"], how="inner")
     map_ms = (frames.done_mono_ns - frames.mono_ns).to_numpy() * 1e-6
     dec_ms = (decisions.done_mono_ns - decisions.mono_ns).to_numpy() * 1e-6
@@ -85,8 +86,16 @@ def run_once(work: Path, speed: float, duration_s: float, snapshot_every_s: floa
     return {
         "speed": speed, "duration_s": duration_s, "wall_s": wall,
         "snapshot_every_s": snapshot_every_s,
-        "frames_sent": len(sent), "frames_mapped": len(frames),
-        "frames_lost": len(sent) - len(frames),
+        "frames_sent": len(sent), "frames_mapped": len(frames) + len(at_end),
+        "frames_lost": len(sent) - len(frames) - len(at_end),
+        "transport_p50": float(np.percentile(
+            (decisions.recv_mono_ns - decisions.mono_ns) * 1e-6, 50)),
+        "queue_p50": float(np.percentile(
+            (decisions.picked_mono_ns - decisions.recv_mono_ns) * 1e-6, 50)),
+        "hold_p50": float(np.percentile(
+            (decisions.start_mono_ns - decisions.picked_mono_ns) * 1e-6, 50)),
+        "decide_p50": float(np.percentile(
+            (decisions.done_mono_ns - decisions.start_mono_ns) * 1e-6, 50)),
         "map_p50": float(np.percentile(map_ms, 50)), "map_p99": float(np.percentile(map_ms, 99)),
         "map_max": float(map_ms.max()),
         "decisions": len(dec_ms),

@@ -36,10 +36,16 @@ def map_credibility(credibility: npt.ArrayLike) -> float:
     credibility : array_like of float, any shape, at least one element
         Cell credibilities in [0, 1]; NaN (an undefined cell) counts as 0.
     """
-    c = np.nan_to_num(np.asarray(credibility, dtype=np.float64).ravel(), nan=0.0)
+    c = np.asarray(credibility, dtype=np.float64).ravel()
     if c.size == 0:
         raise ValueError("credibility must hold at least one cell")
-    return float(min(c.mean(), np.median(c)))
+    c = np.where(np.isnan(c), 0.0, c)
+    # The median as np.median computes it (the middle value, or the mean of the two middle
+    # ones), without its general machinery: this runs before every step.
+    s = np.sort(c)
+    mid = s.size // 2
+    median = s[mid] if s.size % 2 else (s[mid - 1] + s[mid]) / 2.0
+    return float(min(c.mean(), median))
 
 
 def distance_weights(distance_m: npt.ArrayLike, k_l: str = "paper") -> F64:

@@ -407,7 +407,7 @@ def serve_pty(robot: VirtualRobot, master: int, *, speed: float = 1.0,
             time.sleep(0.5)
         if st.finished:
             say(f"walk finished: {st.frames_written} frames sent, {st.frames_dropped} dropped, "
-                f"{st.requests} scan requests honoured"
+                f"{st.requests} scan requests received"
                 + ("; the port stays open until Ctrl-C" if hold else ""))
         while hold and not stop["flag"]:
             _read_requests(master, decoder, robot, st)
