@@ -7,7 +7,10 @@ when all of it is complete. The CLI adds the progress bar and the summary table.
 
 from __future__ import annotations
 
+import gc
 import json
+import multiprocessing
+import signal
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -91,11 +94,22 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
     """
     from aigtool.ingest.detect import open_log
 
-    with open_log(log_path, cfg=cfg) as reader:
-        records = list(reader.records())
-        log_format = reader.format
-        defects = reader.defects
-    ordered, late = sorted_records(records)
+    # Hundreds of thousands of records that all stay alive and form no reference cycle: while
+    # they are made, the cyclic garbage collector would only scan them again and again (a
+    # fifth of the reading time).
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        with open_log(log_path, cfg=cfg) as reader:
+            records: list[Record] = []
+            for block in reader.record_blocks():
+                records.extend(block)
+            log_format = reader.format
+            defects = reader.defects
+        ordered, late = sorted_records(records)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
     return LogData(ordered, late, log_format, defects)
 
 
@@ -120,11 +134,17 @@ def run_pipeline(ordered: Sequence[Record], cfg: Config, rules: RuleSet, *,
 
 def pose_source_for(cfg: Config, records: Sequence[Record]) -> str:
     """Return the pose source for a log: the configured one, or for "auto" what the log has."""
+    if cfg.pose.source != "auto":
+        return choose_pose_source(cfg.pose.source, False, False)
     world, body = cfg.pose.world_frame, cfg.pose.body_frame
-    has_tf = any(isinstance(r, Transform) and not r.static and r.parent.lstrip("/") == world
-                 and r.child.lstrip("/") == body for r in records)
-    has_odom = any(isinstance(r, Odometry) and r.parent.lstrip("/") == world
-                   and r.child.lstrip("/") == body for r in records)
+    has_tf = has_odom = False
+    for r in records:  # one pass, looking closer only at transforms and odometry
+        if type(r) is Transform:
+            has_tf = has_tf or (not r.static and r.parent.lstrip("/") == world
+                                and r.child.lstrip("/") == body)
+        elif type(r) is Odometry:
+            has_odom = has_odom or (r.parent.lstrip("/") == world
+                                    and r.child.lstrip("/") == body)
     return choose_pose_source(cfg.pose.source, has_tf, has_odom)
 
 
@@ -171,14 +191,24 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
     OutputError
         `out_dir` exists without `force`, or cannot be written.
     """
-    from aigtool.report import files as outfiles
-    from aigtool.report.decisions import decision_counts, write_decisions
-    from aigtool.report.provenance import provenance
-
     t0 = time.perf_counter() if t_start is None else t_start
     if out_dir.exists() and not force:
         from aigtool.errors import OutputError
         raise OutputError(f"{out_dir} exists; use --force to overwrite")
+    pictures = MapPictures()
+    try:
+        return _build(log_path, out_dir, cfg, rules, force, progress, t0, pictures)
+    finally:
+        pictures.close()
+
+
+def _build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, force: bool,
+           progress: Callable[[int, int], None] | None, t0: float,
+           pictures: MapPictures) -> BuildOutcome:
+    from aigtool.report import files as outfiles
+    from aigtool.report.decisions import decision_counts, write_decisions
+    from aigtool.report.provenance import provenance
+
     log = read_log(log_path, cfg)
     ordered, late, log_format, defects = log.ordered, log.late, log.format, log.defects
     recorder = DecisionRecorder(cfg.footholds)
@@ -186,18 +216,20 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
     used = {k: v.used for k, v in pipe.counts.items()}
     if pipe.base_map is None or not any(used.values()):
         raise IngestError(_no_usable_sensor(log_path, pipe))
+    raster = combined_raster(pipe.global_map, pipe.base_map)
+    pictures.draw(_picture_jobs(pipe, raster, cfg))
     prov = provenance(log_path, cfg, rules)
     layers, meta = map_layers(pipe, prov)
-    raster = combined_raster(pipe.global_map, pipe.base_map)
     duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
     summary = _summary(pipe, log_path, log_format, defects, late, raster, prov, duration_s)
     summary["footholds"] = decision_counts(recorder.decisions)
     with outfiles.atomic_output_dir(out_dir, force) as tmp:
         outfiles.save_map(tmp / "map.aig", layers, meta, force=False)
-        _write_pictures(tmp, pipe, raster, cfg)
-        _write_plys(tmp, pipe, raster)
+        _write_plys(tmp, pipe, raster, layers)
         write_decisions(tmp, recorder.decisions, cfg.footholds, prov,
                         n_cells=foot_map_cells(cfg.footholds.map_size_m, cfg.footholds.cell_m))
+        for name, data in pictures.result():
+            outfiles.write_bytes_atomic(tmp / name, data, force=False)
         wall_s = time.perf_counter() - t0
         summary["timing"] = {"wall_time_s": round(wall_s, 3),
                              "real_time_factor": round(duration_s / wall_s, 2)
@@ -251,27 +283,102 @@ def _summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any, late
     }
 
 
-def _write_pictures(tmp: Path, pipe: Pipeline, raster: Any, cfg: Config) -> None:
-    from aigtool.report.png import write_credibility_png, write_elevation_png
+PictureJob = tuple[str, str, dict[str, Any]]
+"""One PNG map to draw: file name, kind (elevation, credibility), the rest of the arguments."""
 
+
+def _picture_jobs(pipe: Pipeline, raster: Any, cfg: Config) -> list[PictureJob]:
     res = raster.resolution_m
     origin = (raster.gx0 * res, raster.gy0 * res)
     _, traj = pipe.trajectory
     path_xy = traj[:, :2] if len(traj) else None
-    for fn, name in ((write_elevation_png, "elevation.png"),
-                     (write_credibility_png, "credibility.png")):
-        fn(tmp / name, raster.elevation_m, raster.credibility, origin_xy_m=origin,
-           resolution_m=res, cred_min=cfg.grid.cred_min, path_xy_m=path_xy,
-           title=f"{name.split('.')[0]}: {pipe.summary()['records']} records")
+    records = pipe.summary()["records"]
+    return [(f"{kind}.png", kind,
+             {"elevation_m": raster.elevation_m, "cred": raster.credibility,
+              "origin_xy_m": origin, "resolution_m": res, "cred_min": cfg.grid.cred_min,
+              "path_xy_m": path_xy, "title": f"{kind}: {records} records"})
+            for kind in ("elevation", "credibility")]
 
 
-def _write_plys(tmp: Path, pipe: Pipeline, raster: Any) -> None:
+def draw_pictures(jobs: Sequence[PictureJob]) -> list[tuple[str, bytes]]:
+    """Return (file name, PNG bytes) of each job (:func:`aigtool.report.png.map_png`)."""
+    from aigtool.report.png import map_png
+
+    return [(name, map_png(kind, **kwargs)) for name, kind, kwargs in jobs]
+
+
+def _quiet_worker() -> None:
+    # Ctrl-C reaches the whole process group: the build stops and reports it, not the worker.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from aigtool.report.png import preload
+
+    preload()
+
+
+class MapPictures:
+    """The PNG maps of a build, drawn by a worker process forked when the build starts.
+
+    Importing matplotlib (~0.5 s) and drawing the two maps (~0.3 s each) are the largest fixed
+    costs of a build, and the drawing needs only the final raster: the worker imports
+    matplotlib while the log is read and mapped, and draws while ``map.aig`` is compressed and
+    the PLY files are written. The bytes are the same either way (the same code on the same
+    arrays). Where there is no ``fork`` start method, or the worker cannot start or dies, the
+    maps are drawn in this process.
+    """
+
+    def __init__(self) -> None:
+        self._pool: Any = None
+        self._future: Any = None
+        self._jobs: Sequence[PictureJob] = ()
+        if "fork" not in multiprocessing.get_all_start_methods():
+            return
+        from concurrent.futures import ProcessPoolExecutor
+
+        try:
+            self._pool = ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context("fork"),
+                initializer=_quiet_worker)
+            self._pool.submit(int)  # starts the worker (and its import of matplotlib) now
+        except OSError:
+            self.close()
+
+    def draw(self, jobs: Sequence[PictureJob]) -> None:
+        """Start drawing `jobs` (in the worker if there is one)."""
+        self._jobs = jobs
+        if self._pool is not None:
+            from concurrent.futures.process import BrokenProcessPool
+
+            try:
+                self._future = self._pool.submit(draw_pictures, jobs)
+            except (BrokenProcessPool, RuntimeError):
+                self._future = None
+
+    def result(self) -> list[tuple[str, bytes]]:
+        """Return (file name, PNG bytes) of the jobs of :meth:`draw`; errors are re-raised."""
+        if self._future is not None:
+            from concurrent.futures.process import BrokenProcessPool
+
+            try:
+                out: list[tuple[str, bytes]] = self._future.result()
+                return out
+            except BrokenProcessPool:
+                pass
+        return draw_pictures(self._jobs)
+
+    def close(self) -> None:
+        """Stop the worker (it ends once it has nothing left to do)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+def _write_plys(tmp: Path, pipe: Pipeline, raster: Any, layers: dict[str, Any]) -> None:
     from aigtool.report.ply import write_elevation_mesh_ply, write_voxels_ply
 
     bmap = pipe.base_map
     assert bmap is not None
-    occ = bmap.window_array("occ")
-    cred = bmap.window_array("cred")
+    # the base map's cells in window order, as map.aig holds them (BaseMap.window_array)
+    occ, cred = layers["base/occ"], layers["base/cred"]
     sel = occ >= bmap.occ_min
     idx = np.argwhere(sel)
     res = np.asarray(bmap.resolution_m)

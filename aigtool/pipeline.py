@@ -16,6 +16,7 @@ from __future__ import annotations
 import heapq
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -112,13 +113,13 @@ def sorted_records(records: Sequence[Record], window_ns: int = REORDER_WINDOW_NS
     n = len(records)
     if n == 0:
         return [], 0
-    t = np.fromiter((r.t_ns for r in records), dtype=np.int64, count=n)
+    t = np.fromiter(map(attrgetter("t_ns"), records), dtype=np.int64, count=n)
     newest_before = np.maximum.accumulate(t)[:-1]
     if n > 1 and bool((t[1:] < newest_before - window_ns).any()):
         late = [0]
         out = list(order_records(records, window_ns, late))
         return out, late[0]
-    kinds = np.fromiter((kind_order(r) for r in records), dtype=np.int64, count=n)
+    kinds = np.fromiter(map(kind_order, records), dtype=np.int64, count=n)
     order = np.lexsort((np.arange(n), kinds, t))
     return [records[i] for i in order.tolist()], 0
 
@@ -163,7 +164,7 @@ class _Chunk:
     head_tilt: list[float] = field(default_factory=list)
     ff_seq: list[int] = field(default_factory=list)
     ff_leg: list[int] = field(default_factory=list)
-    ff_stance: list[bool] = field(default_factory=list)
+    ff_force: list[F64] = field(default_factory=list)
     ff_t: list[int] = field(default_factory=list)
     imu_seq: list[int] = field(default_factory=list)
     imu_t: list[int] = field(default_factory=list)
@@ -258,8 +259,10 @@ class Pipeline:
         # Transforms that change the tree (mounts) split the chunk, so each measurement sees
         # the tree as it stood at its place in the record order.
         start = 0
-        for i, rec in enumerate(records):
-            if isinstance(rec, Transform) and not self._is_pose_transform(rec):
+        for i in [i for i, rec in enumerate(records) if type(rec) is Transform]:
+            rec = records[i]
+            assert isinstance(rec, Transform)
+            if not self._is_pose_transform(rec):
                 if i > start:
                     self._feed_segment(records[start:i])
                 self._apply_transform(rec)
@@ -314,15 +317,27 @@ class Pipeline:
             self._joint_index[names] = layout
         return layout
 
+    def _in_contact(self, forces: list[F64]) -> NDArray[np.bool_]:
+        """Return whether each force's magnitude exceeds the contact threshold."""
+        thr2 = self._force_threshold_n ** 2
+        try:
+            f = np.array(forces, dtype=np.float64) if forces else np.zeros((0, 3))
+        except ValueError:  # forces of different lengths
+            f = np.zeros(0)
+        if f.ndim != 2 or f.shape[1] < 3:  # not all (3,) arrays: one by one
+            f = np.array([[float(x[0]), float(x[1]), float(x[2])] for x in forces],
+                         dtype=np.float64).reshape(-1, 3)
+        fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+        return np.asarray(fx * fx + fy * fy + fz * fz > thr2, dtype=np.bool_)
+
     def _split(self, records: Sequence[Record]) -> _Chunk:
         # The one loop over every record: `type(rec) is` tests, most frequent types first, and
         # bound list appends, because a 10-minute walk has 370,000 records.
         c = _Chunk()
         world, body = self.cfg.pose.world_frame, self.cfg.pose.body_frame
-        thr2 = self._force_threshold_n ** 2
         legs = self._legs
-        ff_seq, ff_leg, ff_stance, ff_t = c.ff_seq.append, c.ff_leg.append, \
-            c.ff_stance.append, c.ff_t.append
+        ff_seq, ff_leg, ff_force, ff_t = c.ff_seq.append, c.ff_leg.append, \
+            c.ff_force.append, c.ff_t.append
         js_seq, js_t, js_angles = c.js_seq.append, c.js_t.append, c.js_angles.append
         head_seq, head_pan, head_tilt = c.head_seq.append, c.head_pan.append, c.head_tilt.append
         layouts = self._joint_index
@@ -332,11 +347,9 @@ class Pipeline:
                 leg = legs.get(rec.leg)  # type: ignore[union-attr]
                 if leg is None:
                     continue
-                f = rec.force_n  # type: ignore[union-attr]
-                fx, fy, fz = float(f[0]), float(f[1]), float(f[2])
                 ff_seq(seq)
                 ff_leg(leg)
-                ff_stance(fx * fx + fy * fy + fz * fz > thr2)
+                ff_force(rec.force_n)  # type: ignore[union-attr]
                 ff_t(rec.t_ns)
             elif kind is JointState:
                 layout = layouts.get(rec.names)  # type: ignore[union-attr]
@@ -398,7 +411,7 @@ class Pipeline:
         # -- stance of each leg just before every record position, and lift-off events
         ff_seq = np.asarray(c.ff_seq, dtype=np.int64)
         ff_leg = np.asarray(c.ff_leg, dtype=np.int64)
-        ff_stance = np.asarray(c.ff_stance, dtype=np.bool_)
+        ff_stance = self._in_contact(c.ff_force)
 
         def stance_before(seqs: NDArray[np.int64]) -> NDArray[np.bool_]:
             out = np.empty((len(seqs), n_legs), dtype=np.bool_)
@@ -535,10 +548,11 @@ class Pipeline:
         counts.messages += n
         # previous stance of the same leg, for lift-off detection
         prev = np.empty(n, dtype=np.bool_)
-        last = self._stance.copy()
-        for i in range(n):
-            prev[i] = last[ff_leg[i]]
-            last[ff_leg[i]] = ff_stance[i]
+        for leg in range(len(LEG_NAMES)):
+            sel = np.flatnonzero(ff_leg == leg)
+            if len(sel):
+                prev[sel[0]] = self._stance[leg]
+                prev[sel[1:]] = ff_stance[sel[:-1]]
         j = np.searchsorted(js_seq, ff_seq, side="left") - 1
         have_js = (j >= 0) | (self._feet_b is not None)
         jj = np.clip(j, 0, None)

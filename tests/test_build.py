@@ -282,3 +282,76 @@ def test_leg_odometry_stays_within_the_simulated_odometric_error(tmp_path: Path)
     assert np.all(err <= bound), float(np.max(err - bound))
     # and it does over-estimate: the slip is really in the log
     assert np.linalg.norm(d_est[-1, :2]) > np.linalg.norm(d_true[-1, :2])
+
+
+# ---------------------------------------------------------------- build speed
+
+def test_pictures_drawn_in_the_worker_or_here_are_the_same_bytes(
+        short_logs: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import aigtool.build as build
+
+    cfg = Config()
+    rules = load_rules(None)
+    run_build(short_logs / "parcours.serial", tmp_path / "worker", cfg, rules, force=False)
+    monkeypatch.setattr(build.multiprocessing, "get_all_start_methods", lambda: ["spawn"])
+    pictures = build.MapPictures()
+    assert pictures._pool is None  # no fork: drawn in this process
+    run_build(short_logs / "parcours.serial", tmp_path / "here", cfg, rules, force=False)
+    for name in ("elevation.png", "credibility.png"):
+        assert (tmp_path / "worker" / name).read_bytes() == (tmp_path / "here" / name).read_bytes()
+
+
+def test_picture_errors_come_back_from_the_worker() -> None:
+    import aigtool.build as build
+
+    pictures = build.MapPictures()
+    try:
+        pictures.draw([("x.png", "elevation", {"elevation_m": np.zeros((3, 3)),
+                                               "cred": np.zeros((4, 4)), "origin_xy_m": (0, 0),
+                                               "resolution_m": 0.1, "cred_min": 0.5})])
+        with pytest.raises(ValueError):
+            pictures.result()
+    finally:
+        pictures.close()
+
+
+def test_parsing_the_rules_does_not_import_skfuzzy() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys; from aigtool.rules import load_rules; load_rules(None); "
+            "print('skfuzzy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=REPO)
+    assert out.stdout.strip() == "False"
+
+
+def test_membership_functions_sample_as_skfuzzy_does() -> None:
+    import skfuzzy
+
+    from aigtool.grid.fuzzy import membership
+
+    def theirs(mf: str, p: tuple[float, ...], x: np.ndarray) -> np.ndarray:
+        f = getattr(skfuzzy, mf)
+        y = f(x, np.array(p)) if mf in ("trimf", "trapmf") else f(x, *p)
+        return np.asarray(y, dtype=np.float64)
+
+    for var in load_rules(None).variables.values():
+        for term in var.terms.values():
+            assert term.values.tobytes() == theirs(term.mf, term.params, var.universe).tobytes()
+    rng = np.random.default_rng(7)
+    for i in range(600):
+        lo = float(rng.uniform(-5, 5))
+        x = np.linspace(lo, lo + float(rng.uniform(0.1, 10)), int(rng.integers(2, 300)))
+        mf = ("trimf", "trapmf", "gaussmf", "sigmf", "smf", "zmf")[i % 6]
+        if mf in ("trimf", "trapmf"):
+            p = np.sort(rng.choice(np.r_[x, rng.uniform(lo - 1, lo + 11, 5)],
+                                   3 if mf == "trimf" else 4))
+            if i % 4 == 0:
+                p[1] = p[0]  # a vertical flank
+            params = tuple(float(v) for v in p)
+        else:
+            a, b = sorted(rng.uniform(lo - 1, lo + 11, 2).tolist())
+            params = (a, b if mf in ("smf", "zmf") else float(rng.uniform(0.01, 3)))
+        assert membership(mf, params, x).tobytes() == theirs(mf, params, x).tobytes(), (
+            mf, params)

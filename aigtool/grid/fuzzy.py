@@ -136,37 +136,103 @@ def _number(tok: str, source: str, line: int, what: str) -> float:
     return value
 
 
+# The membership functions of skfuzzy.membership (scikit-fuzzy 0.5, BSD licence), operation
+# for operation, so that the sampled terms are skfuzzy's bit for bit (tested) without importing
+# skfuzzy (and scipy) to parse a rules file.
+
+def _trimf(x: npt.NDArray[np.float64], abc: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    a, b, c = np.r_[abc]
+    y = np.zeros(len(x))
+    if a != b:
+        idx = np.nonzero(np.logical_and(a < x, x < b))[0]
+        y[idx] = (x[idx] - a) / float(b - a)
+    if b != c:
+        idx = np.nonzero(np.logical_and(b < x, x < c))[0]
+        y[idx] = (c - x[idx]) / float(c - b)
+    at_b = np.nonzero(x == b)
+    y[at_b] = 1
+    return y
+
+
+def _trapmf(x: npt.NDArray[np.float64], abcd: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    a, b, c, d = np.r_[abcd]
+    y = np.ones(len(x))
+    idx = np.nonzero(x <= b)[0]
+    y[idx] = _trimf(x[idx], np.r_[a, b, b])
+    idx = np.nonzero(x >= c)[0]
+    y[idx] = _trimf(x[idx], np.r_[c, c, d])
+    idx = np.nonzero(x < a)[0]
+    y[idx] = np.zeros(len(idx))
+    idx = np.nonzero(x > d)[0]
+    y[idx] = np.zeros(len(idx))
+    return y
+
+
+def _smf(x: npt.NDArray[np.float64], a: float, b: float) -> npt.NDArray[np.float64]:
+    y = np.ones(len(x))
+    y[x <= a] = 0
+    idx = np.logical_and(a <= x, x <= (a + b) / 2.)
+    y[idx] = 2. * ((x[idx] - a) / (b - a)) ** 2.
+    idx = np.logical_and((a + b) / 2. <= x, x <= b)
+    y[idx] = 1 - 2. * ((x[idx] - b) / (b - a)) ** 2.
+    return y
+
+
+def _zmf(x: npt.NDArray[np.float64], a: float, b: float) -> npt.NDArray[np.float64]:
+    y = np.ones(len(x))
+    idx = np.logical_and(a <= x, x < (a + b) / 2.)
+    y[idx] = 1 - 2. * ((x[idx] - a) / (b - a)) ** 2.
+    idx = np.logical_and((a + b) / 2. <= x, x <= b)
+    y[idx] = 2. * ((x[idx] - b) / (b - a)) ** 2.
+    y[x >= b] = 0
+    return y
+
+
+def membership(mf: str, params: Sequence[float], x: npt.NDArray[np.float64]
+               ) -> npt.NDArray[np.float64]:
+    """Return the membership function `mf` (:data:`MF_PARAMS`) with `params` sampled on `x`.
+
+    The same values as ``skfuzzy.<mf>(x, ...)`` (parameters in skfuzzy's order), bit for bit;
+    the parameters are not checked (:func:`parse_rules` does).
+    """
+    p = params
+    if mf == "trimf":
+        return _trimf(x, np.array(p))
+    if mf == "trapmf":
+        return _trapmf(x, np.array(p))
+    if mf == "gaussmf":
+        mean, sigma = p
+        return np.exp(-((x - mean)**2.) / (2 * sigma**2.))
+    if mf == "sigmf":
+        b, c = p
+        return 1. / (1. + np.exp(- c * (x - b)))
+    if mf == "smf":
+        return _smf(x, p[0], p[1])
+    if mf == "zmf":
+        return _zmf(x, p[0], p[1])
+    raise ValueError(f"unknown membership function {mf!r}")
+
+
 def _sample_mf(mf: str, params: tuple[float, ...], x: npt.NDArray[np.float64], source: str,
                line: int, name: str) -> npt.NDArray[np.float64]:
-    """Return the membership function `mf` sampled on `x` with skfuzzy, after checking params."""
-    import skfuzzy
-
+    """Return the membership function `mf` sampled on `x` as skfuzzy does, after checking params."""
     p = params
     where = f"term '{name}': {mf}"
     if mf == "trimf":
         if not p[0] <= p[1] <= p[2]:
             raise _err(source, line, f"{where} needs a <= b <= c, got {p}")
-        y = skfuzzy.trimf(x, np.array(p))
     elif mf == "trapmf":
         if not p[0] <= p[1] <= p[2] <= p[3]:
             raise _err(source, line, f"{where} needs a <= b <= c <= d, got {p}")
-        y = skfuzzy.trapmf(x, np.array(p))
     elif mf == "gaussmf":
         if p[1] <= 0:
             raise _err(source, line, f"{where} needs sigma > 0, got {p[1]}")
-        y = skfuzzy.gaussmf(x, p[0], p[1])
     elif mf == "sigmf":
         if p[1] == 0:
             raise _err(source, line, f"{where} needs a non-zero slope c, got {p[1]}")
-        y = skfuzzy.sigmf(x, p[0], p[1])
-    elif mf == "smf":
-        if not p[0] < p[1]:
-            raise _err(source, line, f"{where} needs a < b, got {p}")
-        y = skfuzzy.smf(x, p[0], p[1])
-    else:  # zmf
-        if not p[0] < p[1]:
-            raise _err(source, line, f"{where} needs a < b, got {p}")
-        y = skfuzzy.zmf(x, p[0], p[1])
+    elif not p[0] < p[1]:  # smf, zmf
+        raise _err(source, line, f"{where} needs a < b, got {p}")
+    y = membership(mf, p, x)
     y = np.asarray(y, dtype=np.float64)
     if not np.all(np.isfinite(y)) or y.max() <= 0.0:
         raise _err(source, line, f"{where} {p} is zero everywhere on the universe "

@@ -15,15 +15,22 @@ from abc import ABC, abstractmethod
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from itertools import islice
+from operator import attrgetter
 from pathlib import Path
 from types import TracebackType
 from typing import Any, ClassVar, TypeVar
+
+import numpy as np
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.records import LogDefects, Record, Transform
 
 T = TypeVar("T")
+
+RECORD_BLOCK = 8192
+"""Records :meth:`LogReader.record_blocks` gathers per list, for readers that yield singly."""
 
 
 @dataclass(frozen=True)
@@ -119,6 +126,15 @@ class LogReader(ABC):
         Nothing is decoded, so this is the cheap pass `aigtool info` uses for rates and gaps.
         """
 
+    def _record_blocks(self) -> Iterator[list[Record]]:
+        """Yield the records of :meth:`_records` in lists (a reader may make them so)."""
+        it = self._records()
+        while True:
+            block = list(islice(it, RECORD_BLOCK))
+            if not block:
+                return
+            yield block
+
     def records(self) -> Iterator[Record]:
         """Return an iterator over the records of the log, in log-time order.
 
@@ -128,20 +144,19 @@ class LogReader(ABC):
         reads the log again from the start and resets ``defects.time_backwards`` and
         :attr:`usage`.
         """
+        for block in self.record_blocks():
+            yield from block
+
+    def record_blocks(self) -> Iterator[list[Record]]:
+        """Return the records of :meth:`records` as an iterator over lists of them."""
         self.defects.time_backwards = 0
         self.usage = {}
-        last_ns: dict[tuple[str, str], int] = {}
+        last_ns: dict[Any, int] = {}
         backwards = 0
         try:
-            for rec in self._records():
-                # One stream per topic, and per child frame on TF topics: a TFMessage holds
-                # the transforms of several broadcasters, each with its own clock.
-                key = (rec.source, rec.child if type(rec) is Transform else "")
-                t = rec.t_ns
-                if t < last_ns.get(key, t):
-                    backwards += 1
-                last_ns[key] = t
-                yield rec
+            for block in self._record_blocks():
+                backwards += _backwards(block, last_ns)
+                yield block
         finally:
             self.defects.time_backwards = backwards
 
@@ -172,6 +187,47 @@ class LogReader(ABC):
                 f"messages={self.message_count})")
 
 
+def _backwards(block: Sequence[Record], last_ns: dict[Any, int]) -> int:
+    """Return how many records of `block` lie before the previous one of their stream.
+
+    `last_ns` holds the time of the last record of each stream so far; it is updated.
+    """
+    n = len(block)
+    # One stream per topic, and per child frame on TF topics: a TFMessage holds the transforms
+    # of several broadcasters, each with its own clock.
+    streams = [(r.source, r.child) if type(r) is Transform else r.source for r in block]
+    try:
+        t = np.fromiter(map(_t_ns, block), dtype=np.int64, count=n)
+    except OverflowError:  # beyond int64: one by one
+        count = 0
+        for key, rec in zip(streams, block, strict=True):
+            before = last_ns.get(key)
+            if before is not None and rec.t_ns < before:
+                count += 1
+            last_ns[key] = rec.t_ns
+        return count
+    ids = {key: i for i, key in enumerate(dict.fromkeys(streams))}
+    sid = np.fromiter(map(ids.__getitem__, streams), dtype=np.int64, count=n)
+    order = np.argsort(sid, kind="stable")  # each stream's records, in block order
+    s, ts = sid[order], t[order]
+    first = np.ones(n, dtype=np.bool_)
+    first[1:] = s[1:] != s[:-1]
+    count = int(np.count_nonzero(~first[1:] & (ts[1:] < ts[:-1])))
+    keys = list(ids)
+    for j in np.flatnonzero(first).tolist():
+        before = last_ns.get(keys[s[j]])
+        if before is not None and ts[j] < before:
+            count += 1
+    last = np.ones(n, dtype=np.bool_)
+    last[:-1] = first[1:]
+    for j in np.flatnonzero(last).tolist():
+        last_ns[keys[s[j]]] = int(ts[j])
+    return count
+
+
+_t_ns = attrgetter("t_ns")
+
+
 # ---------------------------------------------------------------- ordering helpers
 
 @dataclass(frozen=True)
@@ -200,33 +256,43 @@ def merge_runs(runs: Iterable[Run], key: Callable[[Any], int]) -> Iterator[Any]:
     key : callable
         Returns the int64 ns log time of an item.
     """
+    for block in merge_run_blocks(runs, key):
+        yield from block
+
+
+def merge_run_blocks(runs: Iterable[Run], key: Callable[[Any], int]) -> Iterator[Sequence[Any]]:
+    """Return the items of :func:`merge_runs`, in the same order, as lists (one per cluster)."""
     cluster: list[Run] = []
     cluster_end = 0
     for run in runs:
         # A run that starts at the time the cluster ends only touches it: all of the cluster's
         # items come first anyway (ties keep run order), so no merge is needed.
         if cluster and run.start_ns >= cluster_end:
-            yield from _merge_cluster(cluster, key)
+            yield _merge_cluster(cluster, key)
             cluster = []
         if not cluster:
             cluster_end = run.end_ns
         cluster.append(run)
         cluster_end = max(cluster_end, run.end_ns)
     if cluster:
-        yield from _merge_cluster(cluster, key)
+        yield _merge_cluster(cluster, key)
 
 
-def _merge_cluster(cluster: list[Run], key: Callable[[Any], int]) -> Iterator[Any]:
+def _merge_cluster(cluster: list[Run], key: Callable[[Any], int]) -> Sequence[Any]:
     if len(cluster) == 1:
-        yield from cluster[0].load()
-        return
+        return cluster[0].load()
     # heapq.merge is stable: on equal keys the earlier iterable wins.
-    yield from heapq.merge(*(r.load() for r in cluster), key=key)
+    return list(heapq.merge(*(r.load() for r in cluster), key=key))
 
 
-def sort_by_time(items: list[T], key: Callable[[T], int]) -> list[T]:
-    """Return `items` sorted by `key` (stable), without sorting when already in order."""
-    times = [key(x) for x in items]
+def sort_by_time(items: list[T], key: Callable[[T], int], times: list[int] | None = None
+                 ) -> list[T]:
+    """Return `items` sorted by `key` (stable), without sorting when already in order.
+
+    `times`, if given, are the keys of the items (``[key(x) for x in items]``).
+    """
+    if times is None:
+        times = [key(x) for x in items]
     # Sorting sorted ints is one linear pass in timsort; items are only moved when needed.
     if times == sorted(times):
         return items

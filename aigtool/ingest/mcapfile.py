@@ -15,7 +15,7 @@ from __future__ import annotations
 import io
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -27,7 +27,7 @@ from aigtool.ingest.log import (
     Run,
     decompress_chunk,
     fmt_offset,
-    merge_runs,
+    merge_run_blocks,
     sort_by_time,
 )
 from aigtool.ingest.ros_messages import RosConnection, RosLogReader, normalize_msgtype
@@ -40,6 +40,8 @@ OP_DATA_END = 0x0F
 
 _OPLEN = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # op, length, then the Message fields before data
+_LOOSE_BLOCK = 8192  # messages outside chunks handed on together
 _CHUNK = struct.Struct("<QQQI")
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
@@ -314,7 +316,17 @@ class McapContainer:
         append = out.append
         pos, n = 0, len(records)
         unpack_oplen, unpack_msg = _OPLEN.unpack_from, _MSG.unpack_from
+        unpack_message = _MESSAGE_RECORD.unpack_from
+        last = n - _MESSAGE_RECORD.size
         while pos < n:
+            if pos <= last:
+                # the usual record, a whole Message: one unpack
+                op, length, cid, _seq, log_ns, _pub = unpack_message(records, pos)
+                end = pos + 9 + length
+                if op == OP_MESSAGE and length >= 22 and end <= n:
+                    append((log_ns, cid, records[pos + _MESSAGE_RECORD.size:end]))
+                    pos = end
+                    continue
             if pos + 9 > n:
                 raise IngestError(f"{self.label}: chunk at {fmt_offset(offset)}: record header "
                                   f"cut off at chunk byte {pos:,}")
@@ -342,12 +354,13 @@ class McapContainer:
 
     def _chunk_messages(self, f: BinaryIO, ref: _ChunkRef) -> list[RawMessage]:
         msgs = self._parse_chunk(*self._chunk_records(f, ref))
-        for t, _cid, _ in msgs:
-            if t < ref.start_ns or t > ref.end_ns:
-                raise IngestError(f"{self.label}: chunk at {fmt_offset(ref.offset)}: message "
-                                  f"log time {t} ns lies outside the chunk's indexed range "
-                                  f"[{ref.start_ns}, {ref.end_ns}]")
-        return sort_by_time(msgs, _log_time)
+        times = [m[0] for m in msgs]
+        if times and (min(times) < ref.start_ns or max(times) > ref.end_ns):
+            t = next(t for t in times if t < ref.start_ns or t > ref.end_ns)
+            raise IngestError(f"{self.label}: chunk at {fmt_offset(ref.offset)}: message "
+                              f"log time {t} ns lies outside the chunk's indexed range "
+                              f"[{ref.start_ns}, {ref.end_ns}]")
+        return sort_by_time(msgs, _log_time, times)
 
     # ------------------------------------------------------------ linear scan
 
@@ -420,34 +433,51 @@ class McapContainer:
 
     def messages(self) -> Iterator[RawMessage]:
         """Return an iterator over (log time ns, channel id, data) in log-time order."""
+        for block in self.message_blocks():
+            yield from block
+
+    def message_blocks(self) -> Iterator[Sequence[RawMessage]]:
+        """Return the messages of :meth:`messages`, in the same order, as lists (by chunk)."""
         with self._open() as f:
             if self.indexed:
                 runs = (Run(r.start_ns, r.end_ns, partial(self._chunk_messages, f, r))
                         for r in self._chunks)
-                yield from merge_runs(runs, _log_time)
+                yield from merge_run_blocks(runs, _log_time)
             elif self._sorted:
                 yield from self._scan_stream(f)
             else:
-                yield from sorted(self._scan(f, collect=True), key=_log_time)
+                yield sorted(self._scan(f, collect=True), key=_log_time)
 
-    def _scan_stream(self, f: BinaryIO) -> Iterator[RawMessage]:
-        # The scan at open found the messages in order: stream them chunk by chunk.
+    def _scan_stream(self, f: BinaryIO) -> Iterator[list[RawMessage]]:
+        # The scan at open found the messages in order: stream them chunk by chunk (loose
+        # messages between chunks gathered in lists of up to _LOOSE_BLOCK).
         f.seek(8)
         pos = 8
+        loose: list[RawMessage] = []
         while True:
             head = f.read(9)
             if len(head) < 9:
+                if loose:
+                    yield loose
                 raise IngestError(f"{self.label}: {fmt_offset(pos)}: file ends inside a record "
                                   "header (it changed since it was opened?)")
             op, length = _OPLEN.unpack(head)
             if op == OP_FOOTER:
+                if loose:
+                    yield loose
                 return
             body = f.read(length)
             if op == OP_CHUNK:
-                yield from self._parse_chunk(*self._chunk_body(body, pos))
+                if loose:
+                    yield loose
+                    loose = []
+                yield self._parse_chunk(*self._chunk_body(body, pos))
             elif op == OP_MESSAGE and length >= 22:
                 cid, _seq, log_ns, _pub = _MSG.unpack_from(body, 0)
-                yield (log_ns, cid, body[22:])
+                loose.append((log_ns, cid, body[22:]))
+                if len(loose) >= _LOOSE_BLOCK:
+                    yield loose
+                    loose = []
             pos += 9 + length
 
     @property
@@ -497,3 +527,6 @@ class McapLog(RosLogReader):
 
     def _raw(self) -> Iterator[tuple[int, int, bytes]]:
         return self.container.messages()
+
+    def _raw_blocks(self) -> Iterator[Sequence[tuple[int, int, bytes]]]:
+        return self.container.message_blocks()

@@ -36,7 +36,9 @@ for the high-rate types.
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import re
 import struct
 from abc import abstractmethod
@@ -44,11 +46,14 @@ from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cache, lru_cache, partial
+from itertools import islice
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from aigtool import __version__
 from aigtool.config import LEG_NAMES, Config
 from aigtool.ingest.log import LogReader, TopicInfo
 from aigtool.ingest.records import (
@@ -262,11 +267,17 @@ def _f64_array(buf: bytes, count: int, offset: int) -> NDArray[np.float64]:
     return np.frombuffer(buf, "<f8", count, offset).astype(np.float64)
 
 
-def _joint_state_decoder(topic: str, cdr: bool) -> Decoder:
-    # The names block is the same in every message of a topic: compare bytes, parse once.
-    cache: list[Any] = [b"", ()]
+_NAME_BLOCKS_KEPT = 8
+"""Distinct JointState names blocks of one count a decoder remembers (a bound for odd logs)."""
 
-    def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
+
+def _joint_state_layout(cdr: bool) -> Callable[[bytes], tuple[int, tuple[str, ...], int, int]]:
+    """Return a function: JointState bytes -> (stamp, names, offset of the positions, count)."""
+    # A topic carries few distinct names blocks (the legs' joints, the head's pan and tilt):
+    # compare bytes with the blocks seen before (by name count), parse a new one once.
+    known: dict[int, list[tuple[bytes, tuple[str, ...]]]] = {}
+
+    def layout(buf: bytes) -> tuple[int, tuple[str, ...], int, int]:
         if cdr:
             stamp, _frame, pos = _cdr_header(buf)
             pos += (4 - pos) & 3
@@ -274,10 +285,13 @@ def _joint_state_decoder(topic: str, cdr: bool) -> Decoder:
             stamp, _frame, pos = _ros1_header(buf)
         (n,) = _U32.unpack_from(buf, pos)
         pos += 4
-        block, names = cache
-        if len(names) == n and buf[pos:pos + len(block)] == block:
-            pos += len(block)
-        else:
+        names: tuple[str, ...] | None = None
+        for block, cached in known.get(n, ()):
+            if buf[pos:pos + len(block)] == block:
+                pos += len(block)
+                names = cached
+                break
+        if names is None:
             start = pos
             parsed = []
             for _ in range(n):
@@ -291,38 +305,75 @@ def _joint_state_decoder(topic: str, cdr: bool) -> Decoder:
                 parsed.append(buf[pos:end - 1 if cdr else end].decode("utf-8", "replace"))
                 pos = end
             names = tuple(parsed)
-            cache[0], cache[1] = buf[start:pos], names
+            seen = known.setdefault(n, [])
+            if len(seen) >= _NAME_BLOCKS_KEPT:
+                seen.pop(0)
+            seen.append((buf[start:pos], names))
         if cdr:
             pos += (4 - pos) & 3
         (m,) = _U32.unpack_from(buf, pos)
         pos += 4
         if cdr and m:
             pos += (4 - pos) & 7
+        return stamp, names, pos, m
+
+    return layout
+
+
+def _joint_state_decoder(topic: str, cdr: bool) -> tuple[Decoder, BatchDecoder]:
+    layout = _joint_state_layout(cdr)
+
+    def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
+        stamp, names, pos, m = layout(buf)
         if m == 0:
             return "no joint positions"
         position = _f64_array(buf, m, pos)
-        if m != n:
-            k = min(m, n)
+        if m != len(names):
+            k = min(m, len(names))
             names, position = names[:k], position[:k]
         return (JointState(stamp or log_ns, names, position, topic),)
 
-    return decode
+    def head(buf: bytes) -> tuple[Any, int, int] | None:
+        _stamp, names, pos, m = layout(buf)
+        if m == 0:
+            return None
+        return names[:min(m, len(names))], pos, 8 * m
+
+    def make(t: list[int], values: NDArray[np.uint8], names: tuple[str, ...]
+             ) -> list[Record]:
+        position = _readonly(values.view("<f8")[:, :len(names)])
+        return [JointState(ti, names, p, topic) for ti, p in zip(t, position, strict=True)]
+
+    return decode, BatchDecoder(cdr, head, make)
 
 
-def _wrench_decoder(topic: str, leg: str | None, cdr: bool) -> Decoder:
-    def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
+def _wrench_decoder(topic: str, leg: str | None, cdr: bool) -> tuple[Decoder, BatchDecoder]:
+    def layout(buf: bytes) -> tuple[int, str, int]:
         if cdr:
             stamp, frame, pos = _cdr_header(buf)
             pos += (4 - pos) & 7
         else:
             stamp, frame, pos = _ros1_header(buf)
+        return stamp, frame, pos
+
+    def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
+        stamp, frame, pos = layout(buf)
         the_leg = leg if leg is not None else _leg_from_frame(frame)
         if the_leg is None:
             return _bad_foot_frame(frame)
         force = np.array(_D3.unpack_from(buf, pos), dtype=np.float64)
         return (FootForce(stamp or log_ns, the_leg, force, topic),)
 
-    return decode
+    def head(buf: bytes) -> tuple[Any, int, int] | None:
+        _stamp, frame, pos = layout(buf)
+        the_leg = leg if leg is not None else _leg_from_frame(frame)
+        return None if the_leg is None else (the_leg, pos, 24)
+
+    def make(t: list[int], values: NDArray[np.uint8], the_leg: str) -> list[Record]:
+        force = _readonly(values.view("<f8"))
+        return [FootForce(ti, the_leg, f, topic) for ti, f in zip(t, force, strict=True)]
+
+    return decode, BatchDecoder(cdr, head, make)
 
 
 def _leg_from_frame(frame: str) -> str | None:
@@ -343,8 +394,8 @@ def _range_sensor(sensor: str | None, radiation: int) -> str | None:
 _ULTRASOUND_SKIP = "ULTRASOUND Range on a topic that is neither topics.laser nor topics.ir"
 
 
-def _range_decoder(topic: str, sensor: str | None, cdr: bool) -> Decoder:
-    def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
+def _range_decoder(topic: str, sensor: str | None, cdr: bool) -> tuple[Decoder, BatchDecoder]:
+    def layout(buf: bytes) -> tuple[int, str, int, int]:
         if cdr:
             stamp, frame, pos = _cdr_header(buf)
             if pos >= len(buf):
@@ -358,29 +409,142 @@ def _range_decoder(topic: str, sensor: str | None, cdr: bool) -> Decoder:
                 raise DecodeError("message ends before radiation_type")
             radiation = buf[pos]
             pos += 1
+        return stamp, frame, radiation, pos
+
+    def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
+        stamp, frame, radiation, pos = layout(buf)
         fov, rmin, rmax, rng = _F4.unpack_from(buf, pos)
         kind = _range_sensor(sensor, radiation)
         if kind is None:
             return _ULTRASOUND_SKIP
         return (Range(stamp or log_ns, kind, norm_frame(frame), rng, rmin, rmax, fov, topic),)
 
-    return decode
+    def head(buf: bytes) -> tuple[Any, int, int] | None:
+        _stamp, frame, radiation, pos = layout(buf)
+        kind = _range_sensor(sensor, radiation)
+        return None if kind is None else ((kind, norm_frame(frame)), pos, 16)
+
+    def make(t: list[int], values: NDArray[np.uint8], info: tuple[str, str]) -> list[Record]:
+        kind, frame = info
+        v = values.view("<f4")
+        return [Range(ti, kind, frame, rng, rmin, rmax, fov, topic)
+                for ti, fov, rmin, rmax, rng in zip(t, v[:, 0].tolist(), v[:, 1].tolist(),
+                                                    v[:, 2].tolist(), v[:, 3].tolist(),
+                                                    strict=True)]
+
+    return decode, BatchDecoder(cdr, head, make)
 
 
-def _imu_decoder(topic: str, cdr: bool) -> Decoder:
-    def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
+def _imu_decoder(topic: str, cdr: bool) -> tuple[Decoder, BatchDecoder]:
+    def layout(buf: bytes) -> tuple[int, str, int]:
         if cdr:
             stamp, frame, pos = _cdr_header(buf)
             pos += (4 - pos) & 7
         else:
             stamp, frame, pos = _ros1_header(buf)
+        return stamp, frame, pos
+
+    def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
+        stamp, frame, pos = layout(buf)
         v = _D37.unpack_from(buf, pos)
         orientation = None if v[4] == -1.0 else np.array(v[0:4], dtype=np.float64)
         return (Imu(stamp or log_ns, norm_frame(frame), orientation,
                     np.array(v[13:16], dtype=np.float64), np.array(v[25:28], dtype=np.float64),
                     topic),)
 
-    return decode
+    def head(buf: bytes) -> tuple[Any, int, int] | None:
+        _stamp, frame, pos = layout(buf)
+        return norm_frame(frame), pos, _D37.size
+
+    def make(t: list[int], values: NDArray[np.uint8], frame: str) -> list[Record]:
+        v = _readonly(values.view("<f8"))
+        quat = [None if no else q for no, q in zip((v[:, 4] == -1.0).tolist(), v[:, 0:4],
+                                                    strict=True)]
+        return [Imu(ti, frame, q, w, a, topic)
+                for ti, q, w, a in zip(t, quat, v[:, 13:16], v[:, 25:28], strict=True)]
+
+    return decode, BatchDecoder(cdr, head, make)
+
+
+def _readonly(a: NDArray[Any]) -> NDArray[Any]:
+    a.flags.writeable = False
+    return a
+
+
+BATCH_MIN = 16
+"""Messages of one connection (and one size) below which a block decodes them one by one."""
+
+
+class BatchDecoder:
+    """Decodes many messages of one connection at once, to what its decoder makes of each.
+
+    Messages of one size whose bytes agree with the first one's everywhere but in the header
+    stamp and the values (the frame id, the joint names, the counts and the padding, i.e.
+    everything that decides the layout) have the first one's layout: the first message goes
+    through the type's layout function, the values of all of them are read as one numpy
+    array, and each record holds a read-only row of it. The records equal those of the
+    one-by-one decoder; a message the batch does not take (another layout, a skip, bytes that
+    do not decode) is left for the one-by-one decoder.
+
+    Parameters
+    ----------
+    cdr : bool
+        Little-endian CDR (the 4-byte encapsulation header must agree too) or ROS 1.
+    head : callable
+        ``head(buf) -> (info, offset of the values, their size in bytes)``, or None when the
+        message is not one the batch makes (a skip); may raise on bytes that do not decode.
+    make : callable
+        ``make(stamps, values, info) -> records``: `values` is the (n, size) uint8 matrix of
+        the values, `stamps` the record times (header stamp, else log time).
+    """
+
+    def __init__(self, cdr: bool,
+                 head: Callable[[bytes], tuple[Any, int, int] | None],
+                 make: Callable[[list[int], NDArray[np.uint8], Any], list[Record]]) -> None:
+        self.cdr = cdr
+        self.head = head
+        self.make = make
+
+    def __call__(self, datas: Sequence[bytes], log_ns: Sequence[int]
+                 ) -> tuple[list[Record | None], int]:
+        """Return the record of each message (None: not taken) and how many were taken."""
+        out: list[Record | None] = [None] * len(datas)
+        sizes = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
+        taken = 0
+        for size in np.unique(sizes).tolist():
+            idx = np.flatnonzero(sizes == size)
+            if len(idx) < BATCH_MIN:
+                continue
+            first = datas[int(idx[0])]
+            if self.cdr and not _is_cdr_le(first):
+                continue
+            try:
+                head = self.head(first)
+            except Exception:  # noqa: BLE001 - the one-by-one decoder reports it
+                head = None
+            if head is None:
+                continue
+            info, at, n_bytes = head
+            if at < 12 or at + n_bytes > size:
+                continue
+            rows = np.frombuffer(b"".join([datas[i] for i in idx.tolist()]),
+                                 dtype=np.uint8).reshape(len(idx), size)
+            same = (rows[:, 12:at] == rows[0, 12:at]).all(axis=1)
+            if self.cdr:
+                same &= (rows[:, :4] == rows[0, :4]).all(axis=1)
+            if not same.all():
+                idx, rows = idx[same], rows[same]
+            stamps = np.ascontiguousarray(rows[:, 4:12]).view("<u4")
+            sec = stamps[:, 0].view("<i4") if self.cdr else stamps[:, 0]
+            t = sec.astype(np.int64) * _NS + stamps[:, 1].astype(np.int64)
+            t = np.where(t != 0, t, np.asarray([log_ns[i] for i in idx.tolist()],
+                                               dtype=np.int64))
+            records = self.make(t.tolist(), np.ascontiguousarray(rows[:, at:at + n_bytes]),
+                                info)
+            for i, rec in zip(idx.tolist(), records, strict=True):
+                out[i] = rec
+            taken += len(records)
+        return out, taken
 
 
 def _tf_decoder(topic: str, static: bool, cdr: bool) -> Decoder:
@@ -685,22 +849,87 @@ def normalize_definition(text: str, msgtype: str) -> tuple[tuple[str, tuple[str,
     return tuple(sorted(out.items()))
 
 
+# The standard definitions (normalised) and ROS 1 md5sums come from rosbags' typestores, whose
+# import costs ~0.2 s; they are kept on disk per rosbags version, beside the gain tables of
+# aigtool.rules (an optimisation only: any problem with the file means computing them again).
+_DEFINITIONS_FORMAT = 1
+
+
+def _definitions_path() -> Path | None:
+    try:
+        from importlib.metadata import version
+
+        rosbags = version("rosbags")
+    except Exception:  # noqa: BLE001 - no version to key the file by: no file
+        return None
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    name = f"ros-definitions-{__version__}-{_DEFINITIONS_FORMAT}-rosbags-{rosbags}.json"
+    return Path(base) / "aigtool" / name
+
+
+@cache
+def _definitions() -> dict[str, Any]:
+    path = _definitions_path()
+    try:
+        data = json.loads(path.read_text(encoding="utf-8")) if path is not None else {}
+    except (OSError, ValueError):
+        data = {}
+    return data if isinstance(data, dict) else {}
+
+
+def _remember_definition(key: str, value: Any) -> None:
+    known = _definitions()
+    known[key] = value
+    path = _definitions_path()
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(json.dumps(known, sort_keys=True), encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:
+        pass  # a read-only home must not stop a build
+
+
+def _standard_store(ros_version: int, index: int) -> Any:
+    return _standard_stores(ros_version)[index]
+
+
 @cache
 def _standard_texts(ros_version: int, msgtype: str) -> tuple[tuple[Any, Any], ...]:
-    found = []
-    for store in _standard_stores(ros_version):
-        if msgtype in store.fielddefs:
-            text, _ = store.generate_msgdef(msgtype, ros_version=ros_version)
-            found.append((normalize_definition(text, msgtype), store))
-    return tuple(found)
+    """Return (normalised standard definition, its store's factory) of each standard store."""
+    key = f"texts {ros_version} {msgtype}"
+    entry: Any = _definitions().get(key)
+    try:
+        found = [(int(i), tuple((str(name), tuple(str(x) for x in lines))
+                                for name, lines in norm)) for i, norm in entry]
+    except (TypeError, ValueError):  # not in the file (None), or not what it should hold
+        found = []
+        for i, store in enumerate(_standard_stores(ros_version)):
+            if msgtype in store.fielddefs:
+                text, _ = store.generate_msgdef(msgtype, ros_version=ros_version)
+                norm = normalize_definition(text, msgtype)
+                if norm is not None:
+                    found.append((i, norm))
+        _remember_definition(key, found)
+    return tuple((norm, partial(_standard_store, ros_version, i)) for i, norm in found)
 
 
 @cache
 def _standard_md5(msgtype: str) -> str:
+    """Return the md5sum of a standard ROS 1 type (rosbags' Noetic store), "" for others."""
+    key = f"md5 {msgtype}"
+    md5 = _definitions().get(key)
+    if isinstance(md5, str):
+        return md5
     try:
-        return str(builtin_store(1).generate_msgdef(msgtype)[1])
+        store = builtin_store(1)
+        md5 = str(store.generate_msgdef(msgtype)[1]) if msgtype in store.fielddefs else ""
     except Exception:  # noqa: BLE001 - not a standard type: no shortcut
-        return ""
+        md5 = ""
+    _remember_definition(key, md5)
+    return md5
 
 
 @dataclass
@@ -728,10 +957,6 @@ class Resolved:
         if self._store is None and self.factory is not None:
             self._store = self.factory()
         return self._store
-
-
-def _same(store: Any) -> Any:
-    return store
 
 
 def _store_from_types(types: Any, ros_version: int) -> Any:
@@ -789,15 +1014,15 @@ class TypeResolver:
         from rosbags.typesys import get_types_from_idl, get_types_from_msg
 
         v = self.ros_version
+        if v == 1 and digest and _standard_md5(msgtype) == digest:
+            return Resolved(True, "log", factory=partial(builtin_store, 1))
+        if definition.strip() and fmt != "ros2idl":
+            norm = normalize_definition(definition, msgtype)
+            for std_norm, factory in _standard_texts(v, msgtype):
+                if norm == std_norm:
+                    return Resolved(True, "log", factory=factory)
         builtin = builtin_store(v)
-        if v == 1 and digest and msgtype in builtin.fielddefs and _standard_md5(msgtype) == digest:
-            return Resolved(True, "log", factory=lambda: builtin)
         if definition.strip():
-            if fmt != "ros2idl":
-                norm = normalize_definition(definition, msgtype)
-                for std_norm, store in _standard_texts(v, msgtype):
-                    if norm == std_norm:
-                        return Resolved(True, "log", factory=partial(_same, store))
             try:
                 if fmt == "ros2idl" or definition.lstrip().startswith("=" * 80 + "\nIDL:"):
                     types = get_types_from_idl(definition)
@@ -865,17 +1090,28 @@ def make_decoder(conn: RosConnection, cfg: Config,
 
     The decoder is None when the topic is ignored; `usage.reason` then says why.
     """
+    dec, _batch, usage, resolved = make_decoders(conn, cfg, resolver)
+    return dec, usage, resolved
+
+
+def make_decoders(conn: RosConnection, cfg: Config, resolver: TypeResolver
+                  ) -> tuple[Decoder | None, BatchDecoder | None, Usage, Resolved | None]:
+    """Return what :func:`make_decoder` does, and the connection's :class:`BatchDecoder`.
+
+    The batch decoder is None unless the type has a fixed-layout fast decoder (JointState,
+    WrenchStamped, Range, Imu) and the log's definition of it is the standard one.
+    """
     usage = classify(conn.topic, conn.msgtype, cfg)
     if not usage.record:
-        return None, usage, None
+        return None, None, usage, None
     if conn.encoding not in ("cdr", "ros1"):
-        return None, Usage("", reason=f"message encoding {conn.encoding!r} is not CDR or "
-                                          "ROS 1"), None
+        return None, None, Usage("", reason=f"message encoding {conn.encoding!r} is not CDR "
+                                                "or ROS 1"), None
     cdr = conn.encoding == "cdr"
     resolved = resolver.resolve(conn.msgtype, conn.definition, conn.definition_format,
                                 conn.digest if not cdr else "")
     if not resolved.decodable:
-        return None, Usage("", reason=f"cannot decode: {resolved.problem}"), resolved
+        return None, None, Usage("", reason=f"cannot decode: {resolved.problem}"), resolved
 
     t = norm_topic(conn.topic)
     leg: str | None = None
@@ -899,22 +1135,23 @@ def make_decoder(conn: RosConnection, cfg: Config,
                                   static=static)
 
     if not resolved.standard or msgtype not in FAST_TYPES:
-        return generic, usage, resolved
+        return generic, None, usage, resolved
+    batch: BatchDecoder | None = None
     if msgtype == JOINT_STATE:
-        fast = _joint_state_decoder(topic, cdr)
+        fast, batch = _joint_state_decoder(topic, cdr)
     elif msgtype == WRENCH_STAMPED:
-        fast = _wrench_decoder(topic, leg, cdr)
+        fast, batch = _wrench_decoder(topic, leg, cdr)
     elif msgtype == RANGE:
-        fast = _range_decoder(topic, sensor, cdr)
+        fast, batch = _range_decoder(topic, sensor, cdr)
     elif msgtype == IMU:
-        fast = _imu_decoder(topic, cdr)
+        fast, batch = _imu_decoder(topic, cdr)
     elif msgtype in (TF_MESSAGE, TF1_MESSAGE):
         fast = _tf_decoder(topic, static, cdr)
     elif msgtype == ODOMETRY:
         fast = _odometry_decoder(topic, cdr)
     else:
         fast = _scan_decoder(topic, msgtype == MULTI_ECHO, cdr)
-    return (_little_endian_or(fast, generic) if cdr else fast), usage, resolved
+    return (_little_endian_or(fast, generic) if cdr else fast), batch, usage, resolved
 
 
 class RosLogReader(LogReader):
@@ -935,6 +1172,15 @@ class RosLogReader(LogReader):
     @abstractmethod
     def _raw(self) -> Iterator[tuple[int, int, bytes]]:
         """Yield (log time ns, connection key, serialised message) in log-time order."""
+
+    def _raw_blocks(self) -> Iterator[Sequence[tuple[int, int, bytes]]]:
+        """Yield the messages of :meth:`_raw`, in the same order, in lists."""
+        raw = self._raw()
+        while True:
+            block = list(islice(raw, BLOCK_MESSAGES))
+            if not block:
+                return
+            yield block
 
     def _resolver_for(self) -> TypeResolver:
         if self._resolver is None:
@@ -989,45 +1235,105 @@ class RosLogReader(LogReader):
             yield topic_of.get(key, "?"), log_ns
 
     def _records(self) -> Iterator[Record]:
+        for block in self._record_blocks():
+            yield from block
+
+    def _record_blocks(self) -> Iterator[list[Record]]:
+        # The raw messages are taken a block at a time; in a block the messages of each
+        # connection that has a BatchDecoder go through it together, the others (and the
+        # messages it leaves) one by one. The records keep the message order.
         resolver = self._resolver_for()
         decoders: dict[int, Decoder] = {}
+        batches: dict[int, BatchDecoder] = {}
         topic_of: dict[int, str] = {}
         for c in self.connections:
-            dec, _usage, _resolved = make_decoder(c, self.cfg, resolver)
+            dec, batch, _usage, _resolved = make_decoders(c, self.cfg, resolver)
             if dec is not None:
                 decoders[c.key] = dec
                 topic_of[c.key] = c.topic
+                if batch is not None:
+                    batches[c.key] = batch
         made: Counter[int] = Counter()  # messages that gave records, per connection
         skipped: dict[int, Counter[str]] = {k: Counter() for k in decoders}
-        failures: dict[int, tuple[int, int, int, str]] = {}
-        get = decoders.get
+        # per connection: (failures, index of the first on its connection, its log time, its
+        # text, its index in the log)
+        failures: dict[int, tuple[int, int, int, str, int]] = {}
+        seen: Counter[int] = Counter()  # messages taken so far, per connection
+        done = 0
         try:
-            for log_ns, key, data in self._raw():
-                dec = get(key)
-                if dec is None:
+            for msgs in self._raw_blocks():
+                n = len(msgs)
+                if n == 0:
                     continue
-                try:
-                    out = dec(data, log_ns)
-                except Exception as exc:  # noqa: BLE001 - a bad message is a defect, not a crash
-                    out = "undecodable"
-                    first = failures.get(key)
-                    index = made[key] + sum(skipped[key].values())
-                    failures[key] = (first[0] + 1, *first[1:]) if first else (
-                        1, index, log_ns, _one_line(exc))
-                if out.__class__ is str:
-                    skipped[key][out] += 1  # type: ignore[index]
-                    continue
-                made[key] += 1
-                yield from out  # type: ignore[misc]
+                if n < BATCH_MIN:  # too few to group: as one part per message
+                    parts: Any = [[i] for i in range(n)]
+                    keys: Any = [m[1] for m in msgs]
+                else:
+                    keys = np.fromiter((m[1] for m in msgs), dtype=np.int64, count=n)
+                    order = np.argsort(keys, kind="stable")
+                    parts = np.split(order, np.flatnonzero(np.diff(keys[order])) + 1)
+                out: list[Any] = [None] * n
+                for part in parts:
+                    key = int(keys[part[0]])
+                    dec = decoders.get(key)
+                    if dec is None:
+                        continue
+                    where = list(part) if n < BATCH_MIN else part.tolist()
+                    first = seen[key]
+                    seen[key] += len(where)
+                    batch = batches.get(key)
+                    if batch is not None and len(where) >= BATCH_MIN:
+                        got, taken = batch([msgs[i][2] for i in where],
+                                           [msgs[i][0] for i in where])
+                        made[key] += taken
+                    else:
+                        got, taken = [None] * len(where), 0
+                    if taken == len(where):
+                        for i, rec in zip(where, got, strict=True):
+                            out[i] = rec
+                        continue
+                    for j, (i, rec) in enumerate(zip(where, got, strict=True)):
+                        if rec is not None:
+                            out[i] = rec
+                            continue
+                        log_ns, _key, data = msgs[i]
+                        try:
+                            res = dec(data, log_ns)
+                        except Exception as exc:  # noqa: BLE001 - a bad message is a defect
+                            res = "undecodable"
+                            fail = failures.get(key)
+                            failures[key] = (fail[0] + 1, *fail[1:]) if fail else (
+                                1, first + j, log_ns, _one_line(exc), done + i)
+                        if res.__class__ is str:
+                            skipped[key][res] += 1  # type: ignore[index]
+                            continue
+                        made[key] += 1
+                        out[i] = res
+                done += n
+                block: list[Record] = []
+                append, extend = block.append, block.extend
+                for res in out:
+                    if res is None:
+                        continue
+                    if res.__class__ is tuple or res.__class__ is list:
+                        extend(res)
+                    else:
+                        append(res)
+                yield block
         finally:
             for key, topic in topic_of.items():
                 if made[key] or skipped[key]:
                     usage = self.topic_usage(topic)
                     usage.records += made[key]
                     usage.skipped.update(skipped[key])
-            for key, (n, i, log_ns, text) in failures.items():
-                self.note(f"{n} message(s) on {topic_of[key]} could not be decoded (first: "
+            for key, (count, i, log_ns, text, _at) in sorted(failures.items(),
+                                                              key=lambda kv: kv[1][4]):
+                self.note(f"{count} message(s) on {topic_of[key]} could not be decoded (first: "
                           f"message {i} at log time {log_ns} ns: {text})")
+
+
+BLOCK_MESSAGES = 8192
+"""Raw messages a ROS reader decodes together (see :class:`BatchDecoder`)."""
 
 
 # ---------------------------------------------------------------- encoders (for the writers)

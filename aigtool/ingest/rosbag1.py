@@ -21,7 +21,7 @@ high-rate types, rosbags' ROS 1 deserialiser with the bag's definitions for the 
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -29,7 +29,13 @@ from typing import BinaryIO
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest.log import Run, decompress_chunk, fmt_offset, merge_runs, sort_by_time
+from aigtool.ingest.log import (
+    Run,
+    decompress_chunk,
+    fmt_offset,
+    merge_run_blocks,
+    sort_by_time,
+)
 from aigtool.ingest.ros_messages import RosConnection, RosLogReader, normalize_msgtype
 
 ROSBAG_MAGIC = b"#ROSBAG V2.0\n"
@@ -341,7 +347,17 @@ class Rosbag1Log(RosLogReader):
         # order, 38 bytes): learnt from the first one, checked by its field names on each
         # record, it saves parsing the fields of every message.
         layout: tuple[int, int, int] | None = None
+        fast: _MessageRecord | None = None
         while i < n:
+            if fast is not None and i + fast.size <= n:
+                hit = fast.match(buf, i)  # the test below, with one unpack
+                if hit is not None:
+                    dstart = i + fast.size
+                    dend = dstart + hit[2]
+                    if dend <= n:
+                        append((hit[0], hit[1], buf[dstart:dend]))
+                        i = dend
+                        continue
             if i + 4 > n:
                 raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: record cut off at "
                                   f"chunk byte {i:,}")
@@ -370,6 +386,10 @@ class Rosbag1Log(RosLogReader):
             op = fields.get("op")
             if op == b"\x02" and layout is None and hlen == _MSG_HEADER_LEN:
                 layout = _message_layout(buf, i + 4, hend)
+                try:
+                    fast = None if layout is None else _MessageRecord(layout)
+                except ValueError:
+                    fast = None
             if op == b"\x02":
                 conn = fields.get("conn")
                 t = fields.get("time")
@@ -391,17 +411,26 @@ class Rosbag1Log(RosLogReader):
         if len(msgs) != sum(ch.counts.values()):
             self.note(f"chunk at {fmt_offset(ch.pos)} holds {len(msgs)} messages, its chunk info "
                       f"counts {sum(ch.counts.values())}")
-        for t, cid, _ in msgs:
-            if t < ch.start_ns or t > ch.end_ns:
-                raise IngestError(f"{self.label}: chunk at {fmt_offset(ch.pos)}: message time "
-                                  f"{t} ns lies outside the chunk's indexed range "
-                                  f"[{ch.start_ns}, {ch.end_ns}]")
-            if cid not in self._conn_meta:
-                raise IngestError(f"{self.label}: chunk at {fmt_offset(ch.pos)}: message on "
-                                  f"connection {cid}, which no connection record defines")
-        return sort_by_time(msgs, _log_time)
+        times = [m[0] for m in msgs]
+        known = self._conn_meta
+        if times and (min(times) < ch.start_ns or max(times) > ch.end_ns
+                      or not all(m[1] in known for m in msgs)):
+            for t, cid, _ in msgs:
+                if t < ch.start_ns or t > ch.end_ns:
+                    raise IngestError(f"{self.label}: chunk at {fmt_offset(ch.pos)}: message "
+                                      f"time {t} ns lies outside the chunk's indexed range "
+                                      f"[{ch.start_ns}, {ch.end_ns}]")
+                if cid not in known:
+                    raise IngestError(f"{self.label}: chunk at {fmt_offset(ch.pos)}: message "
+                                      f"on connection {cid}, which no connection record "
+                                      f"defines")
+        return sort_by_time(msgs, _log_time, times)
 
     def _raw(self) -> Iterator[RawMessage]:
+        for block in self._raw_blocks():
+            yield from block
+
+    def _raw_blocks(self) -> Iterator[Sequence[RawMessage]]:
         try:
             f = open(self.path, "rb")  # noqa: SIM115 - closed in the finally below
         except OSError as exc:
@@ -409,7 +438,7 @@ class Rosbag1Log(RosLogReader):
         try:
             runs = (Run(c.start_ns, c.end_ns, partial(self._checked_chunk, f, c))
                     for c in self._chunks)
-            yield from merge_runs(runs, _log_time)
+            yield from merge_run_blocks(runs, _log_time)
         finally:
             f.close()
 
@@ -419,6 +448,41 @@ def _log_time(m: RawMessage) -> int:
 
 
 _MSG_HEADER_LEN = 38  # op=<1>, conn=<4>, time=<8>: three fields with their lengths
+
+
+class _MessageRecord:
+    """The message records of one learnt header layout, unpacked with one Struct.
+
+    :meth:`match` applies the test of the loop in :meth:`Rosbag1Log._chunk_messages` (header
+    length, the names before the op, conn and time values, op 2) and returns (log time, conn,
+    data length), or None.
+    """
+
+    def __init__(self, layout: tuple[int, int, int]) -> None:
+        at_op, at_conn, at_time = layout
+        fields = sorted([(at_op - 3, "op", "3sB", 4), (at_conn - 5, "conn", "5sI", 9),
+                         (at_time - 5, "time", "5sII", 13)])
+        fmt, pos, index = "<I", 0, 1
+        where: dict[str, int] = {}
+        for begin, name, code, size in fields:
+            if begin < pos:
+                raise ValueError("overlapping header fields")
+            fmt += f"{begin - pos}x{code}" if begin > pos else code
+            where[name] = index
+            index += len(code) - 1
+            pos = begin + size
+        fmt += f"{_MSG_HEADER_LEN - pos}xI" if pos < _MSG_HEADER_LEN else "I"
+        self._struct = struct.Struct(fmt)
+        self.size = self._struct.size
+        self._op, self._conn, self._time = where["op"], where["conn"], where["time"]
+
+    def match(self, buf: bytes, i: int) -> tuple[int, int, int] | None:
+        v = self._struct.unpack_from(buf, i)
+        op, conn, tm = self._op, self._conn, self._time
+        if (v[0] != _MSG_HEADER_LEN or v[op] != b"op=" or v[op + 1] != 2
+                or v[conn] != b"conn=" or v[tm] != b"time="):
+            return None
+        return v[tm + 1] * _NS + v[tm + 2], v[conn + 1], v[-1]
 
 
 def _message_layout(buf: bytes, start: int, end: int) -> tuple[int, int, int] | None:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import heapq
 import re
 import sqlite3
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path, PurePath
 from typing import Any
@@ -376,9 +376,9 @@ class Rosbag2Log(RosLogReader):
             local[tid] = have.key
 
     def _file_messages(self, it: Iterator[RawMessage], local: dict[int, int],
-                       label: str) -> Iterator[RawMessage]:
+                       label: str, first: int = 0) -> Iterator[RawMessage]:
         zstd = self._message_zstd
-        for i, (t, tid, data) in enumerate(it):
+        for i, (t, tid, data) in enumerate(it, start=first):
             key = local.get(tid)
             if key is None:
                 raise IngestError(f"{label}: message {i} refers to topic id {tid}, which the "
@@ -398,6 +398,21 @@ class Rosbag2Log(RosLogReader):
             yield from streams[0]
         else:
             yield from heapq.merge(*streams, key=lambda m: m[0])
+
+    def _raw_blocks(self) -> Iterator[Sequence[RawMessage]]:
+        if self._sqlite or len(self._mcap) != 1 or self._message_zstd:
+            yield from super()._raw_blocks()
+            return
+        # One MCAP file, messages not compressed one by one: its chunks, with the file's
+        # topic ids mapped to the bag's connection keys.
+        mc, local = self._mcap[0]
+        done = 0
+        for block in mc.message_blocks():
+            try:
+                yield [(t, local[tid], data) for t, tid, data in block]
+            except KeyError:
+                yield list(self._file_messages(iter(block), local, mc.label, done))
+            done += len(block)
 
     def close(self) -> None:
         """Close the sqlite3 databases."""

@@ -186,6 +186,27 @@ def _png_bytes(fig: Figure) -> bytes:
     return buf.getvalue()
 
 
+def preload() -> None:
+    """Import the matplotlib modules that drawing a map needs (a worker does it ahead)."""
+    import importlib
+
+    for name in ("matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.colors",
+                 "matplotlib.style", "mpl_toolkits.axes_grid1.anchored_artists"):
+        importlib.import_module(name)
+
+
+def map_png(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *, origin_xy_m: Any,
+            resolution_m: float, cred_min: float, path_xy_m: npt.ArrayLike | None = None,
+            title: str = "") -> bytes:
+    """Return the bytes of the ``elevation`` or ``credibility`` PNG (see the writers below)."""
+    if kind not in ("elevation", "credibility"):
+        raise ValueError(f"kind must be elevation or credibility, got {kind!r}")
+    fig, _ = _map_figure(kind, elevation_m, cred, origin_xy_m=origin_xy_m,
+                         resolution_m=resolution_m, cred_min=cred_min, path_xy_m=path_xy_m,
+                         title=title)
+    return _png_bytes(fig)
+
+
 def write_elevation_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
                         cred: npt.ArrayLike, *, origin_xy_m: Any, resolution_m: float,
                         cred_min: float, path_xy_m: npt.ArrayLike | None = None,
@@ -221,10 +242,10 @@ def write_elevation_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike
     OutputError
         The file exists without `force`, or cannot be written.
     """
-    fig, _ = _map_figure("elevation", elevation_m, cred, origin_xy_m=origin_xy_m,
-                         resolution_m=resolution_m, cred_min=cred_min, path_xy_m=path_xy_m,
-                         title=title)
-    return write_bytes_atomic(path, _png_bytes(fig), force)
+    data = map_png("elevation", elevation_m, cred, origin_xy_m=origin_xy_m,
+                   resolution_m=resolution_m, cred_min=cred_min, path_xy_m=path_xy_m,
+                   title=title)
+    return write_bytes_atomic(path, data, force)
 
 
 def write_credibility_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
@@ -243,7 +264,7 @@ def write_credibility_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLi
     OutputError
         The file exists without `force`, or cannot be written.
     """
-    fig, _ = _map_figure("credibility", elevation_m, cred, origin_xy_m=origin_xy_m,
-                         resolution_m=resolution_m, cred_min=cred_min, path_xy_m=path_xy_m,
-                         title=title)
-    return write_bytes_atomic(path, _png_bytes(fig), force)
+    data = map_png("credibility", elevation_m, cred, origin_xy_m=origin_xy_m,
+                   resolution_m=resolution_m, cred_min=cred_min, path_xy_m=path_xy_m,
+                   title=title)
+    return write_bytes_atomic(path, data, force)

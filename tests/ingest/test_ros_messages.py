@@ -93,7 +93,7 @@ def compare_fast_with_rosbags(log: Any, cfg: Config) -> dict[str, int]:
         assert_same_output(dec(data, log_ns), generic_output(conn, data, log_ns, cfg, resolver))
         if conn.msgtype == rm.WRENCH_STAMPED:
             # The leg from a foot topic: compare the values too.
-            fast = rm._wrench_decoder(conn.topic, "LF", conn.encoding == "cdr")
+            fast, _batch = rm._wrench_decoder(conn.topic, "LF", conn.encoding == "cdr")
             assert_same_output(fast(data, log_ns),
                                generic_output(conn, data, log_ns, cfg, resolver, leg="LF"))
         done[conn.msgtype] = done.get(conn.msgtype, 0) + 1
@@ -447,3 +447,126 @@ def test_big_endian_cdr_goes_to_the_generic_decoder_with_the_same_result() -> No
     little = one(dec(_cdr_range(False), 99))
     big = one(dec(_cdr_range_big_endian(), 99))
     assert big == little
+
+
+# ---------------------------------------------------------------- batch decoding
+
+def _batch_messages(cdr: bool) -> list[tuple[str, str, int, bytes]]:
+    """Messages of the four batched types: (topic, type, log time, bytes), in log order.
+
+    Two layouts on one JointState topic (legs, head), legs by frame on one wrench topic, an
+    Imu without orientation now and then, zero stamps, and a few messages that do not decode
+    (cut short) or that the decoder skips (a foot frame that names no leg).
+    """
+    from aigtool.config import LEG_NAMES
+    from aigtool.robot.kinematics import LEG_JOINT_NAMES
+
+    cfg = Config()
+    rng = np.random.default_rng(3)
+    recs: list[Any] = []
+    for i in range(120):
+        t = 0 if i % 17 == 0 else 1_000_000_000 + 10_000_000 * i
+        recs.append(JointState(t, LEG_JOINT_NAMES, rng.normal(size=len(LEG_JOINT_NAMES))))
+        recs.append(JointState(t, ("head_pan", "head_tilt"), rng.normal(size=2)))
+        recs += [FootForce(t, leg, rng.normal(size=3) * 40) for leg in LEG_NAMES]
+        recs.append(Range(t, "laser", "laser_link", float(rng.uniform(0.1, 3)), 0.05, 4.0,
+                          0.01))
+        recs.append(Imu(t, "imu_link", None if i % 5 else rng.normal(size=4),
+                        rng.normal(size=3), rng.normal(size=3)))
+    out = []
+    for k, m in enumerate(rm.encode_records(recs, cfg, cdr=cdr)):
+        topic, data = m.topic, m.data
+        if m.msgtype == rm.WRENCH_STAMPED:
+            topic = "/feet"  # the leg comes from the frame id
+            if k % 97 == 0:
+                data = data.replace(b"_foot", b"_hand")
+        if k % 89 == 0:
+            data = data[:len(data) // 2]
+        out.append((topic, m.msgtype, m.t_ns or 5, data))
+    return out
+
+
+class _FakeLog(rm.RosLogReader):
+    format = "fake"
+
+    def __init__(self, msgs: list[tuple[str, str, int, bytes]], cdr: bool) -> None:
+        super().__init__(Path("fake"), Config())
+        self.ros_version = 2 if cdr else 1
+        topics = sorted({(t, ty) for t, ty, _, _ in msgs})
+        key = {tt: i + 1 for i, tt in enumerate(topics)}
+        self.connections = [rm.RosConnection(key[tt], tt[0], tt[1], "cdr" if cdr else "ros1")
+                            for tt in topics]
+        self._msgs = [(log_ns, key[(t, ty)], data) for t, ty, log_ns, data in msgs]
+        self._finish_open()
+
+    def _raw(self) -> Any:
+        return iter(self._msgs)
+
+
+def _one_by_one(log: _FakeLog) -> tuple[list[Any], dict[str, Any], list[str]]:
+    """Records, usage and notes as a message-by-message loop makes them (the reference)."""
+    resolver = rm.TypeResolver(log.ros_version)
+    decs = {c.key: rm.make_decoder(c, log.cfg, resolver)[0] for c in log.connections}
+    topic = {c.key: c.topic for c in log.connections}
+    recs: list[Any] = []
+    seen: dict[int, int] = {}
+    usage: dict[str, Any] = {}
+    first_fail: dict[int, tuple[int, int, int, str]] = {}
+    for log_ns, key, data in log._msgs:
+        index = seen.get(key, 0)
+        seen[key] = index + 1
+        made, skipped = usage.setdefault(topic[key], [0, {}])
+        try:
+            out = decs[key](data, log_ns)  # type: ignore[misc]
+        except Exception as exc:  # noqa: BLE001
+            out = "undecodable"
+            n, i, t, text = first_fail.get(key, (0, index, log_ns, rm._one_line(exc)))
+            first_fail[key] = (n + 1, i, t, text)
+        if isinstance(out, str):
+            skipped[out] = skipped.get(out, 0) + 1
+            continue
+        usage[topic[key]][0] += 1
+        recs.extend(out)
+    notes = [f"{n} message(s) on {topic[k]} could not be decoded (first: message {i} at log "
+             f"time {t} ns: {text})" for k, (n, i, t, text) in first_fail.items()]
+    return recs, {k: (v[0], v[1]) for k, v in usage.items()}, notes
+
+
+@pytest.mark.parametrize("cdr", [True, False])
+@pytest.mark.parametrize("block", [rm.BLOCK_MESSAGES, 100, 7])
+def test_batch_decoding_gives_the_records_of_one_by_one_decoding(
+        cdr: bool, block: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(rm, "BLOCK_MESSAGES", block)
+    log = _FakeLog(_batch_messages(cdr), cdr)
+    want, want_usage, want_notes = _one_by_one(log)
+    got = list(log.records())
+    assert len(got) == len(want) > 1000
+    for a, b in zip(got, want, strict=True):
+        assert_same(a, b)
+    assert {k: (u.records, dict(u.skipped)) for k, u in log.usage.items()} == want_usage
+    assert log.defects.notes == want_notes and len(want_notes) >= 3
+
+
+@pytest.mark.parametrize("cdr", [True, False])
+def test_batch_decoder_takes_what_shares_the_first_layout(cdr: bool) -> None:
+    msgs = [m for m in _batch_messages(cdr) if m[1] == rm.JOINT_STATE]
+    conn = rm.RosConnection(1, "/joint_states", rm.JOINT_STATE, "cdr" if cdr else "ros1")
+    dec, batch, _, _ = rm.make_decoders(conn, Config(), rm.TypeResolver(2 if cdr else 1))
+    assert dec is not None and batch is not None
+    got, taken = batch([m[3] for m in msgs], [m[2] for m in msgs])
+    assert taken == sum(r is not None for r in got) > len(msgs) // 2
+    for (_, _, log_ns, data), rec in zip(msgs, got, strict=True):
+        if rec is not None:
+            assert_same(rec, one(dec(data, log_ns)))
+            assert isinstance(rec, JointState) and not rec.position_rad.flags.writeable
+
+
+def test_a_batch_left_to_the_one_by_one_decoder() -> None:
+    # Frame ids of one size that differ: the layout bytes disagree, nothing is taken.
+    conn = rm.RosConnection(1, "/ir/range", rm.RANGE, "cdr")
+    dec, batch, _, _ = rm.make_decoders(conn, Config(), rm.TypeResolver(2))
+    assert batch is not None
+    datas = [_cdr_range(False).replace(b"ir_link", b"ir_lin" + bytes([65 + i % 26]))
+             for i in range(40)]
+    got, taken = batch(datas, [0] * len(datas))
+    assert taken == sum(r is not None for r in got) == 2  # the two like the first (A, A)
