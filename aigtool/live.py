@@ -262,7 +262,7 @@ class _Snapshots:
         self._pid = pid
 
     def _write(self, pipe: Pipeline, prov: dict[str, str]) -> None:
-        from aigtool.build import draw_pictures, map_layers
+        from aigtool.build import draw_pictures, map_layers, picture_jobs
         from aigtool.grid.globalmap import combined_raster
         from aigtool.report.files import save_map
 
@@ -272,7 +272,9 @@ class _Snapshots:
         save_map(tmp / "map.aig", layers, meta, force=True)
         raster = combined_raster(pipe.global_map, pipe.base_map)
         _, traj = pipe.trajectory
-        draw_pictures(tmp, raster, traj, self.cfg, f"{pipe.records_seen} records (live)")
+        for name, data in draw_pictures(picture_jobs(raster, traj, self.cfg,
+                                                     f"{pipe.records_seen} records (live)")):
+            (tmp / name).write_bytes(data)
         for name in ("map.aig", "elevation.png", "credibility.png"):
             os.replace(tmp / name, self.out_dir / name)
         tmp.rmdir()
