@@ -431,7 +431,7 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
     old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     # Short GIL slices: the snapshot thread must not hold up a decision for long.
     old_switch = sys.getswitchinterval()
-    sys.setswitchinterval(0.0005)
+    sys.setswitchinterval(0.005)
 
     def apply(items: list[tuple[Record, Any]], at_end: bool = False) -> None:
         if not items:

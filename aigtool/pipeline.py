@@ -467,7 +467,7 @@ class Pipeline:
                 sel = ff_leg == leg
                 s_seq, s_val = ff_seq[sel], ff_stance[sel]
                 j = np.searchsorted(s_seq, seqs, side="left") - 1
-                col = np.where(j >= 0, s_val[np.clip(j, 0, None)] if len(s_val) else False,
+                col = np.where(j >= 0, s_val[np.maximum(j, 0)] if len(s_val) else False,
                                self._stance[leg])
                 out[:, leg] = col
             return out
@@ -485,13 +485,13 @@ class Pipeline:
             if c.imu_seq:
                 imu_seq = np.asarray(c.imu_seq, dtype=np.int64)
                 k = np.searchsorted(js_seq, imu_seq, side="left") - 1
-                rest_imu = np.where((k >= 0)[:, None], rest_js[np.clip(k, 0, None)]
+                rest_imu = np.where((k >= 0)[:, None], rest_js[np.maximum(k, 0)]
                                     if len(rest_js) else self._rest_rp, self._rest_rp)
                 rp_imu = self._attitude.update(np.asarray(c.imu_t, dtype=np.int64),
                                                np.stack(c.imu_gyro), np.stack(c.imu_accel),
                                                rest_imu)
                 j = np.searchsorted(imu_seq, js_seq, side="left") - 1
-                rp = np.where((j >= 0)[:, None], rp_imu[np.clip(j, 0, None)], self._rp)
+                rp = np.where((j >= 0)[:, None], rp_imu[np.maximum(j, 0)], self._rp)
                 self._rp = rp_imu[-1].copy()
             else:
                 rp = np.repeat(self._rp[None], len(js_seq), 0)
@@ -523,9 +523,9 @@ class Pipeline:
             j = np.searchsorted(pose_seq, seqs, side="left") - 1
             have = (j >= 0) | (self._pose is not None)
             carried = self._pose if self._pose is not None else np.eye(4)
-            p = np.where((j >= 0)[:, None, None], poses[np.clip(j, 0, None)] if len(poses)
+            p = np.where((j >= 0)[:, None, None], poses[np.maximum(j, 0)] if len(poses)
                          else carried, carried)
-            m = np.where(j >= 0, motion[np.clip(j, 0, None)] if len(motion) else 0.0,
+            m = np.where(j >= 0, motion[np.maximum(j, 0)] if len(motion) else 0.0,
                          self._motion)
             return j, p, m, have
 
@@ -572,7 +572,7 @@ class Pipeline:
         j = np.searchsorted(h_seq, seqs, side="left") - 1
         have_head = (j >= 0) | (self._head is not None)
         pan0, tilt0 = self._head if self._head is not None else (0.0, 0.0)
-        jj = np.clip(j, 0, None)
+        jj = np.maximum(j, 0)
         pan = np.where(j >= 0, np.asarray(c.head_pan)[jj] if len(h_seq) else pan0, pan0)
         tilt = np.where(j >= 0, np.asarray(c.head_tilt)[jj] if len(h_seq) else tilt0, tilt0)
         _, poses, motion, have_pose = latest_pose(seqs)
@@ -614,7 +614,7 @@ class Pipeline:
                 prev[sel[1:]] = ff_stance[sel[:-1]]
         j = np.searchsorted(js_seq, ff_seq, side="left") - 1
         have_js = (j >= 0) | (self._feet_b is not None)
-        jj = np.clip(j, 0, None)
+        jj = np.maximum(j, 0)
         carried = self._feet_b if self._feet_b is not None else np.zeros((len(LEG_NAMES), 3))
         feet = np.where((j >= 0)[:, None, None], feet_b[jj] if len(feet_b) else carried,
                         carried)

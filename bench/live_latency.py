@@ -111,31 +111,37 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of walk per run")
     ap.add_argument("--snapshot-every", type=float, default=10.0,
                     help="live --snapshot-every (wall seconds)")
+    ap.add_argument("--repeats", type=int, default=1, help="sessions per rate")
     ap.add_argument("--write-docs", action="store_true",
                     help="write the table into docs/performance.md")
     args = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory(prefix="aigtool-live-bench-") as tmp:
         for speed in (float(s) for s in args.speeds.split(",")):
-            r = run_once(Path(tmp) / f"x{speed:g}", speed, args.duration, args.snapshot_every)
-            rows.append(r)
-            print(r, flush=True)
+            for k in range(args.repeats):
+                r = run_once(Path(tmp) / f"x{speed:g}-{k}", speed, args.duration,
+                             args.snapshot_every)
+                rows.append(r)
+                print(r, flush=True)
     table = ["| rate | walk | frames sent | lost | map latency p50 / p99 / max | "
-             "decisions | decision latency p50 / p99 / max | rebuilt map |",
-             "|---|---|---|---|---|---|---|---|"]
+             "decisions | decision latency p50 / p99 / max | of which (p50): robot to "
+             "reader / queue / order hold / pipeline and decision | rebuilt map |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         table.append(
             f"| {r['speed']:g}x | {r['duration_s']:g} s | {r['frames_sent']} | "
             f"{r['frames_lost']} | {r['map_p50']:.2f} / {r['map_p99']:.2f} / "
             f"{r['map_max']:.1f} ms | {r['decisions']} | {r['dec_p50']:.2f} / "
-            f"{r['dec_p99']:.2f} / {r['dec_max']:.1f} ms | "
+            f"{r['dec_p99']:.2f} / {r['dec_max']:.1f} ms | {r['transport_p50']:.2f} / "
+            f"{r['queue_p50']:.2f} / {r['hold_p50']:.2f} / {r['decide_p50']:.2f} ms | "
             f"{'identical' if r['rebuild_identical'] else 'DIFFERENT'} |")
     text = "\n".join(table)
     print(text)
     if args.write_docs:
         date = time.strftime("%Y-%m-%d")
         body = (f"Measured {date} with `python bench/live_latency.py --speeds {args.speeds} "
-                f"--duration {args.duration:g} --snapshot-every {args.snapshot_every:g}` on "
+                f"--duration {args.duration:g} --snapshot-every {args.snapshot_every:g} "
+                f"--repeats {args.repeats}` on "
                 f"{machine()}.\n\n" + text + "\n")
         write_section("## Live: latency over the pty (measured)", body)
 

@@ -179,10 +179,27 @@ def leg_ik(foot_m: ArrayLike, leg: LegGeometry) -> tuple[F64, BoolArray]:
     return angles, in_reach & leg.within_limits(angles)
 
 
+def _legs_table(legs: tuple[LegGeometry, ...]) -> F64:
+    """Return (8, n_legs): mount yaw, coxa, femur, tibia, mount x, y, z, per leg."""
+    return np.array([[leg.mount_yaw_rad for leg in legs], [leg.coxa_m for leg in legs],
+                     [leg.femur_m for leg in legs], [leg.tibia_m for leg in legs],
+                     [leg.mount_m[0] for leg in legs], [leg.mount_m[1] for leg in legs],
+                     [leg.mount_m[2] for leg in legs]])
+
+
 def legs_fk(angles_rad: ArrayLike, legs: tuple[LegGeometry, ...]) -> F64:
-    """Return the sole positions (..., 6, 3) in base_link for all legs' angles (..., 6, 3)."""
+    """Return the sole positions (..., 6, 3) in base_link for all legs' angles (..., 6, 3).
+
+    The formula of :func:`leg_fk`, evaluated for all legs at once.
+    """
     q = np.asarray(angles_rad, dtype=np.float64)
-    return np.stack([leg_fk(q[..., i, :], leg) for i, leg in enumerate(legs)], -2)
+    yaw, coxa, femur, tibia, mx, my, mz = _legs_table(legs)
+    q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
+    heading = yaw + q1
+    radial = coxa + femur * np.cos(q2) + tibia * np.cos(q2 - q3)
+    height = femur * np.sin(q2) + tibia * np.sin(q2 - q3)
+    return np.stack([mx + radial * np.cos(heading), my + radial * np.sin(heading),
+                     mz + height], -1)
 
 
 def legs_ik(feet_m: ArrayLike, legs: tuple[LegGeometry, ...]) -> tuple[F64, BoolArray]:

@@ -83,7 +83,7 @@ def speed_mps(t_ns: NDArray[np.int64], xy_m: F64, window_s: float = 0.5) -> F64:
     if len(t) == 0:
         return np.zeros(0)
     j = np.searchsorted(t, t - int(window_s * 1e9), side="right") - 1
-    j = np.clip(j, 0, None)
+    j = np.maximum(j, 0)
     dt = (t - t[j]) * 1e-9
     d = np.hypot(xy_m[:, 0] - xy_m[j, 0], xy_m[:, 1] - xy_m[j, 1])
     out = np.zeros(len(t))
