@@ -22,7 +22,6 @@ import hashlib
 import os
 import queue
 import signal
-import sys
 import threading
 import time
 from collections import deque
@@ -429,9 +428,6 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
     old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    # Short GIL slices: the snapshot thread must not hold up a decision for long.
-    old_switch = sys.getswitchinterval()
-    sys.setswitchinterval(0.005)
 
     def apply(items: list[tuple[Record, Any]], at_end: bool = False) -> None:
         if not items:
@@ -512,7 +508,6 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
         reader.join()
         signal.signal(signal.SIGINT, old_handlers[signal.SIGINT])
         signal.signal(signal.SIGTERM, old_handlers[signal.SIGTERM])
-        sys.setswitchinterval(old_switch)
         # What the reader took off the line after the loop stopped is in the capture: apply it.
         while True:
             try:
