@@ -108,8 +108,11 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
     for name, value in (("--link", link), ("--timing", timing_path)):
         if value is not None:
             raise click.UsageError(f"{name} needs --serial")
-    if exit_at_end or time_factor != 1.0:
-        raise click.UsageError("--speed and --exit-at-end need --serial")
+    if time_factor != 1.0:
+        raise click.UsageError("--speed N (stream N times faster than real time) needs "
+                               "--serial; the walking speed is --walk-speed M/S")
+    if exit_at_end:
+        raise click.UsageError("--exit-at-end needs --serial")
     if output is None:
         raise click.UsageError("Missing option '-o' / '--output' (required unless --serial).")
     sim = simulate(settings, cfg)

@@ -396,3 +396,12 @@ def test_the_status_line_shows_on_a_terminal(tmp_path: Path) -> None:
     line = seen.decode(errors="replace").split("\r")[-1]
     for part in ("frames/s", "skipped", "CRC errors", "queue", "latency p50/p99", "decisions"):
         assert part in line, line
+
+
+def test_the_time_factor_without_serial_points_to_the_walking_speed(tmp_path: Path) -> None:
+    r = subprocess.run([*AIGTOOL, "simulate", "--terrain", "flat", "--speed", "3", "-o", "o"],
+                       capture_output=True, text=True, env=ENV, cwd=tmp_path, timeout=60)
+    assert r.returncode == 2
+    assert "--speed N (stream N times faster than real time) needs --serial" in r.stderr
+    assert "--walk-speed" in r.stderr
+    assert not (tmp_path / "o").exists()
