@@ -1,17 +1,18 @@
 """`aigtool live`: the build pipeline on a serial line, as the frames arrive.
 
-A reader thread does nothing but take bytes off the port, append them to the capture file and
-hand them over with their arrival time; the main thread decodes them (protocol v1), puts the
-records in apply order (:class:`aigtool.pipeline.RecordOrder` with the serial stream's rule, as
-``build`` does for a capture) and feeds the :class:`aigtool.pipeline.Pipeline` with whatever has
-arrived, so the batches grow by themselves when the machine falls behind. At every lift-off
-the footholds stage decides with the map as it stands; the decision goes to stdout as one JSON
-line and, when cred(L) <= cred_min, a scan request goes back to the robot (paper III-C).
+One loop in one thread: it waits for bytes on the port (select), appends them to the capture
+file, decodes them (protocol v1), puts the records in apply order
+(:class:`aigtool.pipeline.RecordOrder` with the serial stream's rule, as ``build`` does for a
+capture) and feeds the :class:`aigtool.pipeline.Pipeline` with whatever has arrived, so the
+batches grow by themselves when the machine falls behind (the bytes wait in the kernel's
+buffer meanwhile). At every lift-off the footholds stage decides with the map as it stands;
+the decision goes to stdout as one JSON line and, when cred(L) <= cred_min, a scan request
+goes back to the robot (paper III-C).
 
-Map snapshots are written by a background thread from copies, so that writing them does not
-hold up the next decision; the final map is written the way ``build`` writes it, from the same
-pipeline state that ``build`` reaches on the capture: ``aigtool build capture.serial`` gives the
-same ``map.aig``, byte for byte.
+Map snapshots are written by a forked child process, so that writing them does not hold up the
+next decision; the final map is written the way ``build`` writes it, from the same pipeline
+state that ``build`` reaches on the capture: ``aigtool build capture.serial`` gives the same
+``map.aig``, byte for byte.
 """
 
 from __future__ import annotations
@@ -111,53 +112,51 @@ def _port_reason(exc: Exception) -> str:
     return f"cannot open the port: {text}"
 
 
-# ---------------------------------------------------------------- the reader thread
+# ---------------------------------------------------------------- the port
 
 
-class _Reader(threading.Thread):
-    """Bytes off the port, into the capture file and the queue, with their arrival time."""
+class _Port:
+    """The serial port: bytes off it, into the capture file and the queue, with their arrival
+    time; reopened by name when it vanishes; scan requests written to it."""
 
     def __init__(self, opts: LiveOptions, port: Any, capture: IO[bytes] | None,
-                 out: queue.SimpleQueue[tuple[int, bytes]],
-                 say: Callable[[str], None]) -> None:
-        super().__init__(name="aigtool-live-reader", daemon=True)
+                 out: queue.SimpleQueue[tuple[int, bytes]], say: Callable[[str], None],
+                 stop: threading.Event) -> None:
         self.opts = opts
         self.port = port
         self.capture = capture
         self.out = out
         self.say = say
-        self.stop = threading.Event()
+        self.stop = stop                    # set by SIGINT/SIGTERM: also ends a reconnection
         self.lost: str | None = None        # set when the port is gone for good
         self.reconnects = 0
         self.last_byte_mono = time.monotonic()
         self.bytes_in = 0
-        self._write_lock = threading.Lock()
         self._last_flush = time.monotonic()
 
-    def run(self) -> None:
+    def step(self, timeout_s: float) -> bool:
+        """Wait up to `timeout_s` for bytes and take what is there; False once the port is
+        gone for good (``lost`` says why)."""
         import select
 
         import serial
 
-        while not self.stop.is_set():
-            try:
-                ready, _, _ = select.select([self.port.fileno()], [], [], 0.05)
-                data = self.port.read(READ_BYTES) if ready else b""
-            except (serial.SerialException, OSError, ValueError, TypeError) as exc:
-                if not self._reconnect(exc):
-                    break
-                continue
-            now = time.monotonic()
-            if data:
-                mono = time.monotonic_ns()
-                self.last_byte_mono = now
-                self.bytes_in += len(data)
-                if self.capture is not None:
-                    self.capture.write(data)
-                self.out.put((mono, data))
-            if self.capture is not None and now - self._last_flush >= FLUSH_EVERY_S:
-                self._flush()
-        self._flush()
+        try:
+            ready, _, _ = select.select([self.port.fileno()], [], [], timeout_s)
+            data = self.port.read(READ_BYTES) if ready else b""
+        except (serial.SerialException, OSError, ValueError, TypeError) as exc:
+            return self._reconnect(exc)
+        now = time.monotonic()
+        if data:
+            mono = time.monotonic_ns()
+            self.last_byte_mono = now
+            self.bytes_in += len(data)
+            if self.capture is not None:
+                self.capture.write(data)
+            self.out.put((mono, data))
+        if self.capture is not None and now - self._last_flush >= FLUSH_EVERY_S:
+            self._flush()
+        return True
 
     def _flush(self) -> None:
         self._last_flush = time.monotonic()
@@ -185,8 +184,7 @@ class _Reader(threading.Thread):
                     return False
                 self.stop.wait(0.2)
                 continue
-            with self._write_lock:
-                self.port = new
+            self.port = new
             self.reconnects += 1
             self.say(f"{port}: reconnected after {time.monotonic() - t0:.1f} s")
             return True
@@ -194,12 +192,11 @@ class _Reader(threading.Thread):
 
     def send(self, data: bytes) -> bool:
         """Write `data` to the robot; False if the port is not there to take it."""
-        with self._write_lock:
-            try:
-                self.port.write(data)
-                return True
-            except Exception:  # the reader thread notices a lost port and reconnects
-                return False
+        try:
+            self.port.write(data)
+            return True
+        except Exception:  # the next read notices a lost port and reconnects
+            return False
 
 
 # ---------------------------------------------------------------- snapshots
@@ -386,11 +383,11 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
 
     recorder = DecisionRecorder(cfg.footholds)
     stats = _Stats()
-    # t_ns of a foot frame being applied -> (received, picked up by this thread, feed start)
+    # t_ns of a foot frame being applied -> (received, decoded, feed start)
     feet_arrival: dict[int, tuple[int, int, int]] = {}
     decoder = StreamDecoder(opts.port)
     newest_t = {"t": 0}
-    reader_box: dict[str, _Reader] = {}
+    reader_box: dict[str, _Port] = {}
 
     def on_liftoff(pipe: Pipeline, event: LiftOff) -> None:
         recorder(pipe, event)
@@ -417,10 +414,10 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
     order = RecordOrder(SERIAL_REORDER_WINDOW_NS)
     sha = hashlib.sha256()
     chunks: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
-    reader = _Reader(opts, port, capture, chunks, say)
+    stop = threading.Event()
+    reader = _Port(opts, port, capture, chunks, say, stop)
     reader_box["r"] = reader
     snapshots = _Snapshots(out_dir, cfg)
-    stop = threading.Event()
 
     def _on_signal(signum: int, _frame: Any) -> None:
         stop.set()
@@ -456,16 +453,12 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
     # the cyclic collector's sight, so that its full collections stay short during the session.
     gc.collect()
     gc.freeze()
-    reader.start()
     last_status = last_snapshot = time.monotonic()
     silent = False
     try:
         while not stop.is_set():
-            try:
-                first = chunks.get(timeout=0.05)
-            except queue.Empty:
-                first = None
-            batch = [first] if first is not None else []
+            alive = reader.step(0.05)
+            batch = []
             while True:
                 try:
                     batch.append(chunks.get_nowait())
@@ -480,9 +473,7 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
                         newest_t["t"] = rec.t_ns
             apply(order.ready())
             now = time.monotonic()
-            if not batch and reader.lost is not None:
-                break
-            if not batch and not reader.is_alive() and reader.lost is None:
+            if not batch and not alive:
                 break
             gap = now - reader.last_byte_mono
             if gap >= SILENCE_S and not silent and reader.lost is None:
@@ -504,11 +495,10 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
                                     len(recorder.decisions)))
                 last_status = now
     finally:
-        reader.stop.set()
-        reader.join()
+        reader._flush()
         signal.signal(signal.SIGINT, old_handlers[signal.SIGINT])
         signal.signal(signal.SIGTERM, old_handlers[signal.SIGTERM])
-        # What the reader took off the line after the loop stopped is in the capture: apply it.
+        # What was taken off the line but not yet decoded is in the capture: apply it too.
         while True:
             try:
                 mono, data = chunks.get_nowait()
