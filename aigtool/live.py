@@ -21,7 +21,6 @@ import contextlib
 import gc
 import hashlib
 import os
-import queue
 import signal
 import threading
 import time
@@ -37,8 +36,14 @@ from aigtool.config import Config
 from aigtool.errors import AigtoolError, OutputError
 from aigtool.footholds import DecisionRecorder
 from aigtool.grid.fuzzy import RuleSet
-from aigtool.ingest.records import FootForce, JointState, LogDefects, Range, Record
-from aigtool.ingest.serial import FrameType, ScanRequestFrame, StreamDecoder, encode_frame
+from aigtool.ingest.records import FootForce, LogDefects, Record
+from aigtool.ingest.serial import (
+    FrameType,
+    ScanRequestFrame,
+    StreamDecoder,
+    encode_frame,
+    frame_type_of,
+)
 from aigtool.pipeline import LiftOff, Pipeline, RecordOrder, choose_pose_source
 
 __all__ = ["LiveOptions", "LiveResult", "PortError", "open_port", "run_live", "warm_up"]
@@ -116,27 +121,25 @@ def _port_reason(exc: Exception) -> str:
 
 
 class _Port:
-    """The serial port: bytes off it, into the capture file and the queue, with their arrival
-    time; reopened by name when it vanishes; scan requests written to it."""
+    """The serial port: bytes off it and into the capture file; reopened by name when it
+    vanishes; scan requests written to it."""
 
     def __init__(self, opts: LiveOptions, port: Any, capture: IO[bytes] | None,
-                 out: queue.SimpleQueue[tuple[int, bytes]], say: Callable[[str], None],
-                 stop: threading.Event) -> None:
+                 say: Callable[[str], None], stop: threading.Event) -> None:
         self.opts = opts
         self.port = port
         self.capture = capture
-        self.out = out
         self.say = say
         self.stop = stop                    # set by SIGINT/SIGTERM: also ends a reconnection
         self.lost: str | None = None        # set when the port is gone for good
         self.reconnects = 0
         self.last_byte_mono = time.monotonic()
-        self.bytes_in = 0
         self._last_flush = time.monotonic()
 
-    def step(self, timeout_s: float) -> bool:
-        """Wait up to `timeout_s` for bytes and take what is there; False once the port is
-        gone for good (``lost`` says why)."""
+    def read(self, timeout_s: float) -> bytes | None:
+        """Wait up to `timeout_s` for bytes and return what is there (recorded in the capture);
+        b"" if nothing came or the port came back after vanishing, None once it is gone for
+        good (``lost`` says why)."""
         import select
 
         import serial
@@ -145,18 +148,22 @@ class _Port:
             ready, _, _ = select.select([self.port.fileno()], [], [], timeout_s)
             data = self.port.read(READ_BYTES) if ready else b""
         except (serial.SerialException, OSError, ValueError, TypeError) as exc:
-            return self._reconnect(exc)
+            return b"" if self._reconnect(exc) else None
         now = time.monotonic()
         if data:
-            mono = time.monotonic_ns()
             self.last_byte_mono = now
-            self.bytes_in += len(data)
             if self.capture is not None:
                 self.capture.write(data)
-            self.out.put((mono, data))
         if self.capture is not None and now - self._last_flush >= FLUSH_EVERY_S:
             self._flush()
-        return True
+        return data
+
+    def waiting(self) -> int:
+        """Return how many received bytes wait in the driver's buffer (0 if unknown)."""
+        try:
+            return int(self.port.in_waiting)
+        except Exception:  # a vanished port: the next read reports it
+            return 0
 
     def _flush(self) -> None:
         self._last_flush = time.monotonic()
@@ -295,18 +302,6 @@ class _Stats:
     silent_periods: int = 0
 
 
-def _frame_type(rec: Record) -> int | None:
-    """Return the frame type a record stands for (one record per frame), else None."""
-    if isinstance(rec, FootForce):
-        return int(FrameType.FEET) if rec.leg == "LF" else None
-    if isinstance(rec, JointState):
-        return int(FrameType.ENCODERS) if rec.source == "encoders" else None
-    if isinstance(rec, Range):
-        return int(FrameType.LASER) if rec.sensor == "laser" else int(FrameType.IR)
-    t = type(rec).__name__
-    return int(FrameType.IMU) if t == "Imu" else None
-
-
 def warm_up(rules: RuleSet) -> None:
     """Run the pipeline and the footholds stage once on a few simulated seconds.
 
@@ -386,8 +381,9 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
     # t_ns of a foot frame being applied -> (received, decoded, feed start)
     feet_arrival: dict[int, tuple[int, int, int]] = {}
     decoder = StreamDecoder(opts.port)
-    newest_t = {"t": 0}
-    reader_box: dict[str, _Port] = {}
+    newest_t = 0  # the robot time of the newest frame decoded: a scan request's stamp
+    stop = threading.Event()
+    line = _Port(opts, port, capture, say, stop)
 
     def on_liftoff(pipe: Pipeline, event: LiftOff) -> None:
         recorder(pipe, event)
@@ -402,9 +398,9 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
                 timing.write(f"decision,{event.t_ns},{int(FrameType.FEET)},{stamps[0]},"
                              f"{stamps[1]},{stamps[2]},{done}\n")
         if d.scan_request:
-            frame = encode_frame(ScanRequestFrame(newest_t["t"], d.nominal_m[:2],
+            frame = encode_frame(ScanRequestFrame(newest_t, d.nominal_m[:2],
                                                   cfg.footholds.map_size_m))
-            if reader_box["r"].send(frame):
+            if line.send(frame):
                 stats.scan_requests_sent += 1
             else:
                 stats.scan_requests_failed += 1
@@ -413,10 +409,6 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
                     on_liftoff=on_liftoff)
     order = RecordOrder(SERIAL_REORDER_WINDOW_NS)
     sha = hashlib.sha256()
-    chunks: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
-    stop = threading.Event()
-    reader = _Port(opts, port, capture, chunks, say, stop)
-    reader_box["r"] = reader
     snapshots = _Snapshots(out_dir, cfg)
 
     def _on_signal(signum: int, _frame: Any) -> None:
@@ -425,6 +417,15 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
     old_handlers = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def take(data: bytes, recv_ns: int) -> None:
+        """Decode `data` (received at `recv_ns`) and put its records in order."""
+        nonlocal newest_t
+        picked = time.monotonic_ns()
+        sha.update(data)
+        for rec in decoder.feed(data):
+            order.push(rec, (recv_ns, picked))
+            newest_t = max(newest_t, rec.t_ns)
 
     def apply(items: list[tuple[Record, Any]], at_end: bool = False) -> None:
         if not items:
@@ -440,7 +441,7 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
         # they are applied when it stops, which says nothing about the latency.
         kind = "frame_at_end" if at_end else "frame"
         for r, (recv, picked) in items:
-            ft = _frame_type(r)
+            ft = frame_type_of(r)
             if ft is None:
                 continue
             if not at_end:
@@ -457,26 +458,15 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
     silent = False
     try:
         while not stop.is_set():
-            alive = reader.step(0.05)
-            batch = []
-            while True:
-                try:
-                    batch.append(chunks.get_nowait())
-                except queue.Empty:
-                    break
-            picked = time.monotonic_ns()
-            for mono, data in batch:
-                sha.update(data)
-                for rec in decoder.feed(data):
-                    order.push(rec, (mono, picked))
-                    if rec.t_ns > newest_t["t"]:
-                        newest_t["t"] = rec.t_ns
-            apply(order.ready())
-            now = time.monotonic()
-            if not batch and not alive:
+            data = line.read(0.05)
+            if data is None:
                 break
-            gap = now - reader.last_byte_mono
-            if gap >= SILENCE_S and not silent and reader.lost is None:
+            if data:
+                take(data, time.monotonic_ns())
+                apply(order.ready())
+            now = time.monotonic()
+            gap = now - line.last_byte_mono
+            if gap >= SILENCE_S and not silent:
                 silent = True
                 stats.silent_periods += 1
                 say(f"{opts.port}: no data for {gap:.0f} s (is the robot sending?)")
@@ -491,24 +481,15 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
                 if snapshots.failed > failed:
                     say(f"{out_dir}: a map snapshot could not be written")
             if status is not None and now - last_status >= STATUS_EVERY_S:
-                status(_status_line(decoder, stats, chunks.qsize(), now - last_status,
+                status(_status_line(decoder, stats, line.waiting(), now - last_status,
                                     len(recorder.decisions)))
                 last_status = now
     finally:
-        reader._flush()
+        line._flush()
         signal.signal(signal.SIGINT, old_handlers[signal.SIGINT])
         signal.signal(signal.SIGTERM, old_handlers[signal.SIGTERM])
-        # What was taken off the line but not yet decoded is in the capture: apply it too.
-        while True:
-            try:
-                mono, data = chunks.get_nowait()
-            except queue.Empty:
-                break
-            sha.update(data)
-            for rec in decoder.feed(data):
-                order.push(rec, (mono, mono))
         with contextlib.suppress(Exception):
-            reader.port.close()
+            line.port.close()
         capture.close()
         snapshots.wait()
     for rec in decoder.close():
@@ -529,13 +510,13 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
         "frames_decoded": dstats.frames_decoded, "bytes_skipped": dstats.bytes_skipped,
         "crc_errors": dstats.crc_errors, "length_errors": dstats.length_errors,
         "unknown_frames": dstats.unknown_frames, "truncated_frames": dstats.truncated_frames,
-        "reconnects": reader.reconnects, "silent_periods": stats.silent_periods,
+        "reconnects": line.reconnects, "silent_periods": stats.silent_periods,
         "scan_requests_sent": stats.scan_requests_sent,
         "scan_requests_failed": stats.scan_requests_failed,
         "snapshots_written": snapshots.written, "snapshots_skipped": snapshots.skipped,
         "snapshots_failed": snapshots.failed,
         "latency_ms": _percentiles(lat), "decision_latency_ms": _percentiles(dec),
-        "ended": "port lost" if reader.lost else "stopped"}}
+        "ended": "port lost" if line.lost else "stopped"}}
     prov = provenance_of_digest(sha.hexdigest(), cfg, rules)
     final_tmp = out_dir / ".final"
     summary = write_build(final_tmp, pipe, recorder, log_path=capture_path,
@@ -545,7 +526,7 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
         os.replace(member, out_dir / member.name)
     final_tmp.rmdir()
     remember_latest(out_dir)
-    return LiveResult(summary, reader.lost)
+    return LiveResult(summary, line.lost)
 
 
 def _check_outputs(out_dir: Path, capture: Path, force: bool) -> None:
@@ -590,5 +571,5 @@ def _status_line(decoder: StreamDecoder, stats: _Stats, depth: int, dt: float,
     recent = list(stats.latencies_ms)[-500:]
     lat = f"{np.percentile(recent, 50):.1f}/{np.percentile(recent, 99):.1f} ms" if recent else "-"
     return (f"{rate:7.0f} frames/s  {s.frames_decoded} frames  skipped {s.bytes_skipped} B  "
-            f"CRC errors {s.crc_errors}  queue {depth}  latency p50/p99 {lat}  "
+            f"CRC errors {s.crc_errors}  queue {depth} B  latency p50/p99 {lat}  "
             f"decisions {decisions}  scan requests {stats.scan_requests_sent}")

@@ -42,7 +42,7 @@ __all__ = [
     "JOINT_NAMES", "MAX_PAYLOAD", "PAYLOAD_SIZES", "POSITION_LSB_M", "PROTOCOL_VERSION", "SYNC",
     "DecodeStats", "FootFrame", "Frame", "FrameType", "ImuFrame", "JointFrame", "RangeFrame",
     "ScanRequestFrame", "StreamDecoder", "crc16", "decode_bytes", "encode_frame",
-    "encode_raw_frame", "encode_records", "frame_records",
+    "encode_raw_frame", "encode_records", "frame_records", "frame_type_of",
     "looks_like_serial", "quantize_records",
 ]
 
@@ -486,6 +486,21 @@ def encode_records(records: Iterable[Record]) -> bytes:
         raise ValueError(f"encode_records: record {i} is a {type(rec).__name__}, which the "
                          "serial protocol does not carry")
     return b"".join(out)
+
+
+_SOURCE_TYPES = {source: int(ftype) for ftype, source in FRAME_SOURCES.items()}
+
+
+def frame_type_of(rec: Record) -> int | None:
+    """Return the type of the frame a decoded record came from, for the one record that stands
+    for its frame (the LF force of a foot frame, the 20-joint JointState of an encoder frame,
+    the Range of a laser or IR frame, ...); None for the others and for records of no frame.
+    """
+    if isinstance(rec, FootForce) and rec.leg != LEG_NAMES[0]:
+        return None
+    if isinstance(rec, JointState) and rec.source != FRAME_SOURCES[FrameType.ENCODERS]:
+        return None  # the head JointState of a range frame
+    return _SOURCE_TYPES.get(getattr(rec, "source", ""))
 
 
 def frame_records(frame: Frame) -> list[Record]:

@@ -13,11 +13,11 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
-from aigtool.config import LEG_NAMES, Config
+from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.log import LogReader, TopicInfo
-from aigtool.ingest.records import FootForce, JointState, Record
-from aigtool.ingest.serial import StreamDecoder
+from aigtool.ingest.records import Record
+from aigtool.ingest.serial import StreamDecoder, frame_type_of
 
 BLOCK_BYTES = 1 << 20
 
@@ -30,15 +30,6 @@ _USES: dict[str, tuple[str, str]] = {
     "imu": ("Imu", "Imu"),
     "scan_request": ("ScanRequest", "ScanRequest (host-to-robot, reported)"),
 }
-
-
-def _frame_key(rec: Record) -> bool:
-    """Return True for the one record of each frame that stands for the frame."""
-    if isinstance(rec, FootForce):
-        return rec.leg == LEG_NAMES[0]
-    if isinstance(rec, JointState):
-        return rec.source == "encoders"  # the head JointState of a range frame is not a frame
-    return True
 
 
 class SerialCapture(LogReader):
@@ -121,7 +112,7 @@ class SerialCapture(LogReader):
         hi: int | None = None
         dec = StreamDecoder(str(self.path))
         for rec in self._decode(dec):
-            if _frame_key(rec):
+            if frame_type_of(rec) is not None:
                 counts[rec.source] = counts.get(rec.source, 0) + 1
                 t = rec.t_ns
                 lo = t if lo is None or t < lo else lo
@@ -169,12 +160,12 @@ class SerialCapture(LogReader):
 
     def _records(self) -> Iterator[Record]:
         for rec in self._scan():
-            if _frame_key(rec):
+            if frame_type_of(rec) is not None:
                 self.topic_usage(rec.source).records += 1
             yield rec
 
     def message_times(self) -> Iterator[tuple[str, int]]:
         """Return an iterator over (frame type, robot time ns) of every frame."""
         for rec in self._scan():
-            if _frame_key(rec):
+            if frame_type_of(rec) is not None:
                 yield rec.source, rec.t_ns
