@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
@@ -10,6 +11,10 @@ from aigtool.commands.options import config_option, force_option, quiet_option
 from aigtool.config import load_config
 from aigtool.sim.outputs import FORMATS
 from aigtool.sim.terrain import TERRAIN_NAMES
+
+if TYPE_CHECKING:
+    from aigtool.config import Config
+    from aigtool.sim.simulate import SimSettings
 
 
 def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
@@ -126,9 +131,9 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
                    f"{st['survey_points']} survey points")
 
 
-def _serve(settings: object, cfg: object, output: Path | None, force: bool, no_survey_csv: bool,
-           time_factor: float, link: Path | None, exit_at_end: bool, timing_path: Path | None,
-           quiet: bool) -> None:
+def _serve(settings: SimSettings, cfg: Config, output: Path | None, force: bool,
+           no_survey_csv: bool, time_factor: float, link: Path | None, exit_at_end: bool,
+           timing_path: Path | None, quiet: bool) -> None:
     import os
     import sys
 
@@ -139,13 +144,13 @@ def _serve(settings: object, cfg: object, output: Path | None, force: bool, no_s
         if not quiet:
             click.echo(f"simulate: {msg}", err=True)
 
-    robot = VirtualRobot(settings, cfg)  # type: ignore[arg-type]
+    robot = VirtualRobot(settings, cfg)
     if output is not None:
         from aigtool.sim.outputs import write_outputs
         from aigtool.sim.simulate import simulate
 
-        write_outputs(simulate(settings, cfg), output, (), cfg=cfg,  # type: ignore[arg-type]
-                      force=force, write_survey_csv=not no_survey_csv)
+        write_outputs(simulate(settings, cfg), output, (), cfg=cfg, force=force,
+                      write_survey_csv=not no_survey_csv)
         say(f"{output}: survey, truth.csv and sim.json of the run")
     master, path = open_pty(link)
     timing = None
@@ -159,7 +164,7 @@ def _serve(settings: object, cfg: object, output: Path | None, force: bool, no_s
         click.echo(path)
         sys.stdout.flush()
         say(f"virtual robot on {path}" + (f" (link {link})" if link else "")
-            + f"; {robot.frames_total} frames over {settings.duration_s:g} s of walk"  # type: ignore[attr-defined]
+            + f"; {robot.frames_total} frames over {settings.duration_s:g} s of walk"
             + (f" at {time_factor:g}x" if time_factor != 1.0 else "")
             + "; waiting for a reader (aigtool live --port " + str(link or path) + ")")
         st = serve_pty(robot, master, speed=time_factor, timing=timing, hold=not exit_at_end,

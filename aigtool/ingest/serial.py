@@ -27,6 +27,7 @@ import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Any
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -632,7 +633,8 @@ def _walk(data: bytes, p: int, final: bool, st: DecodeStats,
     return p, need
 
 
-def _readonly(a: NDArray[np.float64]) -> NDArray[np.float64]:
+def _readonly(a: NDArray[Any]) -> NDArray[np.float64]:
+    """Return the float64 array `a` made read-only (the values records share)."""
     a.flags.writeable = False
     return a
 
