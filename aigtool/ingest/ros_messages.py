@@ -227,6 +227,15 @@ def _ros1_header(buf: bytes) -> tuple[int, str, int]:
     return sec * _NS + nsec, buf[16:end].decode("utf-8", "replace"), end
 
 
+def _header_then_doubles(buf: bytes, cdr: bool) -> tuple[int, str, int]:
+    """Return a std_msgs/Header's stamp and frame id, and the position of the float64 fields
+    that follow it (CDR aligns them to 8 bytes of the payload after its 4-byte header)."""
+    if cdr:
+        stamp, frame, pos = _cdr_header(buf)
+        return stamp, frame, pos + ((4 - pos) & 7)
+    return _ros1_header(buf)
+
+
 def _cdr_string(buf: bytes, pos: int) -> tuple[str, int]:
     pos += (4 - pos) & 3
     (n,) = _U32.unpack_from(buf, pos)
@@ -349,12 +358,7 @@ def _joint_state_decoder(topic: str, cdr: bool) -> tuple[Decoder, BatchDecoder]:
 
 def _wrench_decoder(topic: str, leg: str | None, cdr: bool) -> tuple[Decoder, BatchDecoder]:
     def layout(buf: bytes) -> tuple[int, str, int]:
-        if cdr:
-            stamp, frame, pos = _cdr_header(buf)
-            pos += (4 - pos) & 7
-        else:
-            stamp, frame, pos = _ros1_header(buf)
-        return stamp, frame, pos
+        return _header_then_doubles(buf, cdr)
 
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         stamp, frame, pos = layout(buf)
@@ -437,12 +441,7 @@ def _range_decoder(topic: str, sensor: str | None, cdr: bool) -> tuple[Decoder, 
 
 def _imu_decoder(topic: str, cdr: bool) -> tuple[Decoder, BatchDecoder]:
     def layout(buf: bytes) -> tuple[int, str, int]:
-        if cdr:
-            stamp, frame, pos = _cdr_header(buf)
-            pos += (4 - pos) & 7
-        else:
-            stamp, frame, pos = _ros1_header(buf)
-        return stamp, frame, pos
+        return _header_then_doubles(buf, cdr)
 
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         stamp, frame, pos = layout(buf)
