@@ -72,7 +72,8 @@ def _quadratic_interval(a: F64, b: F64, c: F64) -> tuple[F64, F64]:
     sq = np.sqrt(np.where(ok, disc, 0.0))
     # The numerically stable pair of roots.
     q = -0.5 * (b + np.copysign(sq, b))
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # c / q of a tiny q overflows to the infinite root it stands for.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         r1 = q / a
         r2 = np.where(q != 0.0, c / q, r1)
     lo = np.minimum(r1, r2)
