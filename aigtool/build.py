@@ -193,12 +193,22 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
     OutputError
         `out_dir` exists without `force`, or cannot be written.
     """
-    from aigtool.report.provenance import provenance
+    from aigtool.report.files import check_replaceable, protected_inputs
 
     t0 = time.perf_counter() if t_start is None else t_start
-    if out_dir.exists() and not force:
-        from aigtool.errors import OutputError
-        raise OutputError(f"{out_dir} exists; use --force to overwrite")
+    with protected_inputs(log_path, cfg.rules or None):
+        if out_dir.exists() and not force:
+            from aigtool.errors import OutputError
+            raise OutputError(f"{out_dir} exists; use --force to overwrite")
+        # Before any work: --force must never replace a directory that holds the log.
+        check_replaceable(out_dir, directory=True)
+        return _run_build(log_path, out_dir, cfg, rules, force=force, progress=progress, t0=t0)
+
+
+def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, force: bool,
+               progress: Callable[[int, int], None] | None, t0: float) -> BuildOutcome:
+    from aigtool.report.provenance import provenance
+
     pictures = MapPictures()
     try:
         log = read_log(log_path, cfg)

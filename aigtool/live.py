@@ -530,6 +530,12 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
 
 
 def _check_outputs(out_dir: Path, capture: Path, force: bool) -> None:
+    from aigtool.report.files import check_replaceable
+
+    # live writes its files into out_dir (it never removes the directory itself): refuse a
+    # directory that holds an input, and a capture path that is one.
+    check_replaceable(out_dir, directory=True, working_dir=False)
+    check_replaceable(capture, directory=False)
     if out_dir.exists() and not out_dir.is_dir():
         raise OutputError(f"{out_dir}: exists and is not a directory")
     if out_dir.is_dir() and any(out_dir.iterdir()) and not force:

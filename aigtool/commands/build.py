@@ -12,6 +12,7 @@ import click
 from aigtool.commands.options import (
     config_option,
     force_option,
+    protects,
     quiet_option,
     resolve_config,
     rules_option,
@@ -45,6 +46,7 @@ def summary_table(summary: dict[str, Any]) -> str:
 
 
 @click.command("build")
+@protects('log', 'config_path', 'rules_path')
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Output directory (default: aigtool-out/<log name>).")

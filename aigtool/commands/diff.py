@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from aigtool.commands.options import config_option
+from aigtool.commands.options import config_option, protects
 from aigtool.config import load_config
 from aigtool.errors import AigtoolError
 
@@ -23,6 +23,7 @@ class DiffError(click.ClickException):
 
 
 @click.command("diff")
+@protects('a', 'b', 'config_path')
 @click.argument("a", type=click.Path(path_type=Path))
 @click.argument("b", type=click.Path(path_type=Path))
 @click.option("--tol-height", "tol_height_m", type=float, default=None, metavar="M",

@@ -10,7 +10,7 @@ from typing import Any
 
 import click
 
-from aigtool.commands.options import config_option, force_option, resolve_config
+from aigtool.commands.options import config_option, force_option, protects, resolve_config
 from aigtool.config import LEG_NAMES
 from aigtool.report.decisions import DecisionsError
 
@@ -98,6 +98,7 @@ def _replay(build: Path, cfg: Any, step: tuple[float, float] | None,
 
 
 @click.command("footholds")
+@protects('build', 'config_path')
 @click.option("--leg", "leg_text", default="all", show_default=True,
               help="Legs to show: all, or a comma list of LF, LM, LR, RF, RM, RR.")
 @click.option("--build", "build", type=click.Path(path_type=Path), default=None,

@@ -9,10 +9,17 @@ from pathlib import Path
 
 import click
 
-from aigtool.commands.options import config_option, force_option, resolve_config, rules_option
+from aigtool.commands.options import (
+    config_option,
+    force_option,
+    protects,
+    resolve_config,
+    rules_option,
+)
 
 
 @click.command("live")
+@protects('config_path', 'rules_path')
 @click.option("--port", required=True, metavar="DEV",
               help="Serial device of the robot, e.g. /dev/ttyUSB0 (or the path `aigtool "
               "simulate --serial` prints).")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from aigtool.commands.options import config_option, force_option, resolve_config
+from aigtool.commands.options import config_option, force_option, protects, resolve_config
 from aigtool.errors import AigtoolError
 
 _PATH = click.Path(dir_okay=False, path_type=Path)
@@ -17,6 +17,7 @@ class NoBuildError(AigtoolError):
 
 
 @click.command("metrics")
+@protects('survey_path', 'build_dir', 'truth_path', 'decisions_path', 'config_path')
 @click.option("--survey", "survey_path", type=click.Path(path_type=Path), required=True,
               help="Surveyed terrain: PLY/PCD/XYZ point cloud or mesh, CSV x,y,z, or LAS/LAZ.")
 @click.option("--build", "build_dir", type=click.Path(file_okay=False, path_type=Path),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -11,6 +12,23 @@ import click
 from aigtool.config import Config, load_config
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+
+def protects(*names: str) -> Callable[[F], F]:
+    """Make the command's path parameters `names` inputs that no output may replace.
+
+    Place it directly under ``@click.command``. See
+    :func:`aigtool.report.files.protected_inputs`.
+    """
+    def wrap(fn: F) -> F:
+        @functools.wraps(fn)
+        def run(*args: Any, **kwargs: Any) -> Any:
+            from aigtool.report.files import protected_inputs
+
+            with protected_inputs(*(kwargs.get(n) for n in names)):
+                return fn(*args, **kwargs)
+        return run  # type: ignore[return-value]
+    return wrap
 
 
 def config_option(fn: F) -> F:

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from aigtool.commands.options import config_option, force_option, quiet_option
+from aigtool.commands.options import config_option, force_option, protects, quiet_option
 from aigtool.config import load_config
 from aigtool.sim.outputs import FORMATS
 from aigtool.sim.terrain import TERRAIN_NAMES
@@ -31,6 +31,7 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
 
 
 @click.command("simulate")
+@protects('config_path')
 @click.option("--terrain", required=True, type=click.Choice(TERRAIN_NAMES),
               help="parcours: the indoor course of the paper's Fig. 4/6 (steps up and down, "
               "a dead end); outdoor: uneven ground with stumps and bushes; flat; slope.")

@@ -8,6 +8,7 @@ built in a temporary sibling directory and renamed into place only when complete
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import itertools
 import os
 import shutil
@@ -22,6 +23,74 @@ from aigtool.errors import MapFileError, OutputError
 from aigtool.grid.mapfile import decode_map, encode_map
 
 _counter = itertools.count()
+
+# The inputs of the running command (docs/pipeline.md, "Outputs never replace inputs"): no
+# output replaces one of them, nor a directory that holds one.
+_inputs: contextvars.ContextVar[tuple[Path, ...]] = contextvars.ContextVar("aigtool_inputs",
+                                                                          default=())
+
+
+def _absolute(path: str | os.PathLike[str]) -> list[Path]:
+    # Both spellings: the path as given (made absolute) and with its symbolic links resolved.
+    given = Path(os.path.abspath(path))
+    try:
+        real = Path(os.path.realpath(path))
+    except (OSError, ValueError):
+        return [given]
+    return [given] if real == given else [given, real]
+
+
+@contextlib.contextmanager
+def protected_inputs(*paths: str | os.PathLike[str] | None) -> Iterator[None]:
+    """Within the block, refuse every output that would replace one of `paths`.
+
+    Parameters
+    ----------
+    *paths : path or None
+        The files and directories the command reads (``None`` entries are ignored). Blocks nest;
+        the inner one adds to the outer one's paths.
+
+    Examples
+    --------
+    >>> with protected_inputs("log.mcap"):
+    ...     check_replaceable("log.mcap", directory=False)
+    Traceback (most recent call last):
+    ...
+    aigtool.errors.OutputError: log.mcap: refusing to overwrite an input of this command
+    """
+    extra = tuple(a for p in paths if p is not None for a in _absolute(p))
+    token = _inputs.set(_inputs.get() + extra)
+    try:
+        yield
+    finally:
+        _inputs.reset(token)
+
+
+def check_replaceable(final: str | os.PathLike[str], *, directory: bool,
+                      working_dir: bool = True) -> None:
+    """Raise OutputError when writing `final` could destroy an input or the working directory.
+
+    A directory output (`directory` true) is refused when it is, or lies above, an input of
+    the command or (with `working_dir`) the current working directory: replacing it would
+    delete them. A file output is refused when it is an input. See :func:`protected_inputs`.
+    """
+    targets = _absolute(final)
+    for inp in _inputs.get():
+        for t in targets:
+            if inp == t and not directory:
+                raise OutputError(f"{final}: refusing to overwrite an input of this command")
+            if directory and (inp == t or t in inp.parents):
+                raise OutputError(f"{final}: refusing to replace this directory: it holds the "
+                                  f"input {inp}")
+    if directory and working_dir:
+        try:
+            cwd = Path(os.getcwd())
+        except OSError:
+            return
+        for t in targets:
+            if cwd == t or t in cwd.parents:
+                raise OutputError(f"{final}: refusing to replace this directory: it holds the "
+                                  f"working directory")
 
 
 def _sibling(final: Path, tag: str) -> Iterator[Path]:
@@ -82,6 +151,7 @@ def atomic_output_dir(final: str | os.PathLike[str], force: bool) -> Iterator[Pa
     final = Path(final)
     if _exists(final) and not force:
         raise OutputError(f"{final} exists; use --force to overwrite")
+    check_replaceable(final, directory=True)
     _make_parent(final)
     tmp = None
     for candidate in _sibling(final, "tmp"):
@@ -122,6 +192,7 @@ def _commit_dir(tmp: Path, final: Path, force: bool) -> None:
                                   f"{exc.strerror or exc}") from None
     if not force:
         raise OutputError(f"{final} exists; use --force to overwrite")
+    check_replaceable(final, directory=True)
     old = next(p for p in _sibling(final, "old") if not _exists(p))
     try:
         os.rename(final, old)
@@ -167,6 +238,7 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes, force: bool) -
         raise OutputError(f"{path} exists; use --force to overwrite")
     if path.is_dir():
         raise OutputError(f"{path} is a directory, expected a file path")
+    check_replaceable(path, directory=False)
     _make_parent(path)
     for tmp in _sibling(path, "tmp"):
         try:
