@@ -69,6 +69,9 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
 @click.option("--link", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="With --serial: also make a symbolic link to the device here (a stable name, "
               "like /dev/serial/by-id/...), so that a restarted robot is found again.")
+@click.option("--no-drop", "no_drop", is_flag=True,
+              help="With --serial: wait for a full line instead of dropping frames, as a "
+                   "flow-controlled line does (the walk then slows down with a slow reader).")
 @click.option("--exit-at-end", is_flag=True,
               help="With --serial: exit when the walk is over instead of keeping the port open.")
 @click.option("--timing", "timing_path", type=click.Path(dir_okay=False, path_type=Path),
@@ -86,8 +89,9 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
             outlier_fraction: float | None, odometry_error_pct: float | None, gait: str | None,
             speed_mps: float | None, with_pose: bool, survey_noise_m: float | None,
             survey_spacing_m: float | None, no_survey_csv: bool, serial: bool,
-            time_factor: float, link: Path | None, exit_at_end: bool, timing_path: Path | None,
-            output: Path | None, force: bool, quiet: bool, config_path: Path | None) -> None:
+            time_factor: float, link: Path | None, no_drop: bool, exit_at_end: bool,
+            timing_path: Path | None, output: Path | None, force: bool, quiet: bool,
+            config_path: Path | None) -> None:
     """Simulate LAURON III walking a known terrain and write its logs, survey and truth.
 
     The robot walks the terrain's path with a tripod (or wave) gait while the head scans the
@@ -109,7 +113,7 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
         with_pose=with_pose, survey_noise_m=survey_noise_m, survey_spacing_m=survey_spacing_m)
     if serial:
         _serve(settings, cfg, output, force, no_survey_csv, time_factor, link, exit_at_end,
-               timing_path, quiet)
+               timing_path, quiet, lossless=no_drop)
         return
     for name, value in (("--link", link), ("--timing", timing_path)):
         if value is not None:
@@ -119,6 +123,8 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
                                "--serial; the walking speed is --walk-speed M/S")
     if exit_at_end:
         raise click.UsageError("--exit-at-end needs --serial")
+    if no_drop:
+        raise click.UsageError("--no-drop needs --serial")
     if output is None:
         raise click.UsageError("Missing option '-o' / '--output' (required unless --serial).")
     sim = simulate(settings, cfg)
@@ -134,7 +140,7 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
 
 def _serve(settings: SimSettings, cfg: Config, output: Path | None, force: bool,
            no_survey_csv: bool, time_factor: float, link: Path | None, exit_at_end: bool,
-           timing_path: Path | None, quiet: bool) -> None:
+           timing_path: Path | None, quiet: bool, *, lossless: bool = False) -> None:
     import os
     import sys
 
@@ -169,7 +175,7 @@ def _serve(settings: SimSettings, cfg: Config, output: Path | None, force: bool,
             + (f" at {time_factor:g}x" if time_factor != 1.0 else "")
             + "; waiting for a reader (aigtool live --port " + str(link or path) + ")")
         st = serve_pty(robot, master, speed=time_factor, timing=timing, hold=not exit_at_end,
-                       on_event=say)
+                       on_event=say, lossless=lossless)
         say(f"stopped: {st.frames_written} frames sent, {st.frames_dropped} dropped, "
             f"{st.requests} scan requests received")
     finally:

@@ -334,14 +334,16 @@ def _reader_attached(poller: select.poll) -> bool:
 def serve_pty(robot: VirtualRobot, master: int, *, speed: float = 1.0,
               timing: IO[str] | None = None, hold: bool = True,
               on_event: Callable[[str], None] | None = None,
-              wait_for_reader_s: float | None = None) -> ServeStats:
+              wait_for_reader_s: float | None = None, lossless: bool = False) -> ServeStats:
     """Stream `robot`'s frames over the pty `master` at `speed` times real time.
 
     Waits until a reader opens the device, then sends each frame when its robot time comes
     (robot time runs `speed` times faster than the wall clock). Scan requests read back from the
     line go to :meth:`VirtualRobot.request`. A frame that cannot be written at once (nobody
-    reading, or a full line) is dropped and counted, as a UART would lose it. After the walk the
-    device stays open, silent, until SIGINT or SIGTERM when `hold`; otherwise it returns.
+    reading, or a full line) is dropped and counted, as a UART would lose it; with `lossless` the
+    robot waits for the line instead (a flow-controlled line: robot time then lags when the
+    reader falls behind, and no frame is ever cut). After the walk the device stays open,
+    silent, until SIGINT or SIGTERM when `hold`; otherwise it returns.
 
     `timing`, if given, receives a CSV line ``t_ns,type,mono_ns`` per frame written
     (``time.monotonic_ns()`` right after the write), for the latency benchmark.
@@ -386,10 +388,13 @@ def serve_pty(robot: VirtualRobot, master: int, *, speed: float = 1.0,
                 continue
             now_robot = robot_t0 + int((time.monotonic() - wall0) * speed * 1e9)
             for t_ns, ftype, data in robot.frames_until(now_robot):
-                try:
-                    n = os.write(master, data)
-                except (BlockingIOError, OSError):
-                    n = 0
+                if lossless:
+                    n = _write_all(master, data, poller, decoder, robot, st, stop)
+                else:
+                    try:
+                        n = os.write(master, data)
+                    except (BlockingIOError, OSError):
+                        n = 0
                 if n == len(data):
                     st.frames_written += 1
                     st.bytes_written += n
@@ -418,6 +423,27 @@ def serve_pty(robot: VirtualRobot, master: int, *, speed: float = 1.0,
             signal.signal(s, h)
         if timing is not None:
             timing.flush()
+
+
+def _write_all(master: int, data: bytes, poller: select.poll, decoder: StreamDecoder,
+               robot: VirtualRobot, st: ServeStats, stop: dict[str, bool]) -> int:
+    """Return the bytes of `data` written, waiting while the line is full (until a stop)."""
+    done = 0
+    while done < len(data):
+        try:
+            done += os.write(master, data[done:])
+            continue
+        except BlockingIOError:
+            pass
+        except OSError:
+            return done
+        if stop["flag"] or not _reader_attached(poller):
+            return done
+        # Keep reading the scan requests while waiting: a reader blocked on writing them
+        # would otherwise never drain the line.
+        _read_requests(master, decoder, robot, st)
+        time.sleep(0.002)
+    return done
 
 
 def _read_requests(master: int, decoder: StreamDecoder, robot: VirtualRobot,

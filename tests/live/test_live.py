@@ -156,7 +156,9 @@ def test_a_scan_request_turns_the_head_for_the_dwell_time_then_back() -> None:
 
 
 def test_live_session_stopped_with_sigint_rebuilds_byte_for_byte(tmp_path: Path) -> None:
-    robot = Robot(tmp_path, duration_s=14.0, speed=20.0)
+    # --no-drop: the robot waits for a full line instead of cutting frames, so "no frame lost"
+    # holds however loaded the machine is (a fast robot and a slow reader otherwise lose some).
+    robot = Robot(tmp_path, "--no-drop", duration_s=14.0, speed=20.0)
     live = Live(tmp_path, robot.port, "--snapshot-every", "0.2")
     wait_for(robot.finished, 90, "the end of the walk")
     # The line is silent now (the robot holds the port open): live says so.
@@ -251,6 +253,42 @@ def test_a_restarted_robot_behind_the_same_link_is_found_again(tmp_path: Path) -
     assert s["log"]["late_records_dropped"] > 0
     diff = rebuild_equals_live(tmp_path, live.out)
     assert diff.returncode == 0, diff.stdout + diff.stderr
+
+
+def test_a_lossless_robot_waits_for_a_slow_reader_and_cuts_no_frame() -> None:
+    """serve_pty(lossless=True) against a reader far slower than the robot: every byte arrives."""
+    import threading
+
+    from aigtool.sim.stream import serve_pty
+
+    cfg = load_config(None)
+    settings = settings_from_config(cfg, "parcours", duration_s=3.0)
+    expected = b"".join(f[2] for f in VirtualRobot(settings, cfg).frames_until(2**62))
+    master, port = open_pty()
+    got = bytearray()
+
+    def slow_reader() -> None:
+        fd = os.open(port, os.O_RDONLY | os.O_NOCTTY)
+        try:
+            while len(got) < len(expected):
+                chunk = os.read(fd, 1024)
+                if not chunk:
+                    break
+                got.extend(chunk)
+                time.sleep(0.002)   # ~0.5 MB/s at most: the line fills at 1000x
+        finally:
+            os.close(fd)
+
+    reader = threading.Thread(target=slow_reader, daemon=True)
+    reader.start()
+    try:
+        st = serve_pty(VirtualRobot(settings, cfg), master, speed=1000.0, hold=False,
+                       lossless=True)
+        reader.join(timeout=120)
+    finally:
+        os.close(master)
+    assert st.frames_dropped == 0 and st.finished
+    assert bytes(got) == expected
 
 
 def test_garbage_and_bit_errors_on_the_line_are_counted_and_skipped(tmp_path: Path) -> None:
