@@ -61,3 +61,13 @@ def small_map() -> Any:
         return layers, meta
 
     return make
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    """Say in one line why tests were skipped when ../shared/realdata is absent."""
+    skipped = terminalreporter.stats.get("skipped", [])
+    realdata = [r for r in skipped if "realdata" in str(getattr(r, "longrepr", ""))]
+    if realdata:
+        terminalreporter.write_line(
+            f"{len(realdata)} of the {len(skipped)} skipped tests need the third-party "
+            "recordings in ../shared/realdata, which are absent here (see README, Set-up).")
