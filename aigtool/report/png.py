@@ -79,6 +79,43 @@ def unclassified_mask(elevation_m: npt.ArrayLike, cred: npt.ArrayLike,
     return np.isnan(elev) | ~(cr >= cred_min)
 
 
+ROBUST_PERCENTILES = (1.0, 99.0)
+"""The elevation colours span these percentiles of the classified heights (docs/pipeline.md)."""
+
+
+def elevation_colour_range(heights_m: npt.ArrayLike) -> tuple[float, float, str]:
+    """Return ``(lo, hi, extend)``: the elevation colour range and the colour bar's arrows.
+
+    The range is the 1st to 99th percentile of the classified heights, so that a few outlier
+    cells do not stretch the scale over the whole map; ``extend`` ("neither", "min", "max" or
+    "both") says on which ends heights lie beyond it (they take the end colours, and the colour
+    bar shows an arrow there). A flat map gets a 10 cm range around its height.
+
+    Examples
+    --------
+    >>> h = np.r_[np.linspace(-0.26, 0.135, 990), -0.9]
+    >>> lo, hi, extend = elevation_colour_range(h)
+    >>> bool(lo > -0.27), extend
+    (True, 'both')
+    """
+    h = np.asarray(heights_m, dtype=np.float64).ravel()
+    h = h[np.isfinite(h)]
+    if not h.size:
+        return 0.0, 1.0, "neither"
+    full_lo, full_hi = float(h.min()), float(h.max())
+    lo, hi = (float(v) for v in np.percentile(h, ROBUST_PERCENTILES))
+    if hi - lo < 1e-9:
+        # Nearly all cells at one height: a robust range would hide every step; use the full
+        # range, and centre a flat map's range on its one height.
+        lo, hi = full_lo, full_hi
+        if hi - lo < 1e-9:
+            return lo - 0.05, hi + 0.05, "neither"
+    below, above = full_lo < lo, full_hi > hi
+    extend = {(False, False): "neither", (True, False): "min", (False, True): "max",
+              (True, True): "both"}[(below, above)]
+    return lo, hi, extend
+
+
 def _nice_length(span_m: float) -> float:
     # 1, 2 or 5 times a power of ten, about a fifth of the span: a scale bar a reader can use.
     target = max(span_m / 5.0, 1e-6)
@@ -122,13 +159,11 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
     if kind == "elevation":
         values = elev
         cmap = mpl.colormaps[ELEVATION_CMAP]
-        shown = values[~mask]
-        lo, hi = (float(shown.min()), float(shown.max())) if shown.size else (0.0, 1.0)
-        if hi - lo < 1e-9:
-            # A flat map still needs a colour range; centre it on the one height.
-            lo, hi = lo - 0.05, hi + 0.05
+        lo, hi, extend = elevation_colour_range(values[~mask])
         norm = Normalize(vmin=lo, vmax=hi)
-        bar_label = "elevation [m]"
+        bar_label = "elevation [m]" if extend == "neither" else \
+            f"elevation [m], {ROBUST_PERCENTILES[0]:g}th-{ROBUST_PERCENTILES[1]:g}th percentile " \
+            "(arrows: beyond)"
     else:
         values = cr
         base = mpl.colormaps[CREDIBILITY_CMAP]
@@ -136,6 +171,7 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
                               name=f"{CREDIBILITY_CMAP}_aig")
         norm = Normalize(vmin=0.0, vmax=1.0)
         bar_label = "credibility"
+        extend = "neither"
     cmap = cmap.with_extremes(bad=UNCLASSIFIED_COLOR)  # a copy: the registered one is untouched
 
     x1, y1 = x0 + nx * resolution_m, y0 + ny * resolution_m
@@ -170,7 +206,7 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
         # An inset in axes coordinates keeps the colour bar exactly as tall as the map after the
         # equal aspect has shrunk it, and constrained layout makes room for it.
         cax = ax.inset_axes((1.03, 0.0, 0.04, 1.0))
-        cbar = fig.colorbar(mappable, cax=cax)
+        cbar = fig.colorbar(mappable, cax=cax, extend=extend)
         cbar.set_label(bar_label)
         if kind == "credibility":
             # Below this line cells are unclassified and white in the map.

@@ -209,3 +209,21 @@ def test_importing_the_module_does_not_import_matplotlib() -> None:
     code = "import sys, aigtool.report.png; print('matplotlib' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_one_outlier_cell_does_not_stretch_the_elevation_colours() -> None:
+    # 98 % of the heights in -0.26..+0.135 m and one cell at -0.9 m (the outdoor scene).
+    rng = np.random.default_rng(3)
+    elev = rng.uniform(-0.26, 0.135, (40, 40))
+    elev[5, 5] = -0.9
+    cred = np.full_like(elev, 0.8)
+    fig, ax = png._map_figure("elevation", elev, cred, origin_xy_m=(0.0, 0.0),
+                              resolution_m=0.05, cred_min=0.1, path_xy_m=None, title="")
+    norm = ax.images[0].norm
+    assert -0.27 < norm.vmin < -0.25 and 0.12 < norm.vmax < 0.14
+    cbar = ax.images[0].colorbar
+    assert cbar.extend in ("min", "both")
+    assert "percentile" in cbar.ax.get_ylabel()
+    lo, hi, extend = png.elevation_colour_range(np.linspace(0.0, 0.1, 5))
+    assert (lo, hi, extend) == (pytest.approx(0.001), pytest.approx(0.099), "both")
+    assert png.elevation_colour_range(np.r_[np.zeros(200), 0.08])[:2] == (0.0, 0.08)
