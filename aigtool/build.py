@@ -8,14 +8,13 @@ when all of it is complete. The CLI adds the progress bar and the summary table.
 from __future__ import annotations
 
 import gc
-import json
 import multiprocessing
 import signal
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,20 +26,23 @@ from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
 from aigtool.ingest.records import Odometry, Record, Transform
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source, sorted_records
+from aigtool.report.builddir import BuildDir
+
+if TYPE_CHECKING:  # pragma: no cover
+    from aigtool.report.exports import ExportContext
 
 CHUNK_RECORDS = 20_000
 """Records per pipeline chunk: big enough to vectorise, small enough for a lively progress bar."""
 
-LATEST_FILE = Path("aigtool-out") / "latest"
-"""Where the directory of the latest build is remembered (relative to the working directory)."""
 
 
 @dataclass
 class BuildOutcome:
-    """What a build produced."""
+    """What a build produced: its directory, ``summary.json`` and ``timing.json``."""
 
     out_dir: Path
     summary: dict[str, Any]
+    timing: dict[str, Any]
 
 
 def default_out_dir(log_path: Path) -> Path:
@@ -53,20 +55,8 @@ def default_out_dir(log_path: Path) -> Path:
 
 
 def remember_latest(out_dir: Path) -> None:
-    """Record `out_dir` as the latest build, for commands that take no build path."""
-    LATEST_FILE.parent.mkdir(parents=True, exist_ok=True)
-    tmp = LATEST_FILE.with_suffix(".tmp")
-    tmp.write_text(str(out_dir.resolve()) + "\n")
-    tmp.replace(LATEST_FILE)
-
-
-def latest_build() -> Path | None:
-    """Return the directory of the latest build, or None when there is none."""
-    try:
-        text = LATEST_FILE.read_text().strip()
-    except OSError:
-        return None
-    return Path(text) if text else None
+    """Record `out_dir` as the latest build (:meth:`BuildDir.remember_as_latest`)."""
+    BuildDir(out_dir).remember_as_latest()
 
 
 def _chunks(items: Sequence[Record], size: int) -> Iterator[Sequence[Record]]:
@@ -214,27 +204,27 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
         log = read_log(log_path, cfg)
         recorder = DecisionRecorder(cfg.footholds)
         pipe = run_pipeline(log.ordered, cfg, rules, on_liftoff=recorder, progress=progress)
-        summary = write_build(out_dir, pipe, recorder, log_path=log_path,
-                              log_format=log.format, defects=log.defects, late=log.late,
-                              prov=provenance(log_path, cfg, rules), force=force, t0=t0,
-                              pictures=pictures)
+        ctx = export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log.format,
+                           defects=log.defects, late=log.late,
+                           prov=provenance(log_path, cfg, rules), force=force, t0=t0,
+                           pictures=pictures)
     finally:
         pictures.close()
     remember_latest(out_dir)
-    return BuildOutcome(out_dir, summary)
+    return BuildOutcome(out_dir, ctx.summary, ctx.timing())
 
 
 def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, log_path: Path,
                 log_format: str, defects: Any, late: int, prov: dict[str, str], force: bool,
                 t0: float, extra: dict[str, Any] | None = None,
                 pictures: MapPictures | None = None) -> dict[str, Any]:
-    """Write every output of a finished pipeline into `out_dir` at once; return the summary.
+    """Write every export of a finished pipeline into `out_dir` at once; return the summary.
 
-    The files appear together (a temporary directory renamed into place) and only if all of
-    them could be written. `extra` goes into summary.json beside the build's own sections
-    (``aigtool live`` adds its session figures there); ``timing`` covers the time since `t0`
-    (a ``time.perf_counter()`` value). `pictures` draws the PNGs in its worker; without it they
-    are drawn here.
+    The files (:func:`aigtool.report.exports.exports`) appear together (a temporary directory
+    renamed into place) and only if all of them could be written. `extra` goes into
+    summary.json beside the build's own sections (``aigtool live`` adds its session figures
+    there); ``timing.json`` covers the time since `t0` (a ``time.perf_counter()`` value).
+    `pictures` draws the PNGs in its worker; without it they are drawn here.
 
     Raises
     ------
@@ -243,8 +233,24 @@ def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, lo
     OutputError
         `out_dir` exists without `force`, or cannot be written.
     """
+    return export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log_format,
+                            defects=defects, late=late, prov=prov, force=force, t0=t0,
+                            extra=extra, pictures=pictures).summary
+
+
+def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
+                     log_path: Path, log_format: str, defects: Any, late: int,
+                     prov: dict[str, str], force: bool, t0: float,
+                     extra: dict[str, Any] | None = None,
+                     pictures: MapPictures | None = None) -> ExportContext:
+    """Return the context the exports were written from, after :func:`write_build`'s work.
+
+    Its :meth:`~aigtool.report.exports.ExportContext.timing` is the content of
+    ``timing.json``.
+    """
     from aigtool.report import files as outfiles
-    from aigtool.report.decisions import decision_counts, write_decisions
+    from aigtool.report.decisions import decision_counts
+    from aigtool.report.exports import ExportContext, write_exports
 
     cfg = pipe.cfg
     used = {k: v.used for k, v in pipe.counts.items()}
@@ -260,20 +266,15 @@ def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, lo
     summary["footholds"] = decision_counts(recorder.decisions)
     if extra:
         summary.update(extra)
+    ctx = ExportContext(
+        cfg=cfg, provenance=prov, summary=summary, map_layers=layers, map_meta=meta,
+        base_map=pipe.base_map, raster=raster, decisions=recorder.decisions,
+        foot_map_cells=foot_map_cells(cfg.footholds.map_size_m, cfg.footholds.cell_m),
+        log_duration_s=duration_s, t0=t0,
+        draw_pictures=pictures.result if pictures is not None else lambda: draw_pictures(jobs))
     with outfiles.atomic_output_dir(out_dir, force) as tmp:
-        outfiles.save_map(tmp / "map.aig", layers, meta, force=False)
-        _write_plys(tmp, pipe, raster, layers)
-        write_decisions(tmp, recorder.decisions, cfg.footholds, prov,
-                        n_cells=foot_map_cells(cfg.footholds.map_size_m, cfg.footholds.cell_m))
-        pngs = pictures.result() if pictures is not None else draw_pictures(jobs)
-        for name, data in pngs:
-            outfiles.write_bytes_atomic(tmp / name, data, force=False)
-        wall_s = time.perf_counter() - t0
-        summary["timing"] = {"wall_time_s": round(wall_s, 3),
-                             "real_time_factor": round(duration_s / wall_s, 2)
-                             if wall_s > 0 else None}
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    return summary
+        write_exports(ctx, tmp)
+    return ctx
 
 
 def _no_usable_sensor(log_path: Path, pipe: Pipeline) -> str:
@@ -415,21 +416,3 @@ class MapPictures:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
-
-
-def _write_plys(tmp: Path, pipe: Pipeline, raster: Any, layers: dict[str, Any]) -> None:
-    from aigtool.report.ply import write_elevation_mesh_ply, write_voxels_ply
-
-    bmap = pipe.base_map
-    assert bmap is not None
-    # the base map's cells in window order, as map.aig holds them (BaseMap.window_array)
-    occ, cred = layers["base/occ"], layers["base/cred"]
-    sel = occ >= bmap.occ_min
-    idx = np.argwhere(sel)
-    res = np.asarray(bmap.resolution_m)
-    centers = (idx + np.asarray(bmap.origin_index) + 0.5) * res
-    write_voxels_ply(tmp / "map.ply", centers, occ[sel], cred[sel])
-    res_xy = raster.resolution_m
-    write_elevation_mesh_ply(tmp / "elevation.ply", raster.elevation_m, raster.credibility,
-                             origin_xy_m=(raster.gx0 * res_xy, raster.gy0 * res_xy),
-                             resolution_m=res_xy)

@@ -24,9 +24,9 @@ def show_progress(quiet: bool) -> bool:
     return not quiet and sys.stderr.isatty()
 
 
-def summary_table(summary: dict[str, Any]) -> str:
-    """Return the short human-readable table printed at the end of a build."""
-    log, m, timing = summary["log"], summary["map"], summary.get("timing", {})
+def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None) -> str:
+    """Return the short table printed at the end of a build (`timing`: ``timing.json``)."""
+    log, m = summary["log"], summary["map"]
     lines = [f"log        {log['path']} ({log['format']}, {log['duration_s']:.1f} s, "
              f"{log['records']} records)",
              f"pose       {summary['pose_source']}"]
@@ -59,8 +59,9 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
     """Rebuild the advanced inference grid from LOG and export its maps.
 
     LOG is an MCAP file, a ROS 2 bag folder, a ROS 1 bag or a raw serial capture (recognised
-    from its content). Writes map.aig, elevation.png, credibility.png, map.ply, elevation.ply
-    and summary.json into the output directory, which is remembered as the latest build.
+    from its content). Writes map.aig, elevation.png, credibility.png, map.ply, elevation.ply,
+    decisions.csv, footholds.aig, summary.json and timing.json into the output directory,
+    which is remembered as the latest build.
     """
     t_start = time.perf_counter()
     from aigtool.build import default_out_dir, run_build
@@ -79,5 +80,5 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
     else:
         outcome = run_build(log, target, cfg, rules, force=force, t_start=t_start)
     if not quiet:
-        click.echo(summary_table(outcome.summary))
+        click.echo(summary_table(outcome.summary, outcome.timing))
     click.echo(f"wrote {outcome.out_dir}")

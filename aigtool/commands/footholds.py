@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -12,7 +11,8 @@ import click
 
 from aigtool.commands.options import config_option, force_option, protects, resolve_config
 from aigtool.config import LEG_NAMES
-from aigtool.report.decisions import DecisionsError
+from aigtool.errors import DecisionsError
+from aigtool.report.builddir import DECISIONS_CSV, BuildDir
 
 FORMATS = ("table", "csv", "json")
 
@@ -45,34 +45,7 @@ def parse_step(text: str | None) -> tuple[float, float] | None:
     return dx, dy
 
 
-def _build_dir(build: Path | None) -> Path:
-    from aigtool.build import latest_build
-
-    if build is None:
-        build = latest_build()
-        if build is None:
-            raise DecisionsError("no build given and no latest build (aigtool-out/latest); run "
-                                 "`aigtool build LOG` or pass --build DIR")
-    if not build.is_dir():
-        raise DecisionsError(f"{build}: no such build directory")
-    if not (build / "summary.json").is_file():
-        raise DecisionsError(f"{build}: not a build directory (no summary.json)")
-    return build
-
-
-def _summary(build: Path) -> dict[str, Any]:
-    path = build / "summary.json"
-    try:
-        obj = json.loads(path.read_text(encoding="utf-8"))
-        log_path = obj["log"]["path"]
-        if not isinstance(log_path, str):
-            raise TypeError("log.path is not a string")
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise DecisionsError(f"{path}: expected JSON with \"log\".\"path\": {exc}") from None
-    return obj
-
-
-def _replay(build: Path, cfg: Any, step: tuple[float, float] | None,
+def _replay(build: BuildDir, cfg: Any, step: tuple[float, float] | None,
             quiet: bool) -> tuple[list[dict[str, Any]], list[Any]]:
     """Return rows and Decisions recomputed by replaying the build's log."""
     from aigtool.build import read_log, run_pipeline
@@ -80,12 +53,7 @@ def _replay(build: Path, cfg: Any, step: tuple[float, float] | None,
     from aigtool.report.decisions import decision_rows
     from aigtool.rules import load_rules
 
-    summary = _summary(build)
-    log_path = Path(summary["log"]["path"])
-    if not log_path.exists():
-        raise DecisionsError(f"{build / 'summary.json'}: the build's log {log_path} "
-                             "(\"log\".\"path\") does not exist; run from the directory the "
-                             "build was made in")
+    log_path = build.replay_inputs().log_path
     rules = load_rules(cfg.rules or None)
     try:
         recorder = DecisionRecorder(cfg.footholds, step_body_xy_m=step)
@@ -132,8 +100,6 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
     build's --config too) and reports the recomputed decisions; the build is not changed.
     """
     from aigtool.report.decisions import (
-        DECISIONS_CSV,
-        FOOTHOLDS_AIG,
         decisions_csv,
         decisions_json,
         decisions_table,
@@ -145,30 +111,30 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
 
     legs = parse_legs(leg_text)
     step = parse_step(step_text)
-    bdir = _build_dir(build)
+    bdir = BuildDir.find(build).require_summary()
     cfg = resolve_config(config_path)
     overrides: dict[str, Any] = {k: v for k, v in (("cred_min", cred_min), ("map_size_m", size_m),
                                    ("k_l", k_l)) if v is not None}
     cfg.footholds = dataclasses.replace(cfg.footholds, **overrides)
-    replay = bool(overrides) or step is not None or not (bdir / DECISIONS_CSV).is_file()
+    replay = bool(overrides) or step is not None or not bdir.has(DECISIONS_CSV)
     decisions: list[Any] = []
     if replay:
         rows, decisions = _replay(bdir, cfg, step, quiet)
     else:
-        rows = read_decisions_csv(bdir / DECISIONS_CSV)
+        rows = read_decisions_csv(bdir.decisions_path)
     if plot is not None:
         match = [r for r in rows if r["index"] == plot]
         if not match:
-            raise DecisionsError(f"{bdir}: no decision {plot} (there are {len(rows)}, "
+            raise DecisionsError(f"{bdir.path}: no decision {plot} (there are {len(rows)}, "
                                  f"0..{len(rows) - 1})")
         r = match[0]
         if decisions:
             fm = decisions[plot].foot_map
             elev, cred, origin, cell_m = fm.elevation_m, fm.credibility, fm.origin_xy_m, fm.cell_m
         else:
-            layers, cell_m = load_foot_maps(bdir / FOOTHOLDS_AIG)
+            layers, cell_m = load_foot_maps(bdir.footholds_path)
             if plot >= layers["footmap/elevation_m"].shape[0]:
-                raise DecisionsError(f"{bdir / FOOTHOLDS_AIG}: no foot map {plot}")
+                raise DecisionsError(f"{bdir.footholds_path}: no foot map {plot}")
             elev = layers["footmap/elevation_m"][plot]
             cred = layers["footmap/credibility"][plot]
             origin = layers["footmap/origin_xy_m"][plot]
@@ -184,7 +150,7 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
     if fmt == "csv":
         text = decisions_csv(shown)
     elif fmt == "json":
-        text = decisions_json(shown, {"build": str(bdir), "replayed": replay,
+        text = decisions_json(shown, {"build": str(bdir.path), "replayed": replay,
                                       "footholds": dataclasses.asdict(cfg.footholds)})
     else:
         text = decisions_table(shown)

@@ -12,10 +12,6 @@ from aigtool.errors import AigtoolError
 _PATH = click.Path(dir_okay=False, path_type=Path)
 
 
-class NoBuildError(AigtoolError):
-    """No --build was given and no latest build is remembered."""
-
-
 @click.command("metrics")
 @protects('survey_path', 'build_dir', 'truth_path', 'decisions_path', 'config_path')
 @click.option("--survey", "survey_path", type=click.Path(path_type=Path), required=True,
@@ -50,21 +46,17 @@ def command(survey_path: Path, build_dir: Path | None, as_json: bool, tolerance_
     distance to the nearest edge and the share of scan requests. Definitions: docs/metrics.md.
     Nothing is written unless --png is given (an existing file only with --force).
     """
-    from aigtool.build import latest_build
+    from aigtool.report.builddir import BuildDir
     from aigtool.report.metrics import compute_metrics, format_table, to_json, write_metrics_png
     from aigtool.report.survey import read_survey
 
     cfg = resolve_config(config_path)
-    if build_dir is None:
-        build_dir = latest_build()
-        if build_dir is None:
-            raise NoBuildError("no build given and none remembered in aigtool-out/latest; run "
-                               "`aigtool build LOG` first or give --build DIR")
+    build = BuildDir.find(build_dir)
     if png_path is not None and png_path.exists() and not force:
         # Refuse before the work, not after it.
         raise AigtoolError(f"{png_path} exists; use --force to overwrite")
     survey = read_survey(survey_path, sample_spacing_m=cfg.grid.resolution_xy_m / 2.0)
-    result = compute_metrics(build_dir, survey, cfg, tolerance_m=tolerance_m,
+    result = compute_metrics(build, survey, cfg, tolerance_m=tolerance_m,
                              corridor_m=corridor_m, truth_path=truth_path,
                              decisions_path=decisions_path, align=not no_align)
     if png_path is not None:

@@ -31,16 +31,15 @@ import numpy as np
 import numpy.typing as npt
 
 from aigtool.config import LEG_NAMES, FootholdConfig
-from aigtool.errors import AigtoolError
-from aigtool.report.files import load_map, save_map, write_bytes_atomic
+from aigtool.errors import DecisionsError
+from aigtool.report.files import load_map, write_bytes_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.footholds import Decision
 
-__all__ = ["COLUMNS", "DECISIONS_CSV", "FOOTHOLDS_AIG", "DecisionsError", "decision_counts",
-           "decision_json_line", "decision_rows", "decisions_csv", "decisions_json",
-           "decisions_table", "footholds_layers", "load_foot_maps", "read_decisions_csv",
-           "write_decision_png", "write_decisions"]
+__all__ = ["COLUMNS", "DecisionsError", "decision_counts", "decision_json_line", "decision_rows",
+           "decisions_csv", "decisions_json", "decisions_table", "footholds_layers",
+           "load_foot_maps", "read_decisions_csv", "write_decision_png"]
 
 COLUMNS = ("index", "t_ns", "leg", "lift_x", "lift_y", "lift_z", "nominal_x", "nominal_y",
            "nominal_z", "chosen_x", "chosen_y", "chosen_z", "height_m", "cred_L", "scan_request",
@@ -49,15 +48,9 @@ COLUMNS = ("index", "t_ns", "leg", "lift_x", "lift_y", "lift_z", "nominal_x", "n
 _COLUMNS_WITHOUT_LIFT = tuple(c for c in COLUMNS if not c.startswith("lift_"))
 """The columns of a ``decisions.csv`` written before the lift-off position was recorded; read
 with ``lift_*`` NaN."""
-DECISIONS_CSV = "decisions.csv"
-FOOTHOLDS_AIG = "footholds.aig"
 _FLOAT_COLUMNS = ("lift_x", "lift_y", "lift_z", "nominal_x", "nominal_y", "nominal_z", "chosen_x",
                   "chosen_y", "chosen_z", "height_m", "cred_L")
 _INT_COLUMNS = ("index", "t_ns", "n_defined", "n_cells")
-
-
-class DecisionsError(AigtoolError):
-    """A decisions file or build directory is missing, malformed or inconsistent."""
 
 
 Row = dict[str, Any]
@@ -174,24 +167,6 @@ def footholds_layers(decisions: Sequence[Decision], cfg: FootholdConfig,
     if provenance is not None:
         meta["provenance"] = dict(provenance)
     return layers, meta
-
-
-def write_decisions(out_dir: str | os.PathLike[str], decisions: Sequence[Decision],
-                    cfg: FootholdConfig, provenance: Mapping[str, str] | None = None, *,
-                    n_cells: int, force: bool = False) -> tuple[Path, Path]:
-    """Return the paths after writing ``decisions.csv`` and ``footholds.aig`` into `out_dir`.
-
-    Raises
-    ------
-    OutputError
-        A file exists without `force`, or cannot be written.
-    """
-    out = Path(out_dir)
-    csv_path = write_bytes_atomic(out / DECISIONS_CSV,
-                                  decisions_csv(decision_rows(decisions)).encode(), force)
-    layers, meta = footholds_layers(decisions, cfg, provenance, n_cells=n_cells)
-    aig_path = save_map(out / FOOTHOLDS_AIG, layers, meta, force=force)
-    return csv_path, aig_path
 
 
 def read_decisions_csv(path: str | os.PathLike[str]) -> list[Row]:
@@ -324,8 +299,8 @@ def write_decision_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
         CREDIBILITY_CMAP,
         CREDIBILITY_CMAP_RANGE,
         ELEVATION_CMAP,
-        _default_style,
-        _png_bytes,
+        default_style,
+        png_bytes,
     )
 
     elev = np.asarray(elevation_m, dtype=np.float64)
@@ -344,7 +319,7 @@ def write_decision_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
     cmaps = [mpl.colormaps[ELEVATION_CMAP].with_extremes(bad="white"),
              ListedColormap(mpl.colormaps[CREDIBILITY_CMAP](np.linspace(*CREDIBILITY_CMAP_RANGE,
                                                                          256)))]
-    with _default_style():
+    with default_style():
         fig = Figure(figsize=(10.0, 4.6), dpi=100, layout="constrained")
         FigureCanvasAgg(fig)
         axes = fig.subplots(1, 2)
@@ -364,4 +339,4 @@ def write_decision_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
             ax.set_ylabel("y [m] (odom)")
             ax.legend(loc="upper right", fontsize="small")
         fig.suptitle(title)
-    return write_bytes_atomic(path, _png_bytes(fig), force)
+    return write_bytes_atomic(path, png_bytes(fig), force)

@@ -751,11 +751,11 @@ def write_diff_png(path: str | os.PathLike[str], d: MapDiff, *, force: bool = Fa
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
-    from aigtool.report.png import DPI, _default_style, _png_bytes
+    from aigtool.report.png import DPI, default_style, png_bytes
 
     m2, m3 = d.map2d, d.map3d
     panels = int(m2 is not None) + int(m3 is not None)
-    with _default_style():
+    with default_style():
         fig = Figure(figsize=(6.5 * max(panels, 1), 6.0), dpi=DPI, layout="constrained")
         FigureCanvasAgg(fig)
         axes = fig.subplots(1, max(panels, 1), squeeze=False)[0]
@@ -822,4 +822,4 @@ def write_diff_png(path: str | os.PathLike[str], d: MapDiff, *, force: bool = Fa
             axes[0].text(0.5, 0.5, "nothing compared (geometry differs)", ha="center",
                          va="center", transform=axes[0].transAxes)
         fig.suptitle(f"aigtool diff: {'equal' if d.equal else 'different'}")
-    return write_bytes_atomic(path, _png_bytes(fig), force)
+    return write_bytes_atomic(path, png_bytes(fig), force)

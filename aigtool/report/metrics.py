@@ -1067,7 +1067,7 @@ def write_metrics_png(path: Path, result: MetricsResult, *, force: bool = False)
     from matplotlib.figure import Figure
 
     from aigtool.report.files import write_bytes_atomic
-    from aigtool.report.png import DPI, FIGSIZE_IN, PATH_COLOR, _default_style, _png_bytes
+    from aigtool.report.png import DPI, FIGSIZE_IN, PATH_COLOR, default_style, png_bytes
 
     g = result.grid
     err = g.elevation_m - result.survey_z_m
@@ -1078,7 +1078,7 @@ def write_metrics_png(path: Path, result: MetricsResult, *, force: bool = False)
     import matplotlib as mpl
 
     cmap = mpl.colormaps[ERROR_CMAP].with_extremes(bad="white")
-    with _default_style():
+    with default_style():
         fig = Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
         FigureCanvasAgg(fig)
         ax = fig.add_subplot()
@@ -1110,4 +1110,4 @@ def write_metrics_png(path: Path, result: MetricsResult, *, force: bool = False)
         ax.set_title("map - survey" + ("" if mae is None else f", MAE {mae * 100:.2f} cm"))
         cax = ax.inset_axes((1.03, 0.0, 0.04, 1.0))
         fig.colorbar(mappable, cax=cax).set_label("elevation error [m]")
-    return write_bytes_atomic(path, _png_bytes(fig), force)
+    return write_bytes_atomic(path, png_bytes(fig), force)

@@ -97,7 +97,12 @@ def _length_label(length_m: float) -> str:
     return f"{length_m * 1000:g} mm"
 
 
-def _default_style() -> Any:
+def default_style() -> Any:
+    """Return a context manager under which matplotlib draws with its default style.
+
+    Every picture aigtool writes is drawn and saved under it, so that its bytes do not depend on
+    the user's matplotlibrc.
+    """
     # The output must not depend on the user's matplotlibrc: matplotlib's default style for the
     # duration of building and of saving (both read rcParams), restored afterwards.
     import matplotlib.style
@@ -139,7 +144,7 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
     cmap = cmap.with_extremes(bad=UNCLASSIFIED_COLOR)  # a copy: the registered one is untouched
 
     x1, y1 = x0 + nx * resolution_m, y0 + ny * resolution_m
-    with _default_style():
+    with default_style():
         fig = Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
         FigureCanvasAgg(fig)
         ax = fig.add_subplot()
@@ -178,9 +183,10 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
     return fig, ax
 
 
-def _png_bytes(fig: Figure) -> bytes:
+def png_bytes(fig: Figure) -> bytes:
+    """Return the PNG bytes of `fig`: no time stamp and no software chunk (deterministic)."""
     buf = io.BytesIO()
-    with _default_style():
+    with default_style():
         # Software=None drops the only text chunk Agg adds; PNG gets no time stamp by default.
         fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
     return buf.getvalue()
@@ -204,7 +210,7 @@ def map_png(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *, origi
     fig, _ = _map_figure(kind, elevation_m, cred, origin_xy_m=origin_xy_m,
                          resolution_m=resolution_m, cred_min=cred_min, path_xy_m=path_xy_m,
                          title=title)
-    return _png_bytes(fig)
+    return png_bytes(fig)
 
 
 def write_elevation_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,

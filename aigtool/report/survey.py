@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from aigtool.errors import IngestError
+from aigtool.errors import SurveyError
 
 __all__ = ["POINT_CLOUD_SUFFIXES", "MESH_SUFFIXES", "Survey", "SurveyError", "las_units_m",
            "rasterise_survey", "read_survey", "survey_cells"]
@@ -59,10 +59,6 @@ _EPSG_UNITS_M: dict[int, tuple[str, float]] = {
 _GEOKEY_PROJ_LINEAR_UNITS = 3076
 _GEOKEY_VERTICAL_UNITS = 4099
 _GEOKEY_USER_DEFINED = 32767
-
-
-class SurveyError(IngestError):
-    """A survey file could not be read: missing, malformed, empty, or in unknown units."""
 
 
 @dataclass(frozen=True)
