@@ -25,7 +25,7 @@ SAMPLES = REPO / "sample_logs"
 FORMAT_FILES = {"mcap": "parcours.mcap", "ros2": "parcours_ros2", "ros1": "parcours.bag",
                 "serial": "parcours.serial"}
 OUTPUTS = ("map.aig", "elevation.png", "credibility.png", "map.ply", "elevation.ply",
-           "summary.json", "decisions.csv", "footholds.aig")
+           "summary.json", "decisions.csv", "footholds.aig", "timing.json")
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +72,10 @@ def test_build_writes_every_output(short_logs: Path, tmp_path: Path) -> None:
     assert summary["sensors"]["laser"]["used"] > 1000
     assert summary["sensors"]["foot"]["used"] > 1000
     assert summary["map"]["cells_classified"] > 100
-    assert summary["timing"]["real_time_factor"] > 0
+    assert "timing" not in summary
+    timing = json.loads((out / "timing.json").read_text())
+    assert sorted(timing) == ["real_time_factor", "wall_time_s"]
+    assert timing["real_time_factor"] > 0 and timing["wall_time_s"] > 0
     assert len(summary["provenance"]["input_sha256"]) == 64
     layers, meta = load_map(out / "map.aig")
     assert meta["provenance"] == summary["provenance"]
@@ -81,17 +84,15 @@ def test_build_writes_every_output(short_logs: Path, tmp_path: Path) -> None:
 
 
 def _bytes_of(out: Path) -> dict[str, bytes]:
-    data = {p.name: p.read_bytes() for p in out.iterdir()}
-    summary = json.loads(data.pop("summary.json"))
-    summary.pop("timing")  # wall time: the one thing a run measures rather than computes
-    data["summary.json"] = json.dumps(summary, sort_keys=True).encode()
-    return data
+    # timing.json, the wall time, is the one file a run measures rather than computes
+    return {p.name: p.read_bytes() for p in out.iterdir() if p.name != "timing.json"}
 
 
 def test_building_twice_gives_identical_bytes(short_logs: Path, tmp_path: Path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
     assert build_cli(short_logs / "parcours.serial", a)[0] == 0
     assert build_cli(short_logs / "parcours.serial", b)[0] == 0
+    assert sorted(_bytes_of(a)) == sorted(set(OUTPUTS) - {"timing.json"})
     assert _bytes_of(a) == _bytes_of(b)
 
 
