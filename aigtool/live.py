@@ -33,7 +33,7 @@ from typing import IO, Any
 import numpy as np
 
 from aigtool.config import Config
-from aigtool.errors import OutputError, PortError
+from aigtool.errors import AigtoolError, OutputError
 from aigtool.footholds import DecisionRecorder
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.ingest.records import FootForce, LogDefects, Record
@@ -56,6 +56,10 @@ SILENCE_S = 2.0
 """A line without a byte for this long is reported as silent."""
 STATUS_EVERY_S = 0.5
 READ_BYTES = 65536
+
+
+class PortError(AigtoolError):
+    """The serial port cannot be opened or was lost."""
 
 
 @dataclass
