@@ -6,8 +6,8 @@ head angles, IMU attitude, the grid) carries over between chunks, so feeding a l
 or record by record gives the same map, bit for bit (tested).
 
 Inside a chunk the work is vectorised per record type: every measurement looks up the latest
-pose, joint angles and stance that came *before* it in the record order (design.md section 3:
-batches in log time order, ties by sensor then arrival), which is exactly what a record-by-record
+pose, joint angles and stance that came *before* it in the record order (docs/pipeline.md,
+"Record order": time, then sensor kind, then arrival), which is exactly what a record-by-record
 loop would see.
 """
 

@@ -1,4 +1,4 @@
-"""Package layering (design.md section 2): an import never runs upward, and the core does no I/O."""
+"""Package layering (docs/decisions.md): an import never runs upward, the core does no I/O."""
 
 from __future__ import annotations
 

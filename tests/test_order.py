@@ -83,7 +83,8 @@ def test_a_serial_capture_applies_the_stream_rule_window_zero(tmp_path) -> None:
     times = [r.t_ns for r in log.ordered]
     assert times == sorted(times)
     assert times.count(110 * ms) == 6
-    # Within one time: JointState, Imu, FootForce (design.md section 3), whatever the arrival.
+    # Within one time: JointState, Imu, FootForce (docs/pipeline.md, "Record order"), whatever
+    # the arrival.
     first = log.ordered[:8]
     assert [type(r).__name__ for r in first] == ["JointState", "Imu"] + ["FootForce"] * 6
     assert isinstance(first[1], Imu)
