@@ -100,6 +100,11 @@ def rules_sha256(rules: Any) -> str:
         `rules` is none of these.
     IngestError
         The rules file cannot be read.
+
+    Examples
+    --------
+    >>> rules_sha256(b"")
+    'e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855'
     """
     if isinstance(rules, (bytes, bytearray, memoryview)):
         return hashlib.sha256(rules).hexdigest()

@@ -73,6 +73,15 @@ def edge_points(survey_z_m: npt.ArrayLike, gx0: int, gy0: int, resolution_m: flo
     -------
     ndarray, shape (E, 2), float64
         World x, y in metres, x-sides first then y-sides, each in index order.
+
+    Examples
+    --------
+    A 10 cm step between the first and the second column of 0.5 m cells:
+
+    >>> import numpy as np
+    >>> z = np.array([[0.0, 0.0], [0.1, 0.1]])
+    >>> edge_points(z, 0, 0, 0.5).tolist()
+    [[0.5, 0.25], [0.5, 0.75]]
     """
     z = np.asarray(survey_z_m, dtype=np.float64)
     res = resolution_m
@@ -107,7 +116,15 @@ def distance_to_edges(points_xy_m: npt.ArrayLike, edges_xy_m: npt.ArrayLike) -> 
 
 def sample_raster(raster: npt.ArrayLike, gx0: int, gy0: int, resolution_m: float,
                   points_xy_m: npt.ArrayLike) -> F64:
-    """Return the raster value (N,) of the cell holding each point; NaN outside or for NaN."""
+    """Return the raster value (N,) of the cell holding each point; NaN outside or for NaN.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> r = np.array([[1.0, 2.0], [3.0, 4.0]])  # cells (0, 0) .. (1, 1) of 0.5 m
+    >>> sample_raster(r, 0, 0, 0.5, [[0.6, 0.1], [0.2, 0.9], [5.0, 5.0]]).tolist()
+    [3.0, 2.0, nan]
+    """
     r = np.asarray(raster, dtype=np.float64)
     pts = np.asarray(points_xy_m, dtype=np.float64).reshape(-1, 2)
     out = np.full(len(pts), np.nan)

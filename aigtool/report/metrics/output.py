@@ -33,7 +33,16 @@ def _clean(value: Any) -> Any:
 
 
 def to_json(report: Mapping[str, Any]) -> str:
-    """Return the report as one JSON object (sorted keys, floats to 6 decimals, NaN/inf null)."""
+    """Return the report as one JSON object (sorted keys, floats to 6 decimals, NaN/inf null).
+
+    Examples
+    --------
+    >>> print(to_json({"b": float("nan"), "a": 1 / 3}))
+    {
+      "a": 0.333333,
+      "b": null
+    }
+    """
     return json.dumps(_clean(report), indent=2, sort_keys=True, allow_nan=False)
 
 
