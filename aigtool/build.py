@@ -35,7 +35,6 @@ CHUNK_RECORDS = 20_000
 """Records per pipeline chunk: big enough to vectorise, small enough for a lively progress bar."""
 
 
-
 @dataclass
 class BuildOutcome:
     """What a build produced: its directory, ``summary.json`` and ``timing.json``."""
@@ -234,19 +233,19 @@ def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, lo
         `out_dir` exists without `force`, or cannot be written.
     """
     return export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log_format,
-                            defects=defects, late=late, prov=prov, force=force, t0=t0,
-                            extra=extra, pictures=pictures).summary
+                        defects=defects, late=late, prov=prov, force=force, t0=t0,
+                        extra=extra, pictures=pictures).summary
 
 
 def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
-                     log_path: Path, log_format: str, defects: Any, late: int,
-                     prov: dict[str, str], force: bool, t0: float,
-                     extra: dict[str, Any] | None = None,
-                     pictures: MapPictures | None = None) -> ExportContext:
-    """Return the context the exports were written from, after :func:`write_build`'s work.
+                 log_path: Path, log_format: str, defects: Any, late: int,
+                 prov: dict[str, str], force: bool, t0: float,
+                 extra: dict[str, Any] | None = None,
+                 pictures: MapPictures | None = None) -> ExportContext:
+    """Return the context the exports were written from, after doing :func:`write_build`'s work.
 
-    Its :meth:`~aigtool.report.exports.ExportContext.timing` is the content of
-    ``timing.json``.
+    The same as :func:`write_build`, for a caller that wants more than the summary: the
+    context's :meth:`~aigtool.report.exports.ExportContext.timing` is ``timing.json``.
     """
     from aigtool.report import files as outfiles
     from aigtool.report.decisions import decision_counts
