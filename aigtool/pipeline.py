@@ -33,7 +33,7 @@ from aigtool.grid.fuzzy import (
     RuleSet,
 )
 from aigtool.grid.globalmap import GlobalMap
-from aigtool.grid.integrate import integrate_batches
+from aigtool.grid.integrate import Integrator, integrate_batches
 from aigtool.ingest.records import (
     FootForce,
     Imu,
@@ -686,8 +686,9 @@ class Pipeline:
 
     def _ensure_map(self, position_m: F64) -> BaseMap:
         if self.base_map is None:
-            self.base_map = BaseMap(self.cfg.grid, self.gains, center_m=position_m,
+            self.base_map = BaseMap(self.cfg.grid, center_m=position_m,
                                     global_map=self.global_map)
+            self.cell_model = Integrator(self.gains)
         return self.base_map
 
     def _run(self, table: dict[str, Any], pose_seq: NDArray[np.int64], positions: F64,
@@ -737,7 +738,7 @@ class Pipeline:
         is_foot = table["is_foot"][sl]
         start, stop = table["start"][sl], table["stop"][sl]
         stats = integrate_batches(
-            bmap, is_foot=is_foot, ray_start=start, ray_stop=stop,
+            bmap, self.cell_model, is_foot=is_foot, ray_start=start, ray_stop=stop,
             origins_m=table["origins"], ends_m=table["ends"], soles_m=table["sole"][sl],
             foot_height_m=table["height"][sl], kinds=kinds, t_ns=table["t"][sl],
             motion=table["motion"][sl])

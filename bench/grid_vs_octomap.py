@@ -44,6 +44,7 @@ from common import machine, rss_bytes, write_section  # noqa: E402
 from aigtool.config import Config  # noqa: E402
 from aigtool.grid import fuzzy  # noqa: E402
 from aigtool.grid.basemap import BaseMap  # noqa: E402
+from aigtool.grid.integrate import Integrator, integrate_rays  # noqa: E402
 
 SECTION = "## Grid insertion vs OctoMap"
 SEED = 20240531
@@ -120,21 +121,24 @@ def run_aig(cfg: Config, gains: fuzzy.GainTable, resolution_z_m: float,
     """Insert every scan into a fresh base map; return the best of `repeats` runs."""
     grid = dataclasses.replace(cfg.grid, resolution_z_m=resolution_z_m)
     # Warm-up on a throw-away map: loads or compiles every kernel used below.
-    warm = BaseMap(grid, gains, center_m=origins[0])
-    warm.integrate_rays(origins[0], ends[0], kind=fuzzy.SENSOR_SCANNER, t_ns=1, motion=0.2)
+    model = Integrator(gains)
+    warm = BaseMap(grid, center_m=origins[0])
+    integrate_rays(warm, model, origins[0], ends[0], kind=fuzzy.SENSOR_SCANNER, t_ns=1,
+                   motion=0.2)
     warm.move_to(origins[1])
     del warm
     best: dict[str, Any] = {}
     for _ in range(repeats):
-        bmap = BaseMap(grid, gains, center_m=origins[0])
+        bmap = BaseMap(grid, center_m=origins[0])
+        model = Integrator(gains)
         t_ins = t_move = 0.0
         cells = 0
         for k, (o, e) in enumerate(zip(origins, ends, strict=True)):
             t0 = time.process_time()
             bmap.move_to(o)
             t1 = time.process_time()
-            st = bmap.integrate_rays(o, e, kind=fuzzy.SENSOR_SCANNER,
-                                     t_ns=(k + 1) * 100_000_000, motion=0.2)
+            st = integrate_rays(bmap, model, o, e, kind=fuzzy.SENSOR_SCANNER,
+                                t_ns=(k + 1) * 100_000_000, motion=0.2)
             t2 = time.process_time()
             t_move += t1 - t0
             t_ins += t2 - t1
@@ -201,15 +205,18 @@ def memory(cfg: Config, gains: fuzzy.GainTable) -> dict[str, Any]:
     """Return bytes per cell of the default base map: array bytes and RSS growth."""
     # Load the kernels move_to needs on a small map first: their code is not map memory.
     small = dataclasses.replace(cfg.grid, size_xy_m=1.0, height_span_m=0.5, height_below_m=0.3)
-    BaseMap(small, gains).move_to((1000.0, 0.0, 0.0))
+    BaseMap(small).move_to((1000.0, 0.0, 0.0))
     before = rss_bytes()
-    bmap = BaseMap(cfg.grid, gains)
-    # A move beyond the window clears every cell, so every page (the zero-filled scratch
-    # byte too) is resident before RSS is read.
+    bmap = BaseMap(cfg.grid)
+    model = Integrator(gains)
+    # A move beyond the window clears every cell, and the model writes its scratch byte of
+    # every cell, so every page is resident before RSS is read.
     bmap.move_to((1000.0, 0.0, 0.0))
+    model.reserve(bmap.window)
     after = rss_bytes()
     n = bmap.n_cells
-    return {"cells": n, "nbytes_per_cell": bmap.cell_nbytes() / n,
+    nbytes = bmap.cell_nbytes() + model.scratch_nbytes(bmap.window)
+    return {"cells": n, "nbytes_per_cell": nbytes / n,
             "rss_per_cell": (after - before) / n, "shape": bmap.shape}
 
 

@@ -42,7 +42,7 @@ def small_map() -> Any:
                           global_tile_cells=8)
         gmap = GlobalMap(grid.resolution_xy_m, grid.global_tile_cells)
         # The gain table only serves measurements; these maps are written cell by cell.
-        bmap = BaseMap(grid, None, global_map=gmap)  # type: ignore[arg-type]
+        bmap = BaseMap(grid, global_map=gmap)
         bmap.origin_index = origin_index
         floor = 2 % bmap.shape[2]  # the storage slot of z cell 2
         bmap.occ[:, :, floor] = 0.9

@@ -2,24 +2,15 @@
 
 The window covers the cell indices ``[ox, ox + nx) x [oy, oy + ny) x [oz, oz + nz)``; cell ``(gx,
 gy, gz)`` lives in the storage slot ``(gx mod nx, gy mod ny, gz mod nz)``, so a scroll changes only
-the origin and clears the slots whose cells left (grid_map's circular buffer, in 3D). Arrays are
-C-ordered ``(nx, ny, nz)``: one column (all heights of one x, y) is contiguous.
+the origin and clears the slots whose cells left (grid_map's circular buffer, in 3D).
 
-The cells are one structured array ``cells`` of shape ``(nx, ny, nz)`` in C order: the 19-byte
-records of one column (all heights of one x, y) are contiguous, and one cache line holds every
-field of a cell and of its z neighbours, which is what the update reads. Fields (attributes
-``occ``, ``cred``, ... are views of them):
-
-============== ======= ==================================================================
-``t_last_ns``   int64   time of the last measurement, ``T_NEVER_NS`` before the first
-``occ``         float32 occupancy in [0, 1], starts at 0.5
-``cred``        float32 credibility in [0, 1], starts at 0
-``count``       uint16  number of measurements so far (saturates at 65535)
-``sensor_mask`` uint8   bit ``1 << kind`` for every sensor kind that contributed
-============== ======= ==================================================================
-
-plus a separate uint8 array ``_mark`` of batch scratch (0 between batches; apart, so the ray
-walk touches 1 byte per cell): 20 bytes per cell resident.
+The cells are one structured array ``cells`` of :data:`~aigtool.grid.cells.CELL_DTYPE` records
+and shape ``(nx, ny, nz)`` in C order: the 19-byte records of one column (all heights of one x,
+y) are contiguous, and one cache line holds every field of a cell and of its z neighbours, which
+is what the update reads. The attributes ``occ``, ``cred``, ``count``, ``t_last_ns`` and
+``sensor_mask`` are field views of it. The map holds data only: measurements come in through a
+cell-update model (:mod:`aigtool.grid.model`, e.g. :class:`aigtool.grid.integrate.Integrator`)
+that is handed ``cells`` and :attr:`BaseMap.window`.
 
 Scrolling (:meth:`BaseMap.move_to`): xy recentres on the robot's cell on every call; z follows
 the body with hysteresis (see the method). Columns that leave are projected (Alg. 1, whole
@@ -32,20 +23,17 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from aigtool.config import GridConfig
 from aigtool.errors import MapFileError
-from aigtool.grid.elevation import T_NEVER_NS, ColumnElevation, column_elevation
+from aigtool.grid.cells import CELL_DTYPE, CELL_LAYERS, FRESH_CELL, T_NEVER_NS, Window
+from aigtool.grid.elevation import ColumnElevation, column_elevation
 from aigtool.grid.globalmap import GlobalMap
 from aigtool.grid.index import MAX_COORD_M, cell_index, storage_slices, window_origin_centered
-from aigtool.grid.integrate import BatchStats, integrate_foot, integrate_rays
-
-if TYPE_CHECKING:  # pragma: no cover
-    from aigtool.grid.fuzzy import GainTable
 
 __all__ = ["BASE_LAYER_PREFIX", "CELL_DTYPE", "BaseMap", "Box", "MoveReport"]
 
@@ -54,21 +42,6 @@ BASE_LAYER_PREFIX = "base/"
 
 _FORMAT = "aigtool.basemap"
 _FORMAT_VERSION = 1
-OCC_INIT = 0.5
-"""Occupancy of a cell that was never measured."""
-
-# name -> (dtype, initial value); the order is the canonical layer order.
-_CELL_ARRAYS: tuple[tuple[str, type, Any], ...] = (
-    ("occ", np.float32, OCC_INIT),
-    ("cred", np.float32, 0.0),
-    ("count", np.uint16, 0),
-    ("t_last_ns", np.int64, T_NEVER_NS),
-    ("sensor_mask", np.uint8, 0),
-)
-CELL_DTYPE = np.dtype([("t_last_ns", "<i8"), ("occ", "<f4"), ("cred", "<f4"), ("count", "<u2"),
-                       ("sensor_mask", "u1")])
-"""The packed 19-byte cell record (field order chosen for the kernels, not the layer order)."""
-_FRESH = np.array((T_NEVER_NS, OCC_INIT, 0.0, 0, 0), dtype=CELL_DTYPE)
 
 
 @dataclass(frozen=True)
@@ -127,17 +100,23 @@ class BaseMap:
     grid : GridConfig
         Geometry and thresholds (config ``[grid]``): resolutions, window size, height span,
         ``height_below_m``, ``z_scroll_step_m``, ``occ_min``, ``cred_min``.
-    gains : GainTable
-        Compiled fuzzy gains (``aigtool.grid.fuzzy.compile_gain_table``); its ``kernel_args``
-        go to ``k_gains`` for every updated cell.
     center_m : (float, float, float)
         Initial body position (world frame, metres) the window is placed around.
     global_map : GlobalMap, optional
         Where columns leaving the window are projected; by default a new one with the xy
         resolution and ``grid.global_tile_cells``.
+
+    Examples
+    --------
+    >>> from aigtool.config import Config
+    >>> bmap = BaseMap(Config().grid, center_m=(1.0, -2.0, 0.15))
+    >>> bmap.window.shape, bmap.window.origin_index
+    ((160, 160, 200), (-60, -120, -105))
+    >>> bmap.cell(20, -40, 15)["occ"]
+    0.5
     """
 
-    def __init__(self, grid: GridConfig, gains: GainTable, *,
+    def __init__(self, grid: GridConfig, *,
                  center_m: npt.ArrayLike = (0.0, 0.0, 0.0),
                  global_map: GlobalMap | None = None) -> None:
         rxy, rz = float(grid.resolution_xy_m), float(grid.resolution_z_m)
@@ -146,7 +125,6 @@ class BaseMap:
         nxy = _cells_of(grid.size_xy_m, rxy, "grid.size_xy_m")
         nz = _cells_of(grid.height_span_m, rz, "grid.height_span_m")
         self.grid = dataclasses.replace(grid)
-        self.gains = gains
         self.resolution_m: tuple[float, float, float] = (rxy, rxy, rz)
         self.shape: tuple[int, int, int] = (nxy, nxy, nz)
         self.occ_min = float(grid.occ_min)
@@ -162,7 +140,7 @@ class BaseMap:
         # One fresh column as raw bytes: filling with it is a plain byte copy, several times
         # faster than numpy assigning a structured record cell by cell (window creation and
         # every scroll clear whole columns).
-        self._fresh_column = np.full(nz, _FRESH, dtype=CELL_DTYPE).view(np.uint8)
+        self._fresh_column = np.full(nz, FRESH_CELL, dtype=CELL_DTYPE).view(np.uint8)
         self.cells = np.empty(self.shape, dtype=CELL_DTYPE)
         self._cell_bytes = self.cells.view(np.uint8).reshape(nxy, nxy, -1)
         self._cell_bytes[...] = self._fresh_column
@@ -172,11 +150,6 @@ class BaseMap:
         self.count: npt.NDArray[np.uint16] = self.cells["count"]
         self.t_last_ns: npt.NDArray[np.int64] = self.cells["t_last_ns"]
         self.sensor_mask: npt.NDArray[np.uint8] = self.cells["sensor_mask"]
-        self._mark = np.zeros(self.shape, dtype=np.uint8)
-        self._flat = (self.cells.reshape(-1), self._mark.reshape(-1))
-        self._touched = np.empty(4096, dtype=np.int64)
-        self._new_occ = np.empty(4096, dtype=np.float32)
-        self._new_cred = np.empty(4096, dtype=np.float32)
         c = self._body_cell(center_m)
         self._z_anchor = self._nearest_anchor(c[2])
         self.origin_index: tuple[int, int, int] = (
@@ -191,13 +164,18 @@ class BaseMap:
         return self._z_anchor
 
     @property
+    def window(self) -> Window:
+        """Return the window's current geometry (origin, shape, resolution)."""
+        return Window(self.origin_index, self.shape, self.resolution_m)
+
+    @property
     def n_cells(self) -> int:
         """Return the number of cells of the window."""
         return self.shape[0] * self.shape[1] * self.shape[2]
 
     def cell_nbytes(self) -> int:
-        """Return the bytes of all per-cell arrays (cell records plus the batch scratch byte)."""
-        return self.cells.nbytes + self._mark.nbytes
+        """Return the bytes of the cell records (a model's scratch comes on top of them)."""
+        return int(self.cells.nbytes)
 
     def bounds_m(self) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
         """Return the window's extent ``((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi))`` in metres."""
@@ -207,8 +185,7 @@ class BaseMap:
 
     def contains_index(self, gx: int, gy: int, gz: int) -> bool:
         """Return whether cell (gx, gy, gz) lies inside the window."""
-        return all(o <= g < o + n for g, o, n in zip((gx, gy, gz), self.origin_index,
-                                                      self.shape, strict=True))
+        return self.window.contains_index(gx, gy, gz)
 
     def slot(self, gx: int, gy: int, gz: int) -> tuple[int, int, int]:
         """Return the storage slot of cell (gx, gy, gz); raises IndexError outside the window."""
@@ -220,7 +197,7 @@ class BaseMap:
     def cell(self, gx: int, gy: int, gz: int) -> dict[str, Any]:
         """Return the contents of cell (gx, gy, gz) as a dict (for inspection and tests)."""
         s = self.slot(gx, gy, gz)
-        return {name: getattr(self, name)[s].item() for name, _, _ in _CELL_ARRAYS}
+        return {name: getattr(self, name)[s].item() for name, _, _ in CELL_LAYERS}
 
     def _body_cell(self, position_m: npt.ArrayLike) -> tuple[int, int, int]:
         p = np.asarray(position_m, dtype=np.float64)
@@ -235,30 +212,12 @@ class BaseMap:
         s = self.z_step_cells
         return ((gz + s // 2) // s) * s
 
-    # ------------------------------------------------------------ measurements
-
-    def integrate_rays(self, origins_m: npt.ArrayLike, ends_m: npt.ArrayLike, *, kind: int,
-                       t_ns: int, motion: float) -> BatchStats:
-        """Return the statistics of one ray batch (:func:`~.integrate.integrate_rays`)."""
-        return integrate_rays(self, origins_m, ends_m, kind=kind, t_ns=t_ns, motion=motion)
-
-    def integrate_foot(self, sole_m: npt.ArrayLike, foot_height_m: float, *, t_ns: int,
-                       motion: float) -> BatchStats:
-        """Return the statistics of one foot contact (:func:`~.integrate.integrate_foot`)."""
-        return integrate_foot(self, sole_m, foot_height_m, t_ns=t_ns, motion=motion)
+    # ------------------------------------------------------------ Alg. 1
 
     def elevation(self, gx0: int, gy0: int, bx: int, by: int, *, z_lo_m: float | None = None,
                   z_hi_m: float | None = None) -> ColumnElevation:
         """Return Alg. 1 over a block of columns (:func:`~.elevation.column_elevation`)."""
         return column_elevation(self, gx0, gy0, bx, by, z_lo_m=z_lo_m, z_hi_m=z_hi_m)
-
-    def _flat_cells(self) -> tuple[npt.NDArray[Any], ...]:
-        return self._flat
-
-    def _keep_scratch(self, touched: npt.NDArray[np.int64], new_occ: npt.NDArray[np.float32],
-                      new_cred: npt.NDArray[np.float32]) -> None:
-        # A batch may have grown the scratch lists; keep them for the next batch.
-        self._touched, self._new_occ, self._new_cred = touched, new_occ, new_cred
 
     # ------------------------------------------------------------ scrolling
 
@@ -356,8 +315,7 @@ class BaseMap:
         if len(where) == 2:  # whole columns
             self._cell_bytes[where] = self._fresh_column
         else:
-            self.cells[where] = _FRESH
-        self._mark[where] = 0
+            self.cells[where] = FRESH_CELL
 
     def project_all(self) -> int:
         """Return the number of columns written by projecting the whole window into the global map.
@@ -376,9 +334,9 @@ class BaseMap:
         Element ``[i, j, k]`` is cell ``(ox + i, oy + j, oz + k)``: the ring buffer unrolled, so
         the result does not depend on the scroll history.
         """
-        if name not in {n for n, _, _ in _CELL_ARRAYS}:
+        if name not in {n for n, _, _ in CELL_LAYERS}:
             raise KeyError(f"no cell layer '{name}' (expected one of "
-                           f"{', '.join(n for n, _, _ in _CELL_ARRAYS)})")
+                           f"{', '.join(n for n, _, _ in CELL_LAYERS)})")
         shift = tuple(-(o % n) for o, n in zip(self.origin_index, self.shape, strict=True))
         return np.roll(getattr(self, name), shift, axis=(0, 1, 2))
 
@@ -391,7 +349,7 @@ class BaseMap:
         resolutions, z anchor and the grid config. The global map is saved separately
         (:meth:`GlobalMap.to_layers`); the two dicts can be merged, their names do not collide.
         """
-        layers = {BASE_LAYER_PREFIX + name: self.window_array(name) for name, _, _ in _CELL_ARRAYS}
+        layers = {BASE_LAYER_PREFIX + name: self.window_array(name) for name, _, _ in CELL_LAYERS}
         meta = {"base": {
             "format": _FORMAT, "version": _FORMAT_VERSION,
             "origin_index": list(self.origin_index), "shape": list(self.shape),
@@ -402,8 +360,8 @@ class BaseMap:
         return layers, meta
 
     @classmethod
-    def from_layers(cls, layers: Mapping[str, npt.NDArray[Any]], meta: Mapping[str, Any],
-                    gains: GainTable, *, global_map: GlobalMap | None = None,
+    def from_layers(cls, layers: Mapping[str, npt.NDArray[Any]], meta: Mapping[str, Any], *,
+                    global_map: GlobalMap | None = None,
                     source: str = "map layers") -> BaseMap:
         """Return the BaseMap that :meth:`to_layers` produced these layers and meta from.
 
@@ -411,8 +369,8 @@ class BaseMap:
         ----------
         layers, meta
             As returned by :meth:`to_layers` (possibly merged with other maps' layers).
-        gains, global_map
-            As for the constructor (the gain table is not part of the map).
+        global_map
+            As for the constructor.
         source : str
             Name of the file or place the layers came from, for error messages.
 
@@ -433,7 +391,7 @@ class BaseMap:
             origin = tuple(int(v) for v in m["origin_index"])
             shape = tuple(int(v) for v in m["shape"])
             anchor = int(m["z_anchor_index"])
-            bmap = cls(grid, gains, global_map=global_map)
+            bmap = cls(grid, global_map=global_map)
         except (KeyError, TypeError, ValueError) as exc:
             raise MapFileError(f"{source}: bad base map geometry in meta: {exc}") from None
         if shape != bmap.shape or len(origin) != 3:
@@ -442,7 +400,7 @@ class BaseMap:
         bmap.origin_index = (origin[0], origin[1], origin[2])
         bmap._z_anchor = anchor
         shift = tuple(o % n for o, n in zip(origin, shape, strict=True))
-        for name, dtype, _ in _CELL_ARRAYS:
+        for name, dtype, _ in CELL_LAYERS:
             key = BASE_LAYER_PREFIX + name
             if key not in layers:
                 raise MapFileError(f"{source}: layer '{key}' missing")

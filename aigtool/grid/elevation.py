@@ -12,19 +12,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 import numpy.typing as npt
 
-if TYPE_CHECKING:  # pragma: no cover
-    from aigtool.grid.basemap import BaseMap
+from aigtool.grid.cells import T_NEVER_NS, CellGrid
 
 __all__ = ["T_NEVER_NS", "ColumnElevation", "column_elevation", "z_range_cells"]
-
-T_NEVER_NS = np.int64(np.iinfo(np.int64).min)
-"""Time of last measurement of a cell (or column) that was never measured."""
 
 
 @dataclass(frozen=True)
@@ -97,15 +92,15 @@ def _elevation_kernel(cells, geom, res_z, gx0, gy0, gz_lo, gz_hi, occ_min,  # ty
             out_t[i, j] = t_max
 
 
-def column_elevation(bmap: BaseMap, gx0: int, gy0: int, bx: int, by: int, *,
+def column_elevation(bmap: CellGrid, gx0: int, gy0: int, bx: int, by: int, *,
                      z_lo_m: float | None = None, z_hi_m: float | None = None,
                      occ_min: float | None = None) -> ColumnElevation:
     """Return Alg. 1 (elevation, credibility, newest time) for a block of base-map columns.
 
     Parameters
     ----------
-    bmap : BaseMap
-        The base map (read only).
+    bmap : CellGrid
+        The base map (read only), or any grid of cells with a window and ``occ_min``.
     gx0, gy0 : int
         Cell index (unbounded, x and y) of the block's first column.
     bx, by : int
@@ -126,9 +121,10 @@ def column_elevation(bmap: BaseMap, gx0: int, gy0: int, bx: int, by: int, *,
             raise TypeError(f"{name} must be an int cell index or count, got {type(v).__name__}")
     if bx < 0 or by < 0:
         raise ValueError(f"block size must be >= 0, got ({bx}, {by})")
-    ox, oy, oz = bmap.origin_index
-    nz = bmap.shape[2]
-    rz = bmap.resolution_m[2]
+    window = bmap.window
+    ox, oy, oz = window.origin_index
+    nz = window.shape[2]
+    rz = window.resolution_m[2]
     gz_lo, gz_hi = oz, oz + nz - 1
     if z_lo_m is not None or z_hi_m is not None:
         lo = oz * rz if z_lo_m is None else float(z_lo_m)
@@ -138,7 +134,6 @@ def column_elevation(bmap: BaseMap, gx0: int, gy0: int, bx: int, by: int, *,
     out_h = np.empty((int(bx), int(by)), dtype=np.float64)
     out_c = np.empty((int(bx), int(by)), dtype=np.float64)
     out_t = np.empty((int(bx), int(by)), dtype=np.int64)
-    geom = np.array([ox, oy, oz, *bmap.shape], dtype=np.int64)
-    _elevation_kernel(bmap.cells, geom, float(rz), int(gx0), int(gy0), int(gz_lo), int(gz_hi),
-                      float(thr), out_h, out_c, out_t)
+    _elevation_kernel(bmap.cells, window.geom(), float(rz), int(gx0), int(gy0), int(gz_lo),
+                      int(gz_hi), float(thr), out_h, out_c, out_t)
     return ColumnElevation(out_h, out_c, out_t, int(gx0), int(gy0))

@@ -19,16 +19,14 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from aigtool.errors import MapFileError
-from aigtool.grid.elevation import T_NEVER_NS, column_elevation
-
-if TYPE_CHECKING:  # pragma: no cover
-    from aigtool.grid.basemap import BaseMap
+from aigtool.grid.cells import T_NEVER_NS, CellGrid
+from aigtool.grid.elevation import column_elevation
 
 __all__ = ["GLOBAL_LAYER_PREFIX", "GlobalMap", "Raster", "combined_raster"]
 
@@ -302,7 +300,7 @@ class GlobalMap:
         return gmap
 
 
-def default_box(global_map: GlobalMap, base_map: BaseMap | None = None
+def default_box(global_map: GlobalMap, base_map: CellGrid | None = None
                 ) -> tuple[int, int, int, int] | None:
     """Return the half-open cell box (gx0, gy0, gx1, gy1) of the global map's defined cells and
     the base map's window, or None when there is neither."""
@@ -311,8 +309,8 @@ def default_box(global_map: GlobalMap, base_map: BaseMap | None = None
     if gb is not None:
         boxes.append(gb)
     if base_map is not None:
-        ox, oy, _ = base_map.origin_index
-        nx, ny, _ = base_map.shape
+        ox, oy, _ = base_map.window.origin_index
+        nx, ny, _ = base_map.window.shape
         boxes.append((ox, oy, ox + nx, oy + ny))
     if not boxes:
         return None
@@ -320,7 +318,7 @@ def default_box(global_map: GlobalMap, base_map: BaseMap | None = None
             max(b[2] for b in boxes), max(b[3] for b in boxes))
 
 
-def combined_raster(global_map: GlobalMap, base_map: BaseMap | None = None, *,
+def combined_raster(global_map: GlobalMap, base_map: CellGrid | None = None, *,
                     box: tuple[int, int, int, int] | None = None) -> Raster:
     """Return the 2D raster of the global map overlaid with the base map's window (Alg. 1).
 
@@ -332,8 +330,9 @@ def combined_raster(global_map: GlobalMap, base_map: BaseMap | None = None, *,
     ----------
     global_map : GlobalMap
         The global map.
-    base_map : BaseMap, optional
-        The current base map; its xy resolution must equal the global map's.
+    base_map : CellGrid, optional
+        The current base map (:class:`~aigtool.grid.basemap.BaseMap`); its xy resolution must
+        equal the global map's.
     box : (gx0, gy0, gx1, gy1), optional
         Half-open cell box to rasterise. Default: the bounding box of the global map's defined
         cells and the base map's window.
@@ -343,9 +342,10 @@ def combined_raster(global_map: GlobalMap, base_map: BaseMap | None = None, *,
     Raster
         Of shape (gx1 - gx0, gy1 - gy0); empty (0, 0) when there is nothing to show.
     """
-    if base_map is not None and not math.isclose(base_map.resolution_m[0],
-                                                 global_map.resolution_m, rel_tol=1e-12):
-        raise ValueError(f"base map resolution {base_map.resolution_m[0]} m differs from the "
+    window = None if base_map is None else base_map.window
+    if window is not None and not math.isclose(window.resolution_m[0], global_map.resolution_m,
+                                               rel_tol=1e-12):
+        raise ValueError(f"base map resolution {window.resolution_m[0]} m differs from the "
                          f"global map's {global_map.resolution_m} m")
     if box is None:
         box = default_box(global_map, base_map) or (0, 0, 0, 0)
@@ -353,10 +353,10 @@ def combined_raster(global_map: GlobalMap, base_map: BaseMap | None = None, *,
     if gx1 < gx0 or gy1 < gy0:
         raise ValueError(f"box must have gx1 >= gx0 and gy1 >= gy0, got {box}")
     out = global_map.raster(gx0, gy0, gx1 - gx0, gy1 - gy0)
-    if base_map is None:
+    if base_map is None or window is None:
         return out
-    ox, oy, _ = base_map.origin_index
-    nx, ny, _ = base_map.shape
+    ox, oy, _ = window.origin_index
+    nx, ny, _ = window.shape
     x_lo, x_hi = max(gx0, ox), min(gx1, ox + nx)
     y_lo, y_hi = max(gy0, oy), min(gy1, oy + ny)
     if x_lo >= x_hi or y_lo >= y_hi:

@@ -30,11 +30,12 @@ import numpy.typing as npt
 
 from aigtool.grid.index import MAX_COORD_M
 
-__all__ = ["RayCells", "ray_cells"]
+__all__ = ["CODE_SHIFT", "FLAT_MASK", "RayCells", "gather_foot", "gather_rays", "grow",
+           "ray_cells"]
 
 
 @numba.njit(cache=True)
-def _grow(buf: Any, need: int) -> Any:
+def grow(buf: Any, need: int) -> Any:
     """Return `buf`, or a copy at least `need` long (doubling) when it is shorter."""
     if buf.shape[0] >= need:
         return buf
@@ -48,8 +49,8 @@ def _grow(buf: Any, need: int) -> Any:
 # so that the compute phase needs no integer division: bits 0-5 say which face neighbour (-x,
 # +x, -y, +y, -z, +z) lies inside the window, bits 6-11 whether the slot is the first or last
 # of its axis (the neighbour's slot then wraps around the ring).
-_CODE_SHIFT = 48
-_FLAT_MASK = (1 << 48) - 1
+CODE_SHIFT = 48
+FLAT_MASK = (1 << 48) - 1
 
 
 @numba.njit(cache=True, inline="always")
@@ -80,7 +81,7 @@ def _entry(f, cx, cy, cz, sx, sy, sz, ox, oy, oz, nx, ny, nz):  # type: ignore[n
         code |= 1024
     if sz == nz - 1:
         code |= 2048
-    return f | (code << _CODE_SHIFT)
+    return f | (code << CODE_SHIFT)
 
 
 @numba.njit(cache=True)
@@ -111,7 +112,7 @@ def _code_tables(ox, oy, oz, nx, ny, nz):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(cache=True)
-def _gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no-untyped-def]
+def gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no-untyped-def]
     """Walk the rays, mark each touched cell once; return (n, n_clipped, touched).
 
     `geom` = (ox, oy, oz, nx, ny, nz) int64; `res` = (rx, ry, rz) float64; `mark` is the flat
@@ -177,7 +178,7 @@ def _gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no
             cy = min(max(int(math.floor((py + t0 * dy) / ry)), oy), oy + ny - 1)
             cz = min(max(int(math.floor((pz + t0 * dz) / rz)), oz), oz + nz - 1)
         if n + max_cells > touched.shape[0]:
-            touched = _grow(touched, n + max_cells)
+            touched = grow(touched, n + max_cells)
         # Per-axis DDA state; parameters t stay those of the unclipped segment.
         if dx > 0.0:
             stx, tmx, tdx = 1, ((cx + 1) * rx - px) / dx, rx / dx
@@ -221,7 +222,7 @@ def _gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no
             else:
                 # Branch-free "append if new": the slot n is simply reused when not.
                 m = mark[f]
-                touched[n] = f | ((xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz]) << _CODE_SHIFT)
+                touched[n] = f | ((xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz]) << CODE_SHIFT)
                 n += np.int64(m == 0)
                 mark[f] = m | 1
             if axis == 0:
@@ -288,17 +289,17 @@ def _gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no
             # The end point's cell: the hit (which wins over any pass-through), or -- when
             # rounding alone put the end outside the window -- one more free cell.
             m = mark[f]
-            touched[n] = f | ((xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz]) << _CODE_SHIFT)
+            touched[n] = f | ((xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz]) << CODE_SHIFT)
             n += np.int64(m == 0)
             mark[f] = m | (3 if has_hit else 1)
     return n, n_clipped, touched
 
 
 @numba.njit(cache=True)
-def _gather_foot(mark, geom, res, sole, foot_height_m, touched, n):  # type: ignore[no-untyped-def]
+def gather_foot(mark, geom, res, sole, foot_height_m, touched, n):  # type: ignore[no-untyped-def]
     """Mark the sole cell (hit) and the cells above it up to the foot's top (free).
 
-    Returns (n, n_clipped, touched) like :func:`_gather_rays`.
+    Returns (n, n_clipped, touched) like :func:`gather_rays`.
     """
     ox, oy, oz = geom[0], geom[1], geom[2]
     nx, ny, nz = geom[3], geom[4], geom[5]
@@ -310,7 +311,7 @@ def _gather_foot(mark, geom, res, sole, foot_height_m, touched, n):  # type: ign
         return n, 1, touched
     clipped = 1 if (cz < oz or cz >= oz + nz or top >= oz + nz) else 0
     if n + (top - cz + 1) > touched.shape[0]:
-        touched = _grow(touched, n + (top - cz + 1))
+        touched = grow(touched, n + (top - cz + 1))
     sx, sy = cx % nx, cy % ny
     base = (sx * ny + sy) * nz
     for gz in range(max(cz, oz), min(top, oz + nz - 1) + 1):
@@ -377,8 +378,8 @@ def ray_cells(origin_m: npt.ArrayLike, end_m: npt.ArrayLike,
     geom = np.array([*window_origin, nx, ny, nz], dtype=np.int64)
     res = np.asarray(resolution_m, dtype=np.float64)
     mark = np.zeros(nx * ny * nz, dtype=np.uint8)
-    n, clipped, touched = _gather_rays(mark, geom, res, o, e, np.empty(nx + ny + nz, np.int64), 0)
-    flat = touched[:n] & _FLAT_MASK
+    n, clipped, touched = gather_rays(mark, geom, res, o, e, np.empty(nx + ny + nz, np.int64), 0)
+    flat = touched[:n] & FLAT_MASK
     hit = (mark[flat] & 2) != 0
     sx, rest = flat // (ny * nz), flat % (ny * nz)
     sy, sz = rest // nz, rest % nz

@@ -325,7 +325,7 @@ def _maps(layers: Mapping[str, np.ndarray], meta: Mapping[str, Any],
         return gmap, None
     # the gain table only serves measurements; comparing maps integrates none
     try:
-        return gmap, BaseMap.from_layers(layers, meta, None, global_map=gmap, source=source)
+        return gmap, BaseMap.from_layers(layers, meta, global_map=gmap, source=source)
     except ValueError as exc:  # geometry the BaseMap refuses (e.g. resolutions that differ)
         raise MapFileError(f"{source}: inconsistent base map: {exc}") from None
 

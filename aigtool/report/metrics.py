@@ -129,17 +129,13 @@ class BuildMap:
         from aigtool.grid.basemap import BaseMap
         from aigtool.grid.globalmap import GlobalMap
         from aigtool.report.files import load_map
-        from aigtool.rules import gain_table, load_rules
 
         layers, meta = load_map(map_path)
         self.global_map = GlobalMap.from_layers(layers, meta, source=str(map_path))
         self.base_map = None
         self.cred_min = float(cfg.grid.cred_min)
         if "base" in meta:
-            s = cfg.sensors
-            gains = gain_table(load_rules(cfg.rules or None),
-                               [s.laser.quality, s.ir.quality, s.foot.quality, s.scanner.quality])
-            self.base_map = BaseMap.from_layers(layers, meta, gains, global_map=self.global_map,
+            self.base_map = BaseMap.from_layers(layers, meta, global_map=self.global_map,
                                                 source=str(map_path))
             try:
                 # The threshold the map was built with, not today's config.

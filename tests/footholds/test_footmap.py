@@ -17,7 +17,7 @@ def _bmap() -> BaseMap:
     # 1 m x 1 m x 0.5 m window around the origin, no gains needed (cells are set by hand)
     grid = dataclasses.replace(Config().grid, size_xy_m=1.0, height_span_m=0.5,
                                height_below_m=0.3, z_scroll_step_m=0.1)
-    return BaseMap(grid, None, center_m=(0.0, 0.0, 0.0))  # type: ignore[arg-type]
+    return BaseMap(grid, center_m=(0.0, 0.0, 0.0))
 
 
 def _set(bmap: BaseMap, gx: int, gy: int, gz: int, occ: float, cred: float) -> None:

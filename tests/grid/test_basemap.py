@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from aigtool.config import Config
 from aigtool.errors import MapFileError
 from aigtool.grid.basemap import BaseMap
-from aigtool.grid.elevation import T_NEVER_NS
+from aigtool.grid.cells import T_NEVER_NS
+from aigtool.grid.integrate import Integrator, integrate_foot, integrate_rays
 from aigtool.grid.mapfile import decode_map, encode_map
 
 NAMES = ("occ", "cred", "count", "t_last_ns", "sensor_mask")
@@ -28,21 +29,24 @@ def fill_random(bmap: BaseMap, seed: int) -> None:
     bmap.sensor_mask[...] = rng.integers(1, 16, bmap.shape)
 
 
-def scan(bmap: BaseMap, seed: int, t_ns: int) -> None:
+def scan(bmap: BaseMap, model: Integrator, seed: int, t_ns: int) -> None:
     rng = np.random.default_rng(seed)
     (xl, xh), (yl, yh), (zl, zh) = bmap.bounds_m()
     cx, cy = (xl + xh) / 2, (yl + yh) / 2
     origins = np.array([[cx + 0.011, cy + 0.017, zl + 0.8 * (zh - zl)]])
     ends = np.c_[rng.uniform(xl, xh, 200), rng.uniform(yl, yh, 200),
                  rng.uniform(zl, zl + 0.3 * (zh - zl), 200)]
-    bmap.integrate_rays(np.repeat(origins, 200, axis=0), ends, kind=0, t_ns=t_ns, motion=0.1)
+    integrate_rays(bmap, model, np.repeat(origins, 200, axis=0), ends, kind=0, t_ns=t_ns,
+                   motion=0.1)
 
 
-def test_default_geometry_and_memory_per_cell(gains: Any) -> None:
-    bmap = BaseMap(Config().grid, gains, center_m=(1.0, -2.0, 0.15))
+def test_default_geometry_and_memory_per_cell(integrator: Integrator) -> None:
+    bmap = BaseMap(Config().grid, center_m=(1.0, -2.0, 0.15))
     assert bmap.shape == (160, 160, 200)
     assert bmap.resolution_m == pytest.approx((0.05, 0.05, 0.01))
-    assert bmap.cell_nbytes() / bmap.n_cells == 20.0  # <= 25 bytes per cell, scratch included
+    assert bmap.cell_nbytes() / bmap.n_cells == 19.0
+    # <= 25 bytes per cell with the model's scratch (one mark byte per cell)
+    assert (bmap.cell_nbytes() + integrator.scratch_nbytes(bmap.window)) / bmap.n_cells == 20.0
     # Body cell (20, -40, 15) at window position (80, 80); the z anchor is the multiple of the
     # 25-cell step nearest cell 15, i.e. 25, and the window reaches 120 cells below it.
     assert bmap.origin_index == (20 - 80, -40 - 80, 25 - 120)
@@ -50,16 +54,16 @@ def test_default_geometry_and_memory_per_cell(gains: Any) -> None:
     assert bmap.cell(20, -40, 15) == FRESH
 
 
-def test_config_that_is_not_whole_cells_is_rejected(gains: Any, small_grid: Any) -> None:
+def test_config_that_is_not_whole_cells_is_rejected(small_grid: Any) -> None:
     with pytest.raises(ValueError, match="grid.size_xy_m"):
-        BaseMap(small_grid(size_xy_m=1.02), gains)
+        BaseMap(small_grid(size_xy_m=1.02))
 
 
 @settings(max_examples=40, deadline=None)
 @given(st.integers(-25, 25), st.integers(-25, 25), st.floats(-0.6, 0.6), st.integers(0, 99))
-def test_scroll_keeps_every_staying_cell_bit_for_bit(gains: Any, small_grid: Any, dx: int,
+def test_scroll_keeps_every_staying_cell_bit_for_bit(small_grid: Any, dx: int,
                                                     dy: int, z_m: float, seed: int) -> None:
-    bmap = BaseMap(small_grid(), gains, center_m=(0.01, 0.01, 0.0))
+    bmap = BaseMap(small_grid(), center_m=(0.01, 0.01, 0.0))
     fill_random(bmap, seed)
     old_origin = bmap.origin_index
     old = {n: bmap.window_array(n) for n in NAMES}
@@ -82,8 +86,8 @@ def test_scroll_keeps_every_staying_cell_bit_for_bit(gains: Any, small_grid: Any
     assert left == bmap.n_cells - int(stay.sum())
 
 
-def test_z_window_follows_the_body_with_hysteresis(gains: Any, small_grid: Any) -> None:
-    bmap = BaseMap(small_grid(), gains)  # 1 cm cells, steps of 10 cells, 30 cells below
+def test_z_window_follows_the_body_with_hysteresis(small_grid: Any) -> None:
+    bmap = BaseMap(small_grid())  # 1 cm cells, steps of 10 cells, 30 cells below
     assert bmap.origin_index[2] == -30
     assert not bmap.move_to((0.0, 0.0, 0.095)).moved  # 9.5 cm: less than a step away
     rep = bmap.move_to((0.0, 0.0, 0.104))  # 10 cells above the anchor: one step up
@@ -98,8 +102,8 @@ def surface_column(bmap: BaseMap, gx: int, gy: int, gz: int, cred: float, t_ns: 
     bmap.occ[s], bmap.cred[s], bmap.count[s], bmap.t_last_ns[s] = 0.9, cred, 3, t_ns
 
 
-def test_columns_leaving_in_xy_land_in_the_global_map_first(gains: Any, small_grid: Any) -> None:
-    bmap = BaseMap(small_grid(), gains)
+def test_columns_leaving_in_xy_land_in_the_global_map_first(small_grid: Any) -> None:
+    bmap = BaseMap(small_grid())
     ox, oy, oz = bmap.origin_index
     surface_column(bmap, ox, oy + 3, oz + 12, 0.7, 42)  # first x column: leaves at dx = +1
     surface_column(bmap, ox + 5, oy, oz + 7, 0.6, 43)  # first y column: leaves at dy = +1
@@ -117,8 +121,8 @@ def test_columns_leaving_in_xy_land_in_the_global_map_first(gains: Any, small_gr
     assert boxes == {(ox, ox + 1, oy, oy + 20), (ox + 1, ox + 20, oy, oy + 1)}
 
 
-def test_z_shift_projects_the_whole_window_then_clears(gains: Any, small_grid: Any) -> None:
-    bmap = BaseMap(small_grid(), gains)
+def test_z_shift_projects_the_whole_window_then_clears(small_grid: Any) -> None:
+    bmap = BaseMap(small_grid())
     ox, oy, oz = bmap.origin_index
     surface_column(bmap, ox + 4, oy + 4, oz + 2, 0.5, 7)  # leaves when the window moves up
     surface_column(bmap, ox + 6, oy + 6, oz + 30, 0.8, 8)  # stays
@@ -134,8 +138,8 @@ def test_z_shift_projects_the_whole_window_then_clears(gains: Any, small_grid: A
         bmap.cell(ox + 4, oy + 4, oz + 2)
 
 
-def test_teleport_clears_everything_after_projecting(gains: Any, small_grid: Any) -> None:
-    bmap = BaseMap(small_grid(), gains)
+def test_teleport_clears_everything_after_projecting(small_grid: Any) -> None:
+    bmap = BaseMap(small_grid())
     ox, oy, oz = bmap.origin_index
     surface_column(bmap, ox + 9, oy + 9, oz + 20, 0.4, 1)
     rep = bmap.move_to((100.0, 100.0, 0.0))
@@ -144,26 +148,26 @@ def test_teleport_clears_everything_after_projecting(gains: Any, small_grid: Any
         assert (getattr(bmap, n) == FRESH[n]).all()
 
 
-def test_layers_round_trip_is_exact(gains: Any, small_grid: Any) -> None:
-    bmap = BaseMap(small_grid(), gains, center_m=(0.3, -0.2, 0.0))
-    scan(bmap, 1, 10**9)
+def test_layers_round_trip_is_exact(integrator: Integrator, small_grid: Any) -> None:
+    bmap = BaseMap(small_grid(), center_m=(0.3, -0.2, 0.0))
+    scan(bmap, integrator, 1, 10**9)
     bmap.move_to((0.47, -0.31, 0.13))
-    scan(bmap, 2, 2 * 10**9)
+    scan(bmap, integrator, 2, 2 * 10**9)
     layers, meta = bmap.to_layers()
-    back = BaseMap.from_layers(layers, meta, gains)
+    back = BaseMap.from_layers(layers, meta)
     assert back.origin_index == bmap.origin_index and back.z_anchor_index == bmap.z_anchor_index
     for n in NAMES:
         assert getattr(back, n).tobytes() == getattr(bmap, n).tobytes()
     # The restored map keeps working identically.
-    scan(bmap, 3, 3 * 10**9)
-    scan(back, 3, 3 * 10**9)
+    scan(bmap, integrator, 3, 3 * 10**9)
+    scan(back, integrator, 3, 3 * 10**9)
     assert encode_map(*bmap.to_layers()) == encode_map(*back.to_layers())
     layers2, meta2 = decode_map(encode_map(layers, meta), "mem.aig")
-    assert BaseMap.from_layers(layers2, meta2, gains).to_layers()[1] == meta
+    assert BaseMap.from_layers(layers2, meta2).to_layers()[1] == meta
 
 
-def test_layers_are_in_window_order(gains: Any, small_grid: Any) -> None:
-    bmap = BaseMap(small_grid(), gains)
+def test_layers_are_in_window_order(small_grid: Any) -> None:
+    bmap = BaseMap(small_grid())
     bmap.move_to((0.37, 0.61, 0.0))
     ox, oy, oz = bmap.origin_index
     s = bmap.slot(ox, oy, oz)
@@ -173,27 +177,27 @@ def test_layers_are_in_window_order(gains: Any, small_grid: Any) -> None:
     assert s != (0, 0, 0)  # the ring is rotated, the layer is not
 
 
-def test_from_layers_errors(gains: Any, small_grid: Any) -> None:
-    layers, meta = BaseMap(small_grid(), gains).to_layers()
+def test_from_layers_errors(small_grid: Any) -> None:
+    layers, meta = BaseMap(small_grid()).to_layers()
     with pytest.raises(MapFileError, match="m.aig: layer 'base/count' missing"):
-        BaseMap.from_layers({k: v for k, v in layers.items() if k != "base/count"}, meta, gains,
+        BaseMap.from_layers({k: v for k, v in layers.items() if k != "base/count"}, meta,
                             source="m.aig")
     bad = dict(layers, **{"base/occ": layers["base/occ"].astype(np.float64)})
     with pytest.raises(MapFileError, match="layer 'base/occ' expected float32"):
-        BaseMap.from_layers(bad, meta, gains, source="m.aig")
+        BaseMap.from_layers(bad, meta, source="m.aig")
     with pytest.raises(MapFileError, match="expected meta 'base'"):
-        BaseMap.from_layers(layers, {"global": {}}, gains, source="m.aig")
+        BaseMap.from_layers(layers, {"global": {}}, source="m.aig")
 
 
-def test_same_batches_give_byte_identical_maps(gains: Any, small_grid: Any) -> None:
+def test_same_batches_give_byte_identical_maps(integrator: Any, small_grid: Any) -> None:
     blobs = []
     for _ in range(2):
-        bmap = BaseMap(small_grid(), gains)
+        bmap = BaseMap(small_grid())
         for k in range(4):
             bmap.move_to((0.07 * k, -0.05 * k, 0.04 * k))
-            scan(bmap, k, (k + 1) * 10**8)
-            bmap.integrate_foot((0.07 * k, 0.2, -0.1), 0.03, t_ns=(k + 1) * 10**8 + 5,
-                                motion=0.0)
+            scan(bmap, integrator, k, (k + 1) * 10**8)
+            integrate_foot(bmap, integrator, (0.07 * k, 0.2, -0.1), 0.03,
+                           t_ns=(k + 1) * 10**8 + 5, motion=0.0)
         layers, meta = bmap.to_layers()
         g_layers, g_meta = bmap.global_map.to_layers()
         blobs.append(encode_map({**layers, **g_layers}, {**meta, **g_meta}))

@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from aigtool.grid.basemap import BaseMap
-from aigtool.grid.elevation import T_NEVER_NS, column_elevation, z_range_cells
-from aigtool.grid.fuzzy import SENSOR_LASER
+from aigtool.grid.cells import SENSOR_LASER, T_NEVER_NS
+from aigtool.grid.elevation import column_elevation, z_range_cells
+from aigtool.grid.integrate import Integrator, integrate_rays
 
 FLOOR_M = -0.077
 SCAN_PERIOD_NS = 200_000_000
@@ -30,9 +31,9 @@ def test_z_range_uses_cell_centres() -> None:
 
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2**31), st.floats(0.3, 0.9), st.integers(-35, 25), st.integers(-35, 25))
-def test_elevation_against_a_column_loop(gains: Any, small_grid: Any, seed: int, occ_min: float,
+def test_elevation_against_a_column_loop(small_grid: Any, seed: int, occ_min: float,
                                          z_a: int, z_b: int) -> None:
-    bmap = BaseMap(small_grid(), gains)
+    bmap = BaseMap(small_grid())
     bmap.move_to((0.21, -0.13, 0.0))
     rng = np.random.default_rng(seed)
     bmap.occ[...] = (rng.uniform(0, 1, bmap.shape) ** 6).astype(np.float32)  # sparse surfaces
@@ -66,7 +67,7 @@ def test_elevation_against_a_column_loop(gains: Any, small_grid: Any, seed: int,
 # ---------------------------------------------------------------- analytic worlds
 
 
-def scan_surface(bmap: BaseMap, sensor_m: tuple[float, float, float],
+def scan_surface(bmap: BaseMap, model: Integrator, sensor_m: tuple[float, float, float],
                  height_m: Callable[[np.ndarray, np.ndarray], np.ndarray],
                  rng: np.random.Generator, t_ns: int,
                  keep: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
@@ -80,7 +81,7 @@ def scan_surface(bmap: BaseMap, sensor_m: tuple[float, float, float],
     if keep is not None:
         ends = ends[keep(ends)]
     origins = np.broadcast_to(np.asarray(sensor_m), ends.shape)
-    bmap.integrate_rays(origins, ends, kind=SENSOR_LASER, t_ns=t_ns, motion=0.0)
+    integrate_rays(bmap, model, origins, ends, kind=SENSOR_LASER, t_ns=t_ns, motion=0.0)
 
 
 def surface(bmap: BaseMap) -> tuple[np.ndarray, np.ndarray]:
@@ -89,13 +90,13 @@ def surface(bmap: BaseMap) -> tuple[np.ndarray, np.ndarray]:
     return col.elevation_m, col.credibility
 
 
-def test_flat_floor_from_above(gains: Any, small_grid: Any) -> None:
-    bmap = BaseMap(small_grid(), gains)
+def test_flat_floor_from_above(integrator: Integrator, small_grid: Any) -> None:
+    bmap = BaseMap(small_grid())
     rng = np.random.default_rng(5)
     creds = []
     for k in range(8):
-        scan_surface(bmap, (0.011, 0.017, 0.15), lambda x, y: np.full_like(x, FLOOR_M), rng,
-                     (k + 1) * SCAN_PERIOD_NS)
+        scan_surface(bmap, integrator, (0.011, 0.017, 0.15),
+                     lambda x, y: np.full_like(x, FLOOR_M), rng, (k + 1) * SCAN_PERIOD_NS)
         elev, cred = surface(bmap)
         creds.append(float(cred.mean()))
     assert np.isfinite(elev).all()
@@ -104,16 +105,16 @@ def test_flat_floor_from_above(gains: Any, small_grid: Any) -> None:
     assert creds[-1] > bmap.cred_min > creds[0]
 
 
-def test_ten_centimetre_step(gains: Any, small_grid: Any) -> None:
+def test_ten_centimetre_step(integrator: Integrator, small_grid: Any) -> None:
     edge_m, upper_m = 0.0123, FLOOR_M + 0.10
-    bmap = BaseMap(small_grid(), gains)
+    bmap = BaseMap(small_grid())
     rng = np.random.default_rng(6)
 
     def height(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return np.where(x >= edge_m, upper_m, FLOOR_M)
 
     for k in range(6):  # the sensor stands over the lower level, so nothing is occluded
-        scan_surface(bmap, (-0.3, 0.013, 0.15), height, rng, (k + 1) * SCAN_PERIOD_NS)
+        scan_surface(bmap, integrator, (-0.3, 0.013, 0.15), height, rng, (k + 1) * SCAN_PERIOD_NS)
     elev, _ = surface(bmap)
     ox = bmap.origin_index[0]
     lower = np.abs(elev - FLOOR_M) <= 0.005
@@ -126,10 +127,10 @@ def test_ten_centimetre_step(gains: Any, small_grid: Any) -> None:
         assert abs((ox + first_upper) * 0.05 - edge_m) <= 0.05
 
 
-def test_removed_box_clears_after_pass_through(gains: Any, small_grid: Any) -> None:
+def test_removed_box_clears_after_pass_through(integrator: Integrator, small_grid: Any) -> None:
     box_lo, box_hi, box_top_m = -0.1, 0.1, 0.053
     sensor = (0.011, 0.017, 0.15)
-    bmap = BaseMap(small_grid(), gains)
+    bmap = BaseMap(small_grid())
     rng = np.random.default_rng(7)
 
     def in_box(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -149,7 +150,7 @@ def test_removed_box_clears_after_pass_through(gains: Any, small_grid: Any) -> N
     t = 0
     for _ in range(6):
         t += SCAN_PERIOD_NS
-        scan_surface(bmap, sensor, with_box, rng, t, keep=unoccluded)
+        scan_surface(bmap, integrator, sensor, with_box, rng, t, keep=unoccluded)
     elev, _ = surface(bmap)
     ox, oy, _ = bmap.origin_index
     box_cols = (slice(-2 - ox, 2 - ox), slice(-2 - oy, 2 - oy))
@@ -158,13 +159,13 @@ def test_removed_box_clears_after_pass_through(gains: Any, small_grid: Any) -> N
     scans_needed = None
     for k in range(40):
         t += SCAN_PERIOD_NS
-        scan_surface(bmap, sensor, lambda x, y: np.full_like(x, FLOOR_M), rng, t)
+        scan_surface(bmap, integrator, sensor, lambda x, y: np.full_like(x, FLOOR_M), rng, t)
         if all(bmap.cell(*c)["occ"] < bmap.occ_min for c in box_cells):
             scans_needed = k + 1
             break
     assert scans_needed is not None, "the removed box did not clear in 40 scans"
     for _ in range(3):
         t += SCAN_PERIOD_NS
-        scan_surface(bmap, sensor, lambda x, y: np.full_like(x, FLOOR_M), rng, t)
+        scan_surface(bmap, integrator, sensor, lambda x, y: np.full_like(x, FLOOR_M), rng, t)
     elev, _ = surface(bmap)
     assert np.abs(elev[box_cols] - FLOOR_M).max() <= 0.005

@@ -9,8 +9,9 @@ import pytest
 
 from aigtool.errors import MapFileError
 from aigtool.grid.basemap import BaseMap
-from aigtool.grid.elevation import T_NEVER_NS
+from aigtool.grid.cells import T_NEVER_NS
 from aigtool.grid.globalmap import GlobalMap, combined_raster
+from aigtool.grid.integrate import integrate_rays
 
 
 def block(value: float, shape: tuple[int, int] = (3, 2)) -> np.ndarray:
@@ -83,17 +84,18 @@ def test_layers_round_trip_and_errors() -> None:
         GlobalMap.from_layers(bad, meta, source="x.aig")
 
 
-def test_combined_raster_freshest_wins_without_modifying(gains: Any, small_grid: Any) -> None:
-    bmap = BaseMap(small_grid(), gains)
+def test_combined_raster_freshest_wins_without_modifying(integrator: Any, small_grid: Any) -> None:
+    bmap = BaseMap(small_grid())
     g = bmap.global_map
     # Old global values over the whole window and beyond it.
     g.merge(-12, -10, block(0.01, (24, 20)), block(0.3, (24, 20)), 5)
     # The base map sees a surface at 5.5 cm in column (0, 0) at t = 10 (newer).
     top, surface = np.array([[0.012, 0.013, 0.15]]), np.array([[0.012, 0.013, 0.0555]])
-    bmap.integrate_rays(np.repeat(top, 3, axis=0), np.repeat(surface, 3, axis=0), kind=0,
+    integrate_rays(bmap, integrator, np.repeat(top, 3, axis=0), np.repeat(surface, 3, axis=0),
+                   kind=0,
                         t_ns=10, motion=0.0)
     for k in range(1, 4):
-        bmap.integrate_rays(top, surface, kind=0, t_ns=10 + k * 10**8, motion=0.0)
+        integrate_rays(bmap, integrator, top, surface, kind=0, t_ns=10 + k * 10**8, motion=0.0)
     before = {k: v.copy() for k, v in g.to_layers()[0].items()}
     occ_before = bmap.occ.copy()
     r = combined_raster(g, bmap)

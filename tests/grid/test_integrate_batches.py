@@ -9,7 +9,7 @@ import pytest
 
 from aigtool.grid import fuzzy
 from aigtool.grid.basemap import BaseMap
-from aigtool.grid.integrate import integrate_batches, integrate_foot, integrate_rays
+from aigtool.grid.integrate import Integrator, integrate_batches, integrate_foot, integrate_rays
 
 
 def _random_batches(seed: int, n: int) -> list[tuple]:
@@ -33,19 +33,19 @@ def _random_batches(seed: int, n: int) -> list[tuple]:
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_many_batches_equal_one_call_each(gains: fuzzy.GainTable, small_grid: Any,
+def test_many_batches_equal_one_call_each(integrator: Integrator, small_grid: Any,
                                           seed: int) -> None:
     batches = _random_batches(seed, 120)
-    one = BaseMap(small_grid(), gains)
+    one = BaseMap(small_grid())
     per_batch_stats = []
     for b in batches:
         if b[0] == "foot":
-            st = integrate_foot(one, b[1], b[2], t_ns=b[3], motion=b[4])
+            st = integrate_foot(one, integrator, b[1], b[2], t_ns=b[3], motion=b[4])
         else:
-            st = integrate_rays(one, b[1], b[2], kind=b[3], t_ns=b[4], motion=b[5])
+            st = integrate_rays(one, integrator, b[1], b[2], kind=b[3], t_ns=b[4], motion=b[5])
         per_batch_stats.append((st.hits, st.free, st.rays_clipped))
 
-    many = BaseMap(small_grid(), gains)
+    many = BaseMap(small_grid())
     n = len(batches)
     is_foot = np.array([b[0] == "foot" for b in batches])
     start, stop, origins, ends = np.zeros(n, int), np.zeros(n, int), [], []
@@ -63,10 +63,10 @@ def test_many_batches_equal_one_call_each(gains: fuzzy.GainTable, small_grid: An
             origins.append(b[1])
             ends.append(b[2])
             kinds[i], t_ns[i], motion[i] = b[3], b[4], b[5]
-    stats = integrate_batches(many, is_foot=is_foot, ray_start=start, ray_stop=stop,
-                              origins_m=np.concatenate(origins), ends_m=np.concatenate(ends),
-                              soles_m=soles, foot_height_m=heights, kinds=kinds, t_ns=t_ns,
-                              motion=motion)
+    stats = integrate_batches(many, integrator, is_foot=is_foot, ray_start=start,
+                              ray_stop=stop, origins_m=np.concatenate(origins),
+                              ends_m=np.concatenate(ends), soles_m=soles, foot_height_m=heights,
+                              kinds=kinds, t_ns=t_ns, motion=motion)
     assert [tuple(s) for s in stats.tolist()] == per_batch_stats
     la, _ = one.to_layers()
     lb, _ = many.to_layers()
@@ -75,16 +75,16 @@ def test_many_batches_equal_one_call_each(gains: fuzzy.GainTable, small_grid: An
     assert int(stats[:, 0].sum()) > 0 and int(stats[:, 1].sum()) > 0
 
 
-def test_bad_arguments_are_value_errors(gains: fuzzy.GainTable, small_grid: Any) -> None:
-    bmap = BaseMap(small_grid(), gains)
+def test_bad_arguments_are_value_errors(integrator: Integrator, small_grid: Any) -> None:
+    bmap = BaseMap(small_grid())
     ok = dict(is_foot=[False], ray_start=[0], ray_stop=[1], origins_m=[[0, 0, 0.1]],
               ends_m=[[0.1, 0, -0.05]], soles_m=[[0, 0, 0]], foot_height_m=[0.0], kinds=[0],
               t_ns=[1], motion=[0.5])
-    integrate_batches(bmap, **ok)
+    integrate_batches(bmap, integrator, **ok)
     for key, bad, msg in (("ray_stop", [2], "ray_start/ray_stop must index"),
                           ("kinds", [9], "kinds must be in"),
                           ("motion", [1.5], "motion must be in"),
                           ("t_ns", [1, 2], r"t_ns must have shape \(1,\)"),
                           ("ends_m", [[np.nan, 0, 0]], "must be finite")):
         with pytest.raises(ValueError, match=msg):
-            integrate_batches(bmap, **{**ok, key: bad})
+            integrate_batches(bmap, integrator, **{**ok, key: bad})

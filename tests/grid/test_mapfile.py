@@ -590,14 +590,14 @@ def test_base_and_global_map_round_trip_byte_identically() -> None:
     from aigtool.config import GridConfig
 
     grid = GridConfig(size_xy_m=0.5, height_span_m=0.2, height_below_m=0.1)
-    bmap = basemap.BaseMap(grid, None, center_m=(0.3, -0.2, 0.0))
+    bmap = basemap.BaseMap(grid, center_m=(0.3, -0.2, 0.0))
     bmap.occ[1, 2, 3], bmap.cred[1, 2, 3] = 0.9, 0.7
     bmap.project_all()
     layers, meta = bmap.to_layers()
     g_layers, g_meta = bmap.global_map.to_layers()
     data = encode_map(layers | g_layers, meta | g_meta)
     got, got_meta = decode_map(data, "both.aig")
-    again = basemap.BaseMap.from_layers(got, got_meta, None)
+    again = basemap.BaseMap.from_layers(got, got_meta)
     g_again = globalmap.GlobalMap.from_layers(got, got_meta)
     layers2, meta2 = again.to_layers()
     g_layers2, g_meta2 = g_again.to_layers()

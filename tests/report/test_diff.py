@@ -266,21 +266,16 @@ def test_png_is_deterministic(tmp_path: Path, small_map: Callable[..., Maps]) ->
 
 @pytest.mark.parametrize("name", ["parcours", "outdoor"])
 def test_map_raster_matches_combined_raster(name: str) -> None:
-    from aigtool.config import Config
     from aigtool.grid.basemap import BaseMap
     from aigtool.grid.globalmap import GlobalMap, combined_raster
     from aigtool.report.files import load_map
-    from aigtool.rules import gain_table, load_rules
 
     path = GOLDEN / f"{name}.aig"
     if not path.is_file():
         pytest.skip(f"{path} missing (pytest --update-golden)")
     layers, meta = load_map(path)
-    s = Config().sensors
-    gains = gain_table(load_rules(None), [s.laser.quality, s.ir.quality, s.foot.quality,
-                                          s.scanner.quality])
     gmap = GlobalMap.from_layers(layers, meta)
-    want = combined_raster(gmap, BaseMap.from_layers(layers, meta, gains, global_map=gmap))
+    want = combined_raster(gmap, BaseMap.from_layers(layers, meta, global_map=gmap))
     got = map_raster(layers, meta)
     assert (got.gx0, got.gy0, got.resolution_m) == (want.gx0, want.gy0, want.resolution_m)
     assert got.elevation_m.tobytes() == want.elevation_m.tobytes()
