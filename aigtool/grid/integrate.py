@@ -40,16 +40,16 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from aigtool.grid import fuzzy as fuzzy_kernel
 from aigtool.grid import raycast
 from aigtool.grid.batches import Batches, BatchStats
 from aigtool.grid.cells import SENSOR_FOOT, Window
-from aigtool.grid.fuzzy import k_gains
+from aigtool.grid.fuzzy import kernel as fuzzy_kernel
+from aigtool.grid.fuzzy.kernel import k_gains
 from aigtool.grid.raycast import CODE_SHIFT, FLAT_MASK, gather_foot, gather_rays, grow
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.grid.basemap import BaseMap
-    from aigtool.grid.fuzzy import GainTable
+    from aigtool.grid.fuzzy.table import GainTable
     from aigtool.grid.model import CellModel
 
 __all__ = ["AGE_NEVER_MS", "BatchStats", "Integrator", "eq1_2_update", "eq3_neighbourhood",

@@ -23,11 +23,11 @@ import numpy as np
 import numpy.typing as npt
 
 from aigtool.grid.cells import Window
-from aigtool.grid.fuzzy import k_gains
+from aigtool.grid.fuzzy.kernel import k_gains
 from aigtool.grid.raycast import ray_cells
 
 if TYPE_CHECKING:  # pragma: no cover
-    from aigtool.grid.fuzzy import GainTable
+    from aigtool.grid.fuzzy.table import GainTable
 
 __all__ = ["batch_observations", "reference_update"]
 

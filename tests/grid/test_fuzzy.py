@@ -121,7 +121,7 @@ def test_default_rules_compile_to_separable_tables(table: fuzzy.GainTable) -> No
 
 
 def test_table_is_deterministic(rules: fuzzy.RuleSet, table: fuzzy.GainTable) -> None:
-    fuzzy._TABLE_CACHE.clear()
+    fuzzy.forget_tables()
     again = fuzzy.compile_gain_table(rules, QUALITIES)
     assert again is not table
     assert again.to_bytes() == table.to_bytes()
@@ -381,8 +381,10 @@ def test_rules_leaving_an_output_empty_are_a_config_error() -> None:
 # ---------------------------------------------------------------- layering
 
 
-def test_fuzzy_module_does_no_io() -> None:
-    tree = ast.parse(Path(fuzzy.__file__).read_text(encoding="utf-8"))
+@pytest.mark.parametrize("module", sorted(Path(fuzzy.__file__).parent.glob("*.py")),
+                         ids=lambda p: p.name)
+def test_fuzzy_modules_do_no_io(module: Path) -> None:
+    tree = ast.parse(module.read_text(encoding="utf-8"))
     imported = {a.name.split(".")[0] for node in ast.walk(tree)
                 if isinstance(node, ast.Import) for a in node.names}
     imported |= {node.module.split(".")[0] for node in ast.walk(tree)

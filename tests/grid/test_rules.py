@@ -20,7 +20,7 @@ QUALITIES = (0.8, 0.5, 0.95, 0.7)
 
 def test_default_rules_ship_inside_the_package() -> None:
     assert DEFAULT_RULES_PATH.name == "default.rules"
-    assert DEFAULT_RULES_PATH.parent == Path(fuzzy.__file__).resolve().parent / "rules"
+    assert DEFAULT_RULES_PATH.parent == Path(fuzzy.__file__).resolve().parents[1] / "rules"
 
 
 def test_load_rules_none_and_empty_mean_the_default() -> None:
@@ -35,7 +35,7 @@ def test_default_rules_declare_every_stage_variable() -> None:
     assert rules.stage_rules("k_cred") and rules.stage_rules("k_in")
     # the paper's example rule about outdated, often measured cells is in the file
     assert any(r.output == "k_in" and r.term == "very_high" and
-               {v for v, _ in fuzzy._cond_vars(r.cond)} == {"age", "count"}
+               {v for v, _ in fuzzy.cond_vars(r.cond)} == {"age", "count"}
                for r in rules.rules)
 
 
@@ -170,9 +170,9 @@ def test_mutated_default_rules_give_a_rule_set_or_a_config_error(pos: int, junk:
 @pytest.fixture()
 def fresh_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    fuzzy._TABLE_CACHE.clear()
+    fuzzy.forget_tables()
     yield tmp_path / "aigtool"
-    fuzzy._TABLE_CACHE.clear()
+    fuzzy.forget_tables()
 
 
 def test_disk_cache_is_written_and_read_back(fresh_cache: Path) -> None:
@@ -182,7 +182,7 @@ def test_disk_cache_is_written_and_read_back(fresh_cache: Path) -> None:
     files = list(fresh_cache.glob("gains-*.bin"))
     assert len(files) == 1
     assert files[0].read_bytes() == first.to_bytes()
-    fuzzy._TABLE_CACHE.clear()
+    fuzzy.forget_tables()
     again = gain_table(rules, QUALITIES)
     assert again is not first
     assert again.to_bytes() == first.to_bytes()
@@ -194,7 +194,7 @@ def test_corrupt_cache_file_is_ignored_and_rebuilt(fresh_cache: Path) -> None:
     (path,) = fresh_cache.glob("gains-*.bin")
     for broken in (b"", b"garbage\n", good[:-8], good[:200] + b"\xff" * 16 + good[216:]):
         path.write_bytes(broken)
-        fuzzy._TABLE_CACHE.clear()
+        fuzzy.forget_tables()
         assert gain_table(rules, QUALITIES).to_bytes() == good
         assert path.read_bytes() == good
 
@@ -204,7 +204,7 @@ def test_unusable_cache_dir_does_not_stop_compiling(tmp_path: Path,
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))
-    fuzzy._TABLE_CACHE.clear()
+    fuzzy.forget_tables()
     table = gain_table(load_rules(None), QUALITIES)
     assert table.rules_sha256 == load_rules(None).sha256
-    fuzzy._TABLE_CACHE.clear()
+    fuzzy.forget_tables()

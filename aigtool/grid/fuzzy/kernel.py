@@ -1,0 +1,130 @@
+"""The hot path of the fuzzy gains: :func:`k_gains` reads a compiled table in numba code.
+
+Called once per updated cell by the grid's kernel (:mod:`aigtool.grid.integrate`), which
+compiles it in. The layout of the table's int buffer is defined here, by named constants that
+:mod:`.table` packs with: numba freezes them into the machine code, so they must live in the
+file that keys this function's cache, and the grid kernel's cache key hashes them too.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba
+
+__all__ = ["k_gains"]
+
+# ---------------------------------------------------------------- table layout
+# The int buffer of a GainTable (:mod:`.table`) starts with the table header. Offsets marked
+# (int) point into the int buffer, those marked (float) into the float buffer.
+H_FORMAT = 0  # TABLE_FORMAT
+H_KINDS = 1  # sensor kinds (rows of the slice maps)
+H_COUNTS = 2  # count rows: prior measurements 0 .. count_top
+H_SENSOR_ROWS = 3  # n_sensors rows: 0 .. N_SENSOR_KINDS
+H_CRED_SLICE = 4  # (int) stage-1 slice of (kind, count), shape (kinds, counts)
+H_GAIN_SLICE = 5  # (int) stage-2 slice of (kind, count, n_sensors)
+H_STAGES = 6  # (int) 6 and 7: the headers of stage 1 (k_cred) and stage 2 (k_in)
+HEAD_SIZE = 8
+# A stage header.
+S_SEPARABLE = 0  # 1: separable 1D tables, 0: a 2D grid
+S_SLICES = 1  # number of slices
+S_NA = 2  # knots of the first axis' 1D table
+S_NB = 3  # knots of the second axis' 1D table
+S_VALUES_A = 4  # (float) (slices, 2, n_a) area and moment over the first axis
+S_VALUES_B = 5  # (float) (slices, 2, n_b) area and moment over the second axis
+S_CONST = 6  # (float) (slices, 2) area and moment of neither axis
+S_AXIS = 7  # (float) (2, 3) axis records
+S_GRID = 8  # (float) (slices, grid_na, grid_nb) values of a 2D grid
+S_GRID_NA = 9
+S_GRID_NB = 10
+STAGE_HEAD_SIZE = 11
+# An axis record (float), the second axis' record follows the first.
+AX_LO = 0  # first knot
+AX_HI = 1  # last knot
+AX_SCALE = 2  # knot intervals per unit
+AX_SIZE = 3
+
+
+@numba.njit(cache=True, inline="always")
+def _lerp(fbuf: Any, off: int, n: int, lo: float, scale: float, s: int, x: float
+          ) -> tuple[float, float]:
+    # (area, moment) of slice s at x from a (slices, 2, n) block at `off` on uniform knots.
+    # Clamping instead of early returns: those made numba's code several times slower.
+    u = (x - lo) * scale
+    if u != u:  # NaN
+        u = 0.0
+    u = min(max(u, 0.0), n - 1.0)
+    i = min(int(u), n - 2)
+    w = u - i
+    v = off + 2 * s * n + i
+    a0 = fbuf[v]
+    m0 = fbuf[v + n]
+    return a0 + w * (fbuf[v + 1] - a0), m0 + w * (fbuf[v + n + 1] - m0)
+
+
+@numba.njit(cache=True, inline="always")
+def _stage(fbuf: Any, ibuf: Any, base: int, s: int, xa: float, xb: float) -> float:
+    # One stage's output for slice s at the continuous inputs (xa, xb).
+    ax = ibuf[base + S_AXIS]
+    bx = ax + AX_SIZE  # the second axis' record
+    if ibuf[base + S_SEPARABLE] == 1:
+        aa, ma = _lerp(fbuf, ibuf[base + S_VALUES_A], ibuf[base + S_NA], fbuf[ax + AX_LO],
+                       fbuf[ax + AX_SCALE], s, xa)
+        ab, mb = _lerp(fbuf, ibuf[base + S_VALUES_B], ibuf[base + S_NB], fbuf[bx + AX_LO],
+                       fbuf[bx + AX_SCALE], s, xb)
+        c = ibuf[base + S_CONST] + 2 * s  # (area, moment) of slice s
+        return (fbuf[c + 1] + ma + mb) / (fbuf[c] + aa + ab)
+    na = ibuf[base + S_GRID_NA]
+    nb = ibuf[base + S_GRID_NB]
+    u = (xa - fbuf[ax + AX_LO]) * fbuf[ax + AX_SCALE]
+    v = (xb - fbuf[bx + AX_LO]) * fbuf[bx + AX_SCALE]
+    if u != u:
+        u = 0.0
+    if v != v:
+        v = 0.0
+    u = min(max(u, 0.0), na - 1.0)
+    v = min(max(v, 0.0), nb - 1.0)
+    i = min(int(u), na - 2)
+    j = min(int(v), nb - 2)
+    wu = u - i
+    wv = v - j
+    g = ibuf[base + S_GRID] + (s * na + i) * nb + j
+    return ((1.0 - wu) * ((1.0 - wv) * fbuf[g] + wv * fbuf[g + 1])
+            + wu * ((1.0 - wv) * fbuf[g + nb] + wv * fbuf[g + nb + 1]))
+
+
+@numba.njit(cache=True)
+def k_gains(args: tuple[Any, Any], kind: int, motion: float, neigh: float, count: int,
+            age_ms: float, n_sensors: int) -> tuple[float, float]:
+    """Return (k_cred, k_in) in [0, 1] for one measurement, read from a compiled table.
+
+    Parameters
+    ----------
+    args : tuple
+        ``GainTable.kernel_args``, passed unchanged.
+    kind : int
+        Sensor kind of the measurement (``SENSOR_LASER`` ... ``SENSOR_SCANNER``).
+    motion : float
+        Body speed / maximum speed, in [0, 1]; 0 = at rest. Clamped to its universe.
+    neigh : float
+        Neighbourhood term of eq. 3, in [0, 1]; 0 = the neighbours agree. Clamped.
+    count : int
+        Number of prior measurements of the cell (0 for a fresh cell); clamped to the table.
+    age_ms : float
+        Milliseconds since the cell's last measurement (huge for a never-measured cell);
+        clamped to the age universe.
+    n_sensors : int
+        Number of distinct sensor kinds that contributed before, 0..4 (clamped).
+    """
+    fbuf, ibuf = args
+    if kind < 0 or kind >= ibuf[H_KINDS]:
+        raise ValueError("k_gains: sensor kind out of range")
+    n_count = ibuf[H_COUNTS]
+    n_srows = ibuf[H_SENSOR_ROWS]
+    c = min(max(count, 0), n_count - 1)
+    s = min(max(n_sensors, 0), n_srows - 1)
+    s1 = ibuf[ibuf[H_CRED_SLICE] + kind * n_count + c]
+    s2 = ibuf[ibuf[H_GAIN_SLICE] + (kind * n_count + c) * n_srows + s]
+    k_cred = _stage(fbuf, ibuf, ibuf[H_STAGES], s1, motion, neigh)
+    k_in = _stage(fbuf, ibuf, ibuf[H_STAGES + 1], s2, k_cred, age_ms)
+    return k_cred, k_in
