@@ -111,6 +111,61 @@ def _code_tables(ox, oy, oz, nx, ny, nz):  # type: ignore[no-untyped-def]
     return out[0], out[1], out[2]
 
 
+@numba.njit(cache=True, inline="always")
+def _slab(p, d, lo, hi, t0, t1, outside):  # type: ignore[no-untyped-def]
+    """Return (t0, t1, outside): ``[t0, t1]`` of ``p + t d`` clipped to ``[lo, hi)`` on one axis."""
+    if d == 0.0:
+        if p < lo or p >= hi:
+            outside = True
+    else:
+        ta = (lo - p) / d
+        tb = (hi - p) / d
+        if ta > tb:
+            ta, tb = tb, ta
+        if ta > t0:
+            t0 = ta
+        if tb < t1:
+            t1 = tb
+    return t0, t1, outside
+
+
+@numba.njit(cache=True, inline="always")
+def _dda_axis(c, r, p, d):  # type: ignore[no-untyped-def]
+    """Return (step, t of the first boundary crossed, t per cell) of one axis of the walk."""
+    if d > 0.0:
+        return 1, ((c + 1) * r - p) / d, r / d
+    if d < 0.0:
+        return -1, (c * r - p) / d, -r / d
+    return 0, np.inf, np.inf
+
+
+@numba.njit(cache=True, inline="always")
+def _ring_step(s, f, step, size, stride):  # type: ignore[no-untyped-def]
+    """Return (slot, flat index) after one step along an axis of a ring of `size` slots."""
+    if step > 0:
+        if s == size - 1:
+            return 0, f - (size - 1) * stride
+        return s + 1, f + stride
+    if s == 0:
+        return size - 1, f + (size - 1) * stride
+    return s - 1, f - stride
+
+
+@numba.njit(cache=True, inline="always")
+def _append(mark, touched, n, f, code, obs):  # type: ignore[no-untyped-def]
+    """Return the new list length after recording slot `f` (observation bits `obs`) once.
+
+    Branch-free "append if new": the entry is written at `n` either way, and `n` only grows
+    when the slot was not marked yet (a later ray then overwrites the spare entry).
+    """
+    m = mark[f]
+    touched[n] = f | (code << CODE_SHIFT)
+    mark[f] = m | obs
+    return n + np.int64(m == 0)
+
+
+# One function for the whole walk of a batch on purpose: the DDA state of a ray stays in
+# registers across the clipping, the setup and the steps, and every helper above is inlined.
 @numba.njit(cache=True)
 def gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no-untyped-def]
     """Walk the rays, mark each touched cell once; return (n, n_clipped, touched).
@@ -122,8 +177,7 @@ def gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no-
     ox, oy, oz = geom[0], geom[1], geom[2]
     nx, ny, nz = geom[3], geom[4], geom[5]
     rx, ry, rz = res[0], res[1], res[2]
-    sxs = ny * nz  # flat stride of storage x
-    sys_ = nz  # flat stride of storage y
+    sxs = ny * nz  # flat stride of storage x (storage y: nz, z: 1)
     lo_x, lo_y, lo_z = ox * rx, oy * ry, oz * rz
     hi_x, hi_y, hi_z = (ox + nx) * rx, (oy + ny) * ry, (oz + nz) * rz
     max_cells = nx + ny + nz  # a DDA inside the box visits fewer cells than this
@@ -133,28 +187,9 @@ def gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no-
         px, py, pz = origins[i, 0], origins[i, 1], origins[i, 2]
         dx, dy, dz = ends[i, 0] - px, ends[i, 1] - py, ends[i, 2] - pz
         # Slab clipping of the segment p + t d, t in [0, 1], against the window box.
-        t0 = 0.0
-        t1 = 1.0
-        outside = False
-        for a in range(3):
-            if a == 0:
-                p, d, lo, hi = px, dx, lo_x, hi_x
-            elif a == 1:
-                p, d, lo, hi = py, dy, lo_y, hi_y
-            else:
-                p, d, lo, hi = pz, dz, lo_z, hi_z
-            if d == 0.0:
-                if p < lo or p >= hi:
-                    outside = True
-            else:
-                ta = (lo - p) / d
-                tb = (hi - p) / d
-                if ta > tb:
-                    ta, tb = tb, ta
-                if ta > t0:
-                    t0 = ta
-                if tb < t1:
-                    t1 = tb
+        t0, t1, outside = _slab(px, dx, lo_x, hi_x, 0.0, 1.0, False)
+        t0, t1, outside = _slab(py, dy, lo_y, hi_y, t0, t1, outside)
+        t0, t1, outside = _slab(pz, dz, lo_z, hi_z, t0, t1, outside)
         # The end cell decides whether there is a hit; computed like every other cell index.
         ex = int(math.floor(ends[i, 0] / rx))
         ey = int(math.floor(ends[i, 1] / ry))
@@ -180,118 +215,54 @@ def gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no-
         if n + max_cells > touched.shape[0]:
             touched = grow(touched, n + max_cells)
         # Per-axis DDA state; parameters t stay those of the unclipped segment.
-        if dx > 0.0:
-            stx, tmx, tdx = 1, ((cx + 1) * rx - px) / dx, rx / dx
-        elif dx < 0.0:
-            stx, tmx, tdx = -1, (cx * rx - px) / dx, -rx / dx
-        else:
-            stx, tmx, tdx = 0, np.inf, np.inf
-        if dy > 0.0:
-            sty, tmy, tdy = 1, ((cy + 1) * ry - py) / dy, ry / dy
-        elif dy < 0.0:
-            sty, tmy, tdy = -1, (cy * ry - py) / dy, -ry / dy
-        else:
-            sty, tmy, tdy = 0, np.inf, np.inf
-        if dz > 0.0:
-            stz, tmz, tdz = 1, ((cz + 1) * rz - pz) / dz, rz / dz
-        elif dz < 0.0:
-            stz, tmz, tdz = -1, (cz * rz - pz) / dz, -rz / dz
-        else:
-            stz, tmz, tdz = 0, np.inf, np.inf
-        sx = cx % nx
-        sy = cy % ny
-        sz = cz % nz
+        stx, tmx, tdx = _dda_axis(cx, rx, px, dx)
+        sty, tmy, tdy = _dda_axis(cy, ry, py, dy)
+        stz, tmz, tdz = _dda_axis(cz, rz, pz, dz)
+        sx, sy, sz = cx % nx, cy % ny, cz % nz
         f = (sx * ny + sy) * nz + sz
         skip = origin_in  # the origin's own cell gets no free observation
         left = False
         while True:
             # Next boundary: the axis the ray crosses first (ties: x, then y, then z).
             if tmx <= tmy and tmx <= tmz:
-                tnext = tmx
-                axis = 0
+                tnext, axis = tmx, 0
             elif tmy <= tmz:
-                tnext = tmy
-                axis = 1
+                tnext, axis = tmy, 1
             else:
-                tnext = tmz
-                axis = 2
+                tnext, axis = tmz, 2
             if tnext > 1.0:
                 break  # the current cell holds the end point
             if skip:
                 skip = False
             else:
-                # Branch-free "append if new": the slot n is simply reused when not.
-                m = mark[f]
-                touched[n] = f | ((xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz]) << CODE_SHIFT)
-                n += np.int64(m == 0)
-                mark[f] = m | 1
+                n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
+                            1)
             if axis == 0:
                 cx += stx
                 if cx < ox or cx >= ox + nx:
                     left = True
                     break
                 tmx += tdx
-                if stx > 0:
-                    if sx == nx - 1:
-                        sx = 0
-                        f -= (nx - 1) * sxs
-                    else:
-                        sx += 1
-                        f += sxs
-                else:
-                    if sx == 0:
-                        sx = nx - 1
-                        f += (nx - 1) * sxs
-                    else:
-                        sx -= 1
-                        f -= sxs
+                sx, f = _ring_step(sx, f, stx, nx, sxs)
             elif axis == 1:
                 cy += sty
                 if cy < oy or cy >= oy + ny:
                     left = True
                     break
                 tmy += tdy
-                if sty > 0:
-                    if sy == ny - 1:
-                        sy = 0
-                        f -= (ny - 1) * sys_
-                    else:
-                        sy += 1
-                        f += sys_
-                else:
-                    if sy == 0:
-                        sy = ny - 1
-                        f += (ny - 1) * sys_
-                    else:
-                        sy -= 1
-                        f -= sys_
+                sy, f = _ring_step(sy, f, sty, ny, nz)
             else:
                 cz += stz
                 if cz < oz or cz >= oz + nz:
                     left = True
                     break
                 tmz += tdz
-                if stz > 0:
-                    if sz == nz - 1:
-                        sz = 0
-                        f -= nz - 1
-                    else:
-                        sz += 1
-                        f += 1
-                else:
-                    if sz == 0:
-                        sz = nz - 1
-                        f += nz - 1
-                    else:
-                        sz -= 1
-                        f -= 1
+                sz, f = _ring_step(sz, f, stz, nz, 1)
         if not left and (has_hit or not skip):
             # The end point's cell: the hit (which wins over any pass-through), or -- when
             # rounding alone put the end outside the window -- one more free cell.
-            m = mark[f]
-            touched[n] = f | ((xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz]) << CODE_SHIFT)
-            n += np.int64(m == 0)
-            mark[f] = m | (3 if has_hit else 1)
+            n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
+                        3 if has_hit else 1)
     return n, n_clipped, touched
 
 
