@@ -314,6 +314,41 @@ def decode_map(data: bytes, name: str) -> tuple[dict[str, np.ndarray], dict[str,
         names `name`, the byte offset or layer, what was expected and what was found.
     """
     buf = memoryview(data).cast("B")
+    header_nbytes, payload_nbytes, data_start = _check_frame(buf, name)
+    header = _read_header(buf, name, header_nbytes)
+    # Every entry is checked before any layer is decompressed.
+    entries = [_layer_from_entry(name, index, entry, payload_nbytes, data_start)
+               for index, entry in enumerate(header["layers"])]
+    seen: set[str] = set()
+    prev_end = 0
+    for lname, _, _, _, offset, _, stored_nbytes in entries:
+        if lname in seen:
+            raise MapFileError(f"{name}: layer {lname!r} appears twice in the header")
+        if offset < prev_end:
+            raise MapFileError(f"{name}: layer {lname!r} at payload offset {offset} overlaps "
+                               f"the previous layer, which ends at {prev_end}")
+        seen.add(lname)
+        prev_end = offset + stored_nbytes
+    layers: dict[str, np.ndarray] = {}
+    for lname, codec, dtype, shape, offset, nbytes, stored_nbytes in entries:
+        start = data_start + offset
+        layer_bytes = buf[start:start + stored_nbytes]
+        if codec == "zlib":
+            flat = _inflate(layer_bytes, nbytes, f"{name}: layer {lname!r}", start)
+        else:
+            flat = np.frombuffer(layer_bytes, dtype=np.uint8).copy()
+        try:
+            arr = flat.view(dtype).reshape(shape)
+        except (ValueError, OverflowError) as exc:
+            # e.g. a zero-size shape with a dimension numpy cannot represent
+            raise MapFileError(f"{name}: layer {lname!r}: shape {shape} is not a valid array "
+                               f"shape: {exc}") from None
+        layers[lname] = arr
+    return dict(sorted(layers.items())), header["meta"]
+
+
+def _check_frame(buf: memoryview, name: str) -> tuple[int, int, int]:
+    """Return (header bytes, payload bytes, payload start) after checking prelude and digest."""
     size = len(buf)
     if size == 0:
         raise MapFileError(f"{name}: empty file, expected an aigtool map (.aig)")
@@ -350,6 +385,11 @@ def decode_map(data: bytes, name: str) -> tuple[dict[str, np.ndarray], dict[str,
         raise MapFileError(f"{name}: checksum mismatch: SHA-256 of bytes 0..{end} is "
                            f"{digest.hex()[:16]}..., the digest at byte {end} says "
                            f"{stored.hex()[:16]}...; the file is corrupt")
+    return header_nbytes, payload_nbytes, data_start
+
+
+def _read_header(buf: memoryview, name: str, header_nbytes: int) -> dict[str, Any]:
+    """Return the JSON header (an object with a 'layers' list and a 'meta' object)."""
     # Past the checksum the bytes are what a writer produced; the checks below guard against a
     # faulty or foreign writer, so that a bad file still ends in MapFileError.
     try:
@@ -363,32 +403,4 @@ def decode_map(data: bytes, name: str) -> tuple[dict[str, np.ndarray], dict[str,
             or not isinstance(header.get("meta"), dict):
         raise MapFileError(f"{name}: header at byte {PRELUDE_NBYTES}: expected an object with "
                            f"a 'layers' list and a 'meta' object, found {str(header)[:80]}")
-    # Every entry is checked before any layer is decompressed.
-    entries = [_layer_from_entry(name, index, entry, payload_nbytes, data_start)
-               for index, entry in enumerate(header["layers"])]
-    seen: set[str] = set()
-    prev_end = 0
-    for lname, _, _, _, offset, _, stored_nbytes in entries:
-        if lname in seen:
-            raise MapFileError(f"{name}: layer {lname!r} appears twice in the header")
-        if offset < prev_end:
-            raise MapFileError(f"{name}: layer {lname!r} at payload offset {offset} overlaps "
-                               f"the previous layer, which ends at {prev_end}")
-        seen.add(lname)
-        prev_end = offset + stored_nbytes
-    layers: dict[str, np.ndarray] = {}
-    for lname, codec, dtype, shape, offset, nbytes, stored_nbytes in entries:
-        start = data_start + offset
-        layer_bytes = buf[start:start + stored_nbytes]
-        if codec == "zlib":
-            flat = _inflate(layer_bytes, nbytes, f"{name}: layer {lname!r}", start)
-        else:
-            flat = np.frombuffer(layer_bytes, dtype=np.uint8).copy()
-        try:
-            arr = flat.view(dtype).reshape(shape)
-        except (ValueError, OverflowError) as exc:
-            # e.g. a zero-size shape with a dimension numpy cannot represent
-            raise MapFileError(f"{name}: layer {lname!r}: shape {shape} is not a valid array "
-                               f"shape: {exc}") from None
-        layers[lname] = arr
-    return dict(sorted(layers.items())), header["meta"]
+    return header
