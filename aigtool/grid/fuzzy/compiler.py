@@ -11,7 +11,7 @@ tables are kept in memory per (rules, qualities); :mod:`aigtool.rules` adds a di
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -124,8 +124,8 @@ def _separable_stage(rules: RuleSet, output: str, axes: tuple[str, str],
         other = np.full(len(x), lo[1 - ax])
         xa, xb = (x, other) if ax == 0 else (other, x)
         area, mom = stage_integrals(rules, output,
-                                     _inputs(fixed, which, {axes[0]: xa, axes[1]: xb}),
-                                     region, 3)
+                                    _inputs(fixed, which, {axes[0]: xa, axes[1]: xb}),
+                                    region, 3)
         return np.stack([area[:, ax], mom[:, ax]], axis=1)
 
     area, mom = stage_integrals(rules, output, _inputs(fixed, every, {
@@ -143,60 +143,83 @@ def _separable_stage(rules: RuleSet, output: str, axes: tuple[str, str],
     floor = np.maximum(floor, 1e-12)
     err = 0.0
     for ax in range(2):
-        span = hi[ax] - lo[ax]
-        pending = []
-        for s in range(n_sl):
-            xs = sorted(points[ax][s])
-            pending += [(s, xs[i], xs[i + 1]) for i in range(len(xs) - 1)]
-        while pending:
-            ps = np.array([p[0] for p in pending])
-            left = np.array([p[1] for p in pending])
-            right = np.array([p[2] for p in pending])
-            mid = (left + right) / 2
-            got = eval_axis(ax, ps, mid)
-            vl = np.array([points[ax][s][x] for s, x, _ in pending])
-            vr = np.array([points[ax][s][x] for s, _, x in pending])
-            e = np.abs(got - (vl + vr) / 2).sum(axis=1) / floor[ps]
-            split = (e > TABLE_TOLERANCE) & (right - left > _MIN_WIDTH * span)
-            if np.any(~split):
-                err = max(err, float(e[~split].max()))
-            nxt = []
-            for k in np.flatnonzero(split):
-                s, x0, x1 = pending[k]
-                xm = float(mid[k])
-                points[ax][s][xm] = got[k]
-                nxt += [(s, x0, xm), (s, xm, x1)]
-            pending = nxt
-    # Resample the exact piecewise-linear curves on uniform knots: the universe's points
-    # (where the membership functions bend, the strongest kinks) with each interval halved
-    # until the curves are matched within TABLE_TOLERANCE_UNIFORM at their own knots, where
-    # the other kinks are. The hot path then needs no search.
+        err = max(err, _refine(lambda which, x, ax=ax: eval_axis(ax, which, x), points[ax],
+                               hi[ax] - lo[ax], floor))
     values = []
     sizes = []
     resample_err = 0.0
     for ax in range(2):
-        curves = []
-        for s in range(n_sl):
-            kx = np.array(sorted(points[ax][s]), dtype=np.float64)
-            curves.append((kx, np.array([points[ax][s][x] for x in kx])))
-        n = len(rules.variables[axes[ax]].universe)
-        while True:
-            grid = np.linspace(lo[ax], hi[ax], n)
-            tab = np.stack([np.stack([np.interp(grid, kx, v[:, q]) for q in range(2)])
-                            for kx, v in curves])  # (S, 2, n)
-            worst = 0.0
-            for s, (kx, v) in enumerate(curves):
-                back = np.stack([np.interp(kx, grid, tab[s, q]) for q in range(2)], axis=1)
-                worst = max(worst, float(np.abs(back - v).sum(axis=1).max() / floor[s]))
-            if worst <= TABLE_TOLERANCE_UNIFORM or 2 * n - 1 > _UNIFORM_MAX:
-                break
-            n = 2 * n - 1
+        tab, n, worst = _resample(points[ax], lo[ax], hi[ax],
+                                  len(rules.variables[axes[ax]].universe), floor)
         resample_err += worst  # the two axes' errors add up in the gain
         values.append(tab)
         sizes.append(n)
     axis = np.array([[lo[a], hi[a], (sizes[a] - 1) / (hi[a] - lo[a])] for a in range(2)])
     return StageTable(True, values[0], values[1], const, axis, np.zeros((0, 2, 2)),
                       err + resample_err)
+
+
+def _refine(eval_axis: Callable[[npt.NDArray[np.int64], npt.NDArray[np.float64]],
+                                npt.NDArray[np.float64]],
+            points: list[dict[float, npt.NDArray[np.float64]]], span: float,
+            floor: npt.NDArray[np.float64]) -> float:
+    """Return the largest midpoint error left after halving one axis' knot intervals.
+
+    `points[s]` maps the knots of slice s to the exact (area, moment) there and gains the
+    midpoints of every interval split, in place.
+    """
+    err = 0.0
+    pending = []
+    for s in range(len(points)):
+        xs = sorted(points[s])
+        pending += [(s, xs[i], xs[i + 1]) for i in range(len(xs) - 1)]
+    while pending:
+        ps = np.array([p[0] for p in pending])
+        left = np.array([p[1] for p in pending])
+        right = np.array([p[2] for p in pending])
+        mid = (left + right) / 2
+        got = eval_axis(ps, mid)
+        vl = np.array([points[s][x] for s, x, _ in pending])
+        vr = np.array([points[s][x] for s, _, x in pending])
+        e = np.abs(got - (vl + vr) / 2).sum(axis=1) / floor[ps]
+        split = (e > TABLE_TOLERANCE) & (right - left > _MIN_WIDTH * span)
+        if np.any(~split):
+            err = max(err, float(e[~split].max()))
+        nxt = []
+        for k in np.flatnonzero(split):
+            s, x0, x1 = pending[k]
+            xm = float(mid[k])
+            points[s][xm] = got[k]
+            nxt += [(s, x0, xm), (s, xm, x1)]
+        pending = nxt
+    return err
+
+
+def _resample(points: list[dict[float, npt.NDArray[np.float64]]], lo: float, hi: float,
+              n: int, floor: npt.NDArray[np.float64]
+              ) -> tuple[npt.NDArray[np.float64], int, float]:
+    """Return (table (S, 2, n), n, error) of one axis' exact curves on uniform knots.
+
+    The knots start as the universe's `n` points (where the membership functions bend, the
+    strongest kinks) and each interval is halved until the curves are matched within
+    TABLE_TOLERANCE_UNIFORM at their own knots, where the other kinks are. The hot path then
+    needs no search.
+    """
+    curves = []
+    for s in range(len(points)):
+        kx = np.array(sorted(points[s]), dtype=np.float64)
+        curves.append((kx, np.array([points[s][x] for x in kx])))
+    while True:
+        grid = np.linspace(lo, hi, n)
+        tab = np.stack([np.stack([np.interp(grid, kx, v[:, q]) for q in range(2)])
+                        for kx, v in curves])  # (S, 2, n)
+        worst = 0.0
+        for s, (kx, v) in enumerate(curves):
+            back = np.stack([np.interp(kx, grid, tab[s, q]) for q in range(2)], axis=1)
+            worst = max(worst, float(np.abs(back - v).sum(axis=1).max() / floor[s]))
+        if worst <= TABLE_TOLERANCE_UNIFORM or 2 * n - 1 > _UNIFORM_MAX:
+            return tab, n, worst
+        n = 2 * n - 1
 
 
 def _grid_stage(rules: RuleSet, output: str, axes: tuple[str, str],
