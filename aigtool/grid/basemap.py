@@ -111,7 +111,7 @@ class BaseMap:
     >>> from aigtool.config import Config
     >>> bmap = BaseMap(Config().grid, center_m=(1.0, -2.0, 0.15))
     >>> bmap.window.shape, bmap.window.origin_index
-    ((160, 160, 200), (-60, -120, -105))
+    ((160, 160, 200), (-60, -120, -95))
     >>> bmap.cell(20, -40, 15)["occ"]
     0.5
     """

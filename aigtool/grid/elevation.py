@@ -115,6 +115,20 @@ def column_elevation(bmap: CellGrid, gx0: int, gy0: int, bx: int, by: int, *,
     -------
     ColumnElevation
         Arrays of shape (bx, by).
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> from aigtool.config import Config
+    >>> from aigtool.grid.basemap import BaseMap
+    >>> grid = dataclasses.replace(Config().grid, size_xy_m=1.0, height_span_m=0.5,
+    ...                            height_below_m=0.3, z_scroll_step_m=0.1)
+    >>> bmap = BaseMap(grid)
+    >>> s = bmap.slot(0, 0, 5)
+    >>> bmap.occ[s], bmap.cred[s] = 0.9, 0.7
+    >>> col = column_elevation(bmap, 0, 0, 1, 2)
+    >>> col.elevation_m.round(3).tolist(), col.credibility.round(3).tolist()
+    ([[0.055, nan]], [[0.7, 0.0]])
     """
     for name, v in (("gx0", gx0), ("gy0", gy0), ("bx", bx), ("by", by)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):

@@ -341,6 +341,15 @@ def combined_raster(global_map: GlobalMap, base_map: CellGrid | None = None, *,
     -------
     Raster
         Of shape (gx1 - gx0, gy1 - gy0); empty (0, 0) when there is nothing to show.
+
+    Examples
+    --------
+    >>> g = GlobalMap(0.05, tile_cells=4)
+    >>> g.merge(0, 0, [[0.1, 0.2]], [[0.9, 0.5]], 100)
+    2
+    >>> r = combined_raster(g)
+    >>> r.elevation_m.astype(float).round(3).tolist(), (r.gx0, r.gy0)
+    ([[0.1, 0.2]], (0, 0))
     """
     window = None if base_map is None else base_map.window
     if window is not None and not math.isclose(window.resolution_m[0], global_map.resolution_m,

@@ -336,6 +336,15 @@ def ray_cells(origin_m: npt.ArrayLike, end_m: npt.ArrayLike,
     Returns
     -------
     RayCells
+
+    Examples
+    --------
+    A vertical ray through 1 cm layers: the origin's cell is skipped, the hit comes last.
+
+    >>> rc = ray_cells((0.012, 0.013, 0.1555), (0.012, 0.013, 0.0555), (0.05, 0.05, 0.01),
+    ...                (-10, -10, -25), (20, 20, 50))
+    >>> rc.cells[[0, -1]].tolist(), int(rc.hit.sum()), rc.clipped
+    ([[0, 0, 14], [0, 0, 5]], 1, False)
     """
     o = np.ascontiguousarray(origin_m, dtype=np.float64).reshape(1, 3)
     e = np.ascontiguousarray(end_m, dtype=np.float64).reshape(1, 3)
