@@ -25,8 +25,9 @@ from aigtool.errors import IngestError
 from aigtool.footholds import DecisionRecorder, foot_map_cells
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
+from aigtool.ingest.order import sorted_records
 from aigtool.ingest.records import Odometry, Record, Transform
-from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source, sorted_records
+from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
 
 CHUNK_RECORDS = 20_000
 """Records per pipeline chunk: big enough to vectorise, small enough for a lively progress bar."""
@@ -76,7 +77,7 @@ def _chunks(items: Sequence[Record], size: int) -> Iterator[Sequence[Record]]:
 
 @dataclass
 class LogData:
-    """A log read whole and put in apply order (:func:`aigtool.pipeline.sorted_records`)."""
+    """A log read whole and put in apply order (:func:`aigtool.ingest.order.sorted_records`)."""
 
     ordered: list[Record]
     late: int

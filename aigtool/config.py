@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
 from aigtool.errors import ConfigError
+from aigtool.sensors import SENSORS, config_value
 
 LEG_NAMES: tuple[str, ...] = ("LF", "LM", "LR", "RF", "RM", "RR")
 
@@ -363,10 +364,11 @@ def _apply(obj: Any, data: dict[str, Any], prefix: str, where: str) -> None:
 
 
 def _validate(cfg: Config, where: str) -> None:
-    for name in ("laser", "ir", "scanner"):
-        s: RangeSensorConfig = getattr(cfg.sensors, name)
-        if s.min_range_m >= s.max_range_m:
-            raise ConfigError(f"{where}: key 'sensors.{name}.min_range_m' = {s.min_range_m} must "
+    for kind in SENSORS:
+        section = kind.quality_key.rpartition(".")[0]  # the kind's table: sensors.<name>
+        s = config_value(cfg, section)
+        if isinstance(s, RangeSensorConfig) and s.min_range_m >= s.max_range_m:
+            raise ConfigError(f"{where}: key '{section}.min_range_m' = {s.min_range_m} must "
                               f"be below max_range_m = {s.max_range_m}")
     g = cfg.grid
     if g.height_below_m > g.height_span_m:

@@ -2,7 +2,7 @@
 
 One loop in one thread: it waits for bytes on the port (select), appends them to the capture
 file, decodes them (protocol v1), puts the records in apply order
-(:class:`aigtool.pipeline.RecordOrder` with the serial stream's rule, as ``build`` does for a
+(:class:`aigtool.ingest.order.RecordOrder` with the serial stream's rule, as ``build`` does for a
 capture) and feeds the :class:`aigtool.pipeline.Pipeline` with whatever has arrived, so the
 batches grow by themselves when the machine falls behind (the bytes wait in the kernel's
 buffer meanwhile). At every lift-off the footholds stage decides with the map as it stands;
@@ -36,6 +36,7 @@ from aigtool.config import Config
 from aigtool.errors import AigtoolError, OutputError
 from aigtool.footholds import DecisionRecorder
 from aigtool.grid.fuzzy import RuleSet
+from aigtool.ingest.order import RecordOrder
 from aigtool.ingest.records import FootForce, LogDefects, Record
 from aigtool.ingest.serial import (
     FrameType,
@@ -44,7 +45,7 @@ from aigtool.ingest.serial import (
     encode_frame,
     frame_type_of,
 )
-from aigtool.pipeline import LiftOff, Pipeline, RecordOrder, choose_pose_source
+from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
 
 __all__ = ["LiveOptions", "LiveResult", "PortError", "open_port", "run_live", "warm_up"]
 

@@ -13,10 +13,8 @@ loop would see.
 
 from __future__ import annotations
 
-import heapq
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -45,7 +43,6 @@ from aigtool.ingest.records import (
     Record,
     ScanRequest,
     Transform,
-    kind_order,
 )
 from aigtool.robot import RobotModel
 from aigtool.robot.kinematics import LEG_JOINT_NAMES
@@ -61,113 +58,12 @@ from aigtool.robot.pose import ImuAttitude, LegOdometry, RestDetector
 from aigtool.robot.tf import TfTree
 from aigtool.robot.transforms import pose_from_quat
 from aigtool.rules import gain_table
+from aigtool.sensors import SENSORS, qualities
 
 F64 = NDArray[np.float64]
 
-SENSOR_NAMES: dict[int, str] = {SENSOR_LASER: "laser", SENSOR_IR: "ir", SENSOR_FOOT: "foot",
-                                SENSOR_SCANNER: "scanner"}
+SENSOR_NAMES: dict[int, str] = {s.kind: s.name for s in SENSORS}
 HEAD_FRAMES = {"laser_link": "laser", "ir_link": "ir"}
-REORDER_WINDOW_NS = 1_000_000_000
-"""A record more than this far behind the newest one seen is dropped as late (counted)."""
-
-
-# ---------------------------------------------------------------- record order
-
-class RecordOrder:
-    """The release rule of :func:`order_records`, one record at a time (for a live stream).
-
-    :meth:`push` takes a record as it arrives, with an optional `tag` that comes back with it
-    (a live session passes the arrival time); :meth:`ready` returns the records that can no
-    longer be preceded by one still to come, in apply order; :meth:`drain` returns the rest at
-    the end of the stream. ``late`` counts the records dropped for arriving too late.
-    """
-
-    def __init__(self, window_ns: int = REORDER_WINDOW_NS) -> None:
-        if window_ns < 0:
-            raise ValueError(f"window_ns must be >= 0, got {window_ns}")
-        self.window_ns = window_ns
-        self.late = 0
-        self._heap: list[tuple[int, int, int, Record, Any]] = []
-        self._newest: int | None = None
-        self._released: tuple[int, int] | None = None
-        self._arrival = 0
-
-    def push(self, rec: Record, tag: Any = None) -> None:
-        """Take the next record of the stream; drop it (counted) if it comes too late."""
-        arrival = self._arrival
-        self._arrival += 1
-        t, kind = rec.t_ns, kind_order(rec)
-        if self._released is not None and (t, kind) < self._released:
-            self.late += 1
-            return
-        heapq.heappush(self._heap, (t, kind, arrival, rec, tag))
-        if self._newest is None or t > self._newest:
-            self._newest = t
-
-    def ready(self) -> list[tuple[Record, Any]]:
-        """Return the records (with their tags) that are due, in apply order."""
-        out: list[tuple[Record, Any]] = []
-        heap = self._heap
-        if self._newest is None:
-            return out
-        limit = self._newest - self.window_ns
-        while heap and heap[0][0] < limit:
-            t, kind, _, rec, tag = heapq.heappop(heap)
-            self._released = (t, kind)
-            out.append((rec, tag))
-        return out
-
-    def drain(self) -> list[tuple[Record, Any]]:
-        """Return every record still held, in apply order (the end of the stream)."""
-        out: list[tuple[Record, Any]] = []
-        while self._heap:
-            t, kind, _, rec, tag = heapq.heappop(self._heap)
-            self._released = (t, kind)
-            out.append((rec, tag))
-        return out
-
-
-def order_records(records: Iterable[Record], window_ns: int = REORDER_WINDOW_NS,
-                  late: list[int] | None = None) -> Iterator[Record]:
-    """Yield records in apply order: time, then sensor kind, then arrival.
-
-    A record is held until every record that could still precede it has arrived: one whose
-    time lies more than `window_ns` behind the newest time seen so far is released. A record
-    that arrives later than that (its time already behind the released ones) is dropped and
-    counted in ``late[0]``. The same rule (:class:`RecordOrder`) runs offline and live, so a
-    live session and the build of its capture apply the same records in the same order.
-    """
-    order = RecordOrder(window_ns)
-    for rec in records:
-        order.push(rec)
-        for r, _ in order.ready():
-            yield r
-    for r, _ in order.drain():
-        yield r
-    if late is not None:
-        late[0] += order.late
-
-
-def sorted_records(records: Sequence[Record], window_ns: int = REORDER_WINDOW_NS
-                   ) -> tuple[list[Record], int]:
-    """Return `records` in the order :func:`order_records` gives, and how many were late.
-
-    The offline equivalent of :func:`order_records`. A record can only be late if its time lies
-    more than `window_ns` behind the newest time before it; when no record is (the usual case)
-    a stable sort gives the same order at a fraction of the cost of the heap.
-    """
-    n = len(records)
-    if n == 0:
-        return [], 0
-    t = np.fromiter(map(attrgetter("t_ns"), records), dtype=np.int64, count=n)
-    newest_before = np.maximum.accumulate(t)[:-1]
-    if n > 1 and bool((t[1:] < newest_before - window_ns).any()):
-        late = [0]
-        out = list(order_records(records, window_ns, late))
-        return out, late[0]
-    kinds = np.fromiter(map(kind_order, records), dtype=np.int64, count=n)
-    order = np.lexsort((np.arange(n), kinds, t))
-    return [records[i] for i in order.tolist()], 0
 
 
 # ---------------------------------------------------------------- statistics
@@ -251,9 +147,7 @@ class Pipeline:
         self.pose_source = pose_source
         self.on_liftoff = on_liftoff
         self.model = RobotModel.from_config(cfg.robot)
-        s = cfg.sensors
-        self.gains = gains if gains is not None else gain_table(
-            rules, [s.laser.quality, s.ir.quality, s.foot.quality, s.scanner.quality])
+        self.gains = gains if gains is not None else gain_table(rules, qualities(cfg))
         self.global_map = GlobalMap(cfg.grid.resolution_xy_m, cfg.grid.global_tile_cells)
         self.base_map: BaseMap | None = None
         self.tf = TfTree()
@@ -301,7 +195,7 @@ class Pipeline:
         return None if self._pose is None else self._pose.copy()
 
     def feed(self, records: Sequence[Record]) -> None:
-        """Apply a chunk of records, already in apply order (:func:`order_records`)."""
+        """Apply a chunk of records, already in apply order (:mod:`aigtool.ingest.order`)."""
         if not records:
             return
         # Transforms that change the tree (mounts) split the chunk, so each measurement sees

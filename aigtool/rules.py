@@ -1,20 +1,19 @@
 """Loading fuzzy rules files, and the optional on-disk cache of compiled gain tables.
 
 The parsing and evaluation live in :mod:`aigtool.grid.fuzzy`, which does no I/O; this module
-reads the files. The disk cache is an optimisation only: it lives under
-``$XDG_CACHE_HOME/aigtool`` (``~/.cache/aigtool`` if unset), is keyed by the SHA-256 of the
-rules text and the sensor qualities, and any problem with it (missing, unwritable, corrupt)
-silently falls back to compiling.
+reads the files. The disk cache (:mod:`aigtool.diskcache`) is an optimisation only: a table's
+file is keyed by the SHA-256 of the rules text and the sensor qualities, and any problem with it
+(missing, unwritable, corrupt) silently falls back to compiling.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
 from aigtool import __version__
+from aigtool.diskcache import cache_dir, read_cached, write_cached
 from aigtool.errors import ConfigError
 from aigtool.grid import fuzzy
 from aigtool.grid.fuzzy import GainTable, RuleSet
@@ -53,12 +52,6 @@ def load_rules(path: str | Path | None) -> RuleSet:
     return fuzzy.parse_rules(text, str(p))
 
 
-def cache_dir() -> Path:
-    """Return the directory of the on-disk gain-table cache (it may not exist)."""
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "aigtool"
-
-
 def _cache_path(rules: RuleSet, qualities: Sequence[float]) -> Path:
     # everything the compiled bytes depend on: rules, qualities, compiler version and settings
     key = " ".join([rules.sha256, *(repr(float(q)) for q in qualities), __version__,
@@ -81,9 +74,10 @@ def gain_table(rules: RuleSet, qualities: Sequence[float], *, use_disk_cache: bo
         return hit
     path = _cache_path(rules, qualities)
     if use_disk_cache:
+        data = read_cached(path)
         try:
-            table = GainTable.from_bytes(path.read_bytes())
-        except (OSError, ValueError):
+            table = GainTable.from_bytes(data) if data is not None else None
+        except ValueError:
             table = None
         if (table is not None and table.rules_sha256 == rules.sha256
                 and table.qualities == tuple(float(q) for q in qualities)):
@@ -91,11 +85,5 @@ def gain_table(rules: RuleSet, qualities: Sequence[float], *, use_disk_cache: bo
             return table
     table = fuzzy.compile_gain_table(rules, qualities)
     if use_disk_cache:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".tmp{os.getpid()}")
-            tmp.write_bytes(table.to_bytes())
-            os.replace(tmp, path)
-        except OSError:
-            pass  # the cache is an optimisation; a read-only home must not stop a build
+        write_cached(path, table.to_bytes())  # a read-only home must not stop a build
     return table

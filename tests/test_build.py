@@ -14,7 +14,8 @@ from aigtool.build import run_build
 from aigtool.cli import cli
 from aigtool.config import Config
 from aigtool.ingest.detect import open_log
-from aigtool.pipeline import Pipeline, sorted_records
+from aigtool.ingest.order import sorted_records
+from aigtool.pipeline import Pipeline
 from aigtool.report.files import load_map
 from aigtool.rules import load_rules
 from aigtool.sim.outputs import write_outputs

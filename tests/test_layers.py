@@ -18,7 +18,7 @@ LAYERS: list[set[str]] = [
     {"pipeline", "build"},
     {"footholds", "robot", "sim"},
     {"report", "ingest"},
-    {"grid", "config", "errors", "rules", "__init__"},
+    {"grid", "config", "errors", "rules", "sensors", "diskcache", "__init__"},
 ]
 # Libraries that touch files, the terminal or the GUI stack: not in the numeric core.
 IO_LIBRARIES = {"click", "matplotlib", "open3d", "pandas", "rosbags", "mcap", "mcap_ros2",

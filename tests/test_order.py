@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from aigtool.ingest.order import order_records, sorted_records
 from aigtool.ingest.records import FootForce, JointState, Range, Record
-from aigtool.pipeline import order_records, sorted_records
 
 W = 1_000
 

@@ -70,6 +70,17 @@ class TopicInfo:
     reason: str = ""
 
 
+@dataclass(frozen=True)
+class LogSummary:
+    """What a log holds, known without decoding its messages (see :class:`LogReader`)."""
+
+    detail: str = ""
+    topics: list[TopicInfo] = field(default_factory=list)
+    start_ns: int | None = None
+    end_ns: int | None = None
+    message_count: int = 0
+
+
 @dataclass
 class TopicUsage:
     """What the decoding of one topic produced: records, and messages skipped with reasons."""
@@ -93,8 +104,14 @@ class LogReader(ABC):
         Topics (ROS) or frame types (serial), sorted by name.
     start_ns, end_ns : int or None
         Log time of the first and of the last message, int64 ns; None for an empty log.
+    duration_s : float
+        From the first to the last message, seconds (0 for an empty log).
     message_count : int
         Number of messages (frames) in the log.
+
+    These five, the summary, are read-only properties of :attr:`summary`, which a reader sets
+    while it opens the log (:meth:`_set_summary`) or computes on first use
+    (:meth:`_summarise`).
     defects : LogDefects
         What the reader noticed and skipped; complete once :meth:`records` has been consumed.
     usage : dict of str to TopicUsage
@@ -102,7 +119,7 @@ class LogReader(ABC):
         :meth:`records`.
     reorder_window_ns : int or None
         How far behind the newest record one may arrive and still be put in its place
-        (:class:`aigtool.pipeline.RecordOrder`); None: the pipeline's default, for logs whose
+        (:class:`aigtool.ingest.order.RecordOrder`); None: the default window, for logs whose
         messages were recorded as they arrived from several publishers.
     """
 
@@ -112,13 +129,57 @@ class LogReader(ABC):
     def __init__(self, path: Path, cfg: Config) -> None:
         self.path = path
         self.cfg = cfg
-        self.detail = ""
-        self.topics: list[TopicInfo] = []
-        self.start_ns: int | None = None
-        self.end_ns: int | None = None
-        self.message_count = 0
+        self._summary: LogSummary | None = None
         self.defects = LogDefects()
         self.usage: dict[str, TopicUsage] = {}
+
+    def _set_summary(self, summary: LogSummary) -> None:
+        """Set the summary of the log (a reader that learns it while opening the log)."""
+        self._summary = summary
+
+    def _summarise(self) -> LogSummary:
+        """Return the summary of the log, for a reader that computes it on first use."""
+        raise NotImplementedError(f"{type(self).__name__} sets its summary when it opens")
+
+    @property
+    def summary(self) -> LogSummary:
+        """Return what the log holds: detail, topics, first and last time, message count."""
+        if self._summary is None:
+            self._summary = self._summarise()
+        return self._summary
+
+    @property
+    def detail(self) -> str:
+        """Return one line on the container: storage, compression, indexing, version."""
+        return self.summary.detail
+
+    @property
+    def topics(self) -> list[TopicInfo]:
+        """Return the topics (ROS) or frame types (serial), sorted by name."""
+        return self.summary.topics
+
+    @property
+    def start_ns(self) -> int | None:
+        """Return the log time of the first message, int64 ns (None for an empty log)."""
+        return self.summary.start_ns
+
+    @property
+    def end_ns(self) -> int | None:
+        """Return the log time of the last message, int64 ns (None for an empty log)."""
+        return self.summary.end_ns
+
+    @property
+    def message_count(self) -> int:
+        """Return the number of messages (frames) in the log."""
+        return self.summary.message_count
+
+    @property
+    def duration_s(self) -> float:
+        """Return the time from the first to the last message, seconds (0 for an empty log)."""
+        s = self.summary
+        if s.start_ns is None or s.end_ns is None:
+            return 0.0
+        return (s.end_ns - s.start_ns) / 1e9
 
     @abstractmethod
     def _records(self) -> Iterator[Record]:
@@ -188,8 +249,8 @@ class LogReader(ABC):
         self.close()
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}({str(self.path)!r}, format={self.format!r}, "
-                f"messages={self.message_count})")
+        count = self._summary.message_count if self._summary is not None else "?"
+        return f"{type(self).__name__}({str(self.path)!r}, format={self.format!r}, messages={count})"
 
 
 def _backwards(block: Sequence[Record], last_ns: dict[Any, int]) -> int:

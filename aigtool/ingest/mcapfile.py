@@ -30,7 +30,8 @@ from aigtool.ingest.log import (
     merge_run_blocks,
     sort_by_time,
 )
-from aigtool.ingest.ros_messages import RosConnection, RosLogReader, normalize_msgtype
+from aigtool.ingest.ros.names import normalize_msgtype
+from aigtool.ingest.ros.reader import RosConnection, RosLogReader
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -520,10 +521,8 @@ class McapLog(RosLogReader):
         self.container = McapContainer(path, str(path))
         self.connections = self.container.connections()
         self.ros_version = 1 if any(c.encoding == "ros1" for c in self.connections) else 2
-        self.message_count = sum(self.container.counts.values())
-        self.start_ns, self.end_ns = self.container.start_ns, self.container.end_ns
-        self.detail = f"MCAP, {self.container.detail}"
-        self._finish_open()
+        c = self.container
+        self._finish_open(f"MCAP, {c.detail}", c.start_ns, c.end_ns, sum(c.counts.values()))
 
     def _raw(self) -> Iterator[tuple[int, int, bytes]]:
         return self.container.messages()

@@ -14,7 +14,7 @@ again for every switch between chunks). This reader
   IndexData records from their ``count`` field, and reports what it skipped at the end;
 - refuses the old ``#ROSRECORD V1.2`` format with one line.
 
-Message bytes are decoded by :mod:`aigtool.ingest.ros_messages` (hand-written decoders for the
+Message bytes are decoded by :mod:`aigtool.ingest.ros` (hand-written decoders for the
 high-rate types, rosbags' ROS 1 deserialiser with the bag's definitions for the others).
 """
 
@@ -36,7 +36,8 @@ from aigtool.ingest.log import (
     merge_run_blocks,
     sort_by_time,
 )
-from aigtool.ingest.ros_messages import RosConnection, RosLogReader, normalize_msgtype
+from aigtool.ingest.ros.names import normalize_msgtype
+from aigtool.ingest.ros.reader import RosConnection, RosLogReader
 
 ROSBAG_MAGIC = b"#ROSBAG V2.0\n"
 ROSRECORD_MAGIC = b"#ROSRECORD V1.2"
@@ -242,16 +243,14 @@ class Rosbag1Log(RosLogReader):
             RosConnection(c.key, c.topic, c.msgtype, c.encoding, c.definition,
                           c.definition_format, c.digest, counts.get(c.key, 0))
             for c in sorted(self._conn_meta.values(), key=lambda c: c.key)]
-        self.message_count = sum(counts.values())
         nonempty = [c for c in self._chunks if sum(c.counts.values())]
-        if nonempty:
-            self.start_ns = min(c.start_ns for c in nonempty)
-            self.end_ns = max(c.end_ns for c in nonempty)
+        start_ns = min(c.start_ns for c in nonempty) if nonempty else None
+        end_ns = max(c.end_ns for c in nonempty) if nonempty else None
         comp = ", ".join(sorted(self.compressions)) or "no chunks"
         how = "indexed" if self._indexed else "not indexed: read by scanning its records"
-        self.detail = (f"ROS 1 bag v2.0, {len(self._chunks)} chunk"
-                       f"{'s' if len(self._chunks) != 1 else ''} ({comp}), {how}")
-        self._finish_open()
+        detail = (f"ROS 1 bag v2.0, {len(self._chunks)} chunk"
+                  f"{'s' if len(self._chunks) != 1 else ''} ({comp}), {how}")
+        self._finish_open(detail, start_ns, end_ns, sum(counts.values()))
 
     def _add_connection(self, rec: _Record) -> None:
         cid = _u32(rec.fields, "conn", self.label, rec.offset)

@@ -14,7 +14,7 @@ files by their QoS profiles, and returns no messages at all, without an error, w
 disagree (the rosbag2 talker test bags: 0 of 20 messages); it also reads split files one after
 the other instead of merging them by time. The relative_file_paths of old bags include the bag
 folder's name (PlotJuggler's rosbag2_test); a listed file is looked up as given, then by its name
-alone. Messages are decoded by :mod:`aigtool.ingest.ros_messages`, with typestores built from
+alone. Messages are decoded by :mod:`aigtool.ingest.ros`, with typestores built from
 the bag's message definitions (``message_definitions`` table, mcap schemas) where present.
 """
 
@@ -32,7 +32,8 @@ from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.log import zstd_decompress, zstd_decompress_frame
 from aigtool.ingest.mcapfile import MCAP_MAGIC, McapContainer
-from aigtool.ingest.ros_messages import RosConnection, RosLogReader, normalize_msgtype
+from aigtool.ingest.ros.names import normalize_msgtype
+from aigtool.ingest.ros.reader import RosConnection, RosLogReader
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
@@ -307,20 +308,19 @@ class Rosbag2Log(RosLogReader):
             is_zstd = compressed or f.name.endswith(".zstd")
             self._add_file(f, is_zstd, keys)
         self.connections = sorted(keys.values(), key=lambda c: c.key)
-        self.message_count = sum(c.count for c in self.connections)
+        count = sum(c.count for c in self.connections)
         starts = [s.start_ns for s, _ in self._sqlite] + [m.start_ns for m, _ in self._mcap]
         ends = [s.end_ns for s, _ in self._sqlite] + [m.end_ns for m, _ in self._mcap]
-        self.start_ns = min((t for t in starts if t is not None), default=None)
-        self.end_ns = max((t for t in ends if t is not None), default=None)
-        if meta is not None and 0 <= meta.message_count != self.message_count:
+        start_ns = min((t for t in starts if t is not None), default=None)
+        end_ns = max((t for t in ends if t is not None), default=None)
+        if meta is not None and 0 <= meta.message_count != count:
             self.note(f"metadata.yaml counts {meta.message_count} messages, the storage files "
-                      f"hold {self.message_count}")
-        if (meta is not None and meta.start_ns is not None and self.start_ns is not None
-                and (meta.start_ns, meta.duration_ns) != (self.start_ns,
-                                                          (self.end_ns or 0) - self.start_ns)):
+                      f"hold {count}")
+        if (meta is not None and meta.start_ns is not None and start_ns is not None
+                and (meta.start_ns, meta.duration_ns) != (start_ns, (end_ns or 0) - start_ns)):
             self.note(f"metadata.yaml gives start {meta.start_ns} ns and duration "
-                      f"{meta.duration_ns} ns; the messages span {self.start_ns} to "
-                      f"{self.end_ns} ns (the messages' times are used)")
+                      f"{meta.duration_ns} ns; the messages span {start_ns} to "
+                      f"{end_ns} ns (the messages' times are used)")
         storages = sorted({"sqlite3" for _ in self._sqlite} | {"mcap" for _ in self._mcap})
         parts = [f"rosbag2 v{meta.version}" if meta else "rosbag2 storage without metadata.yaml",
                  f"{'/'.join(storages)} storage",
@@ -333,8 +333,7 @@ class Rosbag2Log(RosLogReader):
             comp = sorted({c or "uncompressed" for m, _ in self._mcap for c in m.compressions})
             if comp:
                 parts.append(f"mcap chunks {', '.join(comp)}")
-        self.detail = ", ".join(parts)
-        self._finish_open(extra)
+        self._finish_open(", ".join(parts), start_ns, end_ns, count, extra)
 
     def _locate(self, folder: Path, name: str) -> Path:
         direct = folder / name

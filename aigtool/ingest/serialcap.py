@@ -5,7 +5,8 @@ The codec is :mod:`aigtool.ingest.serial`; this module streams a capture file th
 what was skipped) and once per :meth:`SerialCapture.records` call, so that memory stays at one
 block of records however long the capture. The "topics" of a capture are its frame types
 (``encoders``, ``feet``, ``laser``, ``ir``, ``imu``, ``scan_request``); log time is the frame's
-robot timestamp, so records come in stream order, which is log order.
+robot timestamp, so records come in stream order, which is log order. :func:`write_capture`
+writes one.
 """
 
 from __future__ import annotations
@@ -15,11 +16,14 @@ from pathlib import Path
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest.log import LogReader, TopicInfo
-from aigtool.ingest.records import Record
-from aigtool.ingest.serial import StreamDecoder, frame_type_of
+from aigtool.ingest.log import LogReader, LogSummary, TopicInfo
+from aigtool.ingest.records import FootForce, Imu, JointState, Range, Record, ScanRequest
+from aigtool.ingest.serial import StreamDecoder, encode_records, frame_type_of
 
 BLOCK_BYTES = 1 << 20
+
+# What the serial line carries; the rest (TF, odometry, scans, clouds) has no frame type.
+SERIAL_TYPES = (JointState, FootForce, Range, Imu, ScanRequest)
 
 # What each frame type becomes, for `aigtool info`.
 _USES: dict[str, tuple[str, str]] = {
@@ -47,63 +51,18 @@ class SerialCapture(LogReader):
     reorder_window_ns = 0
 
     def __init__(self, path: Path, cfg: Config) -> None:
-        self._summary_done = False
         super().__init__(path, cfg)
         try:
             path.stat()
         except OSError as exc:
             raise IngestError(f"{path}: cannot read: {exc.strerror}") from None
 
-    # The summary attributes of LogReader, computed on first use.
-    def _ensure_summary(self) -> None:
-        if not self._summary_done:
-            for _ in self._scan():
-                pass
-
-    @property  # type: ignore[override]
-    def topics(self) -> list[TopicInfo]:
-        self._ensure_summary()
-        return self._topics
-
-    @topics.setter
-    def topics(self, value: list[TopicInfo]) -> None:
-        self._topics = value
-
-    @property  # type: ignore[override]
-    def message_count(self) -> int:
-        self._ensure_summary()
-        return self._message_count
-
-    @message_count.setter
-    def message_count(self, value: int) -> None:
-        self._message_count = value
-
-    @property  # type: ignore[override]
-    def start_ns(self) -> int | None:
-        self._ensure_summary()
-        return self._start_ns
-
-    @start_ns.setter
-    def start_ns(self, value: int | None) -> None:
-        self._start_ns = value
-
-    @property  # type: ignore[override]
-    def end_ns(self) -> int | None:
-        self._ensure_summary()
-        return self._end_ns
-
-    @end_ns.setter
-    def end_ns(self, value: int | None) -> None:
-        self._end_ns = value
-
-    @property  # type: ignore[override]
-    def detail(self) -> str:
-        self._ensure_summary()
-        return self._detail
-
-    @detail.setter
-    def detail(self, value: str) -> None:
-        self._detail = value
+    def _summarise(self) -> LogSummary:
+        # Counting the frames means decoding the capture: done on first use of the summary.
+        for _ in self._scan():
+            pass
+        assert self._summary is not None
+        return self._summary
 
     def _scan(self) -> Iterator[Record]:
         """Decode the capture; at the end, set the summary and the defect counts."""
@@ -133,11 +92,9 @@ class SerialCapture(LogReader):
             kind, use = _USES.get(source, ("?", ""))
             infos.append(TopicInfo(source, kind, counts[source], "serial", 1, "protocol", use,
                                    "" if use else "unknown frame type"))
-        self._topics, self._start_ns, self._end_ns = infos, lo, hi
-        self._message_count = sum(counts.values())
-        self._detail = (f"serial capture, {st.frames_decoded:,} frames, "
-                        f"{st.bytes_skipped:,} bytes skipped, {st.crc_errors:,} CRC errors")
-        self._summary_done = True
+        self._set_summary(LogSummary(
+            f"serial capture, {st.frames_decoded:,} frames, {st.bytes_skipped:,} bytes skipped, "
+            f"{st.crc_errors:,} CRC errors", infos, lo, hi, sum(counts.values())))
 
     def _decode(self, dec: StreamDecoder) -> Iterator[Record]:
         try:
@@ -169,3 +126,14 @@ class SerialCapture(LogReader):
         for rec in self._scan():
             if frame_type_of(rec) is not None:
                 yield rec.source, rec.t_ns
+
+
+def write_capture(records: list[Record], path: Path, cfg: Config) -> None:
+    """Write the records the serial line carries (:data:`SERIAL_TYPES`) as a capture at `path`.
+
+    The bytes are :func:`aigtool.ingest.serial.encode_records` of those records, in their
+    order; `path` must not exist. `cfg` is unused (the protocol fixes every name).
+    """
+    data = encode_records([r for r in records if isinstance(r, SERIAL_TYPES)])
+    with open(path, "xb") as f:
+        f.write(data)

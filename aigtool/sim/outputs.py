@@ -147,7 +147,7 @@ def _write_all(sim: Simulation, tmp: Path, fmts: list[str], cfg: Config,
             target.write_bytes(sim.serial_bytes)
         else:
             # Imported here: the ROS libraries cost time that a serial-only run need not pay.
-            from aigtool.sim.writers import write_log
+            from aigtool.ingest.writers import write_log
             write_log(sim.log_records, target, fmt, cfg=cfg)
         files[target.name] = _sha256_path(target)
     outputs: dict[str, bytes] = {

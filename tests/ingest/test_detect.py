@@ -5,13 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from synthetic import synthetic_records
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest import detect
 from aigtool.ingest.detect import READERS, SIGNATURES, detect_format, open_log, reader_class
 from aigtool.ingest.log import LogReader
-from aigtool.sim.writers import synthetic_records, write_log
+from aigtool.ingest.writers import write_log
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 

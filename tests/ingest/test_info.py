@@ -8,14 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from synthetic import synthetic_records
 
 from aigtool.commands.info import command
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest import ros_messages as rm
 from aigtool.ingest.describe import describe_log, find_gaps, report_json
 from aigtool.ingest.records import Imu
-from aigtool.sim.writers import synthetic_records, write_log
+from aigtool.ingest.ros.encode import encode_records, ros2_definition
+from aigtool.ingest.ros.names import IMU
+from aigtool.ingest.writers import write_log
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -97,10 +99,10 @@ def test_gaps_and_stamps_going_backwards(tmp_path: Path) -> None:
     with open(p, "wb") as f:
         w = Writer(f)
         w.start("ros2", "test")
-        sid = w.register_schema(rm.IMU, "ros2msg", rm.ros2_definition(rm.IMU)[0].encode())
+        sid = w.register_schema(IMU, "ros2msg", ros2_definition(IMU)[0].encode())
         cid = w.register_channel("/imu/data", "cdr", sid)
-        for i, out in enumerate(rm.encode_records(recs, Config(), cdr=True)):
-            stamp_out = out if i != 250 else next(rm.encode_records(
+        for i, out in enumerate(encode_records(recs, Config(), cdr=True)):
+            stamp_out = out if i != 250 else next(encode_records(
                 [recs[i - 5]], Config(), cdr=True))
             w.add_message(cid, log_time=out.t_ns, data=stamp_out.data, publish_time=out.t_ns)
         w.finish()

@@ -10,19 +10,20 @@ from typing import Any
 
 import pytest
 from mcap.writer import CompressionType, IndexType, Writer
+from synthetic import synthetic_records
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest import ros_messages as rm
 from aigtool.ingest.mcapfile import MCAP_MAGIC, McapLog
-from aigtool.sim.writers import synthetic_records
+from aigtool.ingest.ros.encode import Outgoing, encode_records, ros1_definition, ros2_definition
+from aigtool.ingest.ros.names import ros1_msgtype
 
 
-def _messages(seconds: float = 1.0, *, cdr: bool = True) -> list[rm.Outgoing]:
-    return list(rm.encode_records(synthetic_records(seconds), Config(), cdr=cdr))
+def _messages(seconds: float = 1.0, *, cdr: bool = True) -> list[Outgoing]:
+    return list(encode_records(synthetic_records(seconds), Config(), cdr=cdr))
 
 
-def write_mcap(path: Path, msgs: list[rm.Outgoing], *, chunked: bool = True,
+def write_mcap(path: Path, msgs: list[Outgoing], *, chunked: bool = True,
                compression: CompressionType = CompressionType.ZSTD,
                index: bool = True, chunk_size: int = 4096, ros1: bool = False) -> Path:
     """Write `msgs` with the official mcap writer in the layout asked for."""
@@ -38,11 +39,11 @@ def write_mcap(path: Path, msgs: list[rm.Outgoing], *, chunked: bool = True,
             if m.topic not in chans:
                 if m.msgtype not in schemas:
                     if ros1:
-                        text, _ = rm.ros1_definition(m.msgtype)
-                        schemas[m.msgtype] = w.register_schema(rm.ros1_msgtype(m.msgtype),
+                        text, _ = ros1_definition(m.msgtype)
+                        schemas[m.msgtype] = w.register_schema(ros1_msgtype(m.msgtype),
                                                                "ros1msg", text.encode())
                     else:
-                        text, _ = rm.ros2_definition(m.msgtype)
+                        text, _ = ros2_definition(m.msgtype)
                         schemas[m.msgtype] = w.register_schema(m.msgtype, "ros2msg",
                                                                text.encode())
                 chans[m.topic] = w.register_channel(m.topic, "ros1" if ros1 else "cdr",

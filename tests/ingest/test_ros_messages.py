@@ -14,9 +14,33 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from aigtool.config import Config
-from aigtool.ingest import ros_messages as rm
 from aigtool.ingest.mcapfile import McapLog
 from aigtool.ingest.records import FootForce, Imu, JointState, LaserScan, Range, Transform
+from aigtool.ingest.ros import reader as ros_reader
+from aigtool.ingest.ros.classify import classify
+from aigtool.ingest.ros.encode import encode_records, topic_for
+from aigtool.ingest.ros.fast import wrench_decoder
+from aigtool.ingest.ros.generic import cloud_points, record_from_object
+from aigtool.ingest.ros.names import (
+    FAST_TYPES,
+    IMU,
+    JOINT_STATE,
+    LASER_SCAN,
+    MULTI_ECHO,
+    ODOMETRY,
+    POINT_CLOUD2,
+    RANGE,
+    TF1_MESSAGE,
+    TF_MESSAGE,
+    WRENCH_STAMPED,
+    norm_frame,
+    norm_topic,
+    normalize_msgtype,
+    ros1_msgtype,
+)
+from aigtool.ingest.ros.reader import RosConnection, RosLogReader, make_decoder, make_decoders
+from aigtool.ingest.ros.typestore import TypeResolver, builtin_store, one_line
+from aigtool.ingest.ros.wire import DecodeError
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata"
@@ -63,37 +87,37 @@ def assert_same_output(fast: Any, slow: Any) -> None:
         assert_same(a, b)
 
 
-def generic_output(conn: rm.RosConnection, data: bytes, log_ns: int, cfg: Config,
-                   resolver: rm.TypeResolver, *, leg: str | None = None) -> Any:
+def generic_output(conn: RosConnection, data: bytes, log_ns: int, cfg: Config,
+                   resolver: TypeResolver, *, leg: str | None = None) -> Any:
     """What rosbags' deserialiser and the object mapping make of one message."""
     res = resolver.resolve(conn.msgtype, conn.definition, conn.definition_format,
                            conn.digest if conn.encoding == "ros1" else "")
     assert res.store is not None
     des = res.store.deserialize_cdr if conn.encoding == "cdr" else res.store.deserialize_ros1
     msg = des(data, conn.msgtype)
-    t = rm.norm_topic(conn.topic)
-    sensor = ("laser" if t == rm.norm_topic(cfg.topics.laser)
-              else "ir" if t == rm.norm_topic(cfg.topics.ir) else None)
-    return rm.record_from_object(conn.msgtype, msg, conn.topic, log_ns, leg=leg, sensor=sensor,
-                                 static=t == rm.norm_topic(cfg.topics.tf_static))
+    t = norm_topic(conn.topic)
+    sensor = ("laser" if t == norm_topic(cfg.topics.laser)
+              else "ir" if t == norm_topic(cfg.topics.ir) else None)
+    return record_from_object(conn.msgtype, msg, conn.topic, log_ns, leg=leg, sensor=sensor,
+                                 static=t == norm_topic(cfg.topics.tf_static))
 
 
 def compare_fast_with_rosbags(log: Any, cfg: Config) -> dict[str, int]:
     """Decode every mapped message both ways; return messages compared per type."""
-    resolver = rm.TypeResolver(log.ros_version)
+    resolver = TypeResolver(log.ros_version)
     conns = {c.key: c for c in log.connections}
-    decoders = {k: rm.make_decoder(c, cfg, resolver) for k, c in conns.items()}
+    decoders = {k: make_decoder(c, cfg, resolver) for k, c in conns.items()}
     done: dict[str, int] = {}
     for log_ns, key, data in log._raw():
         dec, _usage, resolved = decoders[key]
         conn = conns[key]
-        if dec is None or conn.msgtype not in rm.FAST_TYPES or done.get(conn.msgtype, 0) >= 150:
+        if dec is None or conn.msgtype not in FAST_TYPES or done.get(conn.msgtype, 0) >= 150:
             continue
         assert resolved is not None and resolved.standard, conn
         assert_same_output(dec(data, log_ns), generic_output(conn, data, log_ns, cfg, resolver))
-        if conn.msgtype == rm.WRENCH_STAMPED:
+        if conn.msgtype == WRENCH_STAMPED:
             # The leg from a foot topic: compare the values too.
-            fast, _batch = rm._wrench_decoder(conn.topic, "LF", conn.encoding == "cdr")
+            fast, _batch = wrench_decoder(conn.topic, "LF", conn.encoding == "cdr")
             assert_same_output(fast(data, log_ns),
                                generic_output(conn, data, log_ns, cfg, resolver, leg="LF"))
         done[conn.msgtype] = done.get(conn.msgtype, 0) + 1
@@ -104,33 +128,33 @@ def compare_fast_with_rosbags(log: Any, cfg: Config) -> dict[str, int]:
 
 def test_classify_rules() -> None:
     cfg = Config()
-    assert rm.classify("/laser/range", rm.RANGE, cfg).text == "Range laser (by topic)"
-    assert rm.classify("laser/range", rm.RANGE, cfg).text == "Range laser (by topic)"
-    assert rm.classify("/ir/range", rm.RANGE, cfg).text == "Range ir (by topic)"
-    assert "radiation_type" in rm.classify("/sonar", rm.RANGE, cfg).text
-    assert rm.classify("/foot/RM/wrench", rm.WRENCH_STAMPED, cfg).text == "FootForce RM (by topic)"
-    assert "frame_id" in rm.classify("/wrench", rm.WRENCH_STAMPED, cfg).text
-    assert rm.classify("/tf_static", rm.TF_MESSAGE, cfg).text == "Transform (static)"
-    assert rm.classify("/tf", rm.TF1_MESSAGE, cfg).text == "Transform"
-    assert rm.classify("/h", rm.MULTI_ECHO, cfg).text == "LaserScan (first echo)"
-    u = rm.classify("/chatter", "std_msgs/msg/String", cfg)
+    assert classify("/laser/range", RANGE, cfg).text == "Range laser (by topic)"
+    assert classify("laser/range", RANGE, cfg).text == "Range laser (by topic)"
+    assert classify("/ir/range", RANGE, cfg).text == "Range ir (by topic)"
+    assert "radiation_type" in classify("/sonar", RANGE, cfg).text
+    assert classify("/foot/RM/wrench", WRENCH_STAMPED, cfg).text == "FootForce RM (by topic)"
+    assert "frame_id" in classify("/wrench", WRENCH_STAMPED, cfg).text
+    assert classify("/tf_static", TF_MESSAGE, cfg).text == "Transform (static)"
+    assert classify("/tf", TF1_MESSAGE, cfg).text == "Transform"
+    assert classify("/h", MULTI_ECHO, cfg).text == "LaserScan (first echo)"
+    u = classify("/chatter", "std_msgs/msg/String", cfg)
     assert not u.record and "not a type aigtool maps" in u.reason
 
 
 def test_foot_topic_pattern_follows_config() -> None:
     cfg = Config()
     cfg.topics.foot_wrench = "/lauron/{leg}_foot/force"
-    assert rm.classify("/lauron/LF_foot/force", rm.WRENCH_STAMPED, cfg).record == "FootForce"
-    assert rm.classify("/lauron/LF_foot/force", rm.WRENCH_STAMPED, cfg).detail.startswith("LF")
-    assert "frame_id" in rm.classify("/lauron/XX_foot/force", rm.WRENCH_STAMPED, cfg).detail
+    assert classify("/lauron/LF_foot/force", WRENCH_STAMPED, cfg).record == "FootForce"
+    assert classify("/lauron/LF_foot/force", WRENCH_STAMPED, cfg).detail.startswith("LF")
+    assert "frame_id" in classify("/lauron/XX_foot/force", WRENCH_STAMPED, cfg).detail
 
 
 def test_normalize_names() -> None:
-    assert rm.normalize_msgtype("sensor_msgs/Imu") == "sensor_msgs/msg/Imu"
-    assert rm.normalize_msgtype("sensor_msgs/msg/Imu") == "sensor_msgs/msg/Imu"
-    assert rm.ros1_msgtype("sensor_msgs/msg/Imu") == "sensor_msgs/Imu"
-    assert rm.norm_frame("/laser") == "laser"
-    assert rm.norm_frame("laser") == "laser"
+    assert normalize_msgtype("sensor_msgs/Imu") == "sensor_msgs/msg/Imu"
+    assert normalize_msgtype("sensor_msgs/msg/Imu") == "sensor_msgs/msg/Imu"
+    assert ros1_msgtype("sensor_msgs/msg/Imu") == "sensor_msgs/Imu"
+    assert norm_frame("/laser") == "laser"
+    assert norm_frame("laser") == "laser"
 
 
 # ---------------------------------------------------------------- fast decoders vs rosbags
@@ -140,8 +164,8 @@ def test_fast_decoders_match_rosbags_on_the_rosbags_rs_bag() -> None:
     cfg.topics.laser = "/test/sensor_msgs/range"  # so that the Range gives a record
     log = McapLog(DATA / "rosbags_rs_test_bag_mcap" / "test_bag_mcap.mcap", cfg)
     done = compare_fast_with_rosbags(log, cfg)
-    assert set(done) == {rm.JOINT_STATE, rm.WRENCH_STAMPED, rm.RANGE, rm.IMU, rm.TF_MESSAGE,
-                         rm.ODOMETRY, rm.LASER_SCAN, rm.MULTI_ECHO}
+    assert set(done) == {JOINT_STATE, WRENCH_STAMPED, RANGE, IMU, TF_MESSAGE,
+                         ODOMETRY, LASER_SCAN, MULTI_ECHO}
     assert all(n == 2 for n in done.values())
 
 
@@ -166,14 +190,14 @@ def test_fast_multi_echo_matches_rosbags_on_cartographer(shared: Path) -> None:
 
     cfg = Config()
     log = Rosbag1Log(shared / "ros1" / "cartographer_b0-2014-07-21-12-42-53-short.bag", cfg)
-    resolver = rm.TypeResolver(1)
+    resolver = TypeResolver(1)
     conns = {c.key: c for c in log.connections}
     seen = 0
     for log_ns, key, data in log._raw():
         conn = conns[key]
-        if conn.msgtype != rm.MULTI_ECHO:
+        if conn.msgtype != MULTI_ECHO:
             continue
-        dec, _, _ = rm.make_decoder(conn, cfg, resolver)
+        dec, _, _ = make_decoder(conn, cfg, resolver)
         assert dec is not None
         fast = dec(data, log_ns)
         assert_same_output(fast, generic_output(conn, data, log_ns, cfg, resolver))
@@ -193,8 +217,8 @@ def _cdr_range(variance: bool, radiation: int = 1, stamp: tuple[int, int] = (5, 
 @pytest.mark.parametrize("variance", [False, True])
 def test_range_decodes_with_and_without_jazzy_variance(variance: bool) -> None:
     cfg = Config()
-    conn = rm.RosConnection(1, "/ir/range", rm.RANGE, "cdr")
-    dec, usage, _ = rm.make_decoder(conn, cfg, rm.TypeResolver(2))
+    conn = RosConnection(1, "/ir/range", RANGE, "cdr")
+    dec, usage, _ = make_decoder(conn, cfg, TypeResolver(2))
     assert dec is not None and usage.detail == "ir (by topic)"
     rec = one(dec(_cdr_range(variance), 99))
     assert rec == Range(5_000_000_006, "ir", "ir_link", 0.25, 0.10000000149011612,
@@ -203,8 +227,8 @@ def test_range_decodes_with_and_without_jazzy_variance(variance: bool) -> None:
 
 def test_range_sensor_from_radiation_type_elsewhere() -> None:
     cfg = Config()
-    conn = rm.RosConnection(1, "/other", rm.RANGE, "cdr")
-    dec, _, _ = rm.make_decoder(conn, cfg, rm.TypeResolver(2))
+    conn = RosConnection(1, "/other", RANGE, "cdr")
+    dec, _, _ = make_decoder(conn, cfg, TypeResolver(2))
     assert dec is not None
     assert one(dec(_cdr_range(False, radiation=1), 0)).sensor == "ir"
     skip = dec(_cdr_range(False, radiation=0), 0)
@@ -212,8 +236,8 @@ def test_range_sensor_from_radiation_type_elsewhere() -> None:
 
 
 def test_zero_stamp_takes_the_log_time() -> None:
-    conn = rm.RosConnection(1, "/ir/range", rm.RANGE, "cdr")
-    dec, _, _ = rm.make_decoder(conn, Config(), rm.TypeResolver(2))
+    conn = RosConnection(1, "/ir/range", RANGE, "cdr")
+    dec, _, _ = make_decoder(conn, Config(), TypeResolver(2))
     assert dec is not None
     assert one(dec(_cdr_range(False, stamp=(0, 0)), 1234)).t_ns == 1234
 
@@ -224,9 +248,9 @@ def test_nonstandard_definition_goes_the_generic_way() -> None:
             "float32 min_range\nfloat32 max_range\nfloat32 range\n" + "=" * 80
             + "\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
             + "=" * 80 + "\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n")
-    conn = rm.RosConnection(1, "/laser/range", rm.RANGE, "cdr", text, "ros2msg")
-    resolver = rm.TypeResolver(2)
-    dec, _, resolved = rm.make_decoder(conn, Config(), resolver)
+    conn = RosConnection(1, "/laser/range", RANGE, "cdr", text, "ros2msg")
+    resolver = TypeResolver(2)
+    dec, _, resolved = make_decoder(conn, Config(), resolver)
     assert resolved is not None and not resolved.standard and resolved.source == "log"
     data = struct.pack("<4siII5s3xIB3x4f", b"\x00\x01\x00\x00", 1, 0, 5, b"head\x00", 77, 1,
                        0.1, 0.2, 5.0, 1.5)
@@ -236,19 +260,19 @@ def test_nonstandard_definition_goes_the_generic_way() -> None:
 
 
 def test_type_without_definition_is_undecodable() -> None:
-    conn = rm.RosConnection(1, "/x", rm.RANGE, "cdr")
-    res = rm.TypeResolver(2).resolve("my_msgs/msg/Thing", "", "")
+    conn = RosConnection(1, "/x", RANGE, "cdr")
+    res = TypeResolver(2).resolve("my_msgs/msg/Thing", "", "")
     assert res.store is None and res.source == "none" and "no message definition" in res.problem
     # A standard type without a definition falls back to the built-in store.
-    assert rm.TypeResolver(2).resolve(conn.msgtype, "", "").source == "built-in"
+    assert TypeResolver(2).resolve(conn.msgtype, "", "").source == "built-in"
 
 
 def test_imu_without_orientation() -> None:
     rec = Imu(7, "imu_link", None, np.array([1.0, 2.0, 3.0]), np.array([4.0, 5.0, 6.0]), "/imu")
     for cdr in (True, False):
-        (out,) = list(rm.encode_records([rec], Config(), cdr=cdr))
-        conn = rm.RosConnection(1, "/imu", rm.IMU, "cdr" if cdr else "ros1")
-        dec, _, _ = rm.make_decoder(conn, Config(), rm.TypeResolver(2 if cdr else 1))
+        (out,) = list(encode_records([rec], Config(), cdr=cdr))
+        conn = RosConnection(1, "/imu", IMU, "cdr" if cdr else "ros1")
+        dec, _, _ = make_decoder(conn, Config(), TypeResolver(2 if cdr else 1))
         assert dec is not None
         back = one(dec(out.data, 0))
         assert back.orientation_xyzw is None
@@ -256,47 +280,47 @@ def test_imu_without_orientation() -> None:
 
 
 def test_truncated_message_raises_for_the_reader_to_count() -> None:
-    conn = rm.RosConnection(1, "/imu", rm.IMU, "cdr")
-    dec, _, _ = rm.make_decoder(conn, Config(), rm.TypeResolver(2))
+    conn = RosConnection(1, "/imu", IMU, "cdr")
+    dec, _, _ = make_decoder(conn, Config(), TypeResolver(2))
     rec = Imu(7, "imu_link", None, np.zeros(3), np.zeros(3))
-    (out,) = list(rm.encode_records([rec], Config(), cdr=True))
+    (out,) = list(encode_records([rec], Config(), cdr=True))
     assert dec is not None
-    with pytest.raises((struct.error, rm.DecodeError)):
+    with pytest.raises((struct.error, DecodeError)):
         dec(out.data[:40], 0)
 
 
 # ---------------------------------------------------------------- encoders
 
 def _all_kinds() -> list[Any]:
-    from aigtool.sim.writers import synthetic_records
+    from synthetic import synthetic_records
 
     return synthetic_records(1.2)
 
 
 @pytest.mark.parametrize("cdr", [True, False])
 def test_encoders_write_what_rosbags_writes(cdr: bool) -> None:
-    store = rm.builtin_store(2 if cdr else 1)
+    store = builtin_store(2 if cdr else 1)
     seen = set()
-    for out in rm.encode_records(_all_kinds(), Config(), cdr=cdr):
+    for out in encode_records(_all_kinds(), Config(), cdr=cdr):
         msg = (store.deserialize_cdr(out.data, out.msgtype) if cdr
                else store.deserialize_ros1(out.data, out.msgtype))
         ser = store.serialize_cdr(msg, out.msgtype) if cdr else store.serialize_ros1(
             msg, out.msgtype)
         assert bytes(ser) == out.data, out.msgtype
         seen.add(out.msgtype)
-    assert seen == {rm.JOINT_STATE, rm.WRENCH_STAMPED, rm.RANGE, rm.IMU, rm.TF_MESSAGE,
-                    rm.ODOMETRY, rm.LASER_SCAN, rm.POINT_CLOUD2}
+    assert seen == {JOINT_STATE, WRENCH_STAMPED, RANGE, IMU, TF_MESSAGE,
+                    ODOMETRY, LASER_SCAN, POINT_CLOUD2}
 
 
 @pytest.mark.parametrize("cdr", [True, False])
 def test_encode_then_decode_gives_the_records_back(cdr: bool) -> None:
     cfg = Config()
     recs = [r for r in _all_kinds() if type(r).__name__ != "ScanRequest"]
-    resolver = rm.TypeResolver(2 if cdr else 1)
+    resolver = TypeResolver(2 if cdr else 1)
     back: list[Any] = []
-    for out in rm.encode_records(recs, cfg, cdr=cdr):
-        conn = rm.RosConnection(1, out.topic, out.msgtype, "cdr" if cdr else "ros1")
-        dec, _, _ = rm.make_decoder(conn, cfg, resolver)
+    for out in encode_records(recs, cfg, cdr=cdr):
+        conn = RosConnection(1, out.topic, out.msgtype, "cdr" if cdr else "ros1")
+        dec, _, _ = make_decoder(conn, cfg, resolver)
         assert dec is not None
         got = dec(out.data, out.t_ns)
         assert not isinstance(got, str)
@@ -326,10 +350,10 @@ def test_round_trip_property(t: int, names: list[str], frame: str, vals: list[fl
     ]
     if names:
         recs.append(JointState(t, tuple(names), pos))
-    resolver = rm.TypeResolver(2 if cdr else 1)
-    for rec, out in zip(recs, rm.encode_records(recs, cfg, cdr=cdr), strict=True):
-        conn = rm.RosConnection(1, out.topic, out.msgtype, "cdr" if cdr else "ros1")
-        dec, _, _ = rm.make_decoder(conn, cfg, resolver)
+    resolver = TypeResolver(2 if cdr else 1)
+    for rec, out in zip(recs, encode_records(recs, cfg, cdr=cdr), strict=True):
+        conn = RosConnection(1, out.topic, out.msgtype, "cdr" if cdr else "ros1")
+        dec, _, _ = make_decoder(conn, cfg, resolver)
         assert dec is not None
         assert_same(one(dec(out.data, 0)), dataclasses.replace(rec, source=out.topic))
 
@@ -339,23 +363,23 @@ def test_round_trip_property(t: int, names: list[str], frame: str, vals: list[fl
 def test_times_outside_ros_time_are_refused(t_ns: int, cdr: bool) -> None:
     rec = FootForce(t_ns, "LF", np.zeros(3))
     with pytest.raises(ValueError, match="outside the time range of ROS"):
-        list(rm.encode_records([rec], Config(), cdr=cdr))
+        list(encode_records([rec], Config(), cdr=cdr))
 
 
 def test_transforms_of_one_time_share_a_tf_message() -> None:
     a = Transform(5, "base_link", "imu_link", np.zeros(3), np.array([0, 0, 0, 1.0]), True)
     b = Transform(5, "base_link", "head", np.ones(3), np.array([0, 0, 0, 1.0]), True)
     c = Transform(6, "odom", "base_link", np.ones(3), np.array([0, 0, 0, 1.0]), False)
-    outs = list(rm.encode_records([a, b, c], Config(), cdr=True))
+    outs = list(encode_records([a, b, c], Config(), cdr=True))
     assert [(o.topic, o.t_ns) for o in outs] == [("/tf_static", 5), ("/tf", 6)]
 
 
 def test_scan_requests_have_no_ros_message() -> None:
     from aigtool.ingest.records import ScanRequest
 
-    assert list(rm.encode_records([ScanRequest(1, np.zeros(2), 0.3)], Config(), cdr=True)) == []
+    assert list(encode_records([ScanRequest(1, np.zeros(2), 0.3)], Config(), cdr=True)) == []
     with pytest.raises(TypeError):
-        rm.topic_for(ScanRequest(1, np.zeros(2), 0.3), Config())
+        topic_for(ScanRequest(1, np.zeros(2), 0.3), Config())
 
 
 # ---------------------------------------------------------------- point clouds
@@ -388,7 +412,7 @@ def _cloud(dtype: str, big: bool, pad: int, rows: int) -> tuple[list[Any], bytes
 def test_cloud_points_any_type_offset_endianness_and_row_padding(dtype: str, big: bool,
                                                                  pad: int) -> None:
     fields, data, step, row_step = _cloud(dtype, big, pad, rows=2)
-    pts = rm.cloud_points(fields, big, step, row_step, 2, 4, data)
+    pts = cloud_points(fields, big, step, row_step, 2, 4, data)
     k = np.arange(8, dtype=np.float64)
     assert pts.dtype == np.float64 and pts.shape == (8, 3)
     assert np.array_equal(pts, np.stack([k, -k, 2 * k], axis=1))
@@ -397,7 +421,7 @@ def test_cloud_points_any_type_offset_endianness_and_row_padding(dtype: str, big
 def test_cloud_points_drop_non_finite() -> None:
     data = struct.pack("<9f", 1, 2, 3, math.nan, 0, 0, 4, 5, math.inf)
     fields = [("x", 0, 7, 1), ("y", 4, 7, 1), ("z", 8, 7, 1)]
-    pts = rm.cloud_points(fields, False, 12, 36, 1, 3, data)
+    pts = cloud_points(fields, False, 12, 36, 1, 3, data)
     assert pts.tolist() == [[1.0, 2.0, 3.0]]
 
 
@@ -409,8 +433,8 @@ def test_cloud_points_drop_non_finite() -> None:
 ])
 def test_cloud_points_reject_bad_layouts(fields: list[Any], step: int, row: int,
                                          match: str) -> None:
-    with pytest.raises(rm.DecodeError, match=match):
-        rm.cloud_points(fields, False, step, row, 2, 3, bytes(36))
+    with pytest.raises(DecodeError, match=match):
+        cloud_points(fields, False, step, row, 2, 3, bytes(36))
 
 
 def test_laser_scan_record_from_multi_echo_without_echo_is_nan() -> None:
@@ -429,7 +453,7 @@ def test_laser_scan_record_from_multi_echo_without_echo_is_nan() -> None:
         angle_min, angle_increment, range_min, range_max = -1.0, 0.5, 0.1, 10.0
         ranges = [Echo([1.5, 2.0]), Echo([]), Echo([3.0])]
 
-    rec = one(rm.record_from_object(rm.MULTI_ECHO, Msg(), "/h", 0))
+    rec = one(record_from_object(MULTI_ECHO, Msg(), "/h", 0))
     assert isinstance(rec, LaserScan) and rec.frame_id == "laser"
     assert np.array_equal(rec.ranges_m, [1.5, math.nan, 3.0], equal_nan=True)
 
@@ -441,8 +465,8 @@ def _cdr_range_big_endian(radiation: int = 1, stamp: tuple[int, int] = (5, 6)) -
 
 
 def test_big_endian_cdr_goes_to_the_generic_decoder_with_the_same_result() -> None:
-    conn = rm.RosConnection(1, "/ir/range", rm.RANGE, "cdr")
-    dec, _, _ = rm.make_decoder(conn, Config(), rm.TypeResolver(2))
+    conn = RosConnection(1, "/ir/range", RANGE, "cdr")
+    dec, _, _ = make_decoder(conn, Config(), TypeResolver(2))
     assert dec is not None
     little = one(dec(_cdr_range(False), 99))
     big = one(dec(_cdr_range_big_endian(), 99))
@@ -474,9 +498,9 @@ def _batch_messages(cdr: bool) -> list[tuple[str, str, int, bytes]]:
         recs.append(Imu(t, "imu_link", None if i % 5 else rng.normal(size=4),
                         rng.normal(size=3), rng.normal(size=3)))
     out = []
-    for k, m in enumerate(rm.encode_records(recs, cfg, cdr=cdr)):
+    for k, m in enumerate(encode_records(recs, cfg, cdr=cdr)):
         topic, data = m.topic, m.data
-        if m.msgtype == rm.WRENCH_STAMPED:
+        if m.msgtype == WRENCH_STAMPED:
             topic = "/feet"  # the leg comes from the frame id
             if k % 97 == 0:
                 data = data.replace(b"_foot", b"_hand")
@@ -486,7 +510,7 @@ def _batch_messages(cdr: bool) -> list[tuple[str, str, int, bytes]]:
     return out
 
 
-class _FakeLog(rm.RosLogReader):
+class _FakeLog(RosLogReader):
     format = "fake"
 
     def __init__(self, msgs: list[tuple[str, str, int, bytes]], cdr: bool) -> None:
@@ -494,10 +518,10 @@ class _FakeLog(rm.RosLogReader):
         self.ros_version = 2 if cdr else 1
         topics = sorted({(t, ty) for t, ty, _, _ in msgs})
         key = {tt: i + 1 for i, tt in enumerate(topics)}
-        self.connections = [rm.RosConnection(key[tt], tt[0], tt[1], "cdr" if cdr else "ros1")
+        self.connections = [RosConnection(key[tt], tt[0], tt[1], "cdr" if cdr else "ros1")
                             for tt in topics]
         self._msgs = [(log_ns, key[(t, ty)], data) for t, ty, log_ns, data in msgs]
-        self._finish_open()
+        self._finish_open("fake", None, None, len(msgs))
 
     def _raw(self) -> Any:
         return iter(self._msgs)
@@ -505,8 +529,8 @@ class _FakeLog(rm.RosLogReader):
 
 def _one_by_one(log: _FakeLog) -> tuple[list[Any], dict[str, Any], list[str]]:
     """Records, usage and notes as a message-by-message loop makes them (the reference)."""
-    resolver = rm.TypeResolver(log.ros_version)
-    decs = {c.key: rm.make_decoder(c, log.cfg, resolver)[0] for c in log.connections}
+    resolver = TypeResolver(log.ros_version)
+    decs = {c.key: make_decoder(c, log.cfg, resolver)[0] for c in log.connections}
     topic = {c.key: c.topic for c in log.connections}
     recs: list[Any] = []
     seen: dict[int, int] = {}
@@ -520,7 +544,7 @@ def _one_by_one(log: _FakeLog) -> tuple[list[Any], dict[str, Any], list[str]]:
             out = decs[key](data, log_ns)  # type: ignore[misc]
         except Exception as exc:  # noqa: BLE001
             out = "undecodable"
-            n, i, t, text = first_fail.get(key, (0, index, log_ns, rm._one_line(exc)))
+            n, i, t, text = first_fail.get(key, (0, index, log_ns, one_line(exc)))
             first_fail[key] = (n + 1, i, t, text)
         if isinstance(out, str):
             skipped[out] = skipped.get(out, 0) + 1
@@ -533,10 +557,10 @@ def _one_by_one(log: _FakeLog) -> tuple[list[Any], dict[str, Any], list[str]]:
 
 
 @pytest.mark.parametrize("cdr", [True, False])
-@pytest.mark.parametrize("block", [rm.BLOCK_MESSAGES, 100, 7])
+@pytest.mark.parametrize("block", [ros_reader.BLOCK_MESSAGES, 100, 7])
 def test_batch_decoding_gives_the_records_of_one_by_one_decoding(
         cdr: bool, block: int, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(rm, "BLOCK_MESSAGES", block)
+    monkeypatch.setattr(ros_reader, "BLOCK_MESSAGES", block)
     log = _FakeLog(_batch_messages(cdr), cdr)
     want, want_usage, want_notes = _one_by_one(log)
     got = list(log.records())
@@ -549,9 +573,9 @@ def test_batch_decoding_gives_the_records_of_one_by_one_decoding(
 
 @pytest.mark.parametrize("cdr", [True, False])
 def test_batch_decoder_takes_what_shares_the_first_layout(cdr: bool) -> None:
-    msgs = [m for m in _batch_messages(cdr) if m[1] == rm.JOINT_STATE]
-    conn = rm.RosConnection(1, "/joint_states", rm.JOINT_STATE, "cdr" if cdr else "ros1")
-    dec, batch, _, _ = rm.make_decoders(conn, Config(), rm.TypeResolver(2 if cdr else 1))
+    msgs = [m for m in _batch_messages(cdr) if m[1] == JOINT_STATE]
+    conn = RosConnection(1, "/joint_states", JOINT_STATE, "cdr" if cdr else "ros1")
+    dec, batch, _, _ = make_decoders(conn, Config(), TypeResolver(2 if cdr else 1))
     assert dec is not None and batch is not None
     got, taken = batch([m[3] for m in msgs], [m[2] for m in msgs])
     assert taken == sum(r is not None for r in got) > len(msgs) // 2
@@ -563,8 +587,8 @@ def test_batch_decoder_takes_what_shares_the_first_layout(cdr: bool) -> None:
 
 def test_a_batch_left_to_the_one_by_one_decoder() -> None:
     # Frame ids of one size that differ: the layout bytes disagree, nothing is taken.
-    conn = rm.RosConnection(1, "/ir/range", rm.RANGE, "cdr")
-    dec, batch, _, _ = rm.make_decoders(conn, Config(), rm.TypeResolver(2))
+    conn = RosConnection(1, "/ir/range", RANGE, "cdr")
+    dec, batch, _, _ = make_decoders(conn, Config(), TypeResolver(2))
     assert batch is not None
     datas = [_cdr_range(False).replace(b"ir_link", b"ir_lin" + bytes([65 + i % 26]))
              for i in range(40)]

@@ -9,12 +9,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from synthetic import synthetic_records
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest import ros_messages as rm
+from aigtool.ingest.ros.encode import encode_records, ros1_definition
+from aigtool.ingest.ros.names import ros1_msgtype
 from aigtool.ingest.rosbag1 import Rosbag1Log
-from aigtool.sim.writers import synthetic_records, write_log
+from aigtool.ingest.writers import write_log
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -38,9 +40,9 @@ def time_(t_ns: int) -> bytes:
 
 
 def conn_record(cid: int, topic: str, msgtype: str) -> bytes:
-    text, md5 = rm.ros1_definition(msgtype)
+    text, md5 = ros1_definition(msgtype)
     inner = b"".join(struct.pack("<I", len(k) + 1 + len(v)) + k.encode() + b"=" + v
-                     for k, v in {"topic": topic.encode(), "type": rm.ros1_msgtype(
+                     for k, v in {"topic": topic.encode(), "type": ros1_msgtype(
                          msgtype).encode(), "md5sum": md5.encode(),
                          "message_definition": text.encode(), "callerid": b"/t"}.items())
     return record({"op": b"\x07", "conn": u32(cid), "topic": topic.encode()}, inner)
@@ -100,7 +102,7 @@ def sample(seconds: float = 0.4) -> tuple[list[tuple[int, int, bytes]], dict[int
     conns: dict[str, int] = {}
     types: dict[int, tuple[str, str]] = {}
     msgs = []
-    for out in rm.encode_records(synthetic_records(seconds), Config(), cdr=False):
+    for out in encode_records(synthetic_records(seconds), Config(), cdr=False):
         if out.topic not in conns:
             conns[out.topic] = len(conns)
             types[conns[out.topic]] = (out.topic, out.msgtype)

@@ -11,12 +11,13 @@ from typing import Any
 
 import pytest
 from ruamel.yaml import YAML
+from synthetic import synthetic_records
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest import ros_messages as rm
+from aigtool.ingest.ros.encode import encode_records, ros2_definition
+from aigtool.ingest.ros.names import IMU
 from aigtool.ingest.rosbag2 import Rosbag2Log
-from aigtool.sim.writers import synthetic_records
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -35,10 +36,10 @@ def write_bag(path: Path, seconds: float = 0.4, *, storage: str = "sqlite3",
         w.set_compression(mode, CompressionFormat.ZSTD)
     conns: dict[str, Any] = {}
     with w:
-        for out in rm.encode_records(synthetic_records(seconds, t0_ns=t0_ns), Config(),
+        for out in encode_records(synthetic_records(seconds, t0_ns=t0_ns), Config(),
                                      cdr=True):
             if out.topic not in conns:
-                text, h = rm.ros2_definition(out.msgtype)
+                text, h = ros2_definition(out.msgtype)
                 conns[out.topic] = w.add_connection(out.topic, out.msgtype, msgdef=text,
                                                     rihs01=h)
             w.write(conns[out.topic], out.t_ns, out.data)
@@ -196,8 +197,8 @@ def _custom_db3(path: Path) -> Path:
         "timestamp INTEGER NOT NULL, data BLOB NOT NULL);")
     con.execute("INSERT INTO topics VALUES (1, '/map', 'grid_map_msgs/msg/GridMap', 'cdr', '')")
     con.execute("INSERT INTO topics VALUES (2, '/imu', 'sensor_msgs/msg/Imu', 'cdr', '')")
-    imu = next(o for o in rm.encode_records(synthetic_records(0.05), Config(), cdr=True)
-               if o.msgtype == rm.IMU)
+    imu = next(o for o in encode_records(synthetic_records(0.05), Config(), cdr=True)
+               if o.msgtype == IMU)
     con.execute("INSERT INTO messages VALUES (1, 1, 10, x'00010000aabbcc')")
     con.execute("INSERT INTO messages VALUES (2, 2, 20, ?)", (imu.data,))
     con.commit()

@@ -9,13 +9,16 @@ from typing import Any
 
 import numpy as np
 import pytest
+from synthetic import synthetic_records
 
 from aigtool.config import Config
 from aigtool.errors import OutputError
-from aigtool.ingest import ros_messages as rm
 from aigtool.ingest.detect import open_log
 from aigtool.ingest.records import Record, ScanRequest, Transform
-from aigtool.sim.writers import FORMATS, synthetic_records, write_log
+from aigtool.ingest.ros.classify import classify
+from aigtool.ingest.ros.generic import record_from_object
+from aigtool.ingest.ros.names import IMU, normalize_msgtype
+from aigtool.ingest.writers import FORMATS, write_log
 
 SECONDS = 2.0
 
@@ -55,10 +58,10 @@ def from_objects(items: list[tuple[str, str, int, Any]], cfg: Config) -> list[tu
     """Records of (topic, type, log time, decoded message object), as aigtool maps them."""
     out: list[tuple[Any, ...]] = []
     for topic, msgtype, t, msg in items:
-        u = rm.classify(topic, rm.normalize_msgtype(msgtype), cfg)
+        u = classify(topic, normalize_msgtype(msgtype), cfg)
         leg = u.detail.split()[0] if msgtype.endswith("WrenchStamped") else None
         sensor = u.detail.split()[0] if msgtype.endswith("Range") else None
-        recs = rm.record_from_object(rm.normalize_msgtype(msgtype), msg, topic, t, leg=leg,
+        recs = record_from_object(normalize_msgtype(msgtype), msg, topic, t, leg=leg,
                                      sensor=sensor, static=topic == cfg.topics.tf_static)
         assert not isinstance(recs, str), (topic, recs)
         out.extend(key(r) for r in recs)
@@ -81,7 +84,7 @@ def test_mcap_reads_back_with_mcap_and_mcap_ros2(records: list[Record],
         assert header.profile == "ros2" and header.library.startswith("aigtool ")
         schemas = {s.name: s for s in summary.schemas.values()}
         assert {s.encoding for s in schemas.values()} == {"ros2msg"}
-        imu = schemas[rm.IMU].data.decode()
+        imu = schemas[IMU].data.decode()
         assert "MSG: std_msgs/Header" in imu and "MSG: geometry_msgs/Quaternion" in imu
         chans = {c.topic: c for c in summary.channels.values()}
         assert "transient_local" in chans["/tf_static"].metadata["offered_qos_profiles"]

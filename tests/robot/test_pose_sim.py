@@ -9,7 +9,7 @@ import pytest
 
 from aigtool.build import run_pipeline
 from aigtool.config import Config
-from aigtool.pipeline import sorted_records
+from aigtool.ingest.order import sorted_records
 from aigtool.rules import load_rules
 from aigtool.sim.simulate import settings_from_config, simulate
 

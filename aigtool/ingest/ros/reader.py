@@ -1,0 +1,287 @@
+"""The shared part of the ROS log readers: connections, their decoders, :class:`RosLogReader`.
+
+Each connection gets the hand-written decoder of its type (:mod:`aigtool.ingest.ros.fast`)
+when the log's definition of it is the standard one, else rosbags' deserialiser
+(:mod:`aigtool.ingest.ros.generic`); :class:`RosLogReader` turns a reader's raw message stream
+into records, a block at a time.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from collections import Counter
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from itertools import islice
+from typing import Any
+
+import numpy as np
+
+from aigtool.config import Config
+from aigtool.ingest.log import LogReader, LogSummary, TopicInfo
+from aigtool.ingest.records import Record
+from aigtool.ingest.ros.classify import Usage, classify, topic_role
+from aigtool.ingest.ros.fast import BATCH_MIN, BatchDecoder, fast_decoder, little_endian_or
+from aigtool.ingest.ros.generic import record_from_object
+from aigtool.ingest.ros.names import FAST_TYPES
+from aigtool.ingest.ros.typestore import Resolved, TypeResolver, builtin_store, one_line
+from aigtool.ingest.ros.wire import Decoder
+
+
+@dataclass(frozen=True)
+class RosConnection:
+    """One connection (ROS 1) or channel (MCAP) or topic row (rosbag2 sqlite3).
+
+    Attributes
+    ----------
+    key : int
+        The id the reader's raw message stream uses for it (unique within one log).
+    topic, msgtype : str
+        Topic and normalised type name.
+    encoding : str
+        ``cdr`` or ``ros1``; anything else is listed and ignored.
+    definition, definition_format : str
+        Definition text as stored in the log (``ros2msg``, ``ros2idl``, ``ros1msg``) or empty.
+    digest : str
+        ROS 1 md5sum or ROS 2 type hash, if the log has one.
+    count : int
+        Number of messages.
+    """
+
+    key: int
+    topic: str
+    msgtype: str
+    encoding: str
+    definition: str = ""
+    definition_format: str = ""
+    digest: str = ""
+    count: int = 0
+
+
+def make_decoder(conn: RosConnection, cfg: Config,
+                 resolver: TypeResolver) -> tuple[Decoder | None, Usage, Resolved | None]:
+    """Return the decoder of a connection, its usage, and how its type was resolved.
+
+    The decoder is None when the topic is ignored; `usage.reason` then says why.
+    """
+    dec, _batch, usage, resolved = make_decoders(conn, cfg, resolver)
+    return dec, usage, resolved
+
+
+def make_decoders(conn: RosConnection, cfg: Config, resolver: TypeResolver
+                  ) -> tuple[Decoder | None, BatchDecoder | None, Usage, Resolved | None]:
+    """Return what :func:`make_decoder` does, and the connection's :class:`BatchDecoder`.
+
+    The batch decoder is None unless the type has a fixed-layout fast decoder (JointState,
+    WrenchStamped, Range, Imu) and the log's definition of it is the standard one.
+    """
+    usage = classify(conn.topic, conn.msgtype, cfg)
+    if not usage.record:
+        return None, None, usage, None
+    if conn.encoding not in ("cdr", "ros1"):
+        return None, None, Usage("", reason=f"message encoding {conn.encoding!r} is not CDR "
+                                                "or ROS 1"), None
+    cdr = conn.encoding == "cdr"
+    resolved = resolver.resolve(conn.msgtype, conn.definition, conn.definition_format,
+                                conn.digest if not cdr else "")
+    if not resolved.decodable:
+        return None, None, Usage("", reason=f"cannot decode: {resolved.problem}"), resolved
+
+    role = topic_role(conn.topic, conn.msgtype, cfg)
+    msgtype, topic = conn.msgtype, conn.topic
+
+    def generic(buf: bytes, log_ns: int) -> Sequence[Record] | str:
+        store = resolved.store  # built on first use
+        msg = store.deserialize_cdr(buf, msgtype) if cdr else store.deserialize_ros1(buf, msgtype)
+        return record_from_object(msgtype, msg, topic, log_ns, leg=role.leg,
+                                  sensor=role.sensor, static=role.static)
+
+    if not resolved.standard or msgtype not in FAST_TYPES:
+        return generic, None, usage, resolved
+    fast, batch = fast_decoder(msgtype, topic, role, cdr)
+    return (little_endian_or(fast, generic) if cdr else fast), batch, usage, resolved
+
+
+class RosLogReader(LogReader):
+    """The shared part of the ROS readers: connections -> topics, raw messages -> records.
+
+    A subclass fills :attr:`connections` in its constructor, calls :meth:`_finish_open` with
+    the detail, the times and the message count, and implements :meth:`_raw` (log time,
+    connection key, bytes) in log-time order.
+    """
+
+    ros_version: int = 2
+
+    def __init__(self, path: Any, cfg: Config) -> None:
+        super().__init__(path, cfg)
+        self.connections: list[RosConnection] = []
+        self._resolver: TypeResolver | None = None
+
+    @abstractmethod
+    def _raw(self) -> Iterator[tuple[int, int, bytes]]:
+        """Yield (log time ns, connection key, serialised message) in log-time order."""
+
+    def _raw_blocks(self) -> Iterator[Sequence[tuple[int, int, bytes]]]:
+        """Yield the messages of :meth:`_raw`, in the same order, in lists."""
+        raw = self._raw()
+        while True:
+            block = list(islice(raw, BLOCK_MESSAGES))
+            if not block:
+                return
+            yield block
+
+    def _resolver_for(self) -> TypeResolver:
+        if self._resolver is None:
+            self._resolver = TypeResolver(self.ros_version)
+        return self._resolver
+
+    def _finish_open(self, detail: str, start_ns: int | None, end_ns: int | None,
+                     message_count: int, extra_topics: Sequence[tuple[str, str]] = ()) -> None:
+        """Set the summary: the topics from the connections (plus empty topics that other
+        metadata lists, `extra_topics`), and what the subclass found while opening the log."""
+        by_topic: dict[str, list[RosConnection]] = {}
+        for c in self.connections:
+            by_topic.setdefault(c.topic, []).append(c)
+        infos: list[TopicInfo] = []
+        resolver = self._resolver_for()
+        for topic, conns in by_topic.items():
+            types = sorted({c.msgtype for c in conns})
+            encodings = sorted({c.encoding for c in conns})
+            uses, reasons, sources = [], [], []
+            for c in conns:
+                _dec, usage, resolved = make_decoder(c, self.cfg, resolver)
+                uses.append(usage.text)
+                if resolved is not None:
+                    sources.append(resolved.source)
+                    reasons.append(usage.reason)
+                elif c.definition.strip():
+                    sources.append("log")
+                    reasons.append(usage.reason)
+                elif c.msgtype in builtin_store(self.ros_version).fielddefs:
+                    sources.append("built-in")
+                    reasons.append(usage.reason)
+                else:
+                    sources.append("none")
+                    reasons.append(f"{usage.reason}; no message definition in the log and not "
+                                   "a standard type: cannot be decoded")
+            use = next((u for u in uses if u), "")
+            reason = "" if use else next((r for r in reasons if r), "")
+            src = next((s for s in ("log", "built-in", "none") if s in sources), "")
+            infos.append(TopicInfo(topic, "|".join(types), sum(c.count for c in conns),
+                                   "|".join(encodings), len(conns), src, use, reason))
+        known = set(by_topic)
+        for topic, msgtype in extra_topics:
+            if topic in known:
+                continue
+            known.add(topic)
+            usage = classify(topic, msgtype, self.cfg)
+            infos.append(TopicInfo(topic, msgtype, 0, "cdr", 0, "", usage.text, usage.reason))
+        self._set_summary(LogSummary(detail, sorted(infos, key=lambda ti: ti.name), start_ns,
+                                     end_ns, message_count))
+
+    def message_times(self) -> Iterator[tuple[str, int]]:
+        """Return an iterator over (topic, log time ns) of every message, in log-time order."""
+        topic_of = {c.key: c.topic for c in self.connections}
+        for log_ns, key, _data in self._raw():
+            yield topic_of.get(key, "?"), log_ns
+
+    def _records(self) -> Iterator[Record]:
+        for block in self._record_blocks():
+            yield from block
+
+    def _record_blocks(self) -> Iterator[list[Record]]:
+        # The raw messages are taken a block at a time; in a block the messages of each
+        # connection that has a BatchDecoder go through it together, the others (and the
+        # messages it leaves) one by one. The records keep the message order.
+        resolver = self._resolver_for()
+        decoders: dict[int, Decoder] = {}
+        batches: dict[int, BatchDecoder] = {}
+        topic_of: dict[int, str] = {}
+        for c in self.connections:
+            dec, batch, _usage, _resolved = make_decoders(c, self.cfg, resolver)
+            if dec is not None:
+                decoders[c.key] = dec
+                topic_of[c.key] = c.topic
+                if batch is not None:
+                    batches[c.key] = batch
+        made: Counter[int] = Counter()  # messages that gave records, per connection
+        skipped: dict[int, Counter[str]] = {k: Counter() for k in decoders}
+        # per connection: (failures, index of the first on its connection, its log time, its
+        # text, its index in the log)
+        failures: dict[int, tuple[int, int, int, str, int]] = {}
+        seen: Counter[int] = Counter()  # messages taken so far, per connection
+        done = 0
+        try:
+            for msgs in self._raw_blocks():
+                n = len(msgs)
+                if n == 0:
+                    continue
+                if n < BATCH_MIN:  # too few to group: as one part per message
+                    parts: Any = [[i] for i in range(n)]
+                    keys: Any = [m[1] for m in msgs]
+                else:
+                    keys = np.fromiter((m[1] for m in msgs), dtype=np.int64, count=n)
+                    order = np.argsort(keys, kind="stable")
+                    parts = np.split(order, np.flatnonzero(np.diff(keys[order])) + 1)
+                out: list[Any] = [None] * n
+                for part in parts:
+                    key = int(keys[part[0]])
+                    dec = decoders.get(key)
+                    if dec is None:
+                        continue
+                    where = list(part) if n < BATCH_MIN else part.tolist()
+                    first = seen[key]
+                    seen[key] += len(where)
+                    batch = batches.get(key)
+                    if batch is not None and len(where) >= BATCH_MIN:
+                        got, taken = batch([msgs[i][2] for i in where],
+                                           [msgs[i][0] for i in where])
+                        made[key] += taken
+                    else:
+                        got, taken = [None] * len(where), 0
+                    if taken == len(where):
+                        for i, rec in zip(where, got, strict=True):
+                            out[i] = rec
+                        continue
+                    for j, (i, rec) in enumerate(zip(where, got, strict=True)):
+                        if rec is not None:
+                            out[i] = rec
+                            continue
+                        log_ns, _key, data = msgs[i]
+                        try:
+                            res = dec(data, log_ns)
+                        except Exception as exc:  # noqa: BLE001 - a bad message is a defect
+                            res = "undecodable"
+                            fail = failures.get(key)
+                            failures[key] = (fail[0] + 1, *fail[1:]) if fail else (
+                                1, first + j, log_ns, one_line(exc), done + i)
+                        if res.__class__ is str:
+                            skipped[key][res] += 1  # type: ignore[index]
+                            continue
+                        made[key] += 1
+                        out[i] = res
+                done += n
+                block: list[Record] = []
+                append, extend = block.append, block.extend
+                for res in out:
+                    if res is None:
+                        continue
+                    if res.__class__ is tuple or res.__class__ is list:
+                        extend(res)
+                    else:
+                        append(res)
+                yield block
+        finally:
+            for key, topic in topic_of.items():
+                if made[key] or skipped[key]:
+                    usage = self.topic_usage(topic)
+                    usage.records += made[key]
+                    usage.skipped.update(skipped[key])
+            for key, (count, i, log_ns, text, _at) in sorted(failures.items(),
+                                                              key=lambda kv: kv[1][4]):
+                self.note(f"{count} message(s) on {topic_of[key]} could not be decoded (first: "
+                          f"message {i} at log time {log_ns} ns: {text})")
+
+
+BLOCK_MESSAGES = 8192
+"""Raw messages a ROS reader decodes together (see :class:`BatchDecoder`)."""
