@@ -250,7 +250,8 @@ class LogReader(ABC):
 
     def __repr__(self) -> str:
         count = self._summary.message_count if self._summary is not None else "?"
-        return f"{type(self).__name__}({str(self.path)!r}, format={self.format!r}, messages={count})"
+        return (f"{type(self).__name__}({str(self.path)!r}, format={self.format!r}, "
+                f"messages={count})")
 
 
 def _backwards(block: Sequence[Record], last_ns: dict[Any, int]) -> int:
