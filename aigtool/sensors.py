@@ -17,7 +17,7 @@ The kind number is the bit of a cell's sensor mask (``mask |= 1 << kind``) and t
 kind's quality in a gain table. Ingest classifies a ROS topic with the message types and topic
 keys of this table, the pipeline counts and weighs each kind by its row, and `aigtool info`
 names the kinds from it. Adding a sensor kind means one row here plus its decoder
-(docs/architecture.md).
+(docs/formats.md, "Sensor kinds").
 
 This module imports nothing of aigtool: every layer may read it.
 """

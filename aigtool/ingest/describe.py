@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from aigtool.config import Config
 from aigtool.ingest.detect import open_log
+from aigtool.sensors import RANGE, kinds_of
 
 #: A silence longer than this (and than twice the topic's period) is reported as a gap.
 GAP_NS = 1_000_000_000
@@ -27,9 +28,12 @@ GAP_NS = 1_000_000_000
 MAX_GAPS_LISTED = 5
 TEXT_GAPS_LISTED = 5
 
+# The point sensors' group: the kinds read from sensor_msgs/Range (the sensor registry).
+_RANGES = " / ".join(s.label for s in kinds_of(RANGE)) + " ranges"
+
 # Record type -> the sensor group `aigtool info` lists it under, in display order.
 SENSOR_GROUPS: dict[str, str] = {
-    "Range": "laser / IR ranges",
+    "Range": _RANGES,
     "LaserScan": "laser scans",
     "PointCloud": "point clouds",
     "FootForce": "foot forces",
@@ -38,7 +42,7 @@ SENSOR_GROUPS: dict[str, str] = {
     "Transform": "TF",
     "Odometry": "odometry",
     "ScanRequest": "scan requests",
-    "Range+JointState": "laser / IR ranges",
+    "Range+JointState": _RANGES,
 }
 
 

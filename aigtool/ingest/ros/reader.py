@@ -27,6 +27,9 @@ from aigtool.ingest.ros.names import FAST_TYPES
 from aigtool.ingest.ros.typestore import Resolved, TypeResolver, builtin_store, one_line
 from aigtool.ingest.ros.wire import Decoder
 
+BLOCK_MESSAGES = 8192
+"""Raw messages a ROS reader decodes together (see :class:`BatchDecoder`)."""
+
 
 @dataclass(frozen=True)
 class RosConnection:
@@ -193,17 +196,7 @@ class RosLogReader(LogReader):
         # The raw messages are taken a block at a time; in a block the messages of each
         # connection that has a BatchDecoder go through it together, the others (and the
         # messages it leaves) one by one. The records keep the message order.
-        resolver = self._resolver_for()
-        decoders: dict[int, Decoder] = {}
-        batches: dict[int, BatchDecoder] = {}
-        topic_of: dict[int, str] = {}
-        for c in self.connections:
-            dec, batch, _usage, _resolved = make_decoders(c, self.cfg, resolver)
-            if dec is not None:
-                decoders[c.key] = dec
-                topic_of[c.key] = c.topic
-                if batch is not None:
-                    batches[c.key] = batch
+        decoders, batches, topic_of = self._decoders()
         made: Counter[int] = Counter()  # messages that gave records, per connection
         skipped: dict[int, Counter[str]] = {k: Counter() for k in decoders}
         # per connection: (failures, index of the first on its connection, its log time, its
@@ -261,27 +254,50 @@ class RosLogReader(LogReader):
                         made[key] += 1
                         out[i] = res
                 done += n
-                block: list[Record] = []
-                append, extend = block.append, block.extend
-                for res in out:
-                    if res is None:
-                        continue
-                    if res.__class__ is tuple or res.__class__ is list:
-                        extend(res)
-                    else:
-                        append(res)
-                yield block
+                yield _flatten(out)
         finally:
-            for key, topic in topic_of.items():
-                if made[key] or skipped[key]:
-                    usage = self.topic_usage(topic)
-                    usage.records += made[key]
-                    usage.skipped.update(skipped[key])
-            for key, (count, i, log_ns, text, _at) in sorted(failures.items(),
-                                                              key=lambda kv: kv[1][4]):
-                self.note(f"{count} message(s) on {topic_of[key]} could not be decoded (first: "
-                          f"message {i} at log time {log_ns} ns: {text})")
+            self._account(topic_of, made, skipped, failures)
+
+    def _decoders(self) -> tuple[dict[int, Decoder], dict[int, BatchDecoder], dict[int, str]]:
+        """Return the decoder, the batch decoder and the topic of each decoded connection."""
+        resolver = self._resolver_for()
+        decoders: dict[int, Decoder] = {}
+        batches: dict[int, BatchDecoder] = {}
+        topic_of: dict[int, str] = {}
+        for c in self.connections:
+            dec, batch, _usage, _resolved = make_decoders(c, self.cfg, resolver)
+            if dec is not None:
+                decoders[c.key] = dec
+                topic_of[c.key] = c.topic
+                if batch is not None:
+                    batches[c.key] = batch
+        return decoders, batches, topic_of
+
+    def _account(self, topic_of: dict[int, str], made: Counter[int],
+                 skipped: dict[int, Counter[str]],
+                 failures: dict[int, tuple[int, int, int, str, int]]) -> None:
+        """Add what a pass made and skipped to :attr:`usage`, and a note per failing topic."""
+        for key, topic in topic_of.items():
+            if made[key] or skipped[key]:
+                usage = self.topic_usage(topic)
+                usage.records += made[key]
+                usage.skipped.update(skipped[key])
+        for key, (count, i, log_ns, text, _at) in sorted(failures.items(),
+                                                          key=lambda kv: kv[1][4]):
+            self.note(f"{count} message(s) on {topic_of[key]} could not be decoded (first: "
+                      f"message {i} at log time {log_ns} ns: {text})")
 
 
-BLOCK_MESSAGES = 8192
-"""Raw messages a ROS reader decodes together (see :class:`BatchDecoder`)."""
+def _flatten(out: list[Any]) -> list[Record]:
+    """Return the records of a block's decoded messages (None, a record, or a sequence)."""
+    block: list[Record] = []
+    append, extend = block.append, block.extend
+    for res in out:
+        if res is None:
+            continue
+        if res.__class__ is tuple or res.__class__ is list:
+            extend(res)
+        else:
+            append(res)
+    return block
+

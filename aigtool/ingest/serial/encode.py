@@ -240,6 +240,32 @@ def _range_record_frame(rec: Range, pan_rad: float, tilt_rad: float, index: int)
                         rec.max_range_m, rec.field_of_view_rad)
 
 
+def _foot_group_frame(group: Sequence[Record], index: int) -> bytes:
+    """Return the foot frame of six FootForce (LEG_NAMES order, one t_ns) from `index` on."""
+    first = group[0]
+    forces: list[float] = []
+    for leg, g in zip(LEG_NAMES, group, strict=False):
+        if not isinstance(g, FootForce) or g.leg != leg or g.t_ns != first.t_ns:
+            break
+        forces += _floats(g.force_n, (3,), f"force_n of {leg}", "foot", first.t_ns)
+    if len(forces) != 18:
+        got = [(type(g).__name__, getattr(g, "leg", None), getattr(g, "t_ns", None))
+               for g in group]
+        raise ValueError(f"encode_records: records {index}.. must be six FootForce of "
+                         f"t_ns={first.t_ns} in leg order {LEG_NAMES}, got {got}")
+    return _foot_frame(first.t_ns, forces)
+
+
+def _imu_record_frame(rec: Imu, index: int) -> bytes:
+    if rec.orientation_xyzw is not None:
+        raise ValueError(f"encode_records: record {index} (Imu) has an orientation; "
+                         "LAURON's inertial box sends none")
+    if rec.frame_id != IMU_FRAME_ID:
+        raise ValueError(f"encode_records: record {index} (Imu) has frame_id "
+                         f"{rec.frame_id!r}, expected {IMU_FRAME_ID!r}")
+    return _imu_frame(rec.t_ns, rec.angular_velocity_rps, rec.linear_acceleration_mps2)
+
+
 def encode_records(records: Iterable[Record]) -> bytes:
     """Return the wire bytes that carry `records`, one frame per group, in order.
 
@@ -283,18 +309,7 @@ def encode_records(records: Iterable[Record]) -> bytes:
                              f"{rec.names}; the serial line carries the 20 JOINT_NAMES, or the "
                              "two head joints right before a Range")
         if isinstance(rec, FootForce):
-            group = recs[i:i + 6]
-            forces: list[float] = []
-            for leg, g in zip(LEG_NAMES, group, strict=False):
-                if not isinstance(g, FootForce) or g.leg != leg or g.t_ns != rec.t_ns:
-                    break
-                forces += _floats(g.force_n, (3,), f"force_n of {leg}", "foot", rec.t_ns)
-            if len(forces) != 18:
-                got = [(type(g).__name__, getattr(g, "leg", None), getattr(g, "t_ns", None))
-                       for g in group]
-                raise ValueError(f"encode_records: records {i}.. must be six FootForce of "
-                                 f"t_ns={rec.t_ns} in leg order {LEG_NAMES}, got {got}")
-            out.append(_foot_frame(rec.t_ns, forces))
+            out.append(_foot_group_frame(recs[i:i + 6], i))
             i += 6
             continue
         if isinstance(rec, Range):
@@ -306,14 +321,7 @@ def encode_records(records: Iterable[Record]) -> bytes:
             i += 1
             continue
         if isinstance(rec, Imu):
-            if rec.orientation_xyzw is not None:
-                raise ValueError(f"encode_records: record {i} (Imu) has an orientation; "
-                                 "LAURON's inertial box sends none")
-            if rec.frame_id != IMU_FRAME_ID:
-                raise ValueError(f"encode_records: record {i} (Imu) has frame_id "
-                                 f"{rec.frame_id!r}, expected {IMU_FRAME_ID!r}")
-            out.append(_imu_frame(rec.t_ns, rec.angular_velocity_rps,
-                                  rec.linear_acceleration_mps2))
+            out.append(_imu_record_frame(rec, i))
             i += 1
             continue
         if isinstance(rec, ScanRequest):
