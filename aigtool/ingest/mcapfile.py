@@ -16,7 +16,7 @@ import io
 import struct
 import zlib
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import BinaryIO
@@ -30,46 +30,29 @@ from aigtool.ingest.log import (
     merge_run_blocks,
     sort_by_time,
 )
+from aigtool.ingest.mcap_records import (
+    MCAP_MAGIC,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_FOOTER,
+    OP_HEADER,
+    OP_MESSAGE,
+    OP_SCHEMA,
+    Channel,
+    RawMessage,
+    RecordBody,
+    Schema,
+    parse_channel,
+    parse_schema,
+)
 from aigtool.ingest.ros.names import normalize_msgtype
 from aigtool.ingest.ros.reader import RosConnection, RosLogReader
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL = 0x01, 0x02, 0x03, 0x04
-OP_MESSAGE, OP_CHUNK = 0x05, 0x06
-OP_DATA_END = 0x0F
 
 _OPLEN = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # op, length, then the Message fields before data
 _LOOSE_BLOCK = 8192  # messages outside chunks handed on together
 _CHUNK = struct.Struct("<QQQI")
-_U16 = struct.Struct("<H")
-_U32 = struct.Struct("<I")
-_U64 = struct.Struct("<Q")
-
-RawMessage = tuple[int, int, bytes]  # (log time ns, channel id, data)
-
-
-@dataclass
-class Schema:
-    """An MCAP schema: the message type and its definition."""
-
-    id: int
-    name: str
-    encoding: str
-    data: bytes
-
-
-@dataclass
-class Channel:
-    """An MCAP channel: a topic with its message encoding and schema."""
-
-    id: int
-    schema_id: int
-    topic: str
-    message_encoding: str
-    metadata: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -78,71 +61,6 @@ class _ChunkRef:
     end_ns: int
     offset: int
     length: int
-
-
-class _Body:
-    """A cursor over one record body that reports overruns with the file offset."""
-
-    __slots__ = ("buf", "pos", "base", "label")
-
-    def __init__(self, buf: bytes, base: int, label: str) -> None:
-        self.buf, self.pos, self.base, self.label = buf, 0, base, label
-
-    def _need(self, n: int, what: str) -> None:
-        if self.pos + n > len(self.buf):
-            raise IngestError(f"{self.label}: {fmt_offset(self.base + self.pos)}: record too "
-                              f"short for {what} (needs {n} bytes, {len(self.buf) - self.pos} "
-                              "left)")
-
-    def u16(self, what: str) -> int:
-        self._need(2, what)
-        (v,) = _U16.unpack_from(self.buf, self.pos)
-        self.pos += 2
-        return v
-
-    def u32(self, what: str) -> int:
-        self._need(4, what)
-        (v,) = _U32.unpack_from(self.buf, self.pos)
-        self.pos += 4
-        return v
-
-    def u64(self, what: str) -> int:
-        self._need(8, what)
-        (v,) = _U64.unpack_from(self.buf, self.pos)
-        self.pos += 8
-        return v
-
-    def blob(self, n: int, what: str) -> bytes:
-        self._need(n, what)
-        v = self.buf[self.pos:self.pos + n]
-        self.pos += n
-        return v
-
-    def string(self, what: str) -> str:
-        n = self.u32(what)
-        return self.blob(n, what).decode("utf-8", "replace")
-
-
-def _parse_schema(body: _Body) -> Schema:
-    sid = body.u16("schema id")
-    name = body.string("schema name")
-    encoding = body.string("schema encoding")
-    data = body.blob(body.u32("schema data length"), "schema data")
-    return Schema(sid, name, encoding, data)
-
-
-def _parse_channel(body: _Body) -> Channel:
-    cid = body.u16("channel id")
-    schema_id = body.u16("channel schema id")
-    topic = body.string("channel topic")
-    encoding = body.string("channel message encoding")
-    size = body.u32("channel metadata length")
-    end = body.pos + size
-    meta: dict[str, str] = {}
-    while body.pos < end:
-        key = body.string("channel metadata key")
-        meta[key] = body.string("channel metadata value")
-    return Channel(cid, schema_id, topic, encoding, meta)
 
 
 class McapContainer:
@@ -220,7 +138,7 @@ class McapContainer:
             raise IngestError(f"{self.label}: {fmt_offset(8)}: expected a Header record (op 1), "
                               f"found op {op}")
         body = f.read(min(length, 1 << 20))
-        b = _Body(body, 17, self.label)
+        b = RecordBody(body, 17, self.label)
         self.profile = b.string("header profile")
         self.library = b.string("header library")
 
@@ -295,7 +213,7 @@ class McapContainer:
         return self._chunk_body(rec[9:9 + length], ref.offset)
 
     def _chunk_body(self, body: bytes, offset: int) -> tuple[bytes, int]:
-        b = _Body(body, offset + 9, self.label)
+        b = RecordBody(body, offset + 9, self.label)
         b.u64("chunk start time")
         b.u64("chunk end time")
         size = b.u64("chunk uncompressed size")
@@ -345,10 +263,10 @@ class McapContainer:
                 cid, _seq, log_ns, _pub = unpack_msg(records, body)
                 append((log_ns, cid, records[body + 22:end]))
             elif op == OP_SCHEMA:
-                s = _parse_schema(_Body(records[body:end], offset, self.label))
+                s = parse_schema(RecordBody(records[body:end], offset, self.label))
                 self.schemas.setdefault(s.id, s)
             elif op == OP_CHANNEL:
-                c = _parse_channel(_Body(records[body:end], offset, self.label))
+                c = parse_channel(RecordBody(records[body:end], offset, self.label))
                 self.channels.setdefault(c.id, c)
             pos = end
         return out
@@ -406,10 +324,10 @@ class McapContainer:
                 cid, _seq, log_ns, _pub = _MSG.unpack_from(body, 0)
                 batch = [(log_ns, cid, body[22:])]
             elif op == OP_SCHEMA:
-                s = _parse_schema(_Body(body, pos + 9, self.label))
+                s = parse_schema(RecordBody(body, pos + 9, self.label))
                 self.schemas.setdefault(s.id, s)
             elif op == OP_CHANNEL:
-                c = _parse_channel(_Body(body, pos + 9, self.label))
+                c = parse_channel(RecordBody(body, pos + 9, self.label))
                 self.channels.setdefault(c.id, c)
             for m in batch:
                 t, cid = m[0], m[1]

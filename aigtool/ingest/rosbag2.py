@@ -31,7 +31,8 @@ from typing import Any
 from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.log import zstd_decompress, zstd_decompress_frame
-from aigtool.ingest.mcapfile import MCAP_MAGIC, McapContainer
+from aigtool.ingest.mcap_records import MCAP_MAGIC
+from aigtool.ingest.mcapfile import McapContainer
 from aigtool.ingest.ros.names import normalize_msgtype
 from aigtool.ingest.ros.reader import RosConnection, RosLogReader
 
