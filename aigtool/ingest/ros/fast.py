@@ -179,6 +179,7 @@ def _joint_state_layout(cdr: bool) -> Callable[[bytes], tuple[int, tuple[str, ..
 
 
 def joint_state_decoder(topic: str, cdr: bool) -> tuple[Decoder, BatchDecoder]:
+    """Return the decoder and the batch decoder of a JointState topic (positions only)."""
     layout = _joint_state_layout(cdr)
 
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
@@ -206,6 +207,7 @@ def joint_state_decoder(topic: str, cdr: bool) -> tuple[Decoder, BatchDecoder]:
 
 
 def wrench_decoder(topic: str, leg: str | None, cdr: bool) -> tuple[Decoder, BatchDecoder]:
+    """Return the decoders of a WrenchStamped topic: the foot `leg`, else from the frame id."""
     def layout(buf: bytes) -> tuple[int, str, int]:
         return _header_then_doubles(buf, cdr)
 
@@ -233,6 +235,7 @@ def wrench_decoder(topic: str, leg: str | None, cdr: bool) -> tuple[Decoder, Bat
 
 
 def range_decoder(topic: str, sensor: str | None, cdr: bool) -> tuple[Decoder, BatchDecoder]:
+    """Return the decoders of a Range topic: sensor kind `sensor`, else by radiation_type."""
     def layout(buf: bytes) -> tuple[int, str, int, int]:
         if cdr:
             stamp, frame, pos = _cdr_header(buf)
@@ -274,6 +277,7 @@ def range_decoder(topic: str, sensor: str | None, cdr: bool) -> tuple[Decoder, B
 
 
 def imu_decoder(topic: str, cdr: bool) -> tuple[Decoder, BatchDecoder]:
+    """Return the decoders of an Imu topic (no orientation where its covariance[0] is -1)."""
     def layout(buf: bytes) -> tuple[int, str, int]:
         return _header_then_doubles(buf, cdr)
 
@@ -381,6 +385,7 @@ class BatchDecoder:
 
 
 def tf_decoder(topic: str, static: bool, cdr: bool) -> Decoder:
+    """Return the decoder of a TFMessage topic: one Transform per entry."""
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         pos = 4 if cdr else 0  # after the CDR encapsulation header
         (n,) = U32.unpack_from(buf, pos)
@@ -408,6 +413,7 @@ def tf_decoder(topic: str, static: bool, cdr: bool) -> Decoder:
 
 
 def odometry_decoder(topic: str, cdr: bool) -> Decoder:
+    """Return the decoder of an Odometry topic (the pose only)."""
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         if cdr:
             stamp, frame, pos = _cdr_header(buf)
@@ -425,6 +431,7 @@ def odometry_decoder(topic: str, cdr: bool) -> Decoder:
 
 
 def scan_decoder(topic: str, multi_echo: bool, cdr: bool) -> Decoder:
+    """Return the decoder of a LaserScan topic, or of a MultiEchoLaserScan (first echoes)."""
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         if cdr:
             stamp, frame, pos = _cdr_header(buf)
