@@ -24,8 +24,9 @@ from aigtool.errors import IngestError
 from aigtool.footholds import DecisionRecorder, foot_map_cells
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
+from aigtool.ingest.order import sorted_records
 from aigtool.ingest.records import Odometry, Record, Transform
-from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source, sorted_records
+from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
 from aigtool.report.builddir import BuildDir
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -65,7 +66,7 @@ def _chunks(items: Sequence[Record], size: int) -> Iterator[Sequence[Record]]:
 
 @dataclass
 class LogData:
-    """A log read whole and put in apply order (:func:`aigtool.pipeline.sorted_records`)."""
+    """A log read whole and put in apply order (:func:`aigtool.ingest.order.sorted_records`)."""
 
     ordered: list[Record]
     late: int

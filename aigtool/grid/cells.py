@@ -28,16 +28,19 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
+from aigtool import sensors
+
 __all__ = ["CELL_DTYPE", "CELL_LAYERS", "FRESH_CELL", "N_SENSOR_KINDS", "OCC_INIT", "SENSOR_FOOT",
            "SENSOR_IR", "SENSOR_LASER", "SENSOR_SCANNER", "T_NEVER_NS", "CellGrid", "Window"]
 
-# The sensor kinds of the grid: a batch's kind selects its quality in the gain table, and a
-# cell's ``sensor_mask`` holds bit ``1 << kind`` of every kind that contributed to it.
-SENSOR_LASER = 0
-SENSOR_IR = 1
-SENSOR_FOOT = 2
-SENSOR_SCANNER = 3
-N_SENSOR_KINDS = 4
+# The sensor kinds of the grid, from the one registry (aigtool/sensors.py): a batch's kind
+# selects its quality in the gain table, and a cell's ``sensor_mask`` holds bit ``1 << kind``
+# of every kind that contributed to it. Plain ints: the compiled kernels read them as constants.
+SENSOR_LASER = int(sensors.LASER)
+SENSOR_IR = int(sensors.IR)
+SENSOR_FOOT = int(sensors.FOOT)
+SENSOR_SCANNER = int(sensors.SCANNER)
+N_SENSOR_KINDS = int(sensors.N_SENSOR_KINDS)
 
 T_NEVER_NS = np.int64(np.iinfo(np.int64).min)
 """Time of last measurement of a cell (or column) that was never measured."""
