@@ -1,0 +1,253 @@
+"""The body pose carried through a log: its source, the legs' state, the IMU's attitude, the path.
+
+:class:`PoseState` is everything the pipeline keeps about where the body is, from one segment of
+records to the next: which source gives the pose (leg odometry, a TF transform or an odometry
+message, docs/pipeline.md "Pose"), the stance and sole positions of the legs, the IMU attitude
+and its rest calibration, the latest pose and motion status, the speed history and the
+trajectory. Its inputs are the samples of one segment as arrays (:class:`LegSamples`,
+:class:`ContactSamples`, :class:`ImuSamples`, :class:`PoseSamples`), each with its position in
+the segment's record order; :meth:`PoseState.advance` gives the segment's poses
+(:class:`SegmentPoses`), which every measurement of the segment looks up. Because every piece of
+state carries over, a log fed in one segment or record by record gives the same poses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aigtool.config import LEG_NAMES, PoseConfig
+from aigtool.robot.observe import motion_status, speed_mps
+from aigtool.robot.pose import ImuAttitude, LegOdometry, RestDetector
+from aigtool.robot.tf import TfTree
+
+__all__ = ["POSE_SOURCES", "ContactSamples", "ImuSamples", "LegSamples", "PoseSamples",
+           "PoseState", "SegmentPoses"]
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+POSE_SOURCES = ("legs", "tf", "odometry")
+SPEED_HISTORY_NS = 1_000_000_000
+"""The body positions kept for the speed estimate (the speed looks back half of this)."""
+
+
+@dataclass
+class LegSamples:
+    """The joint samples of one segment: record positions, times, soles (N, 6, 3) in base_link."""
+
+    seq: I64
+    t_ns: I64
+    feet_b: F64
+
+
+@dataclass
+class ContactSamples:
+    """The foot force readings of one segment: record positions, leg indices, stance, times."""
+
+    seq: I64
+    leg: I64
+    stance: NDArray[np.bool_]
+    t_ns: I64
+
+
+@dataclass
+class ImuSamples:
+    """The IMU readings of one segment: record positions, times, gyro and accelerometer (N, 3)."""
+
+    seq: I64
+    t_ns: I64
+    gyro_rps: F64
+    accel_mps2: F64
+
+
+@dataclass
+class PoseSamples:
+    """Body poses odom <- base_link (N, 4, 4) at record positions `seq` and times `t_ns`."""
+
+    seq: I64
+    t_ns: I64
+    poses: F64
+
+
+@dataclass
+class SegmentPoses:
+    """The poses of one segment with their motion status, and the pose carried into it."""
+
+    seq: I64
+    t_ns: I64
+    poses: F64
+    motion: F64
+    carried_pose: F64 | None
+    carried_motion: float
+
+    def latest(self, seqs: I64) -> tuple[F64, F64, NDArray[np.bool_]]:
+        """Return the pose, the motion status and whether there is a pose before each record.
+
+        The pose of a record is the latest one before it in the record order: one of this
+        segment, or the one carried into it (the identity, flagged as missing, before the first).
+        """
+        j = np.searchsorted(self.seq, seqs, side="left") - 1
+        have = (j >= 0) | (self.carried_pose is not None)
+        carried = self.carried_pose if self.carried_pose is not None else np.eye(4)
+        p = np.where((j >= 0)[:, None, None], self.poses[np.maximum(j, 0)] if len(self.poses)
+                     else carried, carried)
+        m = np.where(j >= 0, self.motion[np.maximum(j, 0)] if len(self.motion) else 0.0,
+                     self.carried_motion)
+        return p, m, have
+
+
+class PoseState:
+    """The body pose and the legs' state, carried from one segment of records to the next.
+
+    Parameters
+    ----------
+    source : {"legs", "tf", "odometry"}
+        Where the body pose comes from.
+    pose : PoseConfig
+        ``config.pose``: the world and body frames, the rest calibration.
+    max_speed_mps : float
+        The speed at which the motion status is 1.
+    """
+
+    def __init__(self, source: str, pose: PoseConfig, max_speed_mps: float) -> None:
+        if source not in POSE_SOURCES:
+            raise ValueError(f"pose_source must be legs, tf or odometry, got {source!r}")
+        self.source = source
+        self.world_frame = pose.world_frame
+        self.body_frame = pose.body_frame
+        self.calibrate_at_rest = pose.calibrate_at_rest
+        self.max_speed_mps = max_speed_mps
+        n_legs = len(LEG_NAMES)
+        self.stance = np.zeros(n_legs, dtype=np.bool_)  # latest stance of each leg
+        self.feet_b: F64 | None = None  # (6, 3) latest soles in base_link
+        self._pose: F64 | None = None
+        self._motion = 0.0
+        self._rp = np.full(2, np.nan)
+        self._rest_rp = np.full(2, np.nan)  # the rest attitude at the latest joint sample
+        self._attitude = ImuAttitude(rest_tilt_max_rad=pose.rest_tilt_max_rad)
+        self._imu_mount_set = False
+        self._odometry = LegOdometry()
+        self._rest = RestDetector()
+        self._hist_t = np.zeros(0, dtype=np.int64)
+        self._hist_xy = np.zeros((0, 2))
+        self._traj_t: list[I64] = []
+        self._traj_p: list[F64] = []
+
+    # ------------------------------------------------------------ public
+
+    @property
+    def pose(self) -> F64 | None:
+        """Return the latest body pose odom <- base_link (4x4), or None before the first one."""
+        return None if self._pose is None else self._pose.copy()
+
+    @property
+    def trajectory(self) -> tuple[I64, F64]:
+        """Return the body trajectory: times (N,) int64 ns and positions (N, 3) in the world."""
+        if not self._traj_t:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+        return np.concatenate(self._traj_t), np.concatenate(self._traj_p)
+
+    def is_pose_transform(self, parent: str, child: str, static: bool) -> bool:
+        """Return whether a transform is a body pose sample (with the TF source)."""
+        return (not static and self.source == "tf" and parent.lstrip("/") == self.world_frame
+                and child.lstrip("/") == self.body_frame)
+
+    def mount_changed(self, tf: TfTree, child: str) -> None:
+        """Take the IMU's mount rotation from `tf` once a transform to ``imu_link`` gives it."""
+        if self.source == "legs" and not self._imu_mount_set:
+            mount = tf.lookup(self.body_frame, "imu_link")
+            if mount is not None and child.lstrip("/") == "imu_link":
+                self._attitude.mount_rotation = mount[:3, :3].copy()
+                self._imu_mount_set = True
+
+    # ------------------------------------------------------------ one segment
+
+    def stance_before(self, contacts: ContactSamples, seqs: I64) -> NDArray[np.bool_]:
+        """Return the stance (len(seqs), 6) of each leg just before each record position."""
+        n_legs = len(LEG_NAMES)
+        out = np.empty((len(seqs), n_legs), dtype=np.bool_)
+        for leg in range(n_legs):
+            sel = contacts.leg == leg
+            s_seq, s_val = contacts.seq[sel], contacts.stance[sel]
+            j = np.searchsorted(s_seq, seqs, side="left") - 1
+            col = np.where(j >= 0, s_val[np.maximum(j, 0)] if len(s_val) else False,
+                           self.stance[leg])
+            out[:, leg] = col
+        return out
+
+    def previous_stance(self, contacts: ContactSamples) -> NDArray[np.bool_]:
+        """Return the stance of the same leg before each force reading (lift-off detection)."""
+        prev = np.empty(len(contacts.seq), dtype=np.bool_)
+        for leg in range(len(LEG_NAMES)):
+            sel = np.flatnonzero(contacts.leg == leg)
+            if len(sel):
+                prev[sel[0]] = self.stance[leg]
+                prev[sel[1:]] = contacts.stance[sel[:-1]]
+        return prev
+
+    def feet_before(self, legs: LegSamples, seqs: I64) -> tuple[F64, NDArray[np.bool_]]:
+        """Return the soles (len(seqs), 6, 3) in base_link before each record, and whether known."""
+        j = np.searchsorted(legs.seq, seqs, side="left") - 1
+        have = (j >= 0) | (self.feet_b is not None)
+        jj = np.maximum(j, 0)
+        carried = self.feet_b if self.feet_b is not None else np.zeros((len(LEG_NAMES), 3))
+        feet = np.where((j >= 0)[:, None, None], legs.feet_b[jj] if len(legs.feet_b)
+                        else carried, carried)
+        return feet, have
+
+    def leg_poses(self, legs: LegSamples, contacts: ContactSamples,
+                  imu: ImuSamples | None) -> PoseSamples:
+        """Return the leg-odometry poses at the joint samples (the IMU gives roll and pitch)."""
+        stance_js = self.stance_before(contacts, legs.seq)
+        # the feet's attitude where the robot stands still at the start (IMU calibration)
+        rest_js = (self._rest.update(legs.feet_b, stance_js) if self.calibrate_at_rest
+                   else np.full((len(legs.seq), 2), np.nan))
+        if imu is not None:
+            k = np.searchsorted(legs.seq, imu.seq, side="left") - 1
+            rest_imu = np.where((k >= 0)[:, None], rest_js[np.maximum(k, 0)]
+                                if len(rest_js) else self._rest_rp, self._rest_rp)
+            rp_imu = self._attitude.update(imu.t_ns, imu.gyro_rps, imu.accel_mps2, rest_imu)
+            j = np.searchsorted(imu.seq, legs.seq, side="left") - 1
+            rp = np.where((j >= 0)[:, None], rp_imu[np.maximum(j, 0)], self._rp)
+            self._rp = rp_imu[-1].copy()
+        else:
+            rp = np.repeat(self._rp[None], len(legs.seq), 0)
+        if len(rest_js):
+            self._rest_rp = rest_js[-1].copy()
+        poses = self._odometry.update(legs.feet_b, stance_js, rp)
+        return PoseSamples(legs.seq, legs.t_ns, poses)
+
+    def advance(self, samples: PoseSamples) -> SegmentPoses:
+        """Return the segment's poses with their motion status; extend the trajectory."""
+        pose_t, poses = samples.t_ns, samples.poses
+        if len(pose_t):
+            all_t = np.concatenate([self._hist_t, pose_t])
+            all_xy = np.concatenate([self._hist_xy, poses[:, :2, 3]])
+            motion = motion_status(speed_mps(all_t, all_xy)[len(self._hist_t):],
+                                   self.max_speed_mps)
+            keep = all_t >= all_t[-1] - SPEED_HISTORY_NS
+            self._hist_t, self._hist_xy = all_t[keep], all_xy[keep]
+            self._traj_t.append(pose_t.copy())
+            self._traj_p.append(poses[:, :3, 3].copy())
+        else:
+            motion = np.zeros(0)
+        return SegmentPoses(samples.seq, pose_t, poses, motion, self._pose, self._motion)
+
+    def carry_legs(self, legs: LegSamples, contacts: ContactSamples) -> None:
+        """Keep the latest soles and the latest stance of each leg for the next segment."""
+        if len(legs.seq):
+            self.feet_b = legs.feet_b[-1].copy()
+        if len(contacts.seq):
+            for leg in range(len(LEG_NAMES)):
+                sel = np.nonzero(contacts.leg == leg)[0]
+                if len(sel):
+                    self.stance[leg] = contacts.stance[sel[-1]]
+
+    def finish(self, segment: SegmentPoses) -> None:
+        """Keep the segment's latest pose and motion status for the next segment."""
+        if len(segment.poses):
+            self._pose = segment.poses[-1].copy()
+            self._motion = float(segment.motion[-1])
