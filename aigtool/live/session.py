@@ -1,0 +1,489 @@
+"""A live session: the pipeline and the footholds stage on a serial line, frame by frame.
+
+:class:`LiveSession` holds everything one session keeps (the port, the decoder, the record
+order, the pipeline, the decisions, the latency statistics) and runs as open / step / finish;
+:func:`run_live` drives it until SIGINT/SIGTERM or a lost port.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import hashlib
+import os
+import signal
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from aigtool.build import remember_latest, write_build
+from aigtool.config import Config
+from aigtool.errors import OutputError
+from aigtool.footholds import DecisionRecorder
+from aigtool.grid.fuzzy import RuleSet
+from aigtool.ingest.records import FootForce, LogDefects, Record
+from aigtool.ingest.serial import (
+    FrameType,
+    ScanRequestFrame,
+    StreamDecoder,
+    encode_frame,
+    frame_type_of,
+)
+from aigtool.live.port import SerialLine, open_port
+from aigtool.live.snapshots import Snapshots
+from aigtool.pipeline import LiftOff, Pipeline, RecordOrder, choose_pose_source
+from aigtool.report.decisions import decision_json_line, decision_rows
+from aigtool.report.provenance import provenance_of_digest
+
+__all__ = ["SERIAL_REORDER_WINDOW_NS", "LiveOptions", "LiveResult", "LiveSession", "run_live",
+           "warm_up"]
+
+SERIAL_REORDER_WINDOW_NS = 0
+"""The serial stream's order rule (docs/serial-protocol.md, "Order"); ``build`` uses the same."""
+SILENCE_S = 2.0
+"""A line without a byte for this long is reported as silent."""
+STATUS_EVERY_S = 0.5
+
+
+@dataclass
+class LiveOptions:
+    """What `aigtool live` was asked to do."""
+
+    port: str
+    out_dir: Path
+    baud: int = 460_800
+    record: Path | None = None          # default: out_dir / "capture.serial"
+    snapshot_every_s: float = 10.0      # 0: only the final map
+    reconnect_s: float = 10.0
+    force: bool = False
+    timing: Path | None = None          # per-frame latency log, for the benchmark
+
+    @property
+    def capture_path(self) -> Path:
+        return self.record if self.record is not None else self.out_dir / "capture.serial"
+
+
+@dataclass
+class LiveResult:
+    """How a session ended and what it saw."""
+
+    summary: dict[str, Any]
+    lost_port: str | None = None        # why the session ended on a lost port, else None
+
+
+@dataclass
+class _Stats:
+    frames_prev: int = 0
+    t_prev: float = field(default_factory=time.monotonic)
+    latencies_ms: deque[float] = field(default_factory=lambda: deque(maxlen=20_000))
+    decision_ms: list[float] = field(default_factory=list)
+    scan_requests_sent: int = 0
+    scan_requests_failed: int = 0
+    silent_periods: int = 0
+
+
+def warm_up(rules: RuleSet) -> None:
+    """Run the pipeline and the footholds stage once on a few simulated seconds.
+
+    The compiled kernels are compiled (or loaded from their cache) on first use, which takes
+    about a second: done here, before the port opens, instead of while the first frames wait.
+    The kernels do not depend on the configuration, so the default robot walks here.
+    """
+    from aigtool.ingest.serial import decode_bytes
+    from aigtool.sim.simulate import settings_from_config, simulate
+
+    cfg = Config()
+    sim = simulate(settings_from_config(cfg, "parcours", duration_s=4.0), cfg)
+    records, _ = decode_bytes(sim.serial_bytes)
+    recorder = DecisionRecorder(cfg.footholds)
+    pipe = Pipeline(cfg, rules, pose_source="legs", on_liftoff=recorder)
+    for start in range(0, len(records), 7):
+        pipe.feed(records[start:start + 7])
+
+
+class LiveSession:
+    """One live session: :meth:`open`, then :meth:`step` until it says stop, then :meth:`finish`.
+
+    :meth:`open` checks and prepares the outputs, warms the kernels up and opens the port, the
+    capture and the timing log; :meth:`step` reads what has arrived, applies it and keeps the
+    silence watch, the snapshots and the status line; :meth:`close` gives the port, the capture
+    and the signal handlers back (it runs even when a step raises); :meth:`finish` applies the
+    records still held and writes the final outputs the way ``build`` does. :func:`run_live`
+    drives it.
+
+    Parameters
+    ----------
+    opts : LiveOptions
+    cfg, rules
+        Configuration and fuzzy rules, as for ``build``.
+    emit : callable
+        Receives each decision as a one-line JSON string (stdout).
+    say : callable
+        Receives one-line messages (port lost, silent line, snapshots failing).
+    status : callable, optional
+        Receives the status line every half second (only when stderr is a terminal).
+    t_start : float, optional
+        ``time.perf_counter()`` when the command started (the summary's wall time).
+    """
+
+    def __init__(self, opts: LiveOptions, cfg: Config, rules: RuleSet, *,
+                 emit: Callable[[str], None], say: Callable[[str], None],
+                 status: Callable[[str], None] | None = None,
+                 t_start: float | None = None) -> None:
+        self.opts = opts
+        self.cfg = cfg
+        self.rules = rules
+        self.emit = emit
+        self.say = say
+        self.status = status
+        self.t0 = time.perf_counter() if t_start is None else t_start
+        self.recorder = DecisionRecorder(cfg.footholds)
+        self.stats = _Stats()
+        self.decoder = StreamDecoder(opts.port)
+        self.stop = threading.Event()  # set by SIGINT/SIGTERM
+        self.order = RecordOrder(SERIAL_REORDER_WINDOW_NS)
+        self.sha = hashlib.sha256()
+        self.snapshots = Snapshots(opts.out_dir, cfg)
+        self.pipe: Pipeline  # made by open(), after the warm-up
+        self._line: SerialLine | None = None
+        self._capture: IO[bytes] | None = None
+        self._open = False
+        self._timing: IO[str] | None = None
+        # t_ns of a foot frame being applied -> (received, decoded, feed start)
+        self._feet_arrival: dict[int, tuple[int, int, int]] = {}
+        self._newest_t = 0  # the robot time of the newest frame decoded: a scan request's stamp
+        self._old_handlers: dict[int, Any] = {}
+        self._last_status = self._last_snapshot = 0.0
+        self._silent = False
+
+    @property
+    def line(self) -> SerialLine:
+        """Return the serial line (from :meth:`open` on; closed by :meth:`close`)."""
+        assert self._line is not None, "the session was never opened"
+        return self._line
+
+    # ------------------------------------------------------------ open
+
+    def open(self) -> None:
+        """Check and prepare the outputs, warm up, open the port, the capture and the timing log.
+
+        Raises
+        ------
+        PortError
+            The port cannot be opened.
+        OutputError
+            The output directory or the capture exists (without ``force``) or cannot be written.
+        """
+        opts = self.opts
+        capture_path = opts.capture_path
+        _check_outputs(opts.out_dir, capture_path, opts.force)
+        # Fail fast on a wrong port, before anything is created or compiled; then warm up with
+        # the port closed (a UART's few kilobytes of buffer would overflow meanwhile) and open it
+        # for good.
+        open_port(opts.port, opts.baud).close()
+        _prepare_outputs(opts.out_dir, capture_path, opts.force)
+        warm_up(self.rules)
+        port = open_port(opts.port, opts.baud)
+        try:
+            capture = capture_path.open("wb")
+        except OSError as exc:
+            port.close()
+            raise OutputError(f"{capture_path}: cannot write: {exc.strerror or exc}") from None
+        if opts.timing is not None:
+            try:
+                self._timing = opts.timing.open("w")
+            except OSError as exc:
+                port.close()
+                capture.close()
+                raise OutputError(f"{opts.timing}: cannot write: {exc.strerror or exc}") \
+                    from None
+            self._timing.write("kind,t_ns,type,recv_mono_ns,picked_mono_ns,start_mono_ns,"
+                               "done_mono_ns\n")
+        self._capture = capture
+        self._line = SerialLine(opts.port, opts.baud, opts.reconnect_s, port, capture, self.say,
+                                self.stop)
+        self.pipe = Pipeline(self.cfg, self.rules,
+                             pose_source=choose_pose_source(self.cfg.pose.source, False, False),
+                             on_liftoff=self._on_liftoff)
+        self._open = True
+        self._old_handlers = {s: signal.signal(s, self._on_signal)
+                              for s in (signal.SIGINT, signal.SIGTERM)}
+        # Everything alive now (modules, the warmed-up kernels, the configuration) is moved out
+        # of the cyclic collector's sight, so that its full collections stay short during the
+        # session.
+        gc.collect()
+        gc.freeze()
+        self._last_status = self._last_snapshot = time.monotonic()
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        self.stop.set()
+        # A second Ctrl-C stops at once (outputs stay as they were: complete or absent).
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    # ------------------------------------------------------------ step
+
+    def step(self) -> bool:
+        """Read and apply what has arrived; return False once the session is to end.
+
+        The session ends on SIGINT/SIGTERM (:attr:`stop`) or when the port is lost for good.
+        """
+        if self.stop.is_set():
+            return False
+        line = self.line
+        data = line.read(0.05)
+        if data is None:
+            return False
+        if data:
+            self._take(data, time.monotonic_ns())
+            self._apply(self.order.ready())
+        now = time.monotonic()
+        self._watch_silence(now - line.last_byte_mono)
+        opts = self.opts
+        if opts.snapshot_every_s > 0 and now - self._last_snapshot >= opts.snapshot_every_s:
+            self._last_snapshot = now
+            self._snapshot()
+        if self.status is not None and now - self._last_status >= STATUS_EVERY_S:
+            self.status(_status_line(self.decoder, self.stats, line.waiting(),
+                                     now - self._last_status, len(self.recorder.decisions)))
+            self._last_status = now
+        return True
+
+    def _take(self, data: bytes, recv_ns: int) -> None:
+        """Decode `data` (received at `recv_ns`) and put its records in order."""
+        picked = time.monotonic_ns()
+        self.sha.update(data)
+        push = self.order.push
+        newest_t = self._newest_t
+        for rec in self.decoder.feed(data):
+            push(rec, (recv_ns, picked))
+            newest_t = max(newest_t, rec.t_ns)
+        self._newest_t = newest_t
+
+    def _apply(self, items: list[tuple[Record, Any]], at_end: bool = False) -> None:
+        if not items:
+            return
+        recs = [r for r, _ in items]
+        start = time.monotonic_ns()
+        feet_arrival = self._feet_arrival
+        for r, (recv, picked) in items:
+            if isinstance(r, FootForce):
+                feet_arrival[r.t_ns] = (recv, picked, start)
+        self.pipe.feed(recs)
+        done = time.monotonic_ns()
+        # The newest records wait for a later one (the order rule); at the end of the session
+        # they are applied when it stops, which says nothing about the latency.
+        kind = "frame_at_end" if at_end else "frame"
+        timing = self._timing
+        for r, (recv, picked) in items:
+            ft = frame_type_of(r)
+            if ft is None:
+                continue
+            if not at_end:
+                self.stats.latencies_ms.append((done - recv) * 1e-6)
+            if timing is not None:
+                timing.write(f"{kind},{r.t_ns},{ft},{recv},{picked},{start},{done}\n")
+        feet_arrival.clear()
+
+    def _on_liftoff(self, pipe: Pipeline, event: LiftOff) -> None:
+        recorder, stats = self.recorder, self.stats
+        recorder(pipe, event)
+        d = recorder.decisions[-1]
+        row = decision_rows([d])[0]
+        self.emit(decision_json_line(row))
+        done = time.monotonic_ns()
+        stamps = self._feet_arrival.get(event.t_ns)
+        if stamps is not None:
+            stats.decision_ms.append((done - stamps[0]) * 1e-6)
+            if self._timing is not None:
+                self._timing.write(f"decision,{event.t_ns},{int(FrameType.FEET)},{stamps[0]},"
+                                   f"{stamps[1]},{stamps[2]},{done}\n")
+        if d.scan_request:
+            frame = encode_frame(ScanRequestFrame(self._newest_t, d.nominal_m[:2],
+                                                  self.cfg.footholds.map_size_m))
+            if self.line.send(frame):
+                stats.scan_requests_sent += 1
+            else:
+                stats.scan_requests_failed += 1
+
+    def _watch_silence(self, gap: float) -> None:
+        """Say when the line falls silent (no byte for :data:`SILENCE_S`) and when data is back."""
+        if gap >= SILENCE_S and not self._silent:
+            self._silent = True
+            self.stats.silent_periods += 1
+            self.say(f"{self.opts.port}: no data for {gap:.0f} s (is the robot sending?)")
+        elif self._silent and gap < SILENCE_S:
+            self._silent = False
+            self.say(f"{self.opts.port}: data again")
+
+    def _snapshot(self) -> None:
+        snapshots = self.snapshots
+        failed = snapshots.failed
+        if self.pipe.base_map is not None:
+            snapshots.start(self.pipe, self._provenance())
+        if snapshots.failed > failed:
+            self.say(f"{self.opts.out_dir}: a map snapshot could not be written")
+
+    def _provenance(self) -> dict[str, str]:
+        return provenance_of_digest(self.sha.hexdigest(), self.cfg, self.rules)
+
+    # ------------------------------------------------------------ close and finish
+
+    def close(self) -> None:
+        """Flush and close the capture and the port, restore the signal handlers, wait for the
+        snapshot being written (once; later calls do nothing)."""
+        if not self._open:
+            return
+        self._open = False
+        line = self.line
+        line.flush()
+        signal.signal(signal.SIGINT, self._old_handlers[signal.SIGINT])
+        signal.signal(signal.SIGTERM, self._old_handlers[signal.SIGTERM])
+        with contextlib.suppress(Exception):
+            line.port.close()
+        assert self._capture is not None
+        self._capture.close()
+        self.snapshots.wait()
+
+    def finish(self) -> LiveResult:
+        """Close the session, apply the records still held, write the final outputs.
+
+        Returns
+        -------
+        LiveResult
+            The summary as written, and why the port was lost (None if the session was stopped).
+        """
+        self.close()
+        line = self.line
+        for rec in self.decoder.close():
+            now_ns = time.monotonic_ns()
+            self.order.push(rec, (now_ns, now_ns))
+        self._apply(self.order.ready(), at_end=True)
+        self._apply(self.order.drain(), at_end=True)
+        if self._timing is not None:
+            self._timing.close()
+        opts, out_dir = self.opts, self.opts.out_dir
+        dstats = self.decoder.stats
+        defects = LogDefects(bytes_skipped=dstats.bytes_skipped, crc_errors=dstats.crc_errors,
+                             frames_decoded=dstats.frames_decoded)
+        final_tmp = out_dir / ".final"
+        summary = write_build(final_tmp, self.pipe, self.recorder, log_path=opts.capture_path,
+                              log_format="serial", defects=defects, late=self.order.late,
+                              prov=self._provenance(), force=True, t0=self.t0,
+                              extra=self._live_summary(line))
+        for member in sorted(final_tmp.iterdir()):
+            os.replace(member, out_dir / member.name)
+        final_tmp.rmdir()
+        remember_latest(out_dir)
+        return LiveResult(summary, line.lost)
+
+    def _live_summary(self, line: SerialLine) -> dict[str, Any]:
+        """Return the ``live`` section of summary.json."""
+        dstats, stats, snapshots = self.decoder.stats, self.stats, self.snapshots
+        lat = np.asarray(stats.latencies_ms)
+        dec = np.asarray(stats.decision_ms)
+        return {"live": {
+            "port": self.opts.port, "capture": str(self.opts.capture_path),
+            "bytes_received": dstats.bytes_total,
+            "frames_decoded": dstats.frames_decoded, "bytes_skipped": dstats.bytes_skipped,
+            "crc_errors": dstats.crc_errors, "length_errors": dstats.length_errors,
+            "unknown_frames": dstats.unknown_frames, "truncated_frames": dstats.truncated_frames,
+            "reconnects": line.reconnects, "silent_periods": stats.silent_periods,
+            "scan_requests_sent": stats.scan_requests_sent,
+            "scan_requests_failed": stats.scan_requests_failed,
+            "snapshots_written": snapshots.written, "snapshots_skipped": snapshots.skipped,
+            "snapshots_failed": snapshots.failed,
+            "latency_ms": _percentiles(lat), "decision_latency_ms": _percentiles(dec),
+            "ended": "port lost" if line.lost else "stopped"}}
+
+
+def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
+             emit: Callable[[str], None], say: Callable[[str], None],
+             status: Callable[[str], None] | None = None,
+             t_start: float | None = None) -> LiveResult:
+    """Run a live session until SIGINT/SIGTERM or a lost port; write the final outputs.
+
+    Parameters
+    ----------
+    opts : LiveOptions
+    cfg, rules
+        Configuration and fuzzy rules, as for ``build``.
+    emit : callable
+        Receives each decision as a one-line JSON string (stdout).
+    say : callable
+        Receives one-line messages (port lost, silent line, snapshots failing).
+    status : callable, optional
+        Receives the status line every half second (only when stderr is a terminal).
+
+    Raises
+    ------
+    PortError
+        The port cannot be opened.
+    OutputError
+        The output directory or the capture exists (without ``force``) or cannot be written.
+    """
+    session = LiveSession(opts, cfg, rules, emit=emit, say=say, status=status, t_start=t_start)
+    session.open()
+    try:
+        while session.step():
+            pass
+    finally:
+        session.close()
+    return session.finish()
+
+
+def _check_outputs(out_dir: Path, capture: Path, force: bool) -> None:
+    from aigtool.report.files import check_replaceable
+
+    # live writes its files into out_dir (it never removes the directory itself): refuse a
+    # directory that holds an input, and a capture path that is one.
+    check_replaceable(out_dir, directory=True, working_dir=False)
+    check_replaceable(capture, directory=False)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError(f"{out_dir}: exists and is not a directory")
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
+        raise OutputError(f"{out_dir} exists and is not empty; use --force to overwrite")
+    if capture.exists() and not force:
+        raise OutputError(f"{capture} exists; use --force to overwrite")
+
+
+def _prepare_outputs(out_dir: Path, capture: Path, force: bool) -> None:
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        capture.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out_dir}: cannot create: {exc.strerror or exc}") from None
+    if force:
+        import shutil
+
+        for p in [out_dir / "summary.json", out_dir / ".final",
+                  *out_dir.glob(".snapshot-*.tmp")]:
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                p.unlink(missing_ok=True)
+
+
+def _percentiles(values: np.ndarray) -> dict[str, float | int | None]:
+    if values.size == 0:
+        return {"count": 0, "p50": None, "p99": None, "max": None}
+    return {"count": int(values.size), "p50": round(float(np.percentile(values, 50)), 3),
+            "p99": round(float(np.percentile(values, 99)), 3),
+            "max": round(float(values.max()), 3)}
+
+
+def _status_line(decoder: StreamDecoder, stats: _Stats, depth: int, dt: float,
+                 decisions: int) -> str:
+    s = decoder.stats
+    rate = (s.frames_decoded - stats.frames_prev) / dt if dt > 0 else 0.0
+    stats.frames_prev = s.frames_decoded
+    recent = list(stats.latencies_ms)[-500:]
+    lat = f"{np.percentile(recent, 50):.1f}/{np.percentile(recent, 99):.1f} ms" if recent else "-"
+    return (f"{rate:7.0f} frames/s  {s.frames_decoded} frames  skipped {s.bytes_skipped} B  "
+            f"CRC errors {s.crc_errors}  queue {depth} B  latency p50/p99 {lat}  "
+            f"decisions {decisions}  scan requests {stats.scan_requests_sent}")
