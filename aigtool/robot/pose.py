@@ -256,6 +256,54 @@ def _rot_rp(roll: float, pitch: float) -> F64:  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
+def _fit_yaw(p_w: F64, q_r: F64, yaw: float) -> float:  # pragma: no cover - compiled
+    """Return the yaw that best turns the feet `q_r` (k, 3) onto their anchors `p_w` (2D Kabsch).
+
+    `q_r` are the soles in base_link already turned by roll and pitch; only x and y count. A
+    degenerate fit (all feet in one point) keeps `yaw`.
+    """
+    k = p_w.shape[0]
+    cp = np.zeros(2)
+    cq = np.zeros(2)
+    for j in range(k):
+        cp[0] += p_w[j, 0]
+        cp[1] += p_w[j, 1]
+        cq[0] += q_r[j, 0]
+        cq[1] += q_r[j, 1]
+    cp /= k
+    cq /= k
+    s_cross = 0.0
+    s_dot = 0.0
+    for j in range(k):
+        qx, qy = q_r[j, 0] - cq[0], q_r[j, 1] - cq[1]
+        px, py = p_w[j, 0] - cp[0], p_w[j, 1] - cp[1]
+        s_cross += qx * py - qy * px
+        s_dot += qx * px + qy * py
+    if s_dot * s_dot + s_cross * s_cross > 1e-12:
+        yaw = math.atan2(s_cross, s_dot)
+    return yaw
+
+
+@numba.njit(cache=True)
+def _fit_rotation(p_w: F64, q_b: F64) -> F64:  # pragma: no cover - compiled
+    """Return the rotation (3, 3) that best turns the feet `q_b` (k, 3) onto `p_w` (3D Kabsch)."""
+    k = p_w.shape[0]
+    cp3 = np.zeros(3)
+    cq3 = np.zeros(3)
+    for j in range(k):
+        cp3 += p_w[j]
+        cq3 += q_b[j]
+    cp3 /= k
+    cq3 /= k
+    h = (q_b - cq3).T @ (p_w - cp3)
+    u, _s, vt = np.linalg.svd(h)
+    d = np.linalg.det(vt.T @ u.T)
+    dm = np.eye(3)
+    dm[2, 2] = 1.0 if d >= 0 else -1.0
+    return vt.T @ dm @ u.T
+
+
+@numba.njit(cache=True)
 def _leg_odometry_kernel(feet_b: F64, stance: NDArray[np.bool_], rp: F64, pose: F64,
                          anchors: F64, anchored: NDArray[np.bool_], yaw_state: F64,
                          step_state: F64, out: F64) -> None:  # pragma: no cover - compiled
@@ -290,45 +338,13 @@ def _leg_odometry_kernel(feet_b: F64, stance: NDArray[np.bool_], rp: F64, pose: 
                     rz_t = np.array([[cy, sy, 0.0], [-sy, cy, 0.0], [0.0, 0.0, 1.0]])
                     r_rp = rz_t @ pose[:3, :3].copy()
                 q_r = q_b @ r_rp.T
-                yaw = yaw_state[0]
-                if k >= 2:
-                    cp = np.zeros(2)
-                    cq = np.zeros(2)
-                    for j in range(k):
-                        cp[0] += p_w[j, 0]
-                        cp[1] += p_w[j, 1]
-                        cq[0] += q_r[j, 0]
-                        cq[1] += q_r[j, 1]
-                    cp /= k
-                    cq /= k
-                    s_cross = 0.0
-                    s_dot = 0.0
-                    for j in range(k):
-                        qx, qy = q_r[j, 0] - cq[0], q_r[j, 1] - cq[1]
-                        px, py = p_w[j, 0] - cp[0], p_w[j, 1] - cp[1]
-                        s_cross += qx * py - qy * px
-                        s_dot += qx * px + qy * py
-                    if s_dot * s_dot + s_cross * s_cross > 1e-12:
-                        yaw = math.atan2(s_cross, s_dot)
+                yaw = _fit_yaw(p_w, q_r, yaw_state[0]) if k >= 2 else yaw_state[0]
                 cy, sy = math.cos(yaw), math.sin(yaw)
                 rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
                 rot = rz @ r_rp
                 yaw_state[0] = yaw
             else:
-                # full 3D Kabsch fit
-                cp3 = np.zeros(3)
-                cq3 = np.zeros(3)
-                for j in range(k):
-                    cp3 += p_w[j]
-                    cq3 += q_b[j]
-                cp3 /= k
-                cq3 /= k
-                h = (q_b - cq3).T @ (p_w - cp3)
-                u, _s, vt = np.linalg.svd(h)
-                d = np.linalg.det(vt.T @ u.T)
-                dm = np.eye(3)
-                dm[2, 2] = 1.0 if d >= 0 else -1.0
-                rot = vt.T @ dm @ u.T
+                rot = _fit_rotation(p_w, q_b)
                 yaw_state[0] = math.atan2(rot[1, 0], rot[0, 0])
             t = np.zeros(3)
             for j in range(k):
