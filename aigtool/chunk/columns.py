@@ -202,6 +202,11 @@ class Splitter:
             feet.force.append, feet.t.append
         js_seq, js_t, js_angles = joints.seq.append, joints.t.append, joints.angles.append
         head_seq, head_pan, head_tilt = head.seq.append, head.pan.append, head.tilt.append
+        imu_seq, imu_t, imu_gyro, imu_accel = c.imu.seq.append, c.imu.t.append, \
+            c.imu.gyro.append, c.imu.accel.append
+        pose_seq, pose_t, pose_mat = poses.seq.append, poses.t.append, poses.mat.append
+        hr_seq, hr_rec = c.head_ranges.seq.append, c.head_ranges.rec.append
+        fr_seq, fr_rec = c.frame_readings.seq.append, c.frame_readings.rec.append
         layouts = self._joint_index
         for seq, rec in enumerate(records):
             kind = type(rec)
@@ -232,32 +237,32 @@ class Splitter:
                 if rec.frame_id.lstrip("/") in HEAD_FRAMES or (
                         rec.sensor in ("laser", "ir")
                         and self.tf.lookup(body, rec.frame_id) is None):
-                    c.head_ranges.seq.append(seq)
-                    c.head_ranges.rec.append(rec)
+                    hr_seq(seq)
+                    hr_rec(rec)
                 else:
-                    c.frame_readings.seq.append(seq)
-                    c.frame_readings.rec.append(rec)
+                    fr_seq(seq)
+                    fr_rec(rec)
             elif kind is Imu:
                 assert isinstance(rec, Imu)
-                c.imu.seq.append(seq)
-                c.imu.t.append(rec.t_ns)
-                c.imu.gyro.append(rec.angular_velocity_rps)
-                c.imu.accel.append(rec.linear_acceleration_mps2)
+                imu_seq(seq)
+                imu_t(rec.t_ns)
+                imu_gyro(rec.angular_velocity_rps)
+                imu_accel(rec.linear_acceleration_mps2)
             elif kind is Transform:  # a pose transform (the others split the chunk)
                 assert isinstance(rec, Transform)
-                poses.seq.append(seq)
-                poses.t.append(rec.t_ns)
-                poses.mat.append(pose_from_quat(rec.translation_m, rec.rotation_xyzw))
+                pose_seq(seq)
+                pose_t(rec.t_ns)
+                pose_mat(pose_from_quat(rec.translation_m, rec.rotation_xyzw))
             elif kind is Odometry:
                 assert isinstance(rec, Odometry)
                 if (odometry_poses and rec.child.lstrip("/") == body
                         and rec.parent.lstrip("/") == world):
-                    poses.seq.append(seq)
-                    poses.t.append(rec.t_ns)
-                    poses.mat.append(pose_from_quat(rec.position_m, rec.orientation_xyzw))
+                    pose_seq(seq)
+                    pose_t(rec.t_ns)
+                    pose_mat(pose_from_quat(rec.position_m, rec.orientation_xyzw))
             elif kind is LaserScan or kind is PointCloud:
-                c.frame_readings.seq.append(seq)
-                c.frame_readings.rec.append(rec)
+                fr_seq(seq)
+                fr_rec(rec)
             elif kind is ScanRequest:
                 assert isinstance(rec, ScanRequest)
                 c.scan_requests.append(rec)
