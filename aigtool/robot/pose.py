@@ -255,7 +255,7 @@ def _rot_rp(roll: float, pitch: float) -> F64:  # pragma: no cover - compiled
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
 def _fit_yaw(p_w: F64, q_r: F64, yaw: float) -> float:  # pragma: no cover - compiled
     """Return the yaw that best turns the feet `q_r` (k, 3) onto their anchors `p_w` (2D Kabsch).
 
@@ -284,7 +284,7 @@ def _fit_yaw(p_w: F64, q_r: F64, yaw: float) -> float:  # pragma: no cover - com
     return yaw
 
 
-@numba.njit(cache=True)
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
 def _fit_rotation(p_w: F64, q_b: F64) -> F64:  # pragma: no cover - compiled
     """Return the rotation (3, 3) that best turns the feet `q_b` (k, 3) onto `p_w` (3D Kabsch)."""
     k = p_w.shape[0]
