@@ -9,7 +9,9 @@ The step vector (s_x, s_y) of Alg. 2 comes from the body velocity over the gait 
 over one gait cycle a foot moves exactly as far as the body, whatever the gait. A leg's first
 step has no previous lift-off: it borrows the step vector of the latest step of any leg that
 had one, and before any leg has completed a cycle it is zero (P_v = P_a; the foot map of 35 cm
-still reaches 17.5 cm ahead). A fixed ``step_body_xy_m`` (``--step DX,DY``) replaces the rule: it
+still reaches 17.5 cm ahead). A leg that lifts again after the body moved less than half its
+last step (a retry after a scan: the foot was set down and lifted again, docs/footholds.md)
+keeps that last step. A fixed ``step_body_xy_m`` (``--step DX,DY``) replaces the rule: it
 is given in the body's heading frame (x forward, y left, yaw only) and rotated into the world by
 the body yaw at lift-off.
 """
@@ -22,7 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["StepPlanner", "Steps", "detect_steps", "nominal_position"]
+__all__ = ["RETRY_FRACTION", "StepPlanner", "Steps", "detect_steps", "nominal_position"]
+
+RETRY_FRACTION = 0.5
+"""A lift-off after less than this share of the leg's last step keeps that step (a retry)."""
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
@@ -136,6 +141,7 @@ class StepPlanner:
             raise ValueError(f"step_body_xy_m must be 2 finite numbers, got {step_body_xy_m!r}")
         self._last_body_xy: dict[str, F64] = {}
         self._latest_step: F64 | None = None
+        self._leg_step: dict[str, F64] = {}
 
     def step(self, leg: str, body_pose: npt.ArrayLike) -> F64:
         """Return the step vector (world x, y, metres, shape (2,)) of `leg` lifting off now.
@@ -160,7 +166,13 @@ class StepPlanner:
             return np.array([c * dx - s * dy, s * dx + c * dy])
         if prev is not None:
             step = body_xy - prev
+            # A leg lifting again with the body (nearly) where it was -- after a scan, or a
+            # foot set down and lifted at once -- is the same step, not a short one.
+            again = self._leg_step.get(leg)
+            if again is not None and math.hypot(*step) < RETRY_FRACTION * math.hypot(*again):
+                return again.copy()
             self._latest_step = step.copy()
+            self._leg_step[leg] = step.copy()
             return step
         if self._latest_step is not None:
             return self._latest_step.copy()

@@ -69,7 +69,7 @@ LASER_OFFSET_NS = 3_000_000
 IR_OFFSET_NS = 7_000_000
 
 DEFAULT_DURATION_S: dict[str, float] = {"parcours": 120.0, "outdoor": 60.0, "flat": 60.0,
-                                        "slope": 60.0}
+                                        "slope": 60.0, "stairs": 130.0, "blocks": 110.0}
 """Log length per terrain when --duration is not given."""
 
 _SEED_STREAMS = ("forces", "imu", "laser", "ir", "survey")

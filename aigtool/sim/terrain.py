@@ -411,8 +411,52 @@ def _outdoor() -> Terrain:
     return Terrain("outdoor", tuple(solids), path, (-0.6, 4.6, -1.4, 1.4))
 
 
+STAIRS_RISERS_M: tuple[float, ...] = (0.06, 0.10, 0.08, -0.12, -0.06, -0.06, 0.12, 0.08,
+                                      -0.10, -0.10, 0.06, 0.06, 0.10, -0.06, -0.08, -0.08,
+                                      0.08, 0.12, -0.12, -0.08)
+"""The stairs' risers in walking order (metres; up positive): flights of 6-12 cm up and down."""
+STAIRS_TREAD_M = 0.24
+"""Depth of every tread of the stairs (two 12 cm steps of a foot)."""
+
+
+def _stairs() -> Terrain:
+    # Flights of 6-12 cm up and down, 24 cm treads, full width, after a 1.5 m floor: every
+    # second step of a foot changes level. The levels never leave 0-0.30 m.
+    half_w = 1.0
+    solids: list[Solid] = [Plane(0.0)]
+    x, z = 1.5, 0.0
+    for rise in STAIRS_RISERS_M:
+        z = round(z + rise, 6)
+        if z > 0.0:
+            solids.append(Box(x, x + STAIRS_TREAD_M, -half_w, half_w, z))
+        x += STAIRS_TREAD_M
+    return Terrain("stairs", tuple(solids), _line(0.5, x + 1.0), (-0.2, x + 2.0, -1.0, 1.0))
+
+
+BLOCKS_AREA_M = (1.4, 6.2, -0.70, 0.70)
+"""x0, x1, y0, y1 of the stepping-block field."""
+BLOCK_SIDE_M, BLOCK_GAP_M = 0.16, 0.04
+
+
+def _blocks() -> Terrain:
+    # Square stepping blocks of 16 cm with 4 cm gaps between them (the floor shows in the
+    # gaps), each 4-15 cm high, from a fixed generator: most steps change level.
+    rng = np.random.default_rng(20260117)
+    x0, x1, y0, y1 = BLOCKS_AREA_M
+    pitch = BLOCK_SIDE_M + BLOCK_GAP_M
+    nx, ny = int(round((x1 - x0) / pitch)), int(round((y1 - y0) / pitch))
+    tops = np.round(rng.uniform(0.04, 0.15, (nx, ny)), 3)
+    solids: list[Solid] = [Plane(0.0)]
+    for i in range(nx):
+        for j in range(ny):
+            bx, by = x0 + i * pitch, y0 + j * pitch
+            solids.append(Box(bx, bx + BLOCK_SIDE_M, by, by + BLOCK_SIDE_M, float(tops[i, j])))
+    return Terrain("blocks", tuple(solids), _line(0.5, x1 + 0.8), (-0.2, x1 + 1.8, -1.0, 1.0))
+
+
 _FACTORIES: dict[str, Callable[[], Terrain]] = {
     "parcours": _parcours, "outdoor": _outdoor, "flat": _flat, "slope": _slope,
+    "stairs": _stairs, "blocks": _blocks,
 }
 TERRAIN_NAMES: tuple[str, ...] = tuple(_FACTORIES)
 

@@ -1,0 +1,76 @@
+"""Foothold policies of the closed-loop simulator: what the robot maps with and where it steps.
+
+A policy is a map source and a decision rule (docs/simulator.md, "Closed loop"):
+
+========  ============================================  =========================================
+name      map the decision is made on                   foothold carried out
+========  ============================================  =========================================
+aig       the pipeline on everything the robot measures  the decision of Alg. 2 (eq. 4-6)
+paper     the same                                      the same: ``aig`` is eq. 5 as published,
+                                                        so ``paper`` is an alias (kept so that a
+                                                        later ``aig`` beyond the paper compares)
+feet      the pipeline on the foot contacts only (the   the decision of Alg. 2 on that map
+          head's laser and IR are not recorded)
+blind     the pipeline as ``aig`` (the log is the same)  the nominal foothold P_v, the ground
+                                                        expected at the lift height; no scans
+========  ============================================  =========================================
+
+A later map model (log-odds, VFH, Kalman heights) becomes a policy by a new entry: its map
+source and ``decision`` rule.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["POLICIES", "Policy", "parse_policies"]
+
+
+@dataclass(frozen=True)
+class Policy:
+    """One policy.
+
+    Attributes
+    ----------
+    name : str
+    ranges : bool
+        The head's laser and IR are recorded and mapped (False: the foot contacts only).
+    decision : {"alg2", "nominal"}
+        Step to the decision of Alg. 2, or to the nominal position at the lift height.
+    scans : bool
+        Scan requests are honoured (the head scans L and the leg decides again).
+    """
+
+    name: str
+    ranges: bool
+    decision: str
+    scans: bool
+
+
+POLICIES: dict[str, Policy] = {
+    "aig": Policy("aig", ranges=True, decision="alg2", scans=True),
+    "paper": Policy("paper", ranges=True, decision="alg2", scans=True),
+    "feet": Policy("feet", ranges=False, decision="alg2", scans=False),
+    "blind": Policy("blind", ranges=True, decision="nominal", scans=False),
+}
+"""The known policies by name."""
+
+
+def parse_policies(text: str) -> tuple[Policy, ...]:
+    """Return the policies of a comma list such as ``"aig,blind"``.
+
+    Raises
+    ------
+    ValueError
+        An empty list, an unknown name (the message lists the known ones) or a repeated one.
+    """
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise ValueError("give at least one policy")
+    unknown = [n for n in names if n not in POLICIES]
+    if unknown:
+        raise ValueError(f"unknown policy {', '.join(unknown)}; expected a comma list of "
+                         f"{', '.join(POLICIES)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"a policy repeats in {text!r}")
+    return tuple(POLICIES[n] for n in names)
