@@ -74,6 +74,13 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
 @click.option("--timing", "timing_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="With --serial: write t_ns,type,mono_ns of every frame sent "
               "(CLOCK_MONOTONIC after the write), for latency benchmarks.")
+@click.option("--closed-loop", "closed_loop", is_flag=True,
+              help="Walk on the decisions: at every lift-off the pipeline decides the foothold, "
+              "the leg swings there through the true terrain and outcomes.csv records what the "
+              "foot met (docs/simulator.md, Closed loop).")
+@click.option("--policy", "policy", default="aig", show_default=True, metavar="LIST",
+              help="With --closed-loop: comma list of policies (aig, paper, feet, blind); "
+              "several give one subdirectory each.")
 @click.option("-o", "--output", "output", default=None,
               type=click.Path(file_okay=False, path_type=Path),
               help="Output directory (created; refused if it exists and is not empty, unless "
@@ -87,7 +94,8 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
             speed_mps: float | None, with_pose: bool, survey_noise_m: float | None,
             survey_spacing_m: float | None, no_survey_csv: bool, serial: bool,
             time_factor: float, link: Path | None, exit_at_end: bool, timing_path: Path | None,
-            output: Path | None, force: bool, quiet: bool, config_path: Path | None) -> None:
+            closed_loop: bool, policy: str, output: Path | None, force: bool, quiet: bool,
+            config_path: Path | None) -> None:
     """Simulate LAURON III walking a known terrain and write its logs, survey and truth.
 
     The robot walks the terrain's path with a tripod (or wave) gait while the head scans the
@@ -107,6 +115,13 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
         cfg, terrain, duration_s=duration_s, seed=seed, gait=gait, speed_mps=speed_mps,
         odometry_error_pct=odometry_error_pct, outlier_fraction=outlier_fraction,
         with_pose=with_pose, survey_noise_m=survey_noise_m, survey_spacing_m=survey_spacing_m)
+    if closed_loop or policy != "aig":
+        from aigtool.commands.simulate_closed import run_closed
+
+        run_closed(settings, cfg, closed_loop=closed_loop, serial=serial, policy=policy,
+                   formats=formats, output=output, force=force,
+                   write_survey_csv=not no_survey_csv, quiet=quiet)
+        return
     if serial:
         _serve(settings, cfg, output, force, no_survey_csv, time_factor, link, exit_at_end,
                timing_path, quiet)
