@@ -31,7 +31,7 @@ from aigtool.report.files import atomic_output_dir
 from aigtool.sim.closedloop import ClosedLoopWalk, ScanSquare
 from aigtool.sim.policies import Policy
 from aigtool.sim.simulate import SimSettings, Simulation, Truth, _survey
-from aigtool.sim.swing import path_heights, plan_swing
+from aigtool.sim.swing import SwingPlan, path_heights, plan_swing
 
 __all__ = ["EDGE_M", "MAX_SCANS", "OUTCOME_COLUMNS", "ClosedLoopResult", "StepOutcome",
            "outcomes_csv", "run_closed_loop", "write_closed_loop"]
@@ -40,11 +40,13 @@ MAX_SCANS = 2
 """Scans (and decisions again) per step at most; then the step is made on what there is."""
 EDGE_M = 0.03
 """A height change larger than this makes a step up, down, or (within a cell) an edge."""
+APEX_BELOW_BODY_M = 0.08
+"""A swinging foot stays at least this far below the body origin (the leg's fold)."""
 WORKSPACE_M = 0.10
 """A foothold farther than this from the gait's own touch-down point is out of the leg's reach."""
 OUTCOME_COLUMNS = ("index", "policy", "leg", "kind", "t_liftoff_ns", "t_touchdown_ns",
                    "planned_x", "planned_y", "planned_z", "true_x", "true_y", "true_z", "dz_m",
-                   "outcome", "scans", "scan_s", "decision")
+                   "outcome", "request", "scans", "scan_s", "decision")
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,7 @@ class StepOutcome:
     true_m: np.ndarray     # where the foot stands after it
     dz_m: float
     outcome: str
+    request: bool       # the step's first decision carried a scan request
     scans: int
     scan_s: float        # the time the robot waited for this step's scans
     decision: int        # index of the decision carried out in decisions.csv, -1 = none
@@ -97,7 +100,8 @@ def _cell_height(fm: Any, xy: np.ndarray) -> float:
 
 
 def _carry_out(walk: ClosedLoopWalk, cfg: Config, policy: Policy, leg: str, t_ns: int,
-               d: Decision | None, tolerance_m: float) -> tuple[Any, int, str, int]:
+               d: Decision | None, tolerance_m: float, body_z: float
+               ) -> tuple[Any, int, str, int]:
     """Return the contact, touch-down time, step kind and decision index of `leg`'s step."""
     true_lift = walk.lift_position(leg, t_ns)
     if d is None or not np.any(d.step_xy_m):
@@ -116,16 +120,22 @@ def _carry_out(walk: ClosedLoopWalk, cfg: Config, policy: Policy, leg: str, t_ns
         alg2 = policy.decision == "alg2" and d.chosen_cell is not None
         target = d.chosen_m if alg2 else np.array([nominal[0], nominal[1], lift_bel[2]])
         # The walking controller's workspace: a foothold too far from the gait's own
-        # touch-down point (in the robot's belief) cannot be reached; the leg steps there.
+        # touch-down point (in the robot's belief), or one the leg cannot stand on until its
+        # next lift-off, cannot be reached; the leg steps to the gait's point instead.
         i = LEG_NAMES.index(leg)
         gait_td = walk.plan.td_xyz_m[i][walk.legs[i].steps + 1] - (true_lift - lift_bel)
-        if float(np.hypot(*(target[:2] - gait_td[:2]))) > WORKSPACE_M:
+        if (float(np.hypot(*(target[:2] - gait_td[:2]))) > WORKSPACE_M
+                or not walk.reachable(leg, target + (true_lift - lift_bel))):
             walk.out_of_workspace += 1
             z = _cell_height(fm, gait_td[:2]) if alg2 else float("nan")
             target = np.array([gait_td[0], gait_td[1], z if np.isfinite(z) else lift_bel[2]])
         heights = (path_heights(fm.elevation_m, fm.origin_xy_m, fm.cell_m, lift_bel, target)
                    if alg2 else np.zeros(0))
     swing = plan_swing(lift_bel, target, heights, cfg.sim.swing_clearance_m)
+    # The foot cannot rise higher than the leg folds: keep the apex below the body.
+    cap = max(body_z - APEX_BELOW_BODY_M, float(max(lift_bel[2], target[2])) + 0.01)
+    if swing.top_z_m > cap:
+        swing = SwingPlan(swing.start_m, swing.target_m, cap)
     contact, td_ns = walk.step(leg, t_ns, swing, lift_bel, tolerance_m)
     nominal_true = true_lift + (nominal - lift_bel)
     kind = _step_kind(walk, true_lift, nominal_true, cfg.footholds.cell_m)
@@ -148,7 +158,9 @@ def run_closed_loop(settings: SimSettings, cfg: Config, rules: RuleSet, policy: 
     scans = dict.fromkeys(LEG_NAMES, 0)
     waited = dict.fromkeys(LEG_NAMES, 0)
     lifted: dict[str, int] = {}
+    requested: dict[str, bool] = {}
     retries_changed = 0
+    unreachable = 0  # requests for squares the head cannot see (behind or under the body)
     last: dict[str, Decision] = {}
     while (ev := walk.next_event()) is not None:
         n0 = len(recorder.decisions)
@@ -158,17 +170,27 @@ def run_closed_loop(settings: SimSettings, cfg: Config, rules: RuleSet, policy: 
             if not ev.retry:
                 scans[leg], waited[leg] = 0, 0
                 lifted[leg] = ev.t_ns
+                requested[leg] = leg in new and new[leg].scan_request
             elif leg in new and leg in last and last[leg].chosen_cell != new[leg].chosen_cell:
                 retries_changed += 1
-        ask = [leg for leg in ev.legs if policy.scans and leg in new
-               and new[leg].scan_request and scans[leg] < max_scans]
+        pose = pipe.pose
+        pose = np.eye(4) if pose is None else pose
+        ask, squares = [], []
+        for leg in ev.legs:
+            d = new.get(leg)
+            if not (policy.scans and d is not None and d.scan_request
+                    and scans[leg] < max_scans):
+                continue
+            z = float(np.nanmean(d.foot_map.elevation_m)) if d.n_defined else float(
+                d.nominal_m[2])
+            sq = ScanSquare(d.nominal_m[:2].copy(), cfg.footholds.map_size_m, z)
+            if walk.can_scan(sq, pose):
+                ask.append(leg)
+                squares.append(sq)
+            elif scans[leg] == 0:
+                unreachable += 1
         if ask:
-            fm_z = [float(np.nanmean(new[leg].foot_map.elevation_m))
-                    if new[leg].n_defined else float(new[leg].nominal_m[2]) for leg in ask]
-            squares = [ScanSquare(new[leg].nominal_m[:2].copy(), cfg.footholds.map_size_m, z)
-                       for leg, z in zip(ask, fm_z, strict=True)]
-            pose = pipe.pose
-            wait = walk.scan(ev.t_ns, tuple(ask), squares, np.eye(4) if pose is None else pose)
+            wait = walk.scan(ev.t_ns, tuple(ask), squares, pose)
             for leg in ask:
                 scans[leg] += 1
                 waited[leg] += wait
@@ -177,11 +199,14 @@ def run_closed_loop(settings: SimSettings, cfg: Config, rules: RuleSet, policy: 
             if leg in ask:
                 continue
             d = new.get(leg, last.get(leg) if ev.retry else None)
+            pose = pipe.pose
+            body_z = float(pose[2, 3]) if pose is not None else cfg.robot.body_height_m
             contact, td_ns, kind, index = _carry_out(walk, cfg, policy, leg, ev.t_ns, d,
-                                                     tolerance_m)
+                                                     tolerance_m, body_z)
             steps.append(StepOutcome(len(steps), policy.name, leg, kind, lifted[leg], td_ns,
                                      contact.planned_m, contact.foot_m, contact.dz_m,
-                                     contact.outcome, scans[leg], waited[leg] * 1e-9, index))
+                                     contact.outcome, requested[leg], scans[leg],
+                                     waited[leg] * 1e-9, index))
     pipe.feed(walk.finish())
     sim = _simulation(walk, settings)
     stats = {"policy": policy.name, "steps": len(steps), "decisions": len(recorder.decisions),
@@ -189,6 +214,8 @@ def run_closed_loop(settings: SimSettings, cfg: Config, rules: RuleSet, policy: 
              "steps_with_scan": sum(1 for s in steps if s.scans),
              "redecisions_changed": retries_changed,
              "out_of_workspace": walk.out_of_workspace,
+             "requests_unreachable": unreachable,
+             "steps_with_request": sum(1 for s in steps if s.request),
              "log_s": round((walk.run_end_ns - walk.end_ns) * 1e-9 + settings.duration_s, 3)}
     for name in ("expected", "collision", "stumble", "early"):
         stats[name] = sum(1 for s in steps if s.outcome == name)
@@ -223,7 +250,7 @@ def outcomes_csv(steps: Sequence[StepOutcome]) -> bytes:
         p, t = s.planned_m, s.true_m
         lines.append(f"{s.index},{s.policy},{s.leg},{s.kind},{s.t_liftoff_ns},{s.t_touchdown_ns},"
                      f"{p[0]:.6f},{p[1]:.6f},{p[2]:.6f},{t[0]:.6f},{t[1]:.6f},{t[2]:.6f},"
-                     f"{s.dz_m:.6f},{s.outcome},{s.scans},{s.scan_s:.3f},{s.decision}")
+                     f"{s.dz_m:.6f},{s.outcome},{str(s.request).lower()},{s.scans},{s.scan_s:.3f},{s.decision}")
     return ("\n".join(lines) + "\n").encode("ascii")
 
 

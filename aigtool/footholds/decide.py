@@ -2,8 +2,9 @@
 
 Design brief section 3 fixes the reading:
 
-- cred(L), eq. 4: ``min(mean, median)`` of the cell credibilities of L, an undefined cell
-  counting 0. ``cred(L) <= cred_min`` carries a scan request for the region of L.
+- cred(L), eq. 4: ``min(mean, median)`` of the credibilities of the defined cells of L (a
+  cell never measured is left out; fewer than a quarter of the cells defined gives 0).
+  ``cred(L) <= cred_min`` carries a scan request for the region of L.
 - The choice, eq. 5-6: the distance of eq. 5 is normalised by the largest distance in L, so
   the weight of a cell is ``1 / (1 + d / d_max)`` (``k_l = "paper"``): a border cell needs twice
   the credibility of a centre cell. The score of a cell is ``cred * weight``. Undefined cells
@@ -20,7 +21,7 @@ import numpy.typing as npt
 
 from aigtool.footholds.footmap import FootMap
 
-__all__ = ["K_L_CHOICES", "Choice", "Decision", "choose", "decide", "distance_weights",
+__all__ = ["K_L_CHOICES", "MIN_DEFINED_SHARE", "Choice", "Decision", "choose", "decide", "distance_weights",
            "map_credibility"]
 
 F64 = npt.NDArray[np.float64]
@@ -28,24 +29,40 @@ K_L_CHOICES = ("paper",)
 """Distance weightings of eq. 5 that :func:`distance_weights` knows ("paper" = eq. 6)."""
 
 
-def map_credibility(credibility: npt.ArrayLike) -> float:
-    """Return cred(L) of eq. 4: min(mean, median) of the cell credibilities, NaN counting 0.
+MIN_DEFINED_SHARE = 0.25
+"""cred(L) is 0 (a scan request) when fewer than this share of the cells of L is defined."""
+
+
+def map_credibility(credibility: npt.ArrayLike, defined: npt.ArrayLike | None = None) -> float:
+    """Return cred(L) of eq. 4: min(mean, median) of the credibilities of the defined cells.
+
+    Cells never measured (or out of the foot's reach) carry no credibility either way: they
+    are left out of the mean and the median (docs/footholds.md). A foot map with fewer than
+    :data:`MIN_DEFINED_SHARE` of its cells defined has cred(L) = 0: there is too little to
+    decide on.
 
     Parameters
     ----------
     credibility : array_like of float, any shape, at least one element
-        Cell credibilities in [0, 1]; NaN (an undefined cell) counts as 0.
+        Cell credibilities in [0, 1]; NaN marks an undefined cell.
+    defined : array_like of bool, same shape, optional
+        Which cells are defined (default: the cells whose credibility is not NaN).
     """
     c = np.asarray(credibility, dtype=np.float64).ravel()
     if c.size == 0:
         raise ValueError("credibility must hold at least one cell")
-    c = np.where(np.isnan(c), 0.0, c)
+    ok = ~np.isnan(c)
+    if defined is not None:
+        ok &= np.asarray(defined, dtype=np.bool_).ravel()
+    c_def = c[ok]
+    if c_def.size == 0 or c_def.size < MIN_DEFINED_SHARE * c.size:
+        return 0.0
     # The median as np.median computes it (the middle value, or the mean of the two middle
     # ones), without its general machinery: this runs before every step.
-    s = np.sort(c)
+    s = np.sort(c_def)
     mid = s.size // 2
     median = s[mid] if s.size % 2 else (s[mid - 1] + s[mid]) / 2.0
-    return float(min(c.mean(), median))
+    return float(min(c_def.mean(), median))
 
 
 def distance_weights(distance_m: npt.ArrayLike, k_l: str = "paper") -> F64:
@@ -195,7 +212,7 @@ def decide(fmap: FootMap, nominal_m: npt.ArrayLike, *, cred_min: float, k_l: str
         raise ValueError(f"nominal_m must be (x, y, z), got shape {p_v.shape}")
     centres = fmap.centres_xy_m
     dist = np.hypot(centres[..., 0] - p_v[0], centres[..., 1] - p_v[1])
-    cred_l = map_credibility(fmap.credibility)
+    cred_l = map_credibility(fmap.credibility, fmap.defined)
     choice = choose(fmap.elevation_m, fmap.credibility, dist, k_l)
     if choice.cell is None:
         chosen = np.full(3, np.nan)

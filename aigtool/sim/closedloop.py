@@ -34,7 +34,7 @@ from aigtool.ingest.serial import decode_bytes, encode_records
 from aigtool.robot import RobotModel
 from aigtool.robot.head import head_aim
 from aigtool.sim.gait import GRAVITY_MPS2, BodyState, GaitParams, _slide_caps, plan_walk
-from aigtool.sim.sensors import head_scan, joint_angles, quantize, range_readings
+from aigtool.sim.sensors import joint_angles, quantize, range_readings
 from aigtool.sim.simulate import (
     JOINT_PERIOD_NS,
     RANGE_SENSORS,
@@ -58,6 +58,11 @@ SCAN_DWELL_S = 1.0
 """How long the head sweeps one requested square while the robot waits."""
 RAMP_NS = 40_000_000
 """A foot takes its load (and gives it back) within this time."""
+FOOT_SCAN_NEAR_M, FOOT_SCAN_FAR_M = 0.45, 0.75
+"""The head's sweep in the closed loop: this far ahead of the body origin (base_link x)."""
+FOOT_SCAN_HALF_WIDTH_M = 0.55
+"""... and this far left and right: the foot maps of both foot tracks (y = +-0.35 +- 0.175)."""
+FOOT_SCAN_DEPTH_PERIOD_S = 0.37
 _FOCUS_PERIODS_S = (0.37, 0.23)  # Lissajous sweep over a square (as the virtual robot's)
 _SEED_STREAMS = ("forces", "imu", "laser", "ir", "survey")
 
@@ -262,6 +267,13 @@ class ClosedLoopWalk:
             self._end_swing(i)
         return self._make_until(self.end_ns)
 
+    def can_scan(self, square: ScanSquare, pose_bel: np.ndarray) -> bool:
+        """Return whether the head can aim at the centre of `square` from pose `pose_bel`."""
+        pose = np.asarray(pose_bel, dtype=np.float64)
+        c = np.array([square.center_xy_m[0], square.center_xy_m[1], square.ground_z_m])
+        target_b = (c - pose[:3, 3]) @ pose[:3, :3]
+        return bool(head_aim(target_b[None, :], self.model.head)[2][0])
+
     def scan(self, t_ns: int, legs: tuple[str, ...], squares: list[ScanSquare],
              pose_bel: np.ndarray) -> int:
         """Set `legs` down again, wait while the head sweeps `squares`; return the wait (ns).
@@ -324,6 +336,32 @@ class ClosedLoopWalk:
         st.steps += 1
         self.touchdowns.append((td_ns, i, contact.foot_m.copy()))
         return contact, td_ns
+
+    def reachable(self, leg: str, foot_m: F64, margin_m: float = 0.02) -> bool:
+        """Return whether `leg` can stand on `foot_m` (true world) from touch-down to lift-off.
+
+        The leg's inverse kinematics at the planned touch-down and next lift-off body poses,
+        for the point and for it `margin_m` lower and higher (a foot may meet the ground off
+        its plan), and slid back by the slip of the stance.
+        """
+        i = LEG_NAMES.index(leg)
+        k = self.legs[i].steps
+        p = self.plan
+        tau_td = float(p.td_time_s[i][k + 1])
+        tau_lo = (float(p.lo_time_s[i][k + 1]) if k + 1 < p.lo_time_s[i].shape[0]
+                  else p.profile.walk_end_s)
+        body = p.body_state(np.array([tau_td, tau_lo]))
+        slide = p.slip_gain * (body.position_m[1, :2] - body.position_m[0, :2])
+        pts = np.repeat(np.asarray(foot_m, dtype=np.float64)[None, :], 6, axis=0)
+        pts[:, 2] += np.array([0.0, -margin_m, margin_m] * 2)
+        pts[3:, :2] -= slide
+        feet = np.zeros((6, len(LEG_NAMES), 3))
+        for j in range(6):
+            b = j // 3
+            rel = pts[j] - body.position_m[b]
+            feet[j] = (body.rotation[b].T @ rel)[None, :]
+        _, ok = self.model.feet_ik(feet)
+        return bool(ok[:, i].all())
 
     def _end_swing(self, i: int) -> None:
         st = self.legs[i]
@@ -404,8 +442,7 @@ class ClosedLoopWalk:
 
     def _head(self, t_ns: I64) -> tuple[F64, F64]:
         """Return the head's pan and tilt at robot times: its scan line, or a requested square."""
-        tau_head = (t_ns - START_NS).astype(np.float64) * 1e-9
-        pan, tilt = head_scan(tau_head, self.plan, self.cfg.sim)
+        pan, tilt = self._foot_scan(t_ns)
         for f in self._focus:
             sel = (t_ns >= f.start_ns) & (t_ns < f.end_ns)
             if not sel.any():
@@ -423,6 +460,30 @@ class ClosedLoopWalk:
             p, q, ok = head_aim(target_b, self.model.head)
             idx = np.flatnonzero(sel)[ok]
             pan[idx], tilt[idx] = p[ok], q[ok]
+        return pan, tilt
+
+    def _foot_scan(self, t_ns: I64) -> tuple[F64, F64]:
+        """Return the head's pan and tilt sweeping the ground where the feet will step.
+
+        The laser spot sweeps across both foot tracks and their foot maps (y within
+        +-``FOOT_SCAN_HALF_WIDTH_M``) with the period of ``sim.scan_period_s``, and runs back
+        and forth between ``FOOT_SCAN_NEAR_M`` and ``FOOT_SCAN_FAR_M`` ahead of the body
+        with a period incommensurate with it: the ground the front feet will step on next
+        is covered cell by cell before they lift (the middle and rear feet step on ground
+        the front of the robot has passed), aimed at the nominal ground.
+        """
+        tau = (t_ns - START_NS).astype(np.float64) * 1e-9
+        target = np.empty((t_ns.shape[0], 3))
+        mid, half = 0.5 * (FOOT_SCAN_NEAR_M + FOOT_SCAN_FAR_M), 0.5 * (FOOT_SCAN_FAR_M
+                                                                       - FOOT_SCAN_NEAR_M)
+        target[:, 0] = mid + half * np.sin(2 * math.pi * tau / FOOT_SCAN_DEPTH_PERIOD_S)
+        target[:, 1] = FOOT_SCAN_HALF_WIDTH_M * np.sin(2 * math.pi * tau
+                                                       / self.cfg.sim.scan_period_s)
+        target[:, 2] = -self.model.body_height_m
+        pan, tilt, ok = head_aim(target, self.model.head)
+        if not np.all(ok):
+            raise AigtoolError("simulate: the closed loop's foot scan is outside the head's "
+                               "reach (robot.head limits)")
         return pan, tilt
 
     def _make_until(self, t_end_ns: int) -> list[Record]:

@@ -23,15 +23,25 @@ def test_eq4_median_below_mean() -> None:
     assert map_credibility([0.1, 0.1, 0.1, 0.1, 1.0]) == pytest.approx(0.1)
 
 
-def test_eq4_undefined_cells_count_zero() -> None:
-    cred = np.array([[0.8, np.nan], [np.nan, 0.8]])
-    # mean 0.4, median (0, 0, 0.8, 0.8) = 0.4
-    assert map_credibility(cred) == pytest.approx(0.4)
+def test_eq4_undefined_cells_are_left_out() -> None:
+    cred = np.array([[0.8, np.nan], [np.nan, 0.6]])
+    # the two defined cells: mean 0.7, median 0.7
+    assert map_credibility(cred) == pytest.approx(0.7)
+    # the same through a mask (a foot map stores 0 where undefined)
+    assert map_credibility(np.nan_to_num(cred), np.isfinite(cred)) == pytest.approx(0.7)
     assert map_credibility(np.full((3, 3), np.nan)) == 0.0
 
 
+def test_eq4_too_few_defined_cells_give_zero() -> None:
+    cred = np.full((7, 7), np.nan)
+    cred.ravel()[:12] = 0.9  # 12 of 49 < a quarter
+    assert map_credibility(cred) == 0.0
+    cred.ravel()[12] = 0.9   # 13 of 49 >= a quarter
+    assert map_credibility(cred) == pytest.approx(0.9)
+
+
 @given(arrays(np.float64, st.integers(1, 49), elements=st.floats(0.0, 1.0)))
-def test_eq4_is_at_most_mean_and_median(c: np.ndarray) -> None:
+def test_eq4_is_at_most_mean_and_median_of_a_full_map(c: np.ndarray) -> None:
     v = map_credibility(c)
     assert 0.0 <= v <= 1.0
     assert v <= c.mean() + 1e-12 and v <= np.median(c) + 1e-12
