@@ -35,13 +35,18 @@ class NoBuildError(AigtoolError):
 @click.option("--no-align", is_flag=True,
               help="Take the survey as given, even when --truth could place it in the frame of a "
                    "leg-odometry build.")
+@click.option("--outcomes", "outcomes", type=_PATH, multiple=True,
+              help="A closed-loop run's outcomes.csv (repeatable; default: the one beside the "
+                   "build's log and its sibling policies, if any): outcomes per policy and step "
+                   "kind, and the map lift over blind.")
 @click.option("--png", "png_path", type=_PATH, default=None,
               help="Write the error map with the foothold outcomes to this PNG.")
 @config_option
 @force_option
 def command(survey_path: Path, build_dir: Path | None, as_json: bool, tolerance_m: float,
             corridor_m: float, truth_path: Path | None, decisions_path: Path | None,
-            png_path: Path | None, no_align: bool, config_path: Path | None, force: bool) -> None:
+            png_path: Path | None, no_align: bool, config_path: Path | None, force: bool,
+            outcomes: tuple[Path, ...] = ()) -> None:
     """Measure a build's map and foothold decisions against a surveyed terrain.
 
     Map: elevation MAE, RMSE and 95th percentile over classified cells, coverage of the walked
@@ -69,9 +74,15 @@ def command(survey_path: Path, build_dir: Path | None, as_json: bool, tolerance_
                              decisions_path=decisions_path, align=not no_align)
     if png_path is not None:
         write_metrics_png(png_path, result, force=force)
+    from aigtool.report.outcomes import find_outcomes, outcome_report, outcome_table
+
+    paths = list(outcomes) or find_outcomes(build_dir)
+    closed = outcome_report(paths) if paths else None
     if as_json:
-        click.echo(to_json(result.report))
+        click.echo(to_json(dict(result.report, closed_loop=closed) if closed else result.report))
     else:
         click.echo(format_table(result.report))
+        if closed:
+            click.echo(outcome_table(closed))
         if png_path is not None:
             click.echo(f"wrote {png_path}")
