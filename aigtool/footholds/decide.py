@@ -21,8 +21,8 @@ import numpy.typing as npt
 
 from aigtool.footholds.footmap import FootMap
 
-__all__ = ["K_L_CHOICES", "MIN_DEFINED_SHARE", "Choice", "Decision", "choose", "decide", "distance_weights",
-           "map_credibility"]
+__all__ = ["K_L_CHOICES", "MIN_DEFINED_SHARE", "Choice", "Decision", "choose", "decide",
+           "distance_weights", "map_credibility"]
 
 F64 = npt.NDArray[np.float64]
 K_L_CHOICES = ("paper",)

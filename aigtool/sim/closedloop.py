@@ -44,7 +44,6 @@ from aigtool.sim.simulate import (
     _check,
     _merge,
     _static_transforms,
-    _ticks,
 )
 from aigtool.sim.swing import Contact, SwingPlan, execute_swing, true_points
 from aigtool.sim.terrain import make_terrain

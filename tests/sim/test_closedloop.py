@@ -9,8 +9,7 @@ import pytest
 from click.testing import CliRunner
 
 from aigtool.build import run_build
-from aigtool.closedloop import OUTCOME_COLUMNS, ClosedLoopResult, run_closed_loop, \
-    write_closed_loop
+from aigtool.closedloop import OUTCOME_COLUMNS, ClosedLoopResult, run_closed_loop, write_closed_loop
 from aigtool.commands.simulate import command
 from aigtool.config import load_config
 from aigtool.footholds import StepPlanner
