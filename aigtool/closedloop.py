@@ -24,7 +24,7 @@ import numpy as np
 from aigtool.build import pose_source_for
 from aigtool.config import LEG_NAMES, Config
 from aigtool.errors import OutputError
-from aigtool.footholds import Decision, DecisionRecorder
+from aigtool.footholds import Decision, DecisionRecorder, choose
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.pipeline import Pipeline
 from aigtool.report.files import atomic_output_dir
@@ -46,7 +46,8 @@ WORKSPACE_M = 0.10
 """A foothold farther than this from the gait's own touch-down point is out of the leg's reach."""
 OUTCOME_COLUMNS = ("index", "policy", "leg", "kind", "t_liftoff_ns", "t_touchdown_ns",
                    "planned_x", "planned_y", "planned_z", "true_x", "true_y", "true_z", "dz_m",
-                   "outcome", "request", "scans", "scan_s", "decision")
+                   "outcome", "request", "scans", "scan_s", "decision",
+                   "foothold")
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,7 @@ class StepOutcome:
     scans: int
     scan_s: float        # the time the robot waited for this step's scans
     decision: int        # index of the decision carried out in decisions.csv, -1 = none
+    foothold: str        # "decision" (the policy's), "reach" or "gait" (see _carry_out)
 
 
 @dataclass
@@ -99,10 +101,33 @@ def _cell_height(fm: Any, xy: np.ndarray) -> float:
     return float(fm.elevation_m[ij[0], ij[1]])
 
 
+def _reachable_cell(fm: Any, nominal: np.ndarray, gait_td: np.ndarray,
+                    in_reach: Any, tries: int = 8) -> np.ndarray | None:
+    """Return the cell of eq. 5 among the cells of L within the leg's reach, or None."""
+    centres = fm.centres_xy_m
+    elev = np.where(np.hypot(centres[..., 0] - gait_td[0], centres[..., 1] - gait_td[1])
+                    <= WORKSPACE_M, fm.elevation_m, np.nan)
+    dist = np.hypot(centres[..., 0] - nominal[0], centres[..., 1] - nominal[1])
+    for _ in range(tries):
+        cell = choose(elev, fm.credibility, dist).cell
+        if cell is None:
+            return None
+        p = np.array([centres[cell][0], centres[cell][1], elev[cell]])
+        if in_reach(p):
+            return p
+        elev[cell] = np.nan
+    return None
+
+
 def _carry_out(walk: ClosedLoopWalk, cfg: Config, policy: Policy, leg: str, t_ns: int,
                d: Decision | None, tolerance_m: float, body_z: float
-               ) -> tuple[Any, int, str, int]:
-    """Return the contact, touch-down time, step kind and decision index of `leg`'s step."""
+               ) -> tuple[Any, int, str, int, str]:
+    """Return the contact, touch-down time, step kind, decision index and foothold source.
+
+    The source is ``decision`` (the policy's foothold), ``reach`` (the decision was out of the
+    leg's reach: the best cell of L within it) or ``gait`` (the walking controller's own
+    point: no decision, no step vector yet, or no cell of L within reach).
+    """
     true_lift = walk.lift_position(leg, t_ns)
     if d is None or not np.any(d.step_xy_m):
         # No lift-off seen, or a decision without a step vector (a leg's first step: the
@@ -114,21 +139,35 @@ def _carry_out(walk: ClosedLoopWalk, cfg: Config, policy: Policy, leg: str, t_ns
         lift_bel = true_lift.copy() if d is None else d.lift_m
         nominal = np.array([lift_bel[0] + step[0], lift_bel[1] + step[1], lift_bel[2]])
         target, heights, index = nominal, np.zeros(0), -1 if d is None else d.index
+        source = "gait"
     else:
         lift_bel, nominal, index = d.lift_m, d.nominal_m, d.index
+        source = "decision"
         fm = d.foot_map
         alg2 = policy.decision == "alg2" and d.chosen_cell is not None
         target = d.chosen_m if alg2 else np.array([nominal[0], nominal[1], lift_bel[2]])
         # The walking controller's workspace: a foothold too far from the gait's own
         # touch-down point (in the robot's belief), or one the leg cannot stand on until its
-        # next lift-off, cannot be reached; the leg steps to the gait's point instead.
+        # next lift-off, cannot be reached; the controller takes the best cell of L (eq. 5)
+        # among those it can reach, or else the gait's own point.
         i = LEG_NAMES.index(leg)
-        gait_td = walk.plan.td_xyz_m[i][walk.legs[i].steps + 1] - (true_lift - lift_bel)
-        if (float(np.hypot(*(target[:2] - gait_td[:2]))) > WORKSPACE_M
-                or not walk.reachable(leg, target + (true_lift - lift_bel))):
+        offset = true_lift - lift_bel
+        gait_td = walk.plan.td_xyz_m[i][walk.legs[i].steps + 1] - offset
+
+        def in_reach(p: np.ndarray) -> bool:
+            return (float(np.hypot(*(p[:2] - gait_td[:2]))) <= WORKSPACE_M
+                    and walk.reachable(leg, p + offset))
+
+        if not in_reach(target):
             walk.out_of_workspace += 1
-            z = _cell_height(fm, gait_td[:2]) if alg2 else float("nan")
-            target = np.array([gait_td[0], gait_td[1], z if np.isfinite(z) else lift_bel[2]])
+            best = _reachable_cell(fm, nominal, gait_td, in_reach) if alg2 else None
+            if best is not None:
+                target, source = best, "reach"
+            else:
+                z = _cell_height(fm, gait_td[:2]) if alg2 else float("nan")
+                target = np.array([gait_td[0], gait_td[1],
+                                   z if np.isfinite(z) else lift_bel[2]])
+                source = "gait"
         heights = (path_heights(fm.elevation_m, fm.origin_xy_m, fm.cell_m, lift_bel, target)
                    if alg2 else np.zeros(0))
     swing = plan_swing(lift_bel, target, heights, cfg.sim.swing_clearance_m)
@@ -139,7 +178,7 @@ def _carry_out(walk: ClosedLoopWalk, cfg: Config, policy: Policy, leg: str, t_ns
     contact, td_ns = walk.step(leg, t_ns, swing, lift_bel, tolerance_m)
     nominal_true = true_lift + (nominal - lift_bel)
     kind = _step_kind(walk, true_lift, nominal_true, cfg.footholds.cell_m)
-    return contact, td_ns, kind, index
+    return contact, td_ns, kind, index, source
 
 
 def run_closed_loop(settings: SimSettings, cfg: Config, rules: RuleSet, policy: Policy, *,
@@ -201,12 +240,12 @@ def run_closed_loop(settings: SimSettings, cfg: Config, rules: RuleSet, policy: 
             d = new.get(leg, last.get(leg) if ev.retry else None)
             pose = pipe.pose
             body_z = float(pose[2, 3]) if pose is not None else cfg.robot.body_height_m
-            contact, td_ns, kind, index = _carry_out(walk, cfg, policy, leg, ev.t_ns, d,
+            contact, td_ns, kind, index, source = _carry_out(walk, cfg, policy, leg, ev.t_ns, d,
                                                      tolerance_m, body_z)
             steps.append(StepOutcome(len(steps), policy.name, leg, kind, lifted[leg], td_ns,
                                      contact.planned_m, contact.foot_m, contact.dz_m,
                                      contact.outcome, requested[leg], scans[leg],
-                                     waited[leg] * 1e-9, index))
+                                     waited[leg] * 1e-9, index, source))
     pipe.feed(walk.finish())
     sim = _simulation(walk, settings)
     stats = {"policy": policy.name, "steps": len(steps), "decisions": len(recorder.decisions),
@@ -250,7 +289,8 @@ def outcomes_csv(steps: Sequence[StepOutcome]) -> bytes:
         p, t = s.planned_m, s.true_m
         lines.append(f"{s.index},{s.policy},{s.leg},{s.kind},{s.t_liftoff_ns},{s.t_touchdown_ns},"
                      f"{p[0]:.6f},{p[1]:.6f},{p[2]:.6f},{t[0]:.6f},{t[1]:.6f},{t[2]:.6f},"
-                     f"{s.dz_m:.6f},{s.outcome},{str(s.request).lower()},{s.scans},{s.scan_s:.3f},{s.decision}")
+                     f"{s.dz_m:.6f},{s.outcome},{str(s.request).lower()},{s.scans},{s.scan_s:.3f},{s.decision},"
+                     f"{s.foothold}")
     return ("\n".join(lines) + "\n").encode("ascii")
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -30,6 +31,8 @@ __all__ = ["TERRAIN_NAMES", "Box", "Cylinder", "Ellipsoid", "Plane", "SineGround
 _INF = math.inf
 
 
+_MANY_BOXES = 16
+"""A terrain with this many boxes or more evaluates their heights all at once."""
 _PARALLEL_REACH_M = 1000.0
 """No ray of a terrain is followed further than this (the laser's range is 5 m)."""
 
@@ -285,13 +288,38 @@ class Terrain:
     survey_bounds_m: tuple[float, float, float, float]
     open_ended: bool = False
 
+    @cached_property
+    def _box_table(self) -> F64 | None:
+        """Return the boxes as rows (x0, x1, y0, y1, top) when there are many, else None."""
+        boxes = [s for s in self.solids if isinstance(s, Box)]
+        if len(boxes) < _MANY_BOXES:
+            return None
+        return np.array([[b.x0_m, b.x1_m, b.y0_m, b.y1_m, b.top_m] for b in boxes])
+
     def height(self, x: ArrayLike, y: ArrayLike) -> F64:
         """Return the terrain height (metres, odom) at points (x, y) of any common shape."""
         xa = np.asarray(x, dtype=np.float64)
         ya = np.asarray(y, dtype=np.float64)
-        z = np.full(np.broadcast(xa, ya).shape, -_INF)
+        shape = np.broadcast(xa, ya).shape
+        z = np.full(shape, -_INF)
+        table = self._box_table if int(np.prod(shape)) <= 2048 else None
         for s in self.solids:
-            z = np.maximum(z, s.height(xa, ya))
+            if table is None or not isinstance(s, Box):
+                z = np.maximum(z, s.height(xa, ya))
+        if table is not None:
+            # Many boxes (the stepping blocks) and few points (the closed loop's foot
+            # queries): all boxes at once, in slices of points -- the same values as one box
+            # at a time (a maximum of the same tops); for many points the loop is faster.
+            px = np.broadcast_to(xa, shape).ravel()
+            py = np.broadcast_to(ya, shape).ravel()
+            flat = z.ravel()
+            for lo in range(0, px.shape[0], 4096):
+                qx, qy = px[lo:lo + 4096, None], py[lo:lo + 4096, None]
+                inside = ((qx >= table[:, 0]) & (qx <= table[:, 1]) & (qy >= table[:, 2])
+                          & (qy <= table[:, 3]))
+                tops = np.where(inside, table[:, 4], -_INF).max(axis=1)
+                flat[lo:lo + 4096] = np.maximum(flat[lo:lo + 4096], tops)
+            z = flat.reshape(shape)
         return z
 
     def raycast(self, origins_m: ArrayLike, dirs: ArrayLike, max_range_m: float = 50.0) -> F64:

@@ -16,7 +16,8 @@ def write(path: Path, policy: str, rows: list[tuple[str, str, str]]) -> Path:
     lines = [",".join(OUTCOME_COLUMNS)]
     for i, (leg, kind, outcome) in enumerate(rows):
         lines.append(f"{i},{policy},{leg},{kind},0,1,0,0,0,0,0,0,0.0,{outcome},"
-                     f"{'true' if i == 0 else 'false'},{int(i == 0)},{1.5 if i == 0 else 0},{i}")
+                     f"{'true' if i == 0 else 'false'},{int(i == 0)},{1.5 if i == 0 else 0},"
+                     f"{i},decision")
     path.write_text("\n".join(lines) + "\n")
     return path
 

@@ -27,7 +27,7 @@ def unit(v: list[float]) -> np.ndarray:
 
 
 def test_names() -> None:
-    assert TERRAIN_NAMES == ("parcours", "outdoor", "flat", "slope")
+    assert TERRAIN_NAMES == ("parcours", "outdoor", "flat", "slope", "stairs", "blocks")
     with pytest.raises(ValueError, match="unknown terrain 'moon'; expected one of parcours"):
         make_terrain("moon")
 
@@ -155,3 +155,26 @@ def test_hit_point_is_on_the_surface(name: str, x: float, y: float, dx: float, d
     after = o[0] + (r + 1e-6) * d[0]
     assert before[2] > float(t.height(before[:1], before[1:2])[0]) - 1e-7
     assert after[2] <= float(t.height(after[:1], after[1:2])[0]) + 1e-7
+
+
+@pytest.mark.parametrize("name", ["stairs", "blocks"])
+def test_the_step_courses_make_most_steps_not_level(name: str) -> None:
+    from aigtool.config import load_config
+    from aigtool.robot import RobotModel
+    from aigtool.sim.gait import GaitParams, plan_walk
+
+    cfg = load_config(None)
+    s = cfg.sim
+    params = GaitParams(gait="tripod", speed_mps=s.speed_mps, stride_m=s.stride_m,
+                        swing_clearance_m=s.swing_clearance_m, odometry_error=0.03,
+                        body_tilt_gain=s.body_tilt_gain, rest_s=s.rest_s)
+    t = make_terrain(name)
+    plan = plan_walk(t, RobotModel.from_config(cfg.robot), params, 110.0)
+    k = np.linspace(-0.025, 0.025, 5)
+    changed = total = 0
+    for td, lo in zip(plan.td_xyz_m, plan.lo_xyz_m, strict=True):
+        for a, b in zip(lo, td[1:], strict=True):
+            around = t.height(b[0] + k[:, None], b[1] + k[None, :])
+            changed += abs(b[2] - a[2]) > 0.03 or float(np.ptp(around)) > 0.03
+            total += 1
+    assert total > 300 and changed / total >= 0.4, (changed, total)
