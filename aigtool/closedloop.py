@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -102,14 +102,14 @@ def _cell_height(fm: Any, xy: np.ndarray) -> float:
 
 
 def _reachable_cell(fm: Any, nominal: np.ndarray, gait_td: np.ndarray,
-                    in_reach: Any, tries: int = 8) -> np.ndarray | None:
+                    in_reach: Any, k_l: str, tries: int = 8) -> np.ndarray | None:
     """Return the cell of eq. 5 among the cells of L within the leg's reach, or None."""
     centres = fm.centres_xy_m
     elev = np.where(np.hypot(centres[..., 0] - gait_td[0], centres[..., 1] - gait_td[1])
                     <= WORKSPACE_M, fm.elevation_m, np.nan)
     dist = np.hypot(centres[..., 0] - nominal[0], centres[..., 1] - nominal[1])
     for _ in range(tries):
-        cell = choose(elev, fm.credibility, dist).cell
+        cell = choose(elev, fm.credibility, dist, k_l).cell
         if cell is None:
             return None
         p = np.array([centres[cell][0], centres[cell][1], elev[cell]])
@@ -160,7 +160,8 @@ def _carry_out(walk: ClosedLoopWalk, cfg: Config, policy: Policy, leg: str, t_ns
 
         if not in_reach(target):
             walk.out_of_workspace += 1
-            best = _reachable_cell(fm, nominal, gait_td, in_reach) if alg2 else None
+            best = (_reachable_cell(fm, nominal, gait_td, in_reach, policy.k_l or cfg.footholds.k_l)
+                    if alg2 else None)
             if best is not None:
                 target, source = best, "reach"
             else:
@@ -191,7 +192,8 @@ def run_closed_loop(settings: SimSettings, cfg: Config, rules: RuleSet, policy: 
         Invalid settings, or a foot the leg cannot reach.
     """
     walk = ClosedLoopWalk(settings, cfg, ranges=policy.ranges)
-    recorder = DecisionRecorder(cfg.footholds)
+    fcfg = cfg.footholds if policy.k_l is None else replace(cfg.footholds, k_l=policy.k_l)
+    recorder = DecisionRecorder(fcfg)
     pipe = Pipeline(cfg, rules, pose_source=pose_source_for(cfg, []), on_liftoff=recorder)
     steps: list[StepOutcome] = []
     scans = dict.fromkeys(LEG_NAMES, 0)

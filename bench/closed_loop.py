@@ -39,7 +39,7 @@ from aigtool.sim.policies import POLICIES  # noqa: E402
 from aigtool.sim.simulate import settings_from_config  # noqa: E402
 
 SECTION = "## Closed loop"
-POLICY_NAMES = ("aig", "feet", "blind")
+POLICY_NAMES = ("aig", "edge", "feet", "blind")
 PAPER_UP = (65.0, 5.0, 30.0)  # paper IV, upward steps: expected, collision, early
 
 

@@ -114,7 +114,7 @@ def _replay(build: Path, cfg: Any, step: tuple[float, float] | None,
               help="Override footholds.cred_min (replays the log).")
 @click.option("--size", "size_m", type=click.FloatRange(0.05, 5.0), default=None, metavar="M",
               help="Override footholds.map_size_m, metres (replays the log).")
-@click.option("--k-l", "k_l", type=click.Choice(("paper",)), default=None,
+@click.option("--k-l", "k_l", type=click.Choice(("paper", "edge")), default=None,
               help="Override footholds.k_l (replays the log).")
 @click.option("--step", "step_text", default=None, metavar="DX,DY",
               help="Fixed step vector, metres, in the body's heading frame (x forward, y left) "

@@ -10,6 +10,8 @@ Design brief section 3 fixes the reading:
   the credibility of a centre cell. The score of a cell is ``cred * weight``. Undefined cells
   are never chosen; when no cell is defined the decision is "none" and the nominal position is
   kept. Ties go to the cell nearest P_v, then to the lower flat index (``i * n + j``).
+- ``k_l = "edge"`` (beyond the paper, docs/footholds.md): the score of a cell at a step edge
+  (a defined neighbour more than 3 cm higher or lower) is multiplied by 0.25.
 """
 
 from __future__ import annotations
@@ -21,12 +23,17 @@ import numpy.typing as npt
 
 from aigtool.footholds.footmap import FootMap
 
-__all__ = ["K_L_CHOICES", "MIN_DEFINED_SHARE", "Choice", "Decision", "choose", "decide",
-           "distance_weights", "map_credibility"]
+__all__ = ["EDGE_FACTOR", "EDGE_JUMP_M", "K_L_CHOICES", "MIN_DEFINED_SHARE", "Choice",
+           "Decision", "choose", "decide", "distance_weights", "edge_factors", "map_credibility"]
 
 F64 = npt.NDArray[np.float64]
-K_L_CHOICES = ("paper",)
-"""Distance weightings of eq. 5 that :func:`distance_weights` knows ("paper" = eq. 6)."""
+K_L_CHOICES = ("paper", "edge")
+"""Weightings of eq. 5: "paper" = eq. 6; "edge" = eq. 6 and the edge margin
+(:func:`edge_factors`)."""
+EDGE_JUMP_M = 0.03
+"""A cell of L whose height differs from a defined neighbour's by more than this is at an edge."""
+EDGE_FACTOR = 0.25
+"""With ``k_l = "edge"`` the score of a cell at an edge is multiplied by this."""
 
 
 MIN_DEFINED_SHARE = 0.25
@@ -65,10 +72,30 @@ def map_credibility(credibility: npt.ArrayLike, defined: npt.ArrayLike | None = 
     return float(min(c_def.mean(), median))
 
 
+def edge_factors(elevation_m: npt.ArrayLike) -> F64:
+    """Return the edge margin of every cell: :data:`EDGE_FACTOR` at an edge, else 1.
+
+    A defined cell is at an edge when one of its eight neighbours in L is defined and lies
+    more than :data:`EDGE_JUMP_M` higher or lower: a foot set down there may land on the other
+    level (its position is known to a few centimetres). Beyond the paper (docs/footholds.md).
+    """
+    e = np.asarray(elevation_m, dtype=np.float64)
+    pad = np.pad(e, 1, constant_values=np.nan)
+    n, m = e.shape
+    jump = np.zeros(e.shape, dtype=np.bool_)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di or dj:
+                nb = pad[1 + di:1 + di + n, 1 + dj:1 + dj + m]
+                with np.errstate(invalid="ignore"):
+                    jump |= np.abs(nb - e) > EDGE_JUMP_M
+    return np.where(jump, EDGE_FACTOR, 1.0)
+
+
 def distance_weights(distance_m: npt.ArrayLike, k_l: str = "paper") -> F64:
     """Return the eq. 5 factor of every cell, shaped like `distance_m`.
 
-    ``k_l = "paper"``: eq. 6 with the distance normalised by the largest one,
+    ``k_l = "paper"`` (and ``"edge"``): eq. 6 with the distance normalised by the largest one,
     ``1 / (1 + d / d_max)`` -- 1 at P_v, 1/2 at the farthest cell. All distances 0 give 1.
     """
     if k_l not in K_L_CHOICES:
@@ -108,7 +135,7 @@ def choose(elevation_m: npt.ArrayLike, credibility: npt.ArrayLike, distance_m: n
         Cell credibilities in [0, 1].
     distance_m : array_like, shape (n, m), float
         Distance of each cell centre to P_v (metres, xy).
-    k_l : {"paper"}
+    k_l : {"paper", "edge"}
         The distance weighting (:func:`distance_weights`).
     """
     elev = np.asarray(elevation_m, dtype=np.float64)
@@ -118,8 +145,10 @@ def choose(elevation_m: npt.ArrayLike, credibility: npt.ArrayLike, distance_m: n
         raise ValueError(f"elevation_m, credibility and distance_m must share one 2D shape, got "
                          f"{elev.shape}, {cred.shape}, {dist.shape}")
     defined = np.isfinite(elev)
-    score = np.where(defined, np.nan_to_num(cred, nan=0.0) * distance_weights(dist, k_l),
-                     -np.inf)
+    weight = distance_weights(dist, k_l)
+    if k_l == "edge":
+        weight = weight * edge_factors(elev)
+    score = np.where(defined, np.nan_to_num(cred, nan=0.0) * weight, -np.inf)
     if not defined.any():
         return Choice(None, score)
     flat_index = np.arange(elev.size)
@@ -202,7 +231,7 @@ def decide(fmap: FootMap, nominal_m: npt.ArrayLike, *, cred_min: float, k_l: str
         P_v in the world frame (metres); its x, y should be the centre of `fmap`.
     cred_min : float
         Scan-request threshold of eq. 4 (config ``footholds.cred_min``).
-    k_l : {"paper"}
+    k_l : {"paper", "edge"}
         Distance weighting of eq. 5.
     index, t_ns, leg, step_xy_m
         Carried into the decision unchanged.

@@ -5,15 +5,21 @@ A policy is a map source and a decision rule (docs/simulator.md, "Closed loop"):
 ========  ============================================  =========================================
 name      map the decision is made on                   foothold carried out
 ========  ============================================  =========================================
-aig       the pipeline on everything the robot measures  the decision of Alg. 2 (eq. 4-6)
-paper     the same                                      the same: ``aig`` is eq. 5 as published,
-                                                        so ``paper`` is an alias (kept so that a
-                                                        later ``aig`` beyond the paper compares)
+aig       the pipeline on everything the robot measures  the decision of Alg. 2 (eq. 4-6) with the
+                                                        configuration's ``footholds.k_l``
+paper     the same                                      eq. 5 as published (``k_l = "paper"``,
+                                                        the default: then the same as ``aig``)
+edge      the same                                      Alg. 2 with the edge margin (``k_l =
+                                                        "edge"``, docs/footholds.md): beyond the
+                                                        paper
 feet      the pipeline on the foot contacts only (the   the decision of Alg. 2 on that map
           head's laser and IR are not recorded)
 blind     the pipeline as ``aig`` (the log is the same)  the nominal foothold P_v, the ground
                                                         expected at the lift height; no scans
 ========  ============================================  =========================================
+
+``aigtool build`` of a policy's log reproduces its decisions with the same configuration (for
+``edge``: ``footholds.k_l = "edge"``).
 
 A later map model (log-odds, VFH, Kalman heights) becomes a policy by a new entry: its map
 source and ``decision`` rule.
@@ -45,13 +51,15 @@ class Policy:
     ranges: bool
     decision: str
     scans: bool
+    k_l: str | None = None  # the eq. 5 weighting; None: the configuration's footholds.k_l
 
 
 POLICIES: dict[str, Policy] = {
     "aig": Policy("aig", ranges=True, decision="alg2", scans=True),
-    "paper": Policy("paper", ranges=True, decision="alg2", scans=True),
+    "paper": Policy("paper", ranges=True, decision="alg2", scans=True, k_l="paper"),
     "feet": Policy("feet", ranges=False, decision="alg2", scans=False),
     "blind": Policy("blind", ranges=True, decision="nominal", scans=False),
+    "edge": Policy("edge", ranges=True, decision="alg2", scans=True, k_l="edge"),
 }
 """The known policies by name."""
 

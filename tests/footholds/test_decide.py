@@ -108,3 +108,21 @@ def test_scan_request_at_or_below_cred_min() -> None:
     elev = np.zeros((3, 3))
     assert decide(_map(elev, cred), (0, 0, 0), cred_min=0.25).scan_request
     assert not decide(_map(elev, cred), (0, 0, 0), cred_min=0.24).scan_request
+
+
+def test_edge_margin_avoids_cells_at_a_step_edge() -> None:
+    from aigtool.footholds.decide import EDGE_FACTOR, edge_factors
+
+    elev = np.zeros((3, 3))
+    elev[2, :] = 0.10  # a 10 cm step along the last row
+    f = edge_factors(elev)
+    np.testing.assert_array_equal(f[0], 1.0)
+    np.testing.assert_array_equal(f[1:], EDGE_FACTOR)  # both sides of the edge
+    cred = np.full((3, 3), 0.5)
+    cred[1, 1] = 0.6  # the centre (at the edge) is the most credible cell
+    dist = np.hypot(*np.meshgrid(np.arange(3) - 1.0, np.arange(3) - 1.0, indexing="ij"))
+    assert choose(elev, cred, dist, "paper").cell == (1, 1)
+    assert choose(elev, cred, dist, "edge").cell == (0, 1)  # off the edge, nearest
+    # an undefined neighbour is no edge
+    elev[0, 0] = np.nan
+    assert edge_factors(elev)[0, 1] == 1.0
