@@ -165,3 +165,16 @@ def test_cli_writes_one_directory_per_policy(tmp_path: Path) -> None:
                      "truth.csv"]
     rows = (out / "blind" / "outcomes.csv").read_text().splitlines()[1:]
     assert rows and all(",blind," in r and ",expected," in r for r in rows)  # flat ground
+
+
+def test_an_edge_policy_log_rebuilds_with_its_configuration(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    settings = settings_from_config(CFG, "stairs", duration_s=6.0)
+    res = run_closed_loop(settings, CFG, load_rules(None), POLICIES["edge"])
+    write_closed_loop([res], tmp_path / "cl", ["serial"], cfg=CFG)
+    cfg_edge = replace(CFG, footholds=replace(CFG.footholds, k_l="edge"))
+    run_build(tmp_path / "cl" / "stairs.serial", tmp_path / "b", cfg_edge, load_rules(None),
+              force=True)
+    assert (tmp_path / "b" / "decisions.csv").read_text() == \
+        decisions_csv(decision_rows(res.decisions))
