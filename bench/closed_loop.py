@@ -13,7 +13,8 @@ Usage::
                                 [--no-write]
 
 ``--duration`` shortens every course (default: each course's whole walk, 110-130 s; the
-three seeds then take about 20 minutes on one core). Prints the table and, as its last line,
+three seeds then take about 25 minutes on one core; ``--duration 45``, the run in
+docs/metrics.md, about 10). Prints the table and, as its last line,
 ``closed-loop: aig non-level expected X %, collisions Y %, aig-feet Z points, scan share W %``;
 rewrites the section "## Closed loop" of docs/metrics.md unless --no-write. Tests never depend
 on these figures.
@@ -40,6 +41,7 @@ from aigtool.sim.simulate import settings_from_config  # noqa: E402
 
 SECTION = "## Closed loop"
 POLICY_NAMES = ("aig", "edge", "feet", "blind")
+"""aig as configured (default: eq. 5 as published), edge (the edge margin), feet, blind."""
 PAPER_UP = (65.0, 5.0, 30.0)  # paper IV, upward steps: expected, collision, early
 
 
