@@ -111,6 +111,16 @@ def test_a_closed_loop_log_rebuilds_to_the_same_decisions(stairs_run: ClosedLoop
     for log in ("stairs.mcap", "stairs.serial"):
         run_build(tmp_path / "cl" / log, tmp_path / "b", CFG, load_rules(None), force=True)
         assert (tmp_path / "b" / "decisions.csv").read_text() == in_loop, log
+    # metrics finds the outcomes beside the build's log
+    import json
+
+    from aigtool.commands.metrics import command as metrics
+
+    res = CliRunner().invoke(metrics, ["--build", str(tmp_path / "b"), "--survey",
+                                       str(tmp_path / "cl" / "survey.ply"), "--json"])
+    assert res.exit_code == 0, res.output
+    closed = json.loads(res.output)["closed_loop"]
+    assert closed["policies"]["aig"]["all"]["steps"] == len(stairs_run.steps)
 
 
 def test_an_honoured_scan_raises_cred_l(stairs_run: ClosedLoopResult) -> None:
