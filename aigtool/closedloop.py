@@ -66,7 +66,7 @@ class StepOutcome:
     outcome: str
     request: bool       # the step's first decision carried a scan request
     scans: int
-    scan_s: float        # the time the robot waited for this step's scans
+    scan_s: float        # this step's share of the time the robot waited for scans
     decision: int        # index of the decision carried out in decisions.csv, -1 = none
     foothold: str        # "decision" (the policy's), "reach" or "gait" (see _carry_out)
 
@@ -234,7 +234,7 @@ def run_closed_loop(settings: SimSettings, cfg: Config, rules: RuleSet, policy: 
             wait = walk.scan(ev.t_ns, tuple(ask), squares, pose)
             for leg in ask:
                 scans[leg] += 1
-                waited[leg] += wait
+                waited[leg] += wait // len(ask)  # a wait shared by legs is split among them
                 last[leg] = new[leg]
         for leg in ev.legs:
             if leg in ask:
