@@ -1,0 +1,93 @@
+"""What the baseline cell models share: the batch arrays, the scratch and the cache key.
+
+Every model of :mod:`aigtool.grid.models` writes the same packed cell record as the AIG
+(``occ``, ``cred``, ``count``, ``t_last_ns``, ``sensor_mask``; docs/grid.md), so that Alg. 1,
+the global map, the foot maps and the map file read its map unchanged, and the window scrolls
+and clears its cells like the AIG's (docs/models.md says how each model encodes its state).
+
+The ray models reuse the grid's one DDA (:func:`aigtool.grid.raycast._gather_rays` and
+``_gather_foot``) with its mark byte (1 free, 3 hit): each cell gets at most one observation
+per batch and a hit wins over a pass-through, as in the AIG.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import types
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["ModelScratch", "batch_arrays", "code_digest", "window_arrays"]
+
+
+def code_digest(*modules: types.ModuleType) -> int:
+    """Return a 60-bit digest of the bytecode of every numba function defined in `modules`.
+
+    A cached numba kernel holds the machine code of what it inlines (the raycast gather) but is
+    keyed on its own file only; the digest, a closure variable of the kernel, keys it on the
+    inlined code too (the same scheme as ``aigtool.grid.integrate``).
+    """
+    h = hashlib.sha256()
+
+    def feed(code: types.CodeType) -> None:
+        h.update(code.co_code)
+        h.update(repr(code.co_names).encode())
+        for const in code.co_consts:
+            if isinstance(const, types.CodeType):
+                feed(const)
+            else:
+                h.update(repr(const).encode())
+
+    for mod in modules:
+        for name in sorted(vars(mod)):
+            py_func = getattr(getattr(mod, name), "py_func", None)
+            if py_func is not None and py_func.__module__ == mod.__name__:
+                h.update(name.encode())
+                feed(py_func.__code__)
+    return int(h.hexdigest()[:15], 16)
+
+
+def window_arrays(window: Any) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    """Return ``geom`` (ox, oy, oz, nx, ny, nz) int64 and ``res`` (rx, ry, rz) float64 of `window`.
+
+    `window` is a grid window (``geom()``/``res()``) or anything with ``origin_index``,
+    ``shape`` and ``resolution_m`` (a :class:`~aigtool.grid.basemap.BaseMap`).
+    """
+    if hasattr(window, "geom"):
+        return (np.ascontiguousarray(window.geom(), dtype=np.int64),
+                np.ascontiguousarray(window.res(), dtype=np.float64))
+    return (np.array([*window.origin_index, *window.shape], dtype=np.int64),
+            np.array(window.resolution_m, dtype=np.float64))
+
+
+_FIELDS = ("is_foot", "ray_start", "ray_stop", "origins_m", "ends_m", "soles_m",
+           "foot_height_m", "kinds", "t_ns", "motion")
+
+
+def batch_arrays(batches: Any) -> tuple[npt.NDArray[Any], ...]:
+    """Return the ten validated batch arrays of `batches` in the kernels' order.
+
+    `batches` has the attributes ``is_foot, ray_start, ray_stop, origins_m, ends_m, soles_m,
+    foot_height_m, kinds, t_ns, motion`` (the grid's ``Batches``), already validated.
+    """
+    return tuple(getattr(batches, name) for name in _FIELDS)
+
+
+class ModelScratch:
+    """The per-window scratch of a ray model: the mark byte per cell and the touched list.
+
+    The mark is 0 between batches (the kernels reset every byte they set), so it is kept and
+    reused while the window keeps its shape.
+    """
+
+    def __init__(self) -> None:
+        self.mark = np.zeros(0, dtype=np.uint8)
+        self.touched = np.empty(4096, dtype=np.int64)
+
+    def for_cells(self, n_cells: int) -> npt.NDArray[np.uint8]:
+        """Return the flat mark array for a window of `n_cells` cells (all zero)."""
+        if self.mark.shape[0] != n_cells:
+            self.mark = np.zeros(n_cells, dtype=np.uint8)
+        return self.mark
