@@ -117,14 +117,17 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
 
 def run_pipeline(ordered: Sequence[Record], cfg: Config, rules: RuleSet, *,
                  on_liftoff: Callable[[Pipeline, LiftOff], None] | None = None,
-                 progress: Callable[[int, int], None] | None = None) -> Pipeline:
+                 progress: Callable[[int, int], None] | None = None,
+                 cell_model: Any = None) -> Pipeline:
     """Return the pipeline after feeding it `ordered` (in chunks of :data:`CHUNK_RECORDS`).
 
     The one replay loop: ``build`` and ``footholds`` (when it recomputes) both use it, so a
     replay sees exactly what the build saw. `on_liftoff` goes to :class:`Pipeline`;
-    `progress` is called as ``progress(done, total)`` in records.
+    `progress` is called as ``progress(done, total)`` in records. `cell_model` is a baseline
+    of :mod:`aigtool.grid.models` (None: the AIG).
     """
-    pipe = Pipeline(cfg, rules, pose_source=pose_source_for(cfg, ordered), on_liftoff=on_liftoff)
+    pipe = Pipeline(cfg, rules, pose_source=pose_source_for(cfg, ordered), on_liftoff=on_liftoff,
+                    cell_model=cell_model)
     done = 0
     for chunk in _chunks(ordered, CHUNK_RECORDS):
         pipe.feed(chunk)
@@ -151,10 +154,16 @@ def pose_source_for(cfg: Config, records: Sequence[Record]) -> str:
 
 
 def map_layers(pipe: Pipeline, provenance: dict[str, str]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Return the layers and meta of ``map.aig``: base map, global map and provenance."""
+    """Return the layers and meta of ``map.aig``: base map, global map and provenance.
+
+    A baseline model's map also records ``model`` (name and parameters; docs/models.md); a
+    map without it is the AIG's.
+    """
     layers: dict[str, Any] = {}
     meta: dict[str, Any] = {"aigtool": {"tool_version": __version__, "kind": "build"},
                             "provenance": provenance}
+    if pipe.cell_model is not None:
+        meta["model"] = {"name": pipe.cell_model.name, "params": pipe.cell_model.params()}
     if pipe.base_map is not None:
         lb, mb = pipe.base_map.to_layers()
         layers.update(lb)
@@ -167,7 +176,7 @@ def map_layers(pipe: Pipeline, provenance: dict[str, str]) -> tuple[dict[str, An
 
 def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, force: bool,
               progress: Callable[[int, int], None] | None = None,
-              t_start: float | None = None) -> BuildOutcome:
+              t_start: float | None = None, model: str = "aig") -> BuildOutcome:
     """Return the outcome of building the AIG of `log_path` into `out_dir`.
 
     Parameters
@@ -185,6 +194,8 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
     t_start : float, optional
         ``time.perf_counter()`` at process start, so that ``real_time_factor`` covers the whole
         command (imports included); defaults to the start of this call.
+    model : str
+        The cell model (:data:`aigtool.grid.models.MODEL_NAMES`; default the AIG).
 
     Raises
     ------
@@ -202,18 +213,24 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
             raise OutputError(f"{out_dir} exists; use --force to overwrite")
         # Before any work: --force must never replace a directory that holds the log.
         check_replaceable(out_dir, directory=True)
-        return _run_build(log_path, out_dir, cfg, rules, force=force, progress=progress, t0=t0)
+        return _run_build(log_path, out_dir, cfg, rules, force=force, progress=progress, t0=t0,
+                          model=model)
 
 
 def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, force: bool,
-               progress: Callable[[int, int], None] | None, t0: float) -> BuildOutcome:
+               progress: Callable[[int, int], None] | None, t0: float,
+               model: str = "aig") -> BuildOutcome:
+    from aigtool.grid.models import check_model, make_baseline
     from aigtool.report.provenance import provenance
+
+    cell_model = None if check_model(model) == "aig" else make_baseline(model)
 
     pictures = MapPictures()
     try:
         log = read_log(log_path, cfg)
         recorder = DecisionRecorder(cfg.footholds)
-        pipe = run_pipeline(log.ordered, cfg, rules, on_liftoff=recorder, progress=progress)
+        pipe = run_pipeline(log.ordered, cfg, rules, on_liftoff=recorder, progress=progress,
+                            cell_model=cell_model)
         summary = write_build(out_dir, pipe, recorder, log_path=log_path,
                               log_format=log.format, defects=log.defects, late=log.late,
                               prov=provenance(log_path, cfg, rules), force=force, t0=t0,

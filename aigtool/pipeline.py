@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from operator import attrgetter
 from typing import Any
 
@@ -239,17 +239,21 @@ class Pipeline:
     on_liftoff : callable, optional
         Called as ``on_liftoff(pipeline, event)`` at every lift-off, with the map as it stands
         at that moment (the footholds stage).
+    cell_model : optional
+        A baseline cell model of :mod:`aigtool.grid.models` (``integrate(cells, window,
+        batches)``) updating the cells instead of the AIG; None = the AIG (docs/models.md).
     """
 
     def __init__(self, cfg: Config, rules: RuleSet, *, pose_source: str = "legs",
                  on_liftoff: Callable[[Pipeline, LiftOff], None] | None = None,
-                 gains: GainTable | None = None) -> None:
+                 gains: GainTable | None = None, cell_model: Any = None) -> None:
         if pose_source not in ("legs", "tf", "odometry"):
             raise ValueError(f"pose_source must be legs, tf or odometry, got {pose_source!r}")
         self.cfg = cfg
         self.rules = rules
         self.pose_source = pose_source
         self.on_liftoff = on_liftoff
+        self.cell_model = cell_model
         self.model = RobotModel.from_config(cfg.robot)
         s = cfg.sensors
         self.gains = gains if gains is not None else gain_table(
@@ -686,7 +690,11 @@ class Pipeline:
 
     def _ensure_map(self, position_m: F64) -> BaseMap:
         if self.base_map is None:
-            self.base_map = BaseMap(self.cfg.grid, self.gains, center_m=position_m,
+            grid = self.cfg.grid
+            occ_min = getattr(self.cell_model, "occ_min", None)
+            if occ_min is not None:  # a model with its own surface threshold (docs/models.md)
+                grid = replace(grid, occ_min=float(occ_min))
+            self.base_map = BaseMap(grid, self.gains, center_m=position_m,
                                     global_map=self.global_map)
         return self.base_map
 
@@ -736,11 +744,15 @@ class Pipeline:
         kinds = table["kind"][sl]
         is_foot = table["is_foot"][sl]
         start, stop = table["start"][sl], table["stop"][sl]
-        stats = integrate_batches(
-            bmap, is_foot=is_foot, ray_start=start, ray_stop=stop,
-            origins_m=table["origins"], ends_m=table["ends"], soles_m=table["sole"][sl],
-            foot_height_m=table["height"][sl], kinds=kinds, t_ns=table["t"][sl],
-            motion=table["motion"][sl])
+        arrays = {"is_foot": is_foot, "ray_start": start, "ray_stop": stop,
+                  "origins_m": table["origins"], "ends_m": table["ends"],
+                  "soles_m": table["sole"][sl], "foot_height_m": table["height"][sl],
+                  "kinds": kinds, "t_ns": table["t"][sl], "motion": table["motion"][sl]}
+        if self.cell_model is None:
+            stats = integrate_batches(bmap, **arrays)
+        else:
+            from aigtool.grid.models._base import as_batches
+            stats = self.cell_model.integrate(bmap.cells, bmap, as_batches(**arrays))
         used = np.where(is_foot, 1, stop - start)
         for kind, name in SENSOR_NAMES.items():
             sel = kinds == kind

@@ -50,12 +50,15 @@ def summary_table(summary: dict[str, Any]) -> str:
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("-o", "--output", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=None, help="Output directory (default: aigtool-out/<log name>).")
+@click.option("--model", "model", default="aig", show_default=True, metavar="NAME",
+              help="Cell model: aig, or a baseline to compare with (logodds, vfh, kalman, "
+                   "constant; docs/models.md).")
 @config_option
 @rules_option
 @force_option
 @quiet_option
 def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_path: Path | None,
-            force: bool, quiet: bool) -> None:
+            force: bool, quiet: bool, model: str) -> None:
     """Rebuild the advanced inference grid from LOG and export its maps.
 
     LOG is an MCAP file, a ROS 2 bag folder, a ROS 1 bag or a raw serial capture (recognised
@@ -64,7 +67,10 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
     """
     t_start = time.perf_counter()
     from aigtool.build import default_out_dir, run_build
+    from aigtool.grid.models import check_model
     from aigtool.rules import load_rules
+
+    check_model(model)
 
     cfg = resolve_config(config_path, rules_path)
     rules = load_rules(cfg.rules or None)
@@ -75,9 +81,9 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
                 bar.length = total
                 bar.update(done - bar.pos)
             outcome = run_build(log, target, cfg, rules, force=force, progress=progress,
-                                t_start=t_start)
+                                t_start=t_start, model=model)
     else:
-        outcome = run_build(log, target, cfg, rules, force=force, t_start=t_start)
+        outcome = run_build(log, target, cfg, rules, force=force, t_start=t_start, model=model)
     if not quiet:
         click.echo(summary_table(outcome.summary))
     click.echo(f"wrote {outcome.out_dir}")

@@ -39,10 +39,12 @@ class DiffError(click.ClickException):
 @click.option("--png", "png_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               metavar="FILE", help="Write a picture of where the maps differ.")
 @click.option("--force", is_flag=True, help="Overwrite an existing --png file.")
+@click.option("--any-model", is_flag=True,
+              help="Compare maps of two different cell models (refused otherwise).")
 @config_option
 def command(a: Path, b: Path, tol_height_m: float | None, tol_cred: float | None, exact: bool,
             provenance: bool, png_path: Path | None, force: bool,
-            config_path: Path | None) -> None:
+            config_path: Path | None, any_model: bool) -> None:
     """Compare two maps and exit 0 when equal within tolerance, 1 when not, 2 on error.
 
     A and B are .aig files or build directories of `aigtool build` (their map.aig). The 2D
@@ -74,7 +76,7 @@ def command(a: Path, b: Path, tol_height_m: float | None, tol_cred: float | None
                             tol_height_m=tolerances.tol_height_m if tol_height_m is None
                             else tol_height_m,
                             tol_cred=tolerances.tol_cred if tol_cred is None else tol_cred,
-                            exact=exact, provenance=provenance)
+                            exact=exact, provenance=provenance, any_model=any_model)
         click.echo(format_summary(result))
         if png_path is not None:
             write_diff_png(png_path, result, force=force)

@@ -626,19 +626,33 @@ def compare_maps(la: Mapping[str, np.ndarray], ma: Mapping[str, Any],
                    map2d, map3d, tuple(layers), tuple(meta), tuple(notes))
 
 
+def model_of(meta: Mapping[str, Any]) -> str:
+    """Return the cell model a map was built with (meta ``model.name``; none recorded: "aig")."""
+    m = meta.get("model")
+    return str(m.get("name", "aig")) if isinstance(m, Mapping) else "aig"
+
+
 def diff_files(a: str | os.PathLike[str], b: str | os.PathLike[str], *,
                tol_height_m: float = DEFAULT_TOL_HEIGHT_M, tol_cred: float = DEFAULT_TOL_CRED,
-               exact: bool = False, provenance: bool = False) -> MapDiff:
+               exact: bool = False, provenance: bool = False,
+               any_model: bool = False) -> MapDiff:
     """Return the comparison of the maps at `a` and `b` (.aig files or build directories).
+
+    Maps of two different cell models (docs/models.md) are refused unless `any_model`: their
+    occupancy and credibility mean different things.
 
     Raises
     ------
     MapFileError
         Either input is missing, unreadable, corrupt, truncated, a directory without
-        ``map.aig``, or not a map of ``aigtool build``; the message names the file.
+        ``map.aig``, or not a map of ``aigtool build``; the message names the file; or the
+        maps are of different models without `any_model`.
     """
     la, ma, na = load_diff_input(a)
     lb, mb, nb = load_diff_input(b)
+    if not any_model and model_of(ma) != model_of(mb):
+        raise MapFileError(f"{na} is a map of model '{model_of(ma)}', {nb} of model "
+                           f"'{model_of(mb)}': give --any-model to compare maps of two models")
     return compare_maps(la, ma, lb, mb, tol_height_m=tol_height_m, tol_cred=tol_cred,
                         exact=exact, provenance=provenance, a_name=na, b_name=nb)
 

@@ -30,7 +30,9 @@ BASELINES = MODEL_NAMES[1:]
 
 
 class UnknownModelError(ConfigError):
-    """A model name that is not one of :data:`MODEL_NAMES`."""
+    """A model name that is not one of :data:`MODEL_NAMES` (a usage error: exit code 2)."""
+
+    exit_code = 2
 
 
 def check_model(name: str) -> str:

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["ModelScratch", "batch_arrays", "code_digest", "window_arrays"]
+__all__ = ["ModelScratch", "as_batches", "batch_arrays", "code_digest", "window_arrays"]
 
 
 def code_digest(*modules: types.ModuleType) -> int:
@@ -91,3 +91,46 @@ class ModelScratch:
         if self.mark.shape[0] != n_cells:
             self.mark = np.zeros(n_cells, dtype=np.uint8)
         return self.mark
+
+
+def as_batches(*, is_foot: npt.ArrayLike, ray_start: npt.ArrayLike, ray_stop: npt.ArrayLike,
+               origins_m: npt.ArrayLike, ends_m: npt.ArrayLike, soles_m: npt.ArrayLike,
+               foot_height_m: npt.ArrayLike, kinds: npt.ArrayLike, t_ns: npt.ArrayLike,
+               motion: npt.ArrayLike) -> Any:
+    """Return the batch arrays as one object with the kernels' dtypes, checked for sense.
+
+    The arguments are those of :func:`aigtool.grid.integrate.integrate_batches`.
+
+    Raises
+    ------
+    ValueError
+        Shapes that disagree, ray ranges outside the ray arrays or non-finite coordinates.
+    """
+    from types import SimpleNamespace
+
+    foot = np.ascontiguousarray(is_foot, dtype=np.bool_)
+    b = foot.shape[0]
+    out = SimpleNamespace(
+        is_foot=foot, ray_start=np.ascontiguousarray(ray_start, dtype=np.int64),
+        ray_stop=np.ascontiguousarray(ray_stop, dtype=np.int64),
+        origins_m=np.ascontiguousarray(origins_m, dtype=np.float64).reshape(-1, 3),
+        ends_m=np.ascontiguousarray(ends_m, dtype=np.float64).reshape(-1, 3),
+        soles_m=np.ascontiguousarray(soles_m, dtype=np.float64).reshape(-1, 3),
+        foot_height_m=np.ascontiguousarray(foot_height_m, dtype=np.float64),
+        kinds=np.ascontiguousarray(kinds, dtype=np.int64),
+        t_ns=np.ascontiguousarray(t_ns, dtype=np.int64),
+        motion=np.ascontiguousarray(motion, dtype=np.float64))
+    for name in ("ray_start", "ray_stop", "foot_height_m", "kinds", "t_ns", "motion"):
+        if getattr(out, name).shape != (b,):
+            raise ValueError(f"{name} must have shape ({b},) like is_foot")
+    if out.soles_m.shape != (b, 3) or out.origins_m.shape != out.ends_m.shape:
+        raise ValueError("soles_m must be (B, 3) and origins_m, ends_m of one shape")
+    rays = ~foot
+    if rays.any() and (out.ray_start[rays].min() < 0
+                       or out.ray_stop[rays].max() > len(out.ends_m)
+                       or (out.ray_stop[rays] < out.ray_start[rays]).any()):
+        raise ValueError("ray_start/ray_stop must index origins_m")
+    if not (np.isfinite(out.origins_m).all() and np.isfinite(out.ends_m).all()
+            and np.isfinite(out.soles_m[foot]).all()):
+        raise ValueError("ray ends and soles must be finite")
+    return out
