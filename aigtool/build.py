@@ -162,7 +162,7 @@ def map_layers(pipe: Pipeline, provenance: dict[str, str]) -> tuple[dict[str, An
     layers: dict[str, Any] = {}
     meta: dict[str, Any] = {"aigtool": {"tool_version": __version__, "kind": "build"},
                             "provenance": provenance}
-    if pipe.cell_model is not None:
+    if pipe.cell_model is not None and pipe.cell_model.name != "aig":
         meta["model"] = {"name": pipe.cell_model.name, "params": pipe.cell_model.params()}
     if pipe.base_map is not None:
         lb, mb = pipe.base_map.to_layers()

@@ -33,7 +33,7 @@ from aigtool.grid.fuzzy import (
     RuleSet,
 )
 from aigtool.grid.globalmap import GlobalMap
-from aigtool.grid.integrate import integrate_batches
+from aigtool.grid.integrate import Integrator, integrate_batches
 from aigtool.ingest.records import (
     FootForce,
     Imu,
@@ -239,9 +239,9 @@ class Pipeline:
     on_liftoff : callable, optional
         Called as ``on_liftoff(pipeline, event)`` at every lift-off, with the map as it stands
         at that moment (the footholds stage).
-    cell_model : optional
-        A baseline cell model of :mod:`aigtool.grid.models` (``integrate(cells, window,
-        batches)``) updating the cells instead of the AIG; None = the AIG (docs/models.md).
+    cell_model : CellModel, optional
+        The cell-update model (:mod:`aigtool.grid.models`, docs/models.md); None = the AIG
+        (:class:`~aigtool.grid.integrate.Integrator` with the rules' gain table).
     """
 
     def __init__(self, cfg: Config, rules: RuleSet, *, pose_source: str = "legs",
@@ -694,8 +694,10 @@ class Pipeline:
             occ_min = getattr(self.cell_model, "occ_min", None)
             if occ_min is not None:  # a model with its own surface threshold (docs/models.md)
                 grid = replace(grid, occ_min=float(occ_min))
-            self.base_map = BaseMap(grid, self.gains, center_m=position_m,
+            self.base_map = BaseMap(grid, center_m=position_m,
                                     global_map=self.global_map)
+            if self.cell_model is None:
+                self.cell_model = Integrator(self.gains)
         return self.base_map
 
     def _run(self, table: dict[str, Any], pose_seq: NDArray[np.int64], positions: F64,
@@ -744,15 +746,11 @@ class Pipeline:
         kinds = table["kind"][sl]
         is_foot = table["is_foot"][sl]
         start, stop = table["start"][sl], table["stop"][sl]
-        arrays = {"is_foot": is_foot, "ray_start": start, "ray_stop": stop,
-                  "origins_m": table["origins"], "ends_m": table["ends"],
-                  "soles_m": table["sole"][sl], "foot_height_m": table["height"][sl],
-                  "kinds": kinds, "t_ns": table["t"][sl], "motion": table["motion"][sl]}
-        if self.cell_model is None:
-            stats = integrate_batches(bmap, **arrays)
-        else:
-            from aigtool.grid.models._base import as_batches
-            stats = self.cell_model.integrate(bmap.cells, bmap, as_batches(**arrays))
+        stats = integrate_batches(
+            bmap, self.cell_model, is_foot=is_foot, ray_start=start, ray_stop=stop,
+            origins_m=table["origins"], ends_m=table["ends"], soles_m=table["sole"][sl],
+            foot_height_m=table["height"][sl], kinds=kinds, t_ns=table["t"][sl],
+            motion=table["motion"][sl])
         used = np.where(is_foot, 1, stop - start)
         for kind, name in SENSOR_NAMES.items():
             sel = kinds == kind

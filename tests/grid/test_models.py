@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -11,8 +10,9 @@ import pytest
 
 from aigtool.grid import fuzzy
 from aigtool.grid.basemap import BaseMap
+from aigtool.grid.batches import Batches
 from aigtool.grid.elevation import column_elevation
-from aigtool.grid.integrate import integrate_batches
+from aigtool.grid.integrate import Integrator
 from aigtool.grid.models import (
     BASELINES,
     MODEL_NAMES,
@@ -24,31 +24,35 @@ from aigtool.grid.models.kalman import variance_of_confidence
 from aigtool.grid.models.logodds import logit
 
 LASER = fuzzy.SENSOR_LASER
+_GAINS: list[fuzzy.GainTable] = []
+
+
+@pytest.fixture(autouse=True)
+def _aig_gains(gains: fuzzy.GainTable) -> None:
+    """The AIG's gain table for `_run` (the shipped rules)."""
+    if not _GAINS:
+        _GAINS.append(gains)
 
 
 def _batches(rays: list[tuple[np.ndarray, np.ndarray]], t0: int = 1_000_000_000,
-             dt: int = 2_000_000_000) -> SimpleNamespace:
+             dt: int = 2_000_000_000) -> Batches:
     """One ray batch per (origins, ends) pair, `dt` apart (different scans by default)."""
     n = len(rays)
     sizes = np.array([len(e) for _, e in rays], dtype=np.int64)
     stop = np.cumsum(sizes)
-    return SimpleNamespace(
+    return Batches.of(
         is_foot=np.zeros(n, dtype=np.bool_), ray_start=stop - sizes, ray_stop=stop,
-        origins_m=np.ascontiguousarray(np.concatenate([o for o, _ in rays]), dtype=np.float64),
-        ends_m=np.ascontiguousarray(np.concatenate([e for _, e in rays]), dtype=np.float64),
+        origins_m=np.concatenate([o for o, _ in rays]),
+        ends_m=np.concatenate([e for _, e in rays]),
         soles_m=np.zeros((n, 3)), foot_height_m=np.zeros(n),
         kinds=np.full(n, LASER, dtype=np.int64),
         t_ns=t0 + dt * np.arange(n, dtype=np.int64), motion=np.zeros(n))
 
 
-def _run(name: str, bmap: BaseMap, b: SimpleNamespace, model: Any = None) -> np.ndarray:
-    if name == "aig":
-        return integrate_batches(bmap, is_foot=b.is_foot, ray_start=b.ray_start,
-                                 ray_stop=b.ray_stop, origins_m=b.origins_m, ends_m=b.ends_m,
-                                 soles_m=b.soles_m, foot_height_m=b.foot_height_m,
-                                 kinds=b.kinds, t_ns=b.t_ns, motion=b.motion)
-    model = model if model is not None else make_baseline(name)
-    return model.integrate(bmap.cells, bmap, b)
+def _run(name: str, bmap: BaseMap, b: Batches, model: Any = None) -> np.ndarray:
+    if model is None:
+        model = Integrator(_GAINS[0]) if name == "aig" else make_baseline(name)
+    return model.integrate(bmap.cells, bmap.window, b)
 
 
 def _one_ray(z_end: float, x: float = 0.125, y: float = 0.125) -> tuple[np.ndarray, np.ndarray]:
@@ -64,7 +68,7 @@ def test_logodds_after_k_hits_and_m_misses(small_grid: Any, gains: fuzzy.GainTab
     l_hit, l_miss = logit(0.7), logit(0.4)
     lo, hi = logit(0.1192), logit(0.971)
     for k, m in ((1, 0), (2, 1), (1, 2), (3, 3), (8, 0), (8, 5), (0, 6)):
-        bmap = BaseMap(small_grid(), gains)
+        bmap = BaseMap(small_grid())
         # k scans ending in the cell at z = -0.055, then m scans passing through it
         rays = [_one_ray(-0.055)] * k + [_one_ray(-0.105)] * m
         _run("logodds", bmap, _batches(rays))
@@ -77,13 +81,13 @@ def test_logodds_after_k_hits_and_m_misses(small_grid: Any, gains: fuzzy.GainTab
         if k + m:
             assert c["cred"] == pytest.approx(expected / (hi if expected >= 0 else lo), abs=2e-5)
     # without clamping the closed form holds: L = k l_hit + m l_miss
-    bmap = BaseMap(small_grid(), gains)
+    bmap = BaseMap(small_grid())
     _run("logodds", bmap, _batches([_one_ray(-0.055)] * 2 + [_one_ray(-0.105)] * 3))
     assert logit(_cell(bmap, -0.055)["occ"]) == pytest.approx(2 * l_hit + 3 * l_miss, abs=1e-5)
 
 
 def test_logodds_hit_wins_within_one_scan(small_grid: Any, gains: fuzzy.GainTable) -> None:
-    bmap = BaseMap(small_grid(), gains)
+    bmap = BaseMap(small_grid())
     o1, e1 = _one_ray(-0.105)  # passes through z = -0.055
     o2, e2 = _one_ray(-0.055)  # ends there
     _run("logodds", bmap, _batches([(np.vstack([o1, o2]), np.vstack([e1, e2]))]))
@@ -93,7 +97,7 @@ def test_logodds_hit_wins_within_one_scan(small_grid: Any, gains: fuzzy.GainTabl
 
 def test_himm_saturates_at_15_and_decrements_by_one(small_grid: Any,
                                                     gains: fuzzy.GainTable) -> None:
-    bmap = BaseMap(small_grid(), gains)
+    bmap = BaseMap(small_grid())
     cvs = []
     model = make_baseline("vfh")
     for _ in range(7):
@@ -109,7 +113,7 @@ def test_himm_saturates_at_15_and_decrements_by_one(small_grid: Any,
         _run("vfh", bmap, _batches([_one_ray(-0.105)]), model)
     assert _cell(bmap, -0.055)["cred"] == 0.0  # clamped at CV_min = 0
     # a single hit is a surface (one net hit), but not a classified one (cred 0.2 < 0.25)
-    bmap = BaseMap(small_grid(), gains)
+    bmap = BaseMap(small_grid())
     _run("vfh", bmap, _batches([_one_ray(-0.055)]))
     assert _cell(bmap, -0.055)["occ"] >= model.occ_min
     assert _cell(bmap, -0.055)["cred"] == pytest.approx(0.2)
@@ -132,7 +136,7 @@ def _decode(bmap: BaseMap, x: float = 0.125, y: float = 0.125) -> tuple[float, f
 def test_kalman_fuses_two_heights_with_known_variances(small_grid: Any,
                                                        gains: fuzzy.GainTable) -> None:
     model = make_baseline("kalman")
-    bmap = BaseMap(small_grid(), gains)
+    bmap = BaseMap(small_grid())
     z1, z2 = -0.0513, -0.0447
     # a vertical beam: variance min_radius^2; a 45-degree beam: half of it plus half the lateral
     o2 = np.array([[0.125 - 0.2, 0.125, z2 + 0.2]])
@@ -147,7 +151,7 @@ def test_kalman_fuses_two_heights_with_known_variances(small_grid: Any,
 
 def test_kalman_gate_floor_and_reset(small_grid: Any, gains: fuzzy.GainTable) -> None:
     model = make_baseline("kalman")
-    bmap = BaseMap(small_grid(), gains)
+    bmap = BaseMap(small_grid())
     # many vertical measurements of one height drive the variance to the floor 0.003^2
     _run("kalman", bmap, _batches([_one_ray(-0.0505)] * 40), model)
     h, var = _decode(bmap)
@@ -169,7 +173,7 @@ def test_kalman_gate_floor_and_reset(small_grid: Any, gains: fuzzy.GainTable) ->
     assert var3 > 0.003 ** 2 * 10
 
 
-def _world(step: bool, n_scans: int, seed: int) -> SimpleNamespace:
+def _world(step: bool, n_scans: int, seed: int) -> Batches:
     """Scans from above over a plane at z = 0.003 (and a 10 cm step for x > 0)."""
     rng = np.random.default_rng(seed)
     rays = []
@@ -186,7 +190,7 @@ def _world(step: bool, n_scans: int, seed: int) -> SimpleNamespace:
 def test_every_model_gives_the_right_elevation(name: str, step: bool, small_grid: Any,
                                                gains: fuzzy.GainTable) -> None:
     grid = small_grid(height_below_m=0.2)
-    bmap = BaseMap(grid, gains, center_m=(0.0, 0.0, 0.1))
+    bmap = BaseMap(grid, center_m=(0.0, 0.0, 0.1))
     model = None if name == "aig" else make_baseline(name)
     _run(name, bmap, _world(step, 12, seed=3), model)
     occ_min = grid.occ_min if model is None or model.occ_min is None else model.occ_min
@@ -208,7 +212,7 @@ def test_every_model_is_deterministic(name: str, small_grid: Any,
                                       gains: fuzzy.GainTable) -> None:
     out = []
     for _ in range(2):
-        bmap = BaseMap(small_grid(height_below_m=0.2), gains, center_m=(0.0, 0.0, 0.1))
+        bmap = BaseMap(small_grid(height_below_m=0.2), center_m=(0.0, 0.0, 0.1))
         stats = _run(name, bmap, _world(True, 4, seed=5))
         out.append((bmap.cells.tobytes(), stats.tobytes()))
     assert out[0] == out[1]

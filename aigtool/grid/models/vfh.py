@@ -23,7 +23,7 @@ import numpy.typing as npt
 
 from aigtool.grid import raycast
 from aigtool.grid.models._base import ModelScratch, batch_arrays, code_digest, window_arrays
-from aigtool.grid.raycast import _FLAT_MASK, _gather_foot, _gather_rays
+from aigtool.grid.raycast import FLAT_MASK, gather_foot, gather_rays
 
 __all__ = ["Himm"]
 
@@ -36,15 +36,15 @@ def _make_kernel(callee_digest: int) -> Any:
              foot_height_m, kinds, t_ns, touched, stats, inc, dec, cv_max):
         for i in range(is_foot.shape[0]):
             if is_foot[i]:
-                n, n_clipped, touched = _gather_foot(mark, geom, res, soles[i],
+                n, n_clipped, touched = gather_foot(mark, geom, res, soles[i],
                                                      foot_height_m[i], touched, 0)
             else:
-                n, n_clipped, touched = _gather_rays(mark, geom, res, origins[start[i]:stop[i]],
+                n, n_clipped, touched = gather_rays(mark, geom, res, origins[start[i]:stop[i]],
                                                      ends[start[i]:stop[i]], touched, 0)
             hits = 0
             bit = np.int64(1) << kinds[i]
             for j in range(n):
-                f = touched[j] & _FLAT_MASK
+                f = touched[j] & FLAT_MASK
                 c = cells[f]
                 count = np.int64(c.count)
                 cv = 0
