@@ -19,6 +19,7 @@ from aigtool.errors import AigtoolError
 # `aigtool --help` and light commands do not pay for open3d, numba or the ROS libraries.
 COMMANDS: dict[str, tuple[str, str]] = {
     "build": ("build", "Rebuild the AIG from a log and export maps (PLY, PNG, .aig)."),
+    "compare": ("compare", "Every cell model (AIG and baselines) on one log against a survey."),
     "config": ("config_cmd", "Print the default configuration or check a config file."),
     "diff": ("diff", "Compare two maps for CI: exit 0 equal, 1 different, 2 error."),
     "footholds": ("footholds", "Foothold decisions (Alg. 2) per step and leg: table, CSV, JSON."),
