@@ -45,6 +45,7 @@ from aigtool.config import Config  # noqa: E402
 from aigtool.grid import fuzzy  # noqa: E402
 from aigtool.grid.basemap import BaseMap  # noqa: E402
 from aigtool.grid.integrate import Integrator, integrate_rays  # noqa: E402
+from aigtool.grid.models import BASELINES, make_baseline  # noqa: E402
 
 SECTION = "## Grid insertion vs OctoMap"
 SEED = 20240531
@@ -117,11 +118,19 @@ def gains_for(cfg: Config) -> fuzzy.GainTable:
 
 
 def run_aig(cfg: Config, gains: fuzzy.GainTable, resolution_z_m: float,
-            origins: list[np.ndarray], ends: list[np.ndarray], repeats: int) -> dict[str, Any]:
-    """Insert every scan into a fresh base map; return the best of `repeats` runs."""
+            origins: list[np.ndarray], ends: list[np.ndarray], repeats: int,
+            make_model: Any = None) -> dict[str, Any]:
+    """Insert every scan into a fresh base map; return the best of `repeats` runs.
+
+    `make_model` makes the cell model (default the AIG, ``Integrator(gains)``; a baseline of
+    ``aigtool.grid.models`` for its row).
+    """
+    if make_model is None:
+        def make_model() -> Any:
+            return Integrator(gains)
     grid = dataclasses.replace(cfg.grid, resolution_z_m=resolution_z_m)
     # Warm-up on a throw-away map: loads or compiles every kernel used below.
-    model = Integrator(gains)
+    model = make_model()
     warm = BaseMap(grid, center_m=origins[0])
     integrate_rays(warm, model, origins[0], ends[0], kind=fuzzy.SENSOR_SCANNER, t_ns=1,
                    motion=0.2)
@@ -130,7 +139,7 @@ def run_aig(cfg: Config, gains: fuzzy.GainTable, resolution_z_m: float,
     best: dict[str, Any] = {}
     for _ in range(repeats):
         bmap = BaseMap(grid, center_m=origins[0])
-        model = Integrator(gains)
+        model = make_model()
         t_ins = t_move = 0.0
         cells = 0
         for k, (o, e) in enumerate(zip(origins, ends, strict=True)):
@@ -227,7 +236,13 @@ def main() -> None:
     ap.add_argument("--rays", type=int, default=1000)
     ap.add_argument("--repeats", type=int, default=3, help="runs per map; the best counts")
     ap.add_argument("--no-write", action="store_true", help="only print")
+    ap.add_argument("--models-only", action="store_true",
+                    help="only the cell models on the same rays (no OctoMap, no memory; "
+                         "prints rays/s relative to the AIG, writes nothing)")
     ns = ap.parse_args()
+    if ns.models_only:
+        models_only(ns)
+        return
     cfg = Config()
     gains = gains_for(cfg)
     mem = memory(cfg, gains)
@@ -235,6 +250,9 @@ def main() -> None:
     octo = run_octomap(origins, ends, ns.repeats)
     aig5 = run_aig(cfg, gains, 0.05, origins, ends, ns.repeats)
     aig1 = run_aig(cfg, gains, 0.01, origins, ends, ns.repeats)
+    baselines = {name: run_aig(cfg, gains, 0.05, origins, ends, ns.repeats,
+                               lambda name=name: make_baseline(name))
+                 for name in BASELINES}
     kg_ns = gains_ns_per_call(gains)
     kg_ms = kg_ns * aig5["cells_per_scan"] / 1e6
     scan_ms = 1e3 * aig5["insert_s"] / ns.scans
@@ -261,6 +279,10 @@ def main() -> None:
         f"| (c) AIG | 5 x 5 x 1 cm {aig1['shape']} | {aig1['rays_per_s']:,.0f} | {r1:.2f} | "
         f"{aig1['cells_per_scan']:,.0f} cells updated per scan; with scrolling "
         f"{aig1['rays_per_s_with_scroll']:,.0f} rays/s |",
+        *(f"| ({chr(ord('d') + i)}) `{name}` baseline | 5 cm cubes | {b['rays_per_s']:,.0f} | "
+          f"{b['rays_per_s'] / octo['rays_per_s']:.2f} | the same rays and DDA "
+          f"(docs/models.md); with scrolling {b['rays_per_s_with_scroll']:,.0f} rays/s |"
+          for i, (name, b) in enumerate(baselines.items())),
         "",
         f"Target: (b) >= 5x OctoMap: {'met' if r5 >= 5 else 'NOT met'} ({r5:.2f}x).", "",
         f"Where (b)'s time goes: `k_gains` costs {kg_ns:.0f} ns per call on random inputs, "
@@ -279,6 +301,22 @@ def main() -> None:
     print(text)
     if not ns.no_write:
         print(f"wrote {write_section(SECTION, text)}")
+
+
+def models_only(ns: argparse.Namespace) -> None:
+    """Print the rays/s of the AIG and of every baseline on the same rays (5 cm cubes)."""
+    cfg = Config()
+    gains = gains_for(cfg)
+    origins, ends = make_scans(ns.scans, ns.rays)
+    aig = run_aig(cfg, gains, 0.05, origins, ends, ns.repeats)
+    print(f"{ns.scans} scans x {ns.rays} rays, 5 cm cubes, best of {ns.repeats}, process CPU")
+    print(f"| aig | {aig['rays_per_s']:,.0f} | 1.00 | with scrolling "
+          f"{aig['rays_per_s_with_scroll']:,.0f} |")
+    for name in BASELINES:
+        b = run_aig(cfg, gains, 0.05, origins, ends, ns.repeats,
+                    lambda name=name: make_baseline(name))
+        print(f"| {name} | {b['rays_per_s']:,.0f} | {b['rays_per_s'] / aig['rays_per_s']:.2f} | "
+              f"with scrolling {b['rays_per_s_with_scroll']:,.0f} |")
 
 
 if __name__ == "__main__":

@@ -78,3 +78,103 @@ def test_diff_of_same_model_maps_is_allowed(tmp_path: Path,
     assert cli("diff", pa, pb)[0] == 0
     assert cli("diff", pa, pc)[0] == 2
     assert cli("diff", pa, pc, "--any-model")[0] == 0
+
+
+def test_compare_decodes_once_and_reports_every_model(short_walk: Path, tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+
+    import aigtool.ingest.detect as detect
+
+    calls = []
+    real = detect.open_log
+
+    def counting(*args: Any, **kwargs: Any) -> Any:
+        calls.append(args)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(detect, "open_log", counting)
+    out = tmp_path / "cmp"
+    code, stdout, err = cli("compare", short_walk / "parcours.mcap", "--survey",
+                            short_walk / "survey.ply", "--truth", short_walk / "truth.csv",
+                            "--models", "aig,logodds,kalman", "--passes", "2", "-o", out,
+                            "--json")
+    assert code == 0, err
+    assert len(calls) == 1  # one decoding for three models
+    report = json.loads(stdout)
+    assert set(report["models"]) == {"aig", "logodds", "kalman"}
+    for m in report["models"].values():
+        for key in ("elevation_mae_m", "elevation_p95_m", "coverage", "false_obstacle_rate",
+                    "outlier_acceptance", "scans_to_target", "update_s"):
+            assert key in m
+        assert [p["k"] for p in m["curve"]] == [1, 2]
+    for name in ("compare.csv", "compare.json", "compare.png", "curve.csv", "curve.png",
+                 "aig/map.aig", "logodds/map.aig", "kalman/map.aig"):
+        assert (out / name).is_file(), name
+    _, meta = load_map(out / "logodds" / "map.aig")
+    assert meta["model"]["name"] == "logodds"
+    # the same models give the same numbers (timings aside)
+    code2, stdout2, _ = cli("compare", short_walk / "parcours.mcap", "--survey",
+                            short_walk / "survey.ply", "--truth", short_walk / "truth.csv",
+                            "--models", "aig,logodds,kalman", "--passes", "2", "-o", out,
+                            "--json", "--force")
+    again = json.loads(stdout2)
+    for name in report["models"]:
+        for d in (report, again):
+            d["models"][name].pop("update_s")
+            d["models"][name].pop("pipeline_s")
+    assert again["models"] == report["models"]
+
+
+@pytest.mark.parametrize(("models", "message"), [
+    ("aig,octomap", "unknown model 'octomap'"), ("", "--models needs"), (" , ", "--models needs")])
+def test_compare_bad_models_one_line(short_walk: Path, tmp_path: Path, models: str,
+                                     message: str) -> None:
+    code, out, err = cli("compare", short_walk / "parcours.mcap", "--survey",
+                         short_walk / "survey.ply", "--models", models, "-o", tmp_path / "c")
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and message in err
+    assert not (tmp_path / "c").exists()
+
+
+def test_compare_survey_not_overlapping_one_line(short_walk: Path, tmp_path: Path) -> None:
+    far = tmp_path / "far.csv"
+    far.write_text("x,y,z\n" + "".join(f"{100 + i * 0.02},{100 + j * 0.02},0.0\n"
+                                       for i in range(20) for j in range(20)))
+    code, out, err = cli("compare", short_walk / "parcours.mcap", "--survey", far, "--truth",
+                         short_walk / "truth.csv", "--models", "logodds", "--passes", "1",
+                         "-o", tmp_path / "c")
+    assert code == 1 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "does not overlap" in err
+    assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("name", ["aig", "vfh"])
+def test_replay_of_the_recorded_batches_is_the_pipelines_map(short_walk: Path,
+                                                             name: str) -> None:
+    import numpy as np
+
+    from aigtool.build import read_log, run_pipeline
+    from aigtool.compare import _make_model, _Recording, replay
+    from aigtool.rules import gain_table, load_rules
+
+    cfg = Config()
+    rules = load_rules(None)
+    s = cfg.sensors
+    gains = gain_table(rules, [s.laser.quality, s.ir.quality, s.foot.quality, s.scanner.quality])
+    log = read_log(short_walk / "parcours.mcap", cfg)
+    rec = _Recording(_make_model(name, gains), record=True)
+    pipe = run_pipeline(log.ordered, cfg, rules, cell_model=rec)
+    gmap, bmap = replay(rec.ops, cfg.grid, _make_model(name, gains))
+    assert bmap is not None and pipe.base_map is not None
+    assert bmap.origin_index == pipe.base_map.origin_index
+    assert bmap.cells.tobytes() == pipe.base_map.cells.tobytes()
+    la, _ = gmap.to_layers()
+    lb, _ = pipe.global_map.to_layers()
+    assert la.keys() == lb.keys() and all(np.array_equal(la[k], lb[k], equal_nan=True)
+                                          for k in la)
+    # a cap of k readings per column changes the map, and k large enough does not
+    _, capped = replay(rec.ops, cfg.grid, _make_model(name, gains), cap=1)
+    assert capped is not None and capped.cells.tobytes() != bmap.cells.tobytes()
+    _, big = replay(rec.ops, cfg.grid, _make_model(name, gains), cap=10**6)
+    assert big is not None and big.cells.tobytes() == bmap.cells.tobytes()
