@@ -178,3 +178,13 @@ def test_replay_of_the_recorded_batches_is_the_pipelines_map(short_walk: Path,
     assert capped is not None and capped.cells.tobytes() != bmap.cells.tobytes()
     _, big = replay(rec.ops, cfg.grid, _make_model(name, gains), cap=10**6)
     assert big is not None and big.cells.tobytes() == bmap.cells.tobytes()
+
+
+def test_footholds_replay_uses_the_builds_model(short_walk: Path, tmp_path: Path) -> None:
+    from aigtool.commands.footholds import _build_model
+
+    assert cli("build", short_walk / "parcours.mcap", "-o", tmp_path / "v", "-q",
+               "--model", "vfh")[0] == 0
+    model = _build_model(tmp_path / "v")
+    assert model is not None and model.name == "vfh"
+    assert _build_model(tmp_path) is None  # no map.aig: the AIG

@@ -72,6 +72,18 @@ def _summary(build: Path) -> dict[str, Any]:
     return obj
 
 
+def _build_model(build: Path) -> Any:
+    """Return the baseline cell model the build's map.aig records (None: the AIG)."""
+    from aigtool.grid.models import make_baseline
+    from aigtool.report.diff import model_of
+    from aigtool.report.files import load_map
+
+    if not (build / "map.aig").is_file():
+        return None
+    name = model_of(load_map(build / "map.aig")[1])
+    return None if name == "aig" else make_baseline(name)
+
+
 def _replay(build: Path, cfg: Any, step: tuple[float, float] | None,
             quiet: bool) -> tuple[list[dict[str, Any]], list[Any]]:
     """Return rows and Decisions recomputed by replaying the build's log."""
@@ -91,9 +103,11 @@ def _replay(build: Path, cfg: Any, step: tuple[float, float] | None,
         recorder = DecisionRecorder(cfg.footholds, step_body_xy_m=step)
     except ValueError as exc:
         raise DecisionsError(f"footholds options: {exc}") from None
+    cell_model = _build_model(build)
     if not quiet:
         click.echo(f"replaying {log_path}", err=True)
-    run_pipeline(read_log(log_path, cfg).ordered, cfg, rules, on_liftoff=recorder)
+    run_pipeline(read_log(log_path, cfg).ordered, cfg, rules, on_liftoff=recorder,
+                 cell_model=cell_model)
     return decision_rows(recorder.decisions), recorder.decisions
 
 
