@@ -12,7 +12,6 @@ per batch and a hit wins over a pass-through, as in the AIG.
 
 from __future__ import annotations
 
-import hashlib
 import types
 from typing import Any
 
@@ -23,30 +22,15 @@ __all__ = ["ModelScratch", "batch_arrays", "code_digest", "window_arrays"]
 
 
 def code_digest(*modules: types.ModuleType) -> int:
-    """Return a 60-bit digest of the bytecode of every numba function defined in `modules`.
+    """Return the grid's digest of the numba code (and constants) of `modules`.
 
     A cached numba kernel holds the machine code of what it inlines (the raycast gather) but is
     keyed on its own file only; the digest, a closure variable of the kernel, keys it on the
-    inlined code too (the same scheme as ``aigtool.grid.integrate``).
+    inlined code too: the scheme of ``aigtool.grid.integrate``, whose function this is.
     """
-    h = hashlib.sha256()
+    from aigtool.grid.integrate import _code_digest
 
-    def feed(code: types.CodeType) -> None:
-        h.update(code.co_code)
-        h.update(repr(code.co_names).encode())
-        for const in code.co_consts:
-            if isinstance(const, types.CodeType):
-                feed(const)
-            else:
-                h.update(repr(const).encode())
-
-    for mod in modules:
-        for name in sorted(vars(mod)):
-            py_func = getattr(getattr(mod, name), "py_func", None)
-            if py_func is not None and py_func.__module__ == mod.__name__:
-                h.update(name.encode())
-                feed(py_func.__code__)
-    return int(h.hexdigest()[:15], 16)
+    return _code_digest(*modules)
 
 
 def window_arrays(window: Any) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
