@@ -6,14 +6,20 @@ from pathlib import Path
 
 import click
 
-from aigtool.commands.options import config_option, force_option, protects, resolve_config
+from aigtool.commands.options import (
+    config_option,
+    force_option,
+    protects,
+    resolve_config,
+    rules_option,
+)
 from aigtool.errors import AigtoolError
 
 _PATH = click.Path(dir_okay=False, path_type=Path)
 
 
 @click.command("compare")
-@protects('log', 'survey_path', 'truth_path', 'config_path')
+@protects('log', 'survey_path', 'truth_path', 'config_path', 'rules_path')
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("--survey", "survey_path", type=click.Path(path_type=Path), required=True,
               help="Surveyed terrain: PLY/PCD/XYZ point cloud or mesh, CSV x,y,z, or LAS/LAZ.")
@@ -28,16 +34,19 @@ _PATH = click.Path(dir_okay=False, path_type=Path)
               required=True, help="Output directory (one build per model, tables, pictures).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as one JSON object.")
 @config_option
+@rules_option
 @force_option
 def command(log: Path, survey_path: Path, truth_path: Path | None, models: str, passes: int,
-            out_dir: Path, as_json: bool, config_path: Path | None, force: bool) -> None:
+            out_dir: Path, as_json: bool, config_path: Path | None, rules_path: Path | None,
+            force: bool) -> None:
     """Build the map of LOG with every model in --models and measure each against --survey.
 
     The log is decoded once; every model gets the same batches. Per model: elevation MAE,
     RMSE, p95 and max error on classified cells, coverage, unclassified share, false
     obstacles, outlier acceptance, foothold outcomes and time; and the measurements-needed
     curve (error and coverage with at most k readings per cell). Writes DIR/<model>/ (a full
-    build), compare.json, compare.csv, compare.png, curve.csv and curve.png.
+    build), compare.json, compare.csv, compare.png, curve.csv and curve.png. --rules replaces
+    the AIG's fuzzy rules (the baselines use none).
     """
     from aigtool.compare import compare_models
     from aigtool.grid.models import parse_models
@@ -47,7 +56,7 @@ def command(log: Path, survey_path: Path, truth_path: Path | None, models: str, 
     from aigtool.rules import load_rules
 
     parse_models(models)  # before any work
-    cfg = resolve_config(config_path)
+    cfg = resolve_config(config_path, rules_path)
     if out_dir.exists() and not force:
         raise AigtoolError(f"{out_dir} exists; use --force to overwrite")
     survey = read_survey(survey_path, sample_spacing_m=cfg.grid.resolution_xy_m / 2.0)
