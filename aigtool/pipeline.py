@@ -14,7 +14,7 @@ loop would see.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from typing import Any
 
 import numpy as np
@@ -64,16 +64,20 @@ class Pipeline:
     on_liftoff : callable, optional
         Called as ``on_liftoff(pipeline, event)`` at every lift-off, with the map as it stands
         at that moment (the footholds stage).
+    cell_model : CellModel, optional
+        The cell-update model (:mod:`aigtool.grid.models`, docs/models.md); None = the AIG
+        (:class:`~aigtool.grid.integrate.Integrator` with the rules' gain table).
     """
 
     def __init__(self, cfg: Config, rules: RuleSet, *, pose_source: str = "legs",
                  on_liftoff: Callable[[Pipeline, LiftOff], None] | None = None,
-                 gains: GainTable | None = None) -> None:
+                 gains: GainTable | None = None, cell_model: Any = None) -> None:
         self.pose_state = PoseState(pose_source, cfg.pose, cfg.robot.max_speed_mps)
         self.cfg = cfg
         self.rules = rules
         self.pose_source = pose_source
         self.on_liftoff = on_liftoff
+        self.cell_model = cell_model
         self.model = RobotModel.from_config(cfg.robot)
         self.gains = gains if gains is not None else gain_table(rules, qualities(cfg))
         self.global_map = GlobalMap(cfg.grid.resolution_xy_m, cfg.grid.global_tile_cells)
@@ -191,9 +195,14 @@ class Pipeline:
 
     def _ensure_map(self, position_m: F64) -> BaseMap:
         if self.base_map is None:
-            self.base_map = BaseMap(self.cfg.grid, center_m=position_m,
+            grid = self.cfg.grid
+            occ_min = getattr(self.cell_model, "occ_min", None)
+            if occ_min is not None:  # a model with its own surface threshold (docs/models.md)
+                grid = replace(grid, occ_min=float(occ_min))
+            self.base_map = BaseMap(grid, center_m=position_m,
                                     global_map=self.global_map)
-            self.cell_model = Integrator(self.gains)
+            if self.cell_model is None:
+                self.cell_model = Integrator(self.gains)
         return self.base_map
 
     def _run(self, table: dict[str, Any], pose_seq: NDArray[np.int64], positions: F64,

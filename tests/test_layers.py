@@ -15,7 +15,7 @@ PKG = Path(__file__).resolve().parents[1] / "aigtool"
 LAYERS: list[set[str]] = [
     {"cli", "commands", "__main__"},
     {"live"},
-    {"pipeline", "build", "chunk", "closedloop"},
+    {"pipeline", "build", "chunk", "closedloop", "compare"},
     {"footholds", "robot", "sim"},
     {"report", "ingest"},
     {"grid", "config", "errors", "rules", "sensors", "diskcache", "__init__"},

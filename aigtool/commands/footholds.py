@@ -45,6 +45,18 @@ def parse_step(text: str | None) -> tuple[float, float] | None:
     return dx, dy
 
 
+def _build_model(build: BuildDir) -> Any:
+    """Return the baseline cell model the build's map.aig records (None: the AIG)."""
+    from aigtool.grid.models import make_baseline
+    from aigtool.report.diff import model_of
+    from aigtool.report.files import load_map
+
+    if not build.map_path.is_file():
+        return None
+    name = model_of(load_map(build.map_path)[1])
+    return None if name == "aig" else make_baseline(name)
+
+
 def _replay(build: BuildDir, cfg: Any, step: tuple[float, float] | None,
             quiet: bool) -> tuple[list[dict[str, Any]], list[Any]]:
     """Return rows and Decisions recomputed by replaying the build's log."""
@@ -59,9 +71,11 @@ def _replay(build: BuildDir, cfg: Any, step: tuple[float, float] | None,
         recorder = DecisionRecorder(cfg.footholds, step_body_xy_m=step)
     except ValueError as exc:
         raise DecisionsError(f"footholds options: {exc}") from None
+    cell_model = _build_model(build)
     if not quiet:
         click.echo(f"replaying {log_path}", err=True)
-    run_pipeline(read_log(log_path, cfg).ordered, cfg, rules, on_liftoff=recorder)
+    run_pipeline(read_log(log_path, cfg).ordered, cfg, rules, on_liftoff=recorder,
+                 cell_model=cell_model)
     return decision_rows(recorder.decisions), recorder.decisions
 
 

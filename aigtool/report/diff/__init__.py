@@ -46,7 +46,7 @@ equal (tolerance: height 1.000 mm, credibility/occupancy 0.001)
 
 from __future__ import annotations
 
-from aigtool.report.diff.compare import compare_maps, diff_files
+from aigtool.report.diff.compare import compare_maps, diff_files, model_of
 from aigtool.report.diff.inputs import load_diff_input, map_raster, resolve_map_path
 from aigtool.report.diff.picture import write_diff_png
 from aigtool.report.diff.results import (
@@ -64,4 +64,4 @@ from aigtool.report.diff.summary import format_summary
 __all__ = [
     "BASE_FIELDS", "DEFAULT_TOL_CRED", "DEFAULT_TOL_HEIGHT_M", "MAX_BOX_CELLS", "Diff2D",
     "Diff3D", "FieldDiff", "MapDiff", "compare_maps", "diff_files", "format_summary",
-    "load_diff_input", "map_raster", "resolve_map_path", "write_diff_png"]
+    "load_diff_input", "map_raster", "model_of", "resolve_map_path", "write_diff_png"]
