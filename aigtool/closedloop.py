@@ -30,7 +30,7 @@ from aigtool.pipeline import Pipeline
 from aigtool.report.files import atomic_output_dir
 from aigtool.sim.closedloop import ClosedLoopWalk, ScanSquare
 from aigtool.sim.policies import Policy
-from aigtool.sim.simulate import SimSettings, Simulation, Truth, _survey
+from aigtool.sim.simulate import SimSettings, Simulation, Truth, survey_points
 from aigtool.sim.swing import SwingPlan, path_heights, plan_swing
 
 __all__ = ["EDGE_M", "MAX_SCANS", "OUTCOME_COLUMNS", "ClosedLoopResult", "StepOutcome",
@@ -272,7 +272,7 @@ def _simulation(walk: ClosedLoopWalk, settings: SimSettings) -> Simulation:
                   touchdown_leg=tuple(LEG_NAMES[x[1]] for x in tds),
                   touchdown_xyz_m=np.array([x[2] for x in tds]).reshape(-1, 3),
                   walked_m=walk.plan.profile.distance_m)
-    survey = _survey(walk.terrain, settings.survey_spacing_m, settings.survey_noise_m,
+    survey = survey_points(walk.terrain, settings.survey_spacing_m, settings.survey_noise_m,
                      walk.rngs["survey"])
     recs = walk.log_records
     stats = {"walked_m": round(truth.walked_m, 6), "records": len(recs),
@@ -305,7 +305,7 @@ def write_closed_loop(results: Sequence[ClosedLoopResult], out_dir: str | Path,
     policy). The directory appears complete or not at all
     (:func:`aigtool.report.files.atomic_output_dir`).
     """
-    from aigtool.sim.outputs import _is_empty_dir, _write_all, log_file_name
+    from aigtool.sim.outputs import is_empty_dir, log_file_name, write_all_outputs
 
     fmts = list(formats)
     for f in fmts:
@@ -315,14 +315,14 @@ def write_closed_loop(results: Sequence[ClosedLoopResult], out_dir: str | Path,
         raise OutputError(f"{final} exists and is not a directory")
     out: dict[str, Any] = {}
     try:
-        with atomic_output_dir(final, force or _is_empty_dir(final)) as tmp:
+        with atomic_output_dir(final, force or is_empty_dir(final)) as tmp:
             for res in results:
                 where = tmp if len(results) == 1 else tmp / res.policy.name
                 where.mkdir(exist_ok=True)
                 data = outcomes_csv(res.steps)
                 (where / "outcomes.csv").write_bytes(data)
                 files = {"outcomes.csv": hashlib.sha256(data).hexdigest()}
-                _write_all(res.simulation, where, fmts, cfg, write_survey_csv, files)
+                write_all_outputs(res.simulation, where, fmts, cfg, write_survey_csv, files)
                 out[res.policy.name] = res.stats
     except OSError as exc:
         raise OutputError(f"{final}: cannot write the simulator's outputs: "

@@ -65,7 +65,7 @@ AGE_NEVER_MS = 1.0e12
 _CONSTANT_TYPES = (bool, int, float, str, bytes, tuple, np.integer, np.floating)
 
 
-def _code_digest(*modules: types.ModuleType) -> int:
+def code_digest(*modules: types.ModuleType) -> int:
     """Return a 60-bit digest of the numba functions defined in `modules`.
 
     It hashes each function's bytecode and the values of the module-level constants it reads
@@ -244,7 +244,7 @@ def _make_kernels(callee_digest: int) -> Any:
     return many
 
 
-_many_kernel = _make_kernels(_code_digest(fuzzy_kernel, raycast))
+_many_kernel = _make_kernels(code_digest(fuzzy_kernel, raycast))
 
 
 # ---------------------------------------------------------------- the model

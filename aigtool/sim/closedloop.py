@@ -22,7 +22,6 @@ and go through the serial codec, exactly as in :func:`aigtool.sim.simulate.simul
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,19 +32,20 @@ from aigtool.ingest.records import Record
 from aigtool.ingest.serial import decode_bytes, encode_records
 from aigtool.robot import RobotModel
 from aigtool.robot.head import head_aim
-from aigtool.sim.gait import GRAVITY_MPS2, BodyState, GaitParams, _slide_caps, plan_walk
+from aigtool.sim.gait import GRAVITY_MPS2, BodyState, GaitParams, plan_walk, slide_caps
+from aigtool.sim.legstate import Focus, LegState, LiftEvent, ScanSquare, Stance, Swing, swing_true
 from aigtool.sim.sensors import joint_angles, quantize, range_readings
 from aigtool.sim.simulate import (
     JOINT_PERIOD_NS,
     RANGE_SENSORS,
     START_NS,
     SimSettings,
-    _canonical_stream,
-    _check,
-    _merge,
-    _static_transforms,
+    canonical_stream,
+    check_settings,
+    merge_records,
+    static_transforms,
 )
-from aigtool.sim.swing import Contact, SwingPlan, execute_swing, true_points
+from aigtool.sim.swing import Contact, SwingPlan, execute_swing
 from aigtool.sim.terrain import make_terrain
 
 F64 = NDArray[np.float64]
@@ -66,74 +66,6 @@ _FOCUS_PERIODS_S = (0.37, 0.23)  # Lissajous sweep over a square (as the virtual
 _SEED_STREAMS = ("forces", "imu", "laser", "ir", "survey")
 
 
-@dataclass(frozen=True)
-class LiftEvent:
-    """Legs about to step: the records up to their lift-off and who lifts.
-
-    Attributes
-    ----------
-    t_ns : int
-        The lift-off sample (the first at which the lifting feet read no load).
-    legs : tuple of str
-        The lifting legs.
-    records : list of Record
-        Everything measured since the previous event, as the log holds it.
-    retry : bool
-        True when the legs lift again after a scan.
-    """
-
-    t_ns: int
-    legs: tuple[str, ...]
-    records: list[Record]
-    retry: bool
-
-
-@dataclass(frozen=True)
-class ScanSquare:
-    """A square the head is to sweep, in the robot's world estimate."""
-
-    center_xy_m: F64
-    size_m: float
-    ground_z_m: float
-
-
-@dataclass
-class _Stance:
-    foot_m: F64        # foothold (true, on the surface)
-    body_xy_m: F64     # true body xy when it was taken
-    cap_m: float       # how far it can slide on its level
-    t_down_ns: int     # load starts
-    t_up_ns: int | None = None  # load gone (the lift-off sample)
-
-
-@dataclass
-class _Swing:
-    plan: SwingPlan
-    offset_m: F64
-    drift_u: F64       # (K,) swing fractions of the drift samples
-    drift_xy_m: F64    # (K, 2)
-    tau_lo: float
-    tau_td: float
-    contact: Contact
-    after: _Stance
-
-
-@dataclass
-class _LegState:
-    stance: _Stance
-    swing: _Swing | None = None
-    steps: int = 0     # swings done
-    loads: list[tuple[int, int | None]] = field(default_factory=list)
-
-
-@dataclass
-class _Focus:
-    start_ns: int
-    end_ns: int
-    square: ScanSquare
-    pose_bel: F64      # the robot's pose estimate when it aims (4x4)
-
-
 class ClosedLoopWalk:
     """One closed-loop walk of `settings` with the robot and sensors of `cfg`.
 
@@ -151,7 +83,7 @@ class ClosedLoopWalk:
     """
 
     def __init__(self, settings: SimSettings, cfg: Config, *, ranges: bool = True) -> None:
-        _check(settings, cfg)
+        check_settings(settings, cfg)
         self.settings, self.cfg, self.ranges = settings, cfg, ranges
         self.terrain = make_terrain(settings.terrain)
         self.model = RobotModel.from_config(cfg.robot)
@@ -168,7 +100,7 @@ class ClosedLoopWalk:
         self._acc_bias = self.rngs["imu"].normal(0.0, s.accel_bias_mps2, 3)
         self.end_ns = START_NS + int(round(settings.duration_s * 1e9))
         plan = self.plan
-        self.legs = [_LegState(_Stance(plan.td_xyz_m[i][0].copy(), plan.td_body_xy_m[i][0].copy(),
+        self.legs = [LegState(Stance(plan.td_xyz_m[i][0].copy(), plan.td_body_xy_m[i][0].copy(),
                                        float(plan.slide_cap_m[i][0]), -(2**62)))
                      for i in range(len(LEG_NAMES))]
         for leg in self.legs:
@@ -181,7 +113,7 @@ class ClosedLoopWalk:
         self._events = sorted(events.items())
         self._next_event = 0
         self._pauses: list[tuple[int, int, float]] = []  # (start_ns, end_ns, frozen tau)
-        self._focus: list[_Focus] = []
+        self._focus: list[Focus] = []
         self._done_ns = START_NS - 1  # records are made up to and including this time
         self._retry: tuple[int, tuple[int, ...]] | None = None
         self.serial = bytearray()
@@ -287,7 +219,7 @@ class ClosedLoopWalk:
         self._pauses.append((t_ns, t_ns + wait, tau0))
         for k, sq in enumerate(squares):
             start = t_ns + RAMP_NS + k * dwell
-            self._focus.append(_Focus(start, start + dwell, sq, np.asarray(pose_bel).copy()))
+            self._focus.append(Focus(start, start + dwell, sq, np.asarray(pose_bel).copy()))
         idx = tuple(LEG_NAMES.index(leg) for leg in legs)
         for i in idx:
             st = self.legs[i].stance
@@ -327,10 +259,10 @@ class ClosedLoopWalk:
         next_lo = (float(p.lo_time_s[i][k + 1]) if k + 1 < p.lo_time_s[i].shape[0]
                    else p.profile.walk_end_s)
         body_next = p.body_state(np.array([next_lo])).position_m[0, :2]
-        cap = float(_slide_caps(self.terrain, contact.foot_m[None, :],
+        cap = float(slide_caps(self.terrain, contact.foot_m[None, :],
                                 (p.slip_gain * (body_next - body_td))[None, :])[0])
-        after = _Stance(contact.foot_m.copy(), body_td.copy(), cap, td_ns)
-        st.swing = _Swing(plan, offset, u, drift, tau_lo, tau_td, contact, after)
+        after = Stance(contact.foot_m.copy(), body_td.copy(), cap, td_ns)
+        st.swing = Swing(plan, offset, u, drift, tau_lo, tau_td, contact, after)
         st.loads.append((td_ns, None))
         st.steps += 1
         self.touchdowns.append((td_ns, i, contact.foot_m.copy()))
@@ -388,7 +320,7 @@ class ClosedLoopWalk:
         k1 = (min(hi_ns, self.run_end_ns - 1) - base) // period_ns
         return base + np.arange(k0, k1 + 1, dtype=np.int64) * period_ns
 
-    def _stance_feet(self, st: _Stance, t_ns: I64, body_xy: F64 | None = None) -> F64:
+    def _stance_feet(self, st: Stance, t_ns: I64, body_xy: F64 | None = None) -> F64:
         if body_xy is None:
             body_xy = self.body(t_ns).position_m[:, :2]
         slide = self.plan.slip_gain * (body_xy - st.body_xy_m[None, :])
@@ -522,7 +454,7 @@ class ClosedLoopWalk:
                                           self.settings.outlier_fraction, self.rngs[name])
                 ranges.append((t_r, name, quantize(pan_r, res), quantize(tilt_r, res),
                                readings.range_m, fov))
-        canonical = _canonical_stream(t_j, q20, forces, gyro, acc, ranges, cfg)
+        canonical = canonical_stream(t_j, q20, forces, gyro, acc, ranges, cfg)
         data = encode_records(canonical)
         decoded, dstats = decode_bytes(data, f"simulated {self.settings.terrain}")
         if (dstats.bytes_skipped or dstats.crc_failures or dstats.length_errors
@@ -530,7 +462,7 @@ class ClosedLoopWalk:
             raise AigtoolError(f"simulate: the serial round trip lost data ({dstats})")
         recs = list(decoded)
         if self._first:
-            recs = _merge(_static_transforms(self.model, cfg), recs)
+            recs = merge_records(static_transforms(self.model, cfg), recs)
             self._first = False
         self.serial += data
         self.log_records.extend(recs)
@@ -538,8 +470,3 @@ class ClosedLoopWalk:
         self.body_xyz.append(body.position_m)
         self.body_rpy.append(body.rpy_rad)
         return recs
-
-
-def swing_true(sw: _Swing, u: F64) -> F64:
-    """Return the commanded sole of swing `sw` in the true world at fractions `u`."""
-    return true_points(sw.plan, u, sw.offset_m, sw.drift_xy_m, sw.drift_u)

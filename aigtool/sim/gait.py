@@ -33,6 +33,7 @@ from aigtool.config import LEG_NAMES
 from aigtool.errors import AigtoolError
 from aigtool.robot import RobotModel
 from aigtool.robot.transforms import rpy_to_matrix
+from aigtool.sim.speed import SpeedProfile
 from aigtool.sim.terrain import Terrain
 
 F64 = NDArray[np.float64]
@@ -95,68 +96,6 @@ class GaitParams:
     odometry_error: float  # fraction e in [0, 0.5)
     body_tilt_gain: float
     rest_s: float
-
-
-@dataclass(frozen=True)
-class SpeedProfile:
-    """True arc length along the path as a function of time since the start (seconds)."""
-
-    speed_mps: float
-    rest_s: float
-    ramp_s: float
-    cruise_s: float
-
-    @property
-    def distance_m(self) -> float:
-        """Return the distance walked."""
-        return self.speed_mps * (self.cruise_s + self.ramp_s)
-
-    @property
-    def walk_end_s(self) -> float:
-        """Return the time the body comes to rest."""
-        return self.rest_s + 2 * self.ramp_s + self.cruise_s
-
-    def evaluate(self, tau_s: F64) -> tuple[F64, F64, F64]:
-        """Return arc length (m), speed (m/s) and acceleration (m/s^2) at times (s)."""
-        v, tr, tc = self.speed_mps, self.ramp_s, self.cruise_s
-        t = np.asarray(tau_s, dtype=np.float64) - self.rest_s
-        s = np.zeros_like(t)
-        sd = np.zeros_like(t)
-        sdd = np.zeros_like(t)
-        if tr <= 0.0:
-            return s, sd, sdd
-        w = math.pi / tr
-        up = (t > 0) & (t <= tr)
-        tu = t[up]
-        s[up] = 0.5 * v * (tu - np.sin(w * tu) / w)
-        sd[up] = 0.5 * v * (1 - np.cos(w * tu))
-        sdd[up] = 0.5 * v * w * np.sin(w * tu)
-        cruise = (t > tr) & (t <= tr + tc)
-        s[cruise] = 0.5 * v * tr + v * (t[cruise] - tr)
-        sd[cruise] = v
-        down = (t > tr + tc) & (t < 2 * tr + tc)
-        td = t[down] - tr - tc
-        s[down] = 0.5 * v * tr + v * tc + v * td - 0.5 * v * (td - np.sin(w * td) / w)
-        sd[down] = 0.5 * v * (1 + np.cos(w * td))
-        sdd[down] = -0.5 * v * w * np.sin(w * td)
-        after = t >= 2 * tr + tc
-        s[after] = self.distance_m
-        return s, sd, sdd
-
-    def time_at(self, s_m: F64) -> F64:
-        """Return the first time (s) at which the arc length reaches `s_m` (0 <= s <= distance)."""
-        s_q = np.clip(np.asarray(s_m, dtype=np.float64), 0.0, self.distance_m)
-        n = max(int((self.walk_end_s - self.rest_s) * 1000) + 2, 2)
-        grid = np.linspace(self.rest_s, self.walk_end_s, n)
-        sg, _, _ = self.evaluate(grid)
-        t = np.interp(s_q, sg, grid)
-        # Newton on s(t) = s_q refines the table guess; speed is > 0 inside the walk.
-        for _ in range(6):
-            s_t, v_t, _ = self.evaluate(t)
-            step = np.where(v_t > 1e-9, (s_q - s_t) / np.maximum(v_t, 1e-9), 0.0)
-            t = np.clip(t + np.clip(step, -0.01, 0.01), self.rest_s, self.walk_end_s)
-        t = np.where(s_q <= 0.0, self.rest_s, t)
-        return np.where(s_q >= self.distance_m, self.walk_end_s, t)
 
 
 @dataclass(frozen=True)
@@ -391,7 +330,7 @@ class WalkPlan:
         return w
 
 
-def _slide_caps(terrain: Terrain, feet_xyz: F64, slide: F64) -> F64:
+def slide_caps(terrain: Terrain, feet_xyz: F64, slide: F64) -> F64:
     """Return how far (m) each foothold (K, 3) can slide along `slide` (K, 2) on its level.
 
     The foot slides while the ground under it stays within _CATCH_M of the foothold's height;
@@ -409,6 +348,41 @@ def _slide_caps(terrain: Terrain, feet_xyz: F64, slide: F64) -> F64:
     return allowed * length
 
 
+def _check_gait(params: GaitParams, model: RobotModel) -> None:
+    """Raise AigtoolError for a gait the robot cannot walk."""
+    if params.gait not in GAITS:
+        raise AigtoolError(f"simulate: unknown gait {params.gait!r}; expected one of "
+                           f"{', '.join(GAITS)}")
+    if not 0.0 < params.speed_mps <= model.max_speed_mps:
+        raise AigtoolError(f"simulate: speed {params.speed_mps} m/s is outside (0, "
+                           f"{model.max_speed_mps}] (robot.max_speed_mps)")
+    e = params.odometry_error
+    if not 0.0 <= e < 0.5:
+        raise AigtoolError(f"simulate: odometric error {e * 100:g} % is outside [0, 50)")
+
+
+def _speed_profile(terrain: Terrain, params: GaitParams, sigma: float,
+                   duration_s: float) -> tuple[SpeedProfile, float, int]:
+    """Return the speed profile, the walked distance and its number of swing quanta."""
+    e = params.odometry_error
+    v = params.speed_mps
+    walk_s = max(duration_s - 2 * params.rest_s, 0.0)
+    ramp = min(_RAMP_S, walk_s / 2)
+    seg = np.hypot(*np.diff(terrain.path_xy_m, axis=0).T)
+    path_len = math.inf if terrain.open_ended else float(seg.sum())
+    dist = min(v * (walk_s - ramp), path_len)
+    # Whole swings only: the commanded distance is a multiple of the swing share of a stride.
+    quantum = sigma * params.stride_m * (1.0 - e)
+    n_quanta = math.floor(dist / quantum + 1e-9) if dist > 0 else 0
+    dist = n_quanta * quantum
+    if dist <= 0.0 or ramp <= 0.0:
+        return SpeedProfile(v, params.rest_s, 0.0, 0.0), 0.0, 0
+    if dist / v < ramp:
+        # Too short to reach full speed: ramp up and down at once with a lower peak.
+        return SpeedProfile(dist / ramp, params.rest_s, ramp, 0.0), dist, n_quanta
+    return SpeedProfile(v, params.rest_s, ramp, dist / v - ramp), dist, n_quanta
+
+
 def plan_walk(terrain: Terrain, model: RobotModel, params: GaitParams,
               duration_s: float) -> WalkPlan:
     """Return the planned walk over `terrain` for a log of `duration_s` seconds.
@@ -421,35 +395,11 @@ def plan_walk(terrain: Terrain, model: RobotModel, params: GaitParams,
     AigtoolError
         Unknown gait, or parameters the robot cannot walk (speed above its maximum).
     """
-    if params.gait not in GAITS:
-        raise AigtoolError(f"simulate: unknown gait {params.gait!r}; expected one of "
-                           f"{', '.join(GAITS)}")
-    if not 0.0 < params.speed_mps <= model.max_speed_mps:
-        raise AigtoolError(f"simulate: speed {params.speed_mps} m/s is outside (0, "
-                           f"{model.max_speed_mps}] (robot.max_speed_mps)")
+    _check_gait(params, model)
     e = params.odometry_error
-    if not 0.0 <= e < 0.5:
-        raise AigtoolError(f"simulate: odometric error {e * 100:g} % is outside [0, 50)")
     sigma, offsets_by_leg = GAITS[params.gait]
     offsets = tuple(offsets_by_leg[leg] for leg in LEG_NAMES)
-    v = params.speed_mps
-    walk_s = max(duration_s - 2 * params.rest_s, 0.0)
-    ramp = min(_RAMP_S, walk_s / 2)
-    seg = np.hypot(*np.diff(terrain.path_xy_m, axis=0).T)
-    path_len = math.inf if terrain.open_ended else float(seg.sum())
-    dist = min(v * (walk_s - ramp), path_len)
-    # Whole swings only: the commanded distance is a multiple of the swing share of a stride.
-    quantum = sigma * params.stride_m * (1.0 - e)
-    n_quanta = math.floor(dist / quantum + 1e-9) if dist > 0 else 0
-    dist = n_quanta * quantum
-    if dist <= 0.0 or ramp <= 0.0:
-        profile = SpeedProfile(v, params.rest_s, 0.0, 0.0)
-        dist, n_quanta = 0.0, 0
-    elif dist / v < ramp:
-        # Too short to reach full speed: ramp up and down at once with a lower peak.
-        profile = SpeedProfile(dist / ramp, params.rest_s, ramp, 0.0)
-    else:
-        profile = SpeedProfile(v, params.rest_s, ramp, dist / v - ramp)
+    profile, dist, n_quanta = _speed_profile(terrain, params, sigma, duration_s)
     body = build_body_path(terrain, model, params, dist)
     phase_end = n_quanta * sigma
     stroke = (1.0 - sigma) * params.stride_m  # commanded body travel during one stance
@@ -489,7 +439,7 @@ def plan_walk(terrain: Terrain, model: RobotModel, params: GaitParams,
         end_body = body.state(s_end, np.zeros_like(s_end),
                               np.zeros_like(s_end)).position_m[:, :2]
         total = slip * (end_body - body_xy)
-        cap = _slide_caps(terrain, feet_xyz, total)
+        cap = slide_caps(terrain, feet_xyz, total)
         length = np.hypot(total[:, 0], total[:, 1])
         total *= np.where(length > cap, cap / np.maximum(length, 1e-300), 1.0)[:, None]
         lo_pts = feet_xyz[:n_sw].copy()

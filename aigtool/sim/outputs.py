@@ -89,7 +89,8 @@ def _sha256_path(path: Path) -> str:
     return h.hexdigest()
 
 
-def _is_empty_dir(path: Path) -> bool:
+def is_empty_dir(path: Path) -> bool:
+    """Return whether `path` is a real (not linked) directory with nothing in it."""
     return path.is_dir() and not path.is_symlink() and not any(path.iterdir())
 
 
@@ -127,19 +128,23 @@ def write_outputs(sim: Simulation, out_dir: str | Path, formats: Sequence[str], 
     if final.exists() and not final.is_dir():
         raise OutputError(f"{final} exists and is not a directory")
     # An existing empty directory holds nothing to lose: replace it without --force.
-    replace_ok = force or _is_empty_dir(final)
+    replace_ok = force or is_empty_dir(final)
     files: dict[str, str] = {}
     try:
         with atomic_output_dir(final, replace_ok) as tmp:
-            meta = _write_all(sim, tmp, fmts, cfg, write_survey_csv, files)
+            meta = write_all_outputs(sim, tmp, fmts, cfg, write_survey_csv, files)
     except OSError as exc:
         raise OutputError(f"{final}: cannot write the simulator's outputs: "
                           f"{exc.strerror or exc}") from None
     return meta
 
 
-def _write_all(sim: Simulation, tmp: Path, fmts: list[str], cfg: Config,
-               write_survey_csv: bool, files: dict[str, str]) -> dict[str, Any]:
+def write_all_outputs(sim: Simulation, tmp: Path, fmts: list[str], cfg: Config,
+                      write_survey_csv: bool, files: dict[str, str]) -> dict[str, Any]:
+    """Write the logs in `fmts`, the survey, truth.csv and sim.json into `tmp`; return the meta.
+
+    `files` receives the SHA-256 of each file written, by name.
+    """
     terrain = sim.settings.terrain
     for fmt in fmts:
         target = tmp / log_file_name(terrain, fmt)

@@ -114,11 +114,12 @@ def settings_from_config(cfg: Config, terrain: str, **overrides: Any) -> SimSett
                        survey_noise_m=s.survey_noise_m, survey_spacing_m=s.survey_spacing_m)
     given = {k: v for k, v in overrides.items() if v is not None}
     out = replace(base, **given)
-    _check(out, cfg)
+    check_settings(out, cfg)
     return out
 
 
-def _check(st: SimSettings, cfg: Config) -> None:
+def check_settings(st: SimSettings, cfg: Config) -> None:
+    """Raise AigtoolError naming the first setting of `st` that is out of range."""
     def bad(what: str, value: object, expect: str) -> AigtoolError:
         return AigtoolError(f"simulate: {what} = {value!r} is invalid: expected {expect}")
 
@@ -169,13 +170,15 @@ class Simulation:
     stats: dict[str, Any] = field(default_factory=dict)
 
 
-def _ticks(duration_s: float, period_ns: int, offset_ns: int) -> NDArray[np.int64]:
+def sample_ticks(duration_s: float, period_ns: int, offset_ns: int) -> NDArray[np.int64]:
+    """Return the sample times (int64 ns) of a stream of `period_ns` from `offset_ns` on."""
     dur_ns = int(round(duration_s * 1e9))
     n = max((dur_ns - offset_ns + period_ns - 1) // period_ns, 0)
     return START_NS + offset_ns + np.arange(n, dtype=np.int64) * period_ns
 
 
-def _tau(t_ns: NDArray[np.int64]) -> F64:
+def sim_seconds(t_ns: NDArray[np.int64]) -> F64:
+    """Return `t_ns` as seconds since the start of the walk."""
     return (t_ns - START_NS).astype(np.float64) * 1e-9
 
 
@@ -184,7 +187,8 @@ def _readonly(a: F64) -> F64:
     return a
 
 
-def _static_transforms(model: RobotModel, cfg: Config) -> list[Record]:
+def static_transforms(model: RobotModel, cfg: Config) -> list[Record]:
+    """Return the /tf_static records of the robot's fixed frames (head, sensors, feet)."""
     ident = np.array([0.0, 0.0, 0.0, 1.0])
     out: list[Record] = []
     for child, xyz in ((FRAME_HEAD_BASE, model.head.mount_m), (FRAME_IMU, model.imu_mount_m)):
@@ -193,8 +197,9 @@ def _static_transforms(model: RobotModel, cfg: Config) -> list[Record]:
     return out
 
 
-def _survey(terrain: Terrain, spacing_m: float, noise_m: float,
-            rng: np.random.Generator) -> F64:
+def survey_points(terrain: Terrain, spacing_m: float, noise_m: float,
+                  rng: np.random.Generator) -> F64:
+    """Return the (N, 3) survey of `terrain`: a grid of `spacing_m` with Gaussian `noise_m`."""
     x0, x1, y0, y1 = terrain.survey_bounds_m
     nx = int(math.floor((x1 - x0) / spacing_m + 1e-9)) + 1
     ny = int(math.floor((y1 - y0) / spacing_m + 1e-9)) + 1
@@ -244,8 +249,8 @@ def prepare_run(settings: SimSettings, cfg: Config) -> PreparedRun:
     rngs = dict(zip(_SEED_STREAMS, (np.random.default_rng(s) for s in
                                     np.random.SeedSequence(settings.seed).spawn(
                                         len(_SEED_STREAMS))), strict=True))
-    t_j = _ticks(settings.duration_s, JOINT_PERIOD_NS, 0)
-    tau_j = _tau(t_j)
+    t_j = sample_ticks(settings.duration_s, JOINT_PERIOD_NS, 0)
+    tau_j = sim_seconds(t_j)
     body_j = plan.body_state(tau_j)
     feet_w, stance = plan.feet(tau_j, body_j)
     legs_q = joint_angles(plan, tau_j, body_j, feet_w)
@@ -265,7 +270,7 @@ def simulate(settings: SimSettings, cfg: Config) -> Simulation:
     AigtoolError
         Invalid settings, or a robot geometry that cannot walk the terrain.
     """
-    _check(settings, cfg)
+    check_settings(settings, cfg)
     run = prepare_run(settings, cfg)
     plan, rngs, sim_cfg, res = run.plan, run.rngs, cfg.sim, cfg.sim.encoder_resolution_rad
     model, terrain = plan.model, plan.terrain
@@ -276,8 +281,8 @@ def simulate(settings: SimSettings, cfg: Config) -> Simulation:
     ranges: list[tuple[NDArray[np.int64], str, F64, F64, F64, float]] = []
     for name, period, offset, sensor, fov in RANGE_SENSORS:
         sensor_cfg = getattr(cfg.sensors, sensor)
-        t_r = _ticks(settings.duration_s, period, offset)
-        tau_r = _tau(t_r)
+        t_r = sample_ticks(settings.duration_s, period, offset)
+        tau_r = sim_seconds(t_r)
         body_r = plan.body_state(tau_r)
         pan, tilt = head_scan(tau_r, plan, sim_cfg)
         readings = range_readings(plan, body_r, pan, tilt, name, sensor_cfg,
@@ -285,7 +290,7 @@ def simulate(settings: SimSettings, cfg: Config) -> Simulation:
         ranges.append((t_r, name, quantize(pan, res), quantize(tilt, res), readings.range_m,
                        fov))
 
-    canonical = _canonical_stream(t_j, q20, forces, gyro, acc, ranges, cfg)
+    canonical = canonical_stream(t_j, q20, forces, gyro, acc, ranges, cfg)
     serial_bytes = encode_records(canonical)
     decoded, dstats = decode_bytes(serial_bytes, f"simulated {settings.terrain}")
     if (dstats.bytes_skipped or dstats.crc_failures or dstats.length_errors
@@ -296,7 +301,7 @@ def simulate(settings: SimSettings, cfg: Config) -> Simulation:
     # /joint_states messages, and they give every range reading the head angles it was taken at,
     # exactly as the serial laser and IR frames do.
     log_records = list(decoded)
-    extra = _static_transforms(model, cfg)
+    extra = static_transforms(model, cfg)
     quat = rpy_to_quat_xyzw(body_j.rpy_rad)
     if settings.with_pose:
         for k in range(t_j.shape[0]):
@@ -304,10 +309,10 @@ def simulate(settings: SimSettings, cfg: Config) -> Simulation:
                                    _readonly(body_j.position_m[k].copy()),
                                    _readonly(quat[k].copy()), static=False,
                                    source=cfg.topics.tf))
-    log_records = _merge(extra, log_records)
+    log_records = merge_records(extra, log_records)
 
     truth = _truth(plan, t_j, body_j)
-    survey = _survey(terrain, settings.survey_spacing_m, settings.survey_noise_m,
+    survey = survey_points(terrain, settings.survey_spacing_m, settings.survey_noise_m,
                      rngs["survey"])
     n_laser = ranges[0][0].shape[0]
     stats = {
@@ -326,7 +331,7 @@ def simulate(settings: SimSettings, cfg: Config) -> Simulation:
                       survey_xyz_m=survey, stats=stats)
 
 
-def _canonical_stream(t_j: NDArray[np.int64], q20: F64, forces: F64, gyro: F64, acc: F64,
+def canonical_stream(t_j: NDArray[np.int64], q20: F64, forces: F64, gyro: F64, acc: F64,
                       ranges: list[tuple[NDArray[np.int64], str, F64, F64, F64, float]],
                       cfg: Config) -> list[Record]:
     """Return the measured records in pipeline order (time, then kind; see records.sort_key)."""
@@ -357,7 +362,7 @@ def _canonical_stream(t_j: NDArray[np.int64], q20: F64, forces: F64, gyro: F64, 
     return [recs[i] for i in order.tolist()]
 
 
-def _merge(first: list[Record], second: list[Record]) -> list[Record]:
+def merge_records(first: list[Record], second: list[Record]) -> list[Record]:
     """Return both record lists merged by (time, kind), `first` winning ties of equal kind."""
     allr = first + second
     t = np.fromiter((r.t_ns for r in allr), dtype=np.int64, count=len(allr))

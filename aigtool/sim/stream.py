@@ -47,10 +47,10 @@ from aigtool.sim.simulate import (
     RANGE_SENSORS,
     START_NS,
     SimSettings,
-    _check,
-    _tau,
-    _ticks,
+    check_settings,
     prepare_run,
+    sample_ticks,
+    sim_seconds,
 )
 
 F64 = NDArray[np.float64]
@@ -108,7 +108,7 @@ class VirtualRobot:
 
     def __init__(self, settings: SimSettings, cfg: Config, *,
                  dwell_s: float = SCAN_DWELL_S) -> None:
-        _check(settings, cfg)
+        check_settings(settings, cfg)
         self.settings = settings
         self.cfg = cfg
         self.dwell_ns = int(round(dwell_s * 1e9))
@@ -120,8 +120,8 @@ class VirtualRobot:
         self._ranges: list[_RangeStream] = []
         for name, period, offset, section, fov in RANGE_SENSORS:
             sensor = getattr(cfg.sensors, section)
-            t_r = _ticks(settings.duration_s, period, offset)
-            tau = _tau(t_r)
+            t_r = sample_ticks(settings.duration_s, period, offset)
+            tau = sim_seconds(t_r)
             body = self.plan.body_state(tau)
             pan, tilt = head_scan(tau, self.plan, cfg.sim)
             draws = range_draws(t_r.shape[0], sensor, run.rngs[name])
@@ -364,14 +364,8 @@ def serve_pty(robot: VirtualRobot, master: int, *, speed: float = 1.0,
     if timing is not None:
         timing.write("t_ns,type,mono_ns\n")
     try:
-        t_wait = time.monotonic()
-        while not _reader_attached(poller):
-            if stop["flag"]:
-                return st
-            if wait_for_reader_s is not None and time.monotonic() - t_wait > wait_for_reader_s:
-                raise AigtoolError(f"simulate: no reader opened the port within "
-                                   f"{wait_for_reader_s:g} s")
-            time.sleep(0.01)
+        if not _wait_for_reader(poller, stop, wait_for_reader_s):
+            return st
         # Let the reader finish opening (it flushes its input when it configures the port).
         time.sleep(0.2)
         say("reader attached; walking")
@@ -395,16 +389,7 @@ def serve_pty(robot: VirtualRobot, master: int, *, speed: float = 1.0,
                         n = os.write(master, data)
                     except (BlockingIOError, OSError):
                         n = 0
-                if n == len(data):
-                    st.frames_written += 1
-                    st.bytes_written += n
-                    if timing is not None:
-                        timing.write(f"{t_ns},{ftype},{time.monotonic_ns()}\n")
-                else:
-                    # A partial write leaves a cut frame on the line, as a UART overrun would:
-                    # the reader resynchronises on the next one.
-                    st.frames_dropped += 1
-                    st.bytes_written += max(n, 0)
+                _count_write(st, n, len(data), t_ns, ftype, timing)
         st.finished = robot.next_t_ns is None
         st.wall_s = time.monotonic() - wall0
         if st.finished and not hold:
@@ -423,6 +408,35 @@ def serve_pty(robot: VirtualRobot, master: int, *, speed: float = 1.0,
             signal.signal(s, h)
         if timing is not None:
             timing.flush()
+
+
+def _wait_for_reader(poller: select.poll, stop: dict[str, bool],
+                     wait_for_reader_s: float | None) -> bool:
+    """Return True once a reader has opened the device, False on a stop first."""
+    t_wait = time.monotonic()
+    while not _reader_attached(poller):
+        if stop["flag"]:
+            return False
+        if wait_for_reader_s is not None and time.monotonic() - t_wait > wait_for_reader_s:
+            raise AigtoolError(f"simulate: no reader opened the port within "
+                               f"{wait_for_reader_s:g} s")
+        time.sleep(0.01)
+    return True
+
+
+def _count_write(st: ServeStats, n: int, size: int, t_ns: int, ftype: int,
+                 timing: IO[str] | None) -> None:
+    """Count one frame's write of `n` of its `size` bytes (a short write drops the frame)."""
+    if n == size:
+        st.frames_written += 1
+        st.bytes_written += n
+        if timing is not None:
+            timing.write(f"{t_ns},{ftype},{time.monotonic_ns()}\n")
+    else:
+        # A partial write leaves a cut frame on the line, as a UART overrun would: the reader
+        # resynchronises on the next one.
+        st.frames_dropped += 1
+        st.bytes_written += max(n, 0)
 
 
 def _write_all(master: int, data: bytes, poller: select.poll, decoder: StreamDecoder,

@@ -229,7 +229,7 @@ def test_single_origin_broadcasts_over_the_rays(integrator: Any, small_grid: Any
 def test_kernel_cache_key_follows_the_code_it_inlines() -> None:
     # numba keys cache entries on the cached function's own file; the kernels inline code of
     # fuzzy and raycast, so a digest of that code must be their only closure variable.
-    digest = integrate._code_digest(integrate.fuzzy_kernel, raycast)
+    digest = integrate.code_digest(integrate.fuzzy_kernel, raycast)
     cells = [c.cell_contents for c in integrate._many_kernel.py_func.__closure__]
     assert cells == [digest]
 
@@ -239,9 +239,9 @@ def test_kernel_cache_key_follows_the_code_it_inlines() -> None:
              mod.__dict__)
         return mod
 
-    assert integrate._code_digest(module_with("x + 1")) == integrate._code_digest(
+    assert integrate.code_digest(module_with("x + 1")) == integrate.code_digest(
         module_with("x + 1"))
-    assert integrate._code_digest(module_with("x + 1")) != integrate._code_digest(
+    assert integrate.code_digest(module_with("x + 1")) != integrate.code_digest(
         module_with("x + 2"))
 
 

@@ -28,9 +28,9 @@ def code_digest(*modules: types.ModuleType) -> int:
     keyed on its own file only; the digest, a closure variable of the kernel, keys it on the
     inlined code too: the scheme of ``aigtool.grid.integrate``, whose function this is.
     """
-    from aigtool.grid.integrate import _code_digest
+    from aigtool.grid.integrate import code_digest
 
-    return _code_digest(*modules)
+    return code_digest(*modules)
 
 
 def window_arrays(window: Any) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
