@@ -167,7 +167,7 @@ def map_layers(pipe: Pipeline, provenance: dict[str, str]) -> tuple[dict[str, An
 
 def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, force: bool,
               progress: Callable[[int, int], None] | None = None,
-              t_start: float | None = None) -> BuildOutcome:
+              t_start: float | None = None, remember: bool = True) -> BuildOutcome:
     """Return the outcome of building the AIG of `log_path` into `out_dir`.
 
     Parameters
@@ -185,6 +185,9 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
     t_start : float, optional
         ``time.perf_counter()`` at process start, so that ``real_time_factor`` covers the whole
         command (imports included); defaults to the start of this call.
+    remember : bool
+        Record `out_dir` as the latest build (``aigtool-out/latest`` in the working directory);
+        ``aigtool batch`` builds many at once and remembers none.
 
     Raises
     ------
@@ -202,7 +205,11 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
             raise OutputError(f"{out_dir} exists; use --force to overwrite")
         # Before any work: --force must never replace a directory that holds the log.
         check_replaceable(out_dir, directory=True)
-        return _run_build(log_path, out_dir, cfg, rules, force=force, progress=progress, t0=t0)
+        outcome = _run_build(log_path, out_dir, cfg, rules, force=force, progress=progress,
+                             t0=t0)
+    if remember:
+        remember_latest(out_dir)
+    return outcome
 
 
 def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, force: bool,
@@ -220,7 +227,6 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
                               pictures=pictures)
     finally:
         pictures.close()
-    remember_latest(out_dir)
     return BuildOutcome(out_dir, summary)
 
 
@@ -384,7 +390,9 @@ class MapPictures:
                 max_workers=1, mp_context=multiprocessing.get_context("fork"),
                 initializer=_quiet_worker)
             self._pool.submit(int)  # starts the worker (and its import of matplotlib) now
-        except OSError:
+        except (OSError, AssertionError):
+            # AssertionError: a daemonic process (a Dask worker by default) may not have
+            # children; the maps are then drawn in this process.
             self.close()
 
     def draw(self, jobs: Sequence[PictureJob]) -> None:

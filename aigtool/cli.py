@@ -18,6 +18,7 @@ from aigtool.errors import AigtoolError
 # command name -> module in aigtool.commands; imported only when the command runs, so that
 # `aigtool --help` and light commands do not pay for open3d, numba or the ROS libraries.
 COMMANDS: dict[str, tuple[str, str]] = {
+    "batch": ("batch", "Run many logs, configs, rules and models as jobs on Dask (extra batch)."),
     "build": ("build", "Rebuild the AIG from a log and export maps (PLY, PNG, .aig)."),
     "config": ("config_cmd", "Print the default configuration or check a config file."),
     "diff": ("diff", "Compare two maps for CI: exit 0 equal, 1 different, 2 error."),

@@ -13,8 +13,8 @@ cd "$(dirname "$0")/.."
 extra="${1:-}"
 case "$extra" in
   "") spec="." ;;
-  test) spec=".[test,survey]" ;;
-  bench) spec=".[test,survey,bench]" ;;
+  test) spec=".[test,survey,batch]" ;;
+  bench) spec=".[test,survey,batch,bench]" ;;
   *) echo "usage: scripts/setup.sh [test|bench]" >&2; exit 2 ;;
 esac
 py="${PYTHON:-python3}"

@@ -14,7 +14,7 @@ PKG = Path(__file__).resolve().parents[1] / "aigtool"
 # Top to bottom; a module may import its own layer and the layers below it.
 LAYERS: list[set[str]] = [
     {"cli", "commands", "__main__"},
-    {"live"},
+    {"live", "batch"},
     {"pipeline", "build"},
     {"footholds", "robot", "sim"},
     {"report", "ingest"},
