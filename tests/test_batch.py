@@ -135,7 +135,9 @@ def test_results_are_the_same_on_1_and_2_workers_and_resume_runs_nothing(
     assert _cli("batch", str(plan), "-o", str(out1), "--workers", "1") == 0
     one = _table(out1)
     two = _table(out2)
-    two = two[two["status"] == "ok"].reset_index(drop=True)
+    # columns that only the failed jobs fill (compare.error) are empty for the good ones
+    two = two[two["status"] == "ok"].reset_index(drop=True).dropna(axis=1, how="all")
+    one = one.dropna(axis=1, how="all")
     keep = [c for c in one.columns if not c.startswith("run.")]
     assert set(keep) == {c for c in two.columns if not c.startswith("run.")}
     pd.testing.assert_frame_equal(one[keep], two[keep])

@@ -9,8 +9,6 @@ the plan is in docs/batch.md. Nothing here needs Dask.
 
 from __future__ import annotations
 
-import copy
-import dataclasses
 import glob
 import hashlib
 import inspect
@@ -18,17 +16,22 @@ import itertools
 import json
 import math
 import os
-import tempfile
 import tomllib
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from aigtool import __version__
-from aigtool.config import Config, dump_toml, load_config
+from aigtool.batch.variants import (
+    DEFAULT_NAME,
+    PlanError,
+    Variant,
+    config_variants,
+    relative,
+    rules_variants,
+)
 from aigtool.errors import AigtoolError
-from aigtool.rules import DEFAULT_RULES_PATH, load_rules
 
 STEPS = ("build", "metrics", "compare")
 """What a job can run: ``build`` always, ``metrics`` against the log's survey, ``compare``
@@ -38,31 +41,6 @@ PLAN_KEYS = ("run", "logs", "configs", "rules", "models", "metrics")
 LOG_KEYS = ("path", "survey", "truth")
 VARIANT_KEYS = {"configs": ("files", "grid"), "rules": ("files", "sweep")}
 METRIC_KEYS = {"tolerance_m": 0.02, "corridor_m": 0.35, "align": True}
-DEFAULT_NAME = "default"
-
-
-class PlanError(AigtoolError):
-    """The plan is bad (a key, a path, a value): one line naming it; exit status 2."""
-
-    exit_code = 2
-
-
-@dataclass(frozen=True)
-class Variant:
-    """One configuration or one rules file of the plan, after its grid or sweep point."""
-
-    label: str
-    """How the results table names it: the file (relative to the plan) or ``default``, then
-    the grid or sweep assignments."""
-    text: str
-    """The full content: the effective config as TOML, or the rules text."""
-    params: tuple[tuple[str, Any], ...] = ()
-    """The grid or sweep assignments (dotted key, value), in the plan's order."""
-
-    @property
-    def sha256(self) -> str:
-        """Return the hex SHA-256 of :attr:`text`."""
-        return hashlib.sha256(self.text.encode("utf-8")).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -160,8 +138,8 @@ def load_plan(path: Path) -> Plan:
     metrics = _metric_params(data.get("metrics", {}), where)
     logs = _logs(data.get("logs"), base, where, "metrics" in steps)
     configs = _variants("configs", data.get("configs", [DEFAULT_NAME]), base, where,
-                        _config_variants)
-    rules = _variants("rules", data.get("rules", [DEFAULT_NAME]), base, where, _rules_variants)
+                        config_variants)
+    rules = _variants("rules", data.get("rules", [DEFAULT_NAME]), base, where, rules_variants)
     models = _models(data.get("models", ["aig"]), where)
     return _expand(path, logs, configs, rules, models, steps, metrics)
 
@@ -204,13 +182,6 @@ def _metric_params(value: Any, where: str) -> dict[str, Any]:
             raise PlanError(f"{where}: key 'metrics.{key}' must be a number >= 0, got {v!r}")
         out[key] = float(v) if key != "align" else v
     return out
-
-
-def _relative(path: Path, base: Path) -> str:
-    try:
-        return Path(os.path.relpath(path, base)).as_posix()
-    except ValueError:
-        return str(path)
 
 
 def _matches(pattern: str, base: Path, key: str, where: str) -> list[Path]:
@@ -277,7 +248,7 @@ def _logs(value: Any, base: Path, where: str, need_survey: bool) -> list[LogEntr
             except AigtoolError as exc:
                 raise PlanError(f"{where}: key '{key}.path': {exc}") from None
             out.setdefault(resolved, LogEntry(
-                resolved, _relative(log, base), sha, survey, truth,
+                resolved, relative(log, base), sha, survey, truth,
                 None if survey is None else _digest(survey),
                 None if truth is None else _digest(truth)))
     return list(out.values())
@@ -310,163 +281,6 @@ def _variants(section: str, value: Any, base: Path, where: str, make: Any) -> li
         for v in make(name, points, base, where):
             out.setdefault(v.sha256, v)
     return list(out.values())
-
-
-def _label(name: str, point: Sequence[tuple[str, Any]]) -> str:
-    return " ".join([name, *(f"{k}={json.dumps(v)}" for k, v in point)])
-
-
-# ---------------------------------------------------------------- configs
-
-def _set_config(cfg: Config, dotted: str, value: Any) -> None:
-    obj: Any = cfg
-    parts = dotted.split(".")
-    for part in parts[:-1]:
-        nxt = obj.get(part) if isinstance(obj, dict) else getattr(obj, part, None)
-        if nxt is None or not (dataclasses.is_dataclass(nxt) or isinstance(nxt, dict)):
-            raise KeyError(dotted)
-        obj = nxt
-    last = parts[-1]
-    if (isinstance(obj, dict) and last not in obj) or (
-            not isinstance(obj, dict) and (last not in {f.name for f in dataclasses.fields(obj)}
-                                           or dataclasses.is_dataclass(getattr(obj, last)))):
-        raise KeyError(dotted)
-    if isinstance(obj, dict):
-        obj[last] = value
-    else:
-        setattr(obj, last, value)
-
-
-def _checked_config(text: str) -> Config:
-    with tempfile.TemporaryDirectory(prefix="aigtool-plan-") as tmp:
-        p = Path(tmp) / "config.toml"
-        p.write_text(text, encoding="utf-8")
-        try:
-            return load_config(p)
-        except AigtoolError as exc:
-            raise ValueError(str(exc).replace(f"{p}: ", "")) from None
-
-
-def _config_variants(name: str, points: list[tuple[tuple[str, Any], ...]], base: Path,
-                     where: str) -> Iterator[Variant]:
-    if name == DEFAULT_NAME:
-        cfg, label = Config(), DEFAULT_NAME
-    else:
-        p = Path(name) if os.path.isabs(name) else base / name
-        try:
-            cfg = load_config(p)
-        except AigtoolError as exc:
-            raise PlanError(f"{where}: key 'configs': {exc}") from None
-        label = _relative(p, base)
-        if cfg.rules:
-            raise PlanError(f"{where}: key 'configs': {p} sets rules = '{cfg.rules}'; name the "
-                            f"rules in the plan's key 'rules' instead")
-    for point in points:
-        c = copy.deepcopy(cfg)
-        for key, value in point:
-            try:
-                _set_config(c, key, value)
-            except KeyError:
-                raise PlanError(f"{where}: key 'configs.grid.\"{key}\"': no such config key "
-                                f"(see `aigtool config --defaults`)") from None
-        text = dump_toml(c)
-        try:
-            _checked_config(text)
-        except ValueError as exc:
-            raise PlanError(f"{where}: key 'configs.grid' at {_label(label, point)}: "
-                            f"{exc}") from None
-        yield Variant(_label(label, point), text, tuple(point))
-
-
-# ---------------------------------------------------------------- rules
-
-def _format_number(v: float | int) -> str:
-    return str(int(v)) if float(v).is_integer() else repr(float(v))
-
-
-def sweep_rules(text: str, point: Sequence[tuple[str, Any]]) -> str:
-    """Return the rules `text` with the membership parameters of `point` replaced.
-
-    Each key is ``VARIABLE.TERM`` with a list of all the term's parameters, or
-    ``VARIABLE.TERM.N`` with one number for its N-th parameter (from 0).
-
-    Raises
-    ------
-    KeyError
-        A key names no term of the rules, or a parameter the term does not have.
-    ValueError
-        A value is not a number or a list of numbers.
-    """
-    lines = text.splitlines(keepends=True)
-    terms: dict[str, int] = {}
-    var = None
-    for i, line in enumerate(lines):
-        tokens = line.split("#", 1)[0].split()
-        if tokens and tokens[0] in ("INPUT", "OUTPUT") and len(tokens) > 1:
-            var = tokens[1]
-        elif tokens and tokens[0] == "TERM" and len(tokens) > 3 and var is not None:
-            terms[f"{var}.{tokens[1]}"] = i
-    for key, value in point:
-        term, index = key, None
-        if key not in terms and "." in key:
-            term, _, last = key.rpartition(".")
-            if not last.isdigit():
-                raise KeyError(key)
-            index = int(last)
-        if term not in terms:
-            raise KeyError(key)
-        i = terms[term]
-        tokens = lines[i].split("#", 1)[0].split()
-        params = tokens[3:]
-        if index is None:
-            if not isinstance(value, list) or not value:
-                raise ValueError(f"'{key}' takes a list of the term's parameters")
-            new = list(value)
-        else:
-            if index >= len(params):
-                raise KeyError(key)
-            new = [*params[:index], value, *params[index + 1:]]
-        for v in new:
-            if isinstance(v, bool) or not isinstance(v, (int, float, str)):
-                raise ValueError(f"'{key}': {v!r} is not a number")
-        words = [v if isinstance(v, str) else _format_number(v) for v in new]
-        lines[i] = " ".join([*tokens[:3], *words]) + "\n"
-    return "".join(lines)
-
-
-def _checked_rules(text: str, label: str) -> None:
-    with tempfile.TemporaryDirectory(prefix="aigtool-plan-") as tmp:
-        p = Path(tmp) / "plan.rules"
-        p.write_text(text, encoding="utf-8")
-        try:
-            load_rules(p)
-        except AigtoolError as exc:
-            raise ValueError(str(exc).replace(str(p), label)) from None
-
-
-def _rules_variants(name: str, points: list[tuple[tuple[str, Any], ...]], base: Path,
-                    where: str) -> Iterator[Variant]:
-    p = DEFAULT_RULES_PATH if name == DEFAULT_NAME else (
-        Path(name) if os.path.isabs(name) else base / name)
-    label = DEFAULT_NAME if name == DEFAULT_NAME else _relative(p, base)
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PlanError(f"{where}: key 'rules': {p}: cannot read: {exc}") from None
-    for point in points:
-        try:
-            swept = sweep_rules(text, point)
-        except KeyError as exc:
-            raise PlanError(f"{where}: key 'rules.sweep.\"{exc.args[0]}\"': no such term or "
-                            f"parameter in {label}") from None
-        except ValueError as exc:
-            raise PlanError(f"{where}: key 'rules.sweep': {exc}") from None
-        try:
-            _checked_rules(swept, label)
-        except ValueError as exc:
-            raise PlanError(f"{where}: key 'rules.sweep' at {_label(label, point)}: "
-                            f"{exc}") from None
-        yield Variant(_label(label, point), swept, tuple(point))
 
 
 # ---------------------------------------------------------------- models and jobs
