@@ -9,7 +9,8 @@ kernels loaded by a build of a 3-second simulated log), as a long batch sees it.
 
 - throughput: jobs per second; the target is 2 workers >= 1.7 x 1 worker on 2 cores;
 - overhead per job: on 1 worker, (wall time - the sum of the jobs' own wall times) / jobs:
-  what the batch adds to a build (submit, scheduling, the record, the result's way back);
+  what the batch adds around its task (submit, scheduling, the result's way back, the
+  client's bookkeeping; the task's own time includes the digests of the build's files);
   the target is <= 50 ms. The bare Dask round trip of an empty task is printed beside it;
 - the curve over 1, 2, 4 and 8 jobs: k jobs / the time until the k-th result, read from the
   same runs (``--separate`` runs a batch of k jobs for each k instead).

@@ -112,13 +112,14 @@ def run_job(job: Job, out_dir_text: str) -> dict[str, Any]:
     metrics = None
     if "metrics" in job.steps:
         metrics = _metrics(job, build_dir, cfg)
-    t_end = time.perf_counter()
+    t_metrics = time.perf_counter()
+    files = file_digests(build_dir)
+    t_end = time.perf_counter()  # only the record's own write comes after this
     record = {
         "format": RECORD_FORMAT, "key": job.key, "status": "ok",
-        "summary": _clean(summary), "metrics": metrics,
-        "files": file_digests(build_dir),
+        "summary": _clean(summary), "metrics": metrics, "files": files,
         "run": {"build_s": round(t_build - t0, 3),
-                "metrics_s": round(t_end - t_build, 3) if metrics is not None else None,
+                "metrics_s": round(t_metrics - t_build, 3) if metrics is not None else None,
                 "job_s": round(t_end - t0, 3),
                 "worker": f"{socket.gethostname()}:{os.getpid()}"},
     }
