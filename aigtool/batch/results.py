@@ -77,26 +77,33 @@ def _order(columns: Sequence[str], plan: Plan) -> list[str]:
     return [*FIRST, *plan.param_keys, *(c for g in groups for c in g), *run]
 
 
-def results_frame(rows: Sequence[Mapping[str, Any]], plan: Plan) -> Any:
-    """Return the rows as a pandas DataFrame in plan order, columns in a fixed order."""
+def _column(values: list[Any]) -> Any:
+    """Return `values` as a pandas Series of one type whatever the other rows hold."""
     import pandas as pd
 
-    columns: dict[str, None] = {}
+    vals = [v for v in values if v is not None and v == v]
+    if vals and all(isinstance(v, bool) for v in vals):
+        return pd.Series(values, dtype="boolean")
+    if vals and all(isinstance(v, int) and not isinstance(v, bool) for v in vals):
+        return pd.Series(values, dtype="Int64")
+    if vals and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+        return pd.Series([None if v is None else float(v) for v in values], dtype="float64")
+    return pd.Series([None if v is None or v != v else str(v) for v in values], dtype=object)
+
+
+def results_frame(rows: Sequence[Mapping[str, Any]], plan: Plan) -> Any:
+    """Return the rows as a pandas DataFrame in plan order, columns in a fixed order.
+
+    Each column has one type (nullable integers, floats, booleans or text) whichever jobs
+    failed, so the same jobs give the same table in any plan.
+    """
+    import pandas as pd
+
+    columns: dict[str, None] = dict.fromkeys(FIRST)
     for r in rows:
         columns.update(dict.fromkeys(r))
-    df = pd.DataFrame([{c: r.get(c) for c in columns} for r in rows])
-    df = df.reindex(columns=_order(list(columns), plan))
-    for c in df.columns:  # one type per column, so Parquet and CSV agree from run to run
-        if df[c].dtype == object:
-            vals = [v for v in df[c] if v is not None and v == v]
-            if vals and all(isinstance(v, bool) for v in vals):
-                df[c] = df[c].astype("boolean")
-            elif vals and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                              for v in vals):
-                df[c] = df[c].astype("float64")
-            elif vals:
-                df[c] = df[c].map(lambda v: None if v is None or v != v else str(v))
-    return df
+    order = _order(list(columns), plan)
+    return pd.DataFrame({c: _column([r.get(c) for r in rows]) for c in order})
 
 
 def write_results(out_dir: Path, df: Any, plan: Plan, counts: Mapping[str, int]) -> list[Path]:
