@@ -151,8 +151,7 @@ def test_results_are_the_same_on_1_and_2_workers_and_resume_runs_nothing(
     again = _table(out1)
     assert {j: _attempts(out1, j) for j in one["job"]} == before
     assert again["run.resumed"].all()
-    strip = [c for c in again.columns if not c.startswith("run.")]
-    pd.testing.assert_frame_equal(again[strip], one[strip])
+    pd.testing.assert_frame_equal(again[keep], one[keep])
     assert first.splitlines()[0] == (out1 / "results.csv").read_text().splitlines()[0]
 
 
@@ -295,3 +294,25 @@ def test_without_the_extra_batch_says_how_to_install_it(
     assert _cli("batch", str(plan), "-o", str(tmp_path / "out")) == 2
     line = _error_line(capsys)
     assert "pip install 'aigtool[batch]'" in line
+
+
+def test_the_plan_expands_every_combination_and_keys_jobs_by_content(scenes: Path,
+                                                                     tmp_path: Path) -> None:
+    log = scenes / "good" / "parcours.mcap"
+    copy = tmp_path / "same-bytes.mcap"
+    shutil.copy(log, copy)
+    body = ('[configs.grid]\n"grid.cred_min" = {cred}\n'
+            '[rules.sweep]\n"neighbourhood.homogeneous.3" = {homo}\n')
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text(f'logs = ["{log}", "{log}"]\n' + body.format(cred="[0.3, 0.5]",
+                                                             homo="[0.4, 0.6]"))
+    b.write_text(f'logs = ["{copy}"]\n' + body.format(cred="[0.5, 0.3]", homo="[0.6, 0.4]"))
+    pa, pb = load_plan(a), load_plan(b)
+    assert len(pa.jobs) == 4 and len({j.key for j in pa.jobs}) == 4
+    assert pa.param_keys == ["config.grid.cred_min", "rules.neighbourhood.homogeneous.3"]
+    swept = {j.rules.params: j.rules.text for j in pa.jobs}
+    assert "TERM homogeneous trapmf 0 0 0.3 0.4\n" in swept[(("neighbourhood.homogeneous.3",
+                                                              0.4),)]
+    # the same content in another order, under another file name: the same keys and seeds
+    assert {j.key: j.seed for j in pa.jobs} == {j.key: j.seed for j in pb.jobs}
+    assert [j.key for j in pa.jobs] != [j.key for j in pb.jobs]
