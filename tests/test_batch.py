@@ -74,7 +74,7 @@ def cluster() -> Any:
 
     with dask.config.set({"distributed.worker.daemon": False}):
         c = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                         dashboard_address=None, silence_logs=50)
+                         dashboard_address=":0", silence_logs=50)
     yield c
     c.close()
 

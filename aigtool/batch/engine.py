@@ -73,10 +73,12 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[Any]:
             client.close()
         return
     # A build draws its PNG maps in a child process: the workers must be allowed children.
+    # The scheduler's HTTP server (health routes; the dashboard if bokeh is installed) takes
+    # a free port: a fixed one would warn whenever another cluster holds it.
     with dask.config.set({"distributed.worker.daemon": False,
                           "distributed.scheduler.work-stealing": True}):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.CRITICAL)
+                               dashboard_address=":0", silence_logs=logging.CRITICAL)
     client = Client(cluster, set_as_default=False)
     try:
         yield client
