@@ -17,7 +17,7 @@ from typing import Any
 from aigtool.errors import BuildDirError
 
 __all__ = ["CREDIBILITY_PNG", "DECISIONS_CSV", "ELEVATION_PLY", "ELEVATION_PNG", "FOOTHOLDS_AIG",
-           "LATEST_FILE", "MAP_AIG", "MAP_PLY", "SUMMARY_JSON", "TIMING_JSON", "BuildDir",
+           "LATEST_FILE", "MAP_AIG", "MAP_PLY", "PYRAMID_AIG", "SUMMARY_JSON", "TIMING_JSON", "BuildDir",
            "ReplayInputs"]
 
 MAP_AIG = "map.aig"
@@ -27,6 +27,7 @@ MAP_PLY = "map.ply"
 ELEVATION_PLY = "elevation.ply"
 DECISIONS_CSV = "decisions.csv"
 FOOTHOLDS_AIG = "footholds.aig"
+PYRAMID_AIG = "pyramid.aig"
 SUMMARY_JSON = "summary.json"
 TIMING_JSON = "timing.json"
 

@@ -173,6 +173,35 @@ def _write_foot_maps(ctx: ExportContext, path: Path) -> None:
     save_map(path, layers, meta, force=False)
 
 
+def pyramid_layers(ctx: ExportContext) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Return the layers and meta of ``pyramid.aig``: the 2D map and its coarser levels.
+
+    Level 0 is the build's 2D map (global map and base-map window combined); level k + 1
+    merges 2 x 2 cells of level k (paper III-B, last paragraph: the elevation is the highest
+    defined height, the credibility the mean; docs/grid.md).
+    """
+    from aigtool.grid.pyramid import raster_pyramid
+
+    levels = raster_pyramid(ctx.raster)
+    layers: dict[str, Any] = {}
+    geometry = []
+    for k, lv in enumerate(levels):
+        layers[f"level{k}/elevation_m"] = lv.elevation_m
+        layers[f"level{k}/credibility"] = lv.credibility
+        geometry.append({"gx0": int(lv.gx0), "gy0": int(lv.gy0),
+                         "resolution_m": float(lv.resolution_m)})
+    meta = {"aigtool": {"kind": "pyramid"}, "provenance": ctx.provenance,
+            "pyramid": {"levels": geometry, "frame": "odom"}}
+    return layers, meta
+
+
+def _write_pyramid(ctx: ExportContext, path: Path) -> None:
+    from aigtool.report.files import save_map
+
+    layers, meta = pyramid_layers(ctx)
+    save_map(path, layers, meta, force=False)
+
+
 def _write_png(ctx: ExportContext, path: Path) -> None:
     from aigtool.report.files import write_bytes_atomic
 
@@ -206,6 +235,8 @@ EXPORTS: list[Export] = [
     Export(names.FOOTHOLDS_AIG, "the foot map of every decision; see `footholds.md`",
            _write_foot_maps),
     # The pictures come after the map files: a build's worker draws them meanwhile.
+    Export(names.PYRAMID_AIG, "the 2D map and its coarser levels, 2 x 2 cells merged per "
+           "level (paper III-B); see `map-format.md`", _write_pyramid),
     Export(names.ELEVATION_PNG, "the 2D map of global map and base-map window combined "
            "(freshest data wins), coloured by height, unclassified cells white", _write_png),
     Export(names.CREDIBILITY_PNG, "the same 2D map coloured by credibility", _write_png),

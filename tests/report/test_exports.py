@@ -120,3 +120,32 @@ def test_build_dir_errors_are_one_line(tmp_path: Path, monkeypatch: pytest.Monke
     with pytest.raises(BuildDirError, match="expected JSON with"):
         BuildDir(tmp_path).summary()
     assert BuildDir(tmp_path).pose_source() is None and BuildDir(tmp_path).timing() is None
+
+
+def test_the_pyramid_export_merges_the_2d_map_level_by_level(short_log: Path, tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch
+                                                              ) -> None:
+    import numpy as np
+
+    from aigtool.grid.pyramid import merge2x2
+    from aigtool.report.files import load_map
+
+    monkeypatch.chdir(tmp_path)
+    build(short_log, tmp_path / "b")
+    layers, meta = load_map(tmp_path / "b" / "pyramid.aig")
+    levels = meta["pyramid"]["levels"]
+    assert len(levels) >= 3 and levels[0]["resolution_m"] == pytest.approx(0.05)
+    _, ref_meta = load_map(tmp_path / "b" / "map.aig")
+    e0, c0 = layers["level0/elevation_m"], layers["level0/credibility"]
+    assert np.isfinite(e0).sum() > 100
+    for k in range(len(levels) - 1):
+        g = levels[k]
+        want = merge2x2(layers[f"level{k}/elevation_m"], layers[f"level{k}/credibility"],
+                        gx0=g["gx0"], gy0=g["gy0"], resolution_m=g["resolution_m"])
+        got_e = layers[f"level{k + 1}/elevation_m"]
+        assert levels[k + 1]["resolution_m"] == pytest.approx(2 * g["resolution_m"])
+        np.testing.assert_array_equal(got_e, want.elevation_m)
+        np.testing.assert_array_equal(layers[f"level{k + 1}/credibility"], want.credibility)
+    # Level 0 is the build's 2D map: its highest height is the map's highest.
+    assert np.nanmax(e0) == pytest.approx(np.nanmax(layers[f"level{len(levels) - 1}/elevation_m"]))
+    assert meta["provenance"] == ref_meta["provenance"]
