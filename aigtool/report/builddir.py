@@ -17,8 +17,8 @@ from typing import Any
 from aigtool.errors import BuildDirError
 
 __all__ = ["CREDIBILITY_PNG", "DECISIONS_CSV", "ELEVATION_PLY", "ELEVATION_PNG", "FOOTHOLDS_AIG",
-           "LATEST_FILE", "MAP_AIG", "MAP_PLY", "PYRAMID_AIG", "SUMMARY_JSON", "TIMING_JSON", "BuildDir",
-           "ReplayInputs"]
+           "LATEST_FILE", "MAP_AIG", "MAP_PLY", "PYRAMID_AIG", "SUMMARY_JSON", "TIMING_JSON",
+           "BuildDir", "ReplayInputs"]
 
 MAP_AIG = "map.aig"
 ELEVATION_PNG = "elevation.png"

@@ -136,7 +136,7 @@ def test_the_pyramid_export_merges_the_2d_map_level_by_level(short_log: Path, tm
     levels = meta["pyramid"]["levels"]
     assert len(levels) >= 3 and levels[0]["resolution_m"] == pytest.approx(0.05)
     _, ref_meta = load_map(tmp_path / "b" / "map.aig")
-    e0, c0 = layers["level0/elevation_m"], layers["level0/credibility"]
+    e0 = layers["level0/elevation_m"]
     assert np.isfinite(e0).sum() > 100
     for k in range(len(levels) - 1):
         g = levels[k]
