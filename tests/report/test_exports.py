@@ -35,7 +35,7 @@ def build(log: Path, out: Path) -> dict:
 
 
 def write_toy(ctx: ExportContext, path: Path) -> None:
-    """The toy export of docs/pipeline.md "Adding an export": a few figures of the build."""
+    """The toy export of docs/architecture.md and docs/pipeline.md: a few figures of the build."""
     path.write_text(f"decisions {len(ctx.decisions)}\n"
                     f"cells defined {ctx.summary['map']['cells_defined']}\n"
                     f"input {ctx.provenance['input_sha256']}\n")
