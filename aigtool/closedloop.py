@@ -26,6 +26,7 @@ from aigtool.config import LEG_NAMES, Config
 from aigtool.errors import OutputError
 from aigtool.footholds import Decision, DecisionRecorder, choose
 from aigtool.grid.fuzzy import RuleSet
+from aigtool.grid.models import make_baseline
 from aigtool.pipeline import Pipeline
 from aigtool.report.files import atomic_output_dir
 from aigtool.sim.closedloop import ClosedLoopWalk, ScanSquare
@@ -194,7 +195,9 @@ def run_closed_loop(settings: SimSettings, cfg: Config, rules: RuleSet, policy: 
     walk = ClosedLoopWalk(settings, cfg, ranges=policy.ranges)
     fcfg = cfg.footholds if policy.k_l is None else replace(cfg.footholds, k_l=policy.k_l)
     recorder = DecisionRecorder(fcfg)
-    pipe = Pipeline(cfg, rules, pose_source=pose_source_for(cfg, []), on_liftoff=recorder)
+    cell_model = None if policy.model == "aig" else make_baseline(policy.model)
+    pipe = Pipeline(cfg, rules, pose_source=pose_source_for(cfg, []), on_liftoff=recorder,
+                    cell_model=cell_model)
     steps: list[StepOutcome] = []
     scans = dict.fromkeys(LEG_NAMES, 0)
     waited = dict.fromkeys(LEG_NAMES, 0)

@@ -21,8 +21,10 @@ blind     the pipeline as ``aig`` (the log is the same)  the nominal foothold P_
 ``aigtool build`` of a policy's log reproduces its decisions with the same configuration (for
 ``edge``: ``footholds.k_l = "edge"``).
 
-A later map model (log-odds, VFH, Kalman heights) becomes a policy by a new entry: its map
-source and ``decision`` rule.
+The map models of docs/models.md are policies too (``logodds``, ``vfh``, ``kalman``,
+``constant``): the pipeline on everything the robot measures with that cell model instead of the
+AIG, and the decision of Alg. 2 on its map; ``aigtool build --model NAME`` of such a log
+reproduces its decisions.
 """
 
 from __future__ import annotations
@@ -45,6 +47,10 @@ class Policy:
         Step to the decision of Alg. 2, or to the nominal position at the lift height.
     scans : bool
         Scan requests are honoured (the head scans L and the leg decides again).
+    k_l : str or None
+        The eq. 5 weighting; None: the configuration's ``footholds.k_l``.
+    model : str
+        The cell model the map is built with (``aig`` or a baseline of docs/models.md).
     """
 
     name: str
@@ -52,6 +58,7 @@ class Policy:
     decision: str
     scans: bool
     k_l: str | None = None  # the eq. 5 weighting; None: the configuration's footholds.k_l
+    model: str = "aig"      # the cell model of the map (docs/models.md)
 
 
 POLICIES: dict[str, Policy] = {
@@ -60,6 +67,8 @@ POLICIES: dict[str, Policy] = {
     "feet": Policy("feet", ranges=False, decision="alg2", scans=False),
     "blind": Policy("blind", ranges=True, decision="nominal", scans=False),
     "edge": Policy("edge", ranges=True, decision="alg2", scans=True, k_l="edge"),
+    **{m: Policy(m, ranges=True, decision="alg2", scans=True, model=m)
+       for m in ("logodds", "vfh", "kalman", "constant")},
 }
 """The known policies by name."""
 

@@ -158,7 +158,7 @@ def test_an_interrupted_write_leaves_no_output(stairs_run: ClosedLoopResult, tmp
     def stop(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(outputs, "_write_all", stop)
+    monkeypatch.setattr(outputs, "write_all_outputs", stop)
     with pytest.raises(KeyboardInterrupt):
         write_closed_loop([stairs_run], tmp_path / "cl", ["serial"], cfg=CFG)
     assert list(tmp_path.iterdir()) == []
@@ -188,3 +188,17 @@ def test_an_edge_policy_log_rebuilds_with_its_configuration(tmp_path: Path) -> N
               force=True)
     assert (tmp_path / "b" / "decisions.csv").read_text() == \
         decisions_csv(decision_rows(res.decisions))
+
+
+def test_a_map_model_policy_log_rebuilds_with_that_model(tmp_path: Path) -> None:
+    settings = settings_from_config(CFG, "stairs", duration_s=6.0)
+    res = run_closed_loop(settings, CFG, load_rules(None), POLICIES["logodds"])
+    assert res.decisions
+    write_closed_loop([res], tmp_path / "cl", ["serial"], cfg=CFG)
+    run_build(tmp_path / "cl" / "stairs.serial", tmp_path / "b", CFG, load_rules(None),
+              force=True, model="logodds")
+    assert (tmp_path / "b" / "decisions.csv").read_text() == \
+        decisions_csv(decision_rows(res.decisions))
+    aig = run_closed_loop(settings, CFG, load_rules(None), POLICIES["aig"])
+    # The model changes the map the decisions read: not every decision is the AIG's.
+    assert decision_rows(aig.decisions) != decision_rows(res.decisions)
