@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "build": ("build", "Rebuild the AIG from a log and export maps (PLY, PNG, .aig)."),
     "config": ("config_cmd", "Print the default configuration or check a config file."),
     "diff": ("diff", "Compare two maps for CI: exit 0 equal, 1 different, 2 error."),
+    "export": ("export", "Export a build's map for Foxglove (MCAP) or RViz (grid_map)."),
     "footholds": ("footholds", "Foothold decisions (Alg. 2) per step and leg: table, CSV, JSON."),
     "metrics": ("metrics", "Measure a build's map and footholds against a surveyed terrain."),
     "info": ("info", "Show what a log holds: topics, rates, sensors used, defects."),

@@ -15,7 +15,7 @@ PKG = Path(__file__).resolve().parents[1] / "aigtool"
 LAYERS: list[set[str]] = [
     {"cli", "commands", "__main__"},
     {"live"},
-    {"pipeline", "build"},
+    {"pipeline", "build", "replay", "api"},
     {"footholds", "robot", "sim"},
     {"report", "ingest"},
     {"grid", "config", "errors", "rules", "__init__"},
