@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "footholds": ("footholds", "Foothold decisions (Alg. 2) per step and leg: table, CSV, JSON."),
     "metrics": ("metrics", "Measure a build's map and footholds against a surveyed terrain."),
     "info": ("info", "Show what a log holds: topics, rates, sensors used, defects."),
+    "report": ("report", "Write a build as one self-contained HTML page to share."),
     "live": ("live", "Map and decide footholds live from the robot's serial line."),
     "simulate": ("simulate", "Simulate LAURON on a known terrain: logs and the terrain's survey."),
 }

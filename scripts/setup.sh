@@ -24,6 +24,11 @@ need=()
 for pkg in libusb-1.0-0 libgomp1; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
+# Headless Chromium renders the HTML report in its test (tests/export/test_html_report.py).
+if [ -n "$extra" ] && ! command -v chromium >/dev/null 2>&1 && ! dpkg -s chromium >/dev/null 2>&1
+then
+  need+=(chromium)
+fi
 if [ ! -x .venv/bin/python ] && ! "$py" -c "import ensurepip, venv" >/dev/null 2>&1; then
   need+=(python3-venv)
 fi
