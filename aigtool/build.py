@@ -10,12 +10,15 @@ from __future__ import annotations
 import gc
 import json
 import multiprocessing
+import os
 import signal
+import sys
 import time
+import types
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,6 +30,9 @@ from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
 from aigtool.ingest.records import Odometry, Record, Transform
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source, sorted_records
+
+if TYPE_CHECKING:  # pragma: no cover
+    from aigtool.report.openbuild import Build
 
 CHUNK_RECORDS = 20_000
 """Records per pipeline chunk: big enough to vectorise, small enough for a lively progress bar."""
@@ -433,3 +439,78 @@ def _write_plys(tmp: Path, pipe: Pipeline, raster: Any, layers: dict[str, Any]) 
     write_elevation_mesh_ply(tmp / "elevation.ply", raster.elevation_m, raster.credibility,
                              origin_xy_m=(raster.gx0 * res_xy, raster.gy0 * res_xy),
                              resolution_m=res_xy)
+
+
+# ---------------------------------------------------------------- the Python API
+
+def _python_config(config: Config | str | os.PathLike[str] | None) -> Config:
+    """Return `config` as a Config: given, read from a TOML file, or the defaults."""
+    from aigtool.config import load_config
+
+    if config is None or isinstance(config, Config):
+        return config if config is not None else Config()
+    return load_config(Path(config))
+
+
+def python_build(log: str | os.PathLike[str],
+                 config: Config | str | os.PathLike[str] | None = None, *,
+                 out: str | os.PathLike[str] | None = None,
+                 rules: str | os.PathLike[str] | None = None, force: bool = False) -> Build:
+    """Return the build of `log` after running it, as ``aigtool build`` does.
+
+    ``aigtool.build(...)`` of the Python API (docs/python-api.md). The same code as the
+    command (:func:`run_build`): same outputs, same bytes.
+
+    Parameters
+    ----------
+    log : path
+        An MCAP file, a ROS 2 bag folder, a ROS 1 bag or a serial capture.
+    config : Config, path or None
+        A :class:`aigtool.config.Config`, a TOML file (``aigtool config --defaults``), or
+        None for the defaults.
+    out : path, optional
+        The output directory; default ``aigtool-out/<log name>``, as the command.
+    rules : path, optional
+        A fuzzy rules file replacing the shipped rules (as ``--rules``).
+    force : bool
+        Replace an existing output directory (only once the new one is complete).
+
+    Raises
+    ------
+    aigtool.errors.AigtoolError
+        The log cannot be read, nothing could be mapped, or `out` exists without `force`.
+
+    Examples
+    --------
+    >>> import aigtool
+    >>> b = aigtool.build("sample_logs/outdoor/outdoor.mcap", out="/tmp/outdoor",
+    ...                   force=True)                         # doctest: +SKIP
+    >>> b.summary["map"]["cells_classified"]                  # doctest: +SKIP
+    """
+    from aigtool.report.files import protected_inputs
+    from aigtool.report.openbuild import open_build
+    from aigtool.rules import load_rules
+
+    cfg = _python_config(config)
+    if rules is not None:
+        cfg.rules = str(rules)
+    log_path = Path(log)
+    target = Path(out) if out is not None else default_out_dir(log_path)
+    config_file = Path(config) if isinstance(config, (str, os.PathLike)) else None
+    with protected_inputs(log_path, config_file):
+        outcome = run_build(log_path, target, cfg, load_rules(cfg.rules or None), force=force)
+    return open_build(outcome.out_dir)
+
+
+class _CallableModule(types.ModuleType):
+    """This module, callable: ``aigtool.build(log, config=...)`` is :func:`python_build`.
+
+    ``aigtool.build`` names this module once anything has imported it, so the Python API's
+    ``aigtool.build(...)`` (docs/python-api.md) is the module's call.
+    """
+
+    def __call__(self, log: Any, config: Any = None, **kwargs: Any) -> Any:
+        return python_build(log, config, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
