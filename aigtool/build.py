@@ -257,7 +257,7 @@ def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, lo
     if pipe.base_map is None or not any(used.values()):
         raise IngestError(_no_usable_sensor(log_path, pipe))
     raster = combined_raster(pipe.global_map, pipe.base_map)
-    jobs = _picture_jobs(pipe, raster, cfg)
+    jobs = _picture_jobs(pipe, raster, cfg, log_path)
     if pictures is not None:
         pictures.draw(jobs)
     layers, meta = map_layers(pipe, prov)
@@ -330,9 +330,17 @@ PictureJob = tuple[str, str, dict[str, Any]]
 """One PNG map to draw: file name, kind (elevation, credibility), the rest of the arguments."""
 
 
-def _picture_jobs(pipe: Pipeline, raster: Any, cfg: Config) -> list[PictureJob]:
+def _picture_jobs(pipe: Pipeline, raster: Any, cfg: Config, log_path: Path) -> list[PictureJob]:
     _, traj = pipe.trajectory
-    return picture_jobs(raster, traj, cfg, f"{pipe.summary()['records']} records")
+    duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
+    seen = np.isfinite(raster.elevation_m)
+    extent = ""
+    if seen.any():
+        ix, iy = np.nonzero(seen)
+        res = raster.resolution_m
+        extent = (f", mapped {(ix.max() - ix.min() + 1) * res:.2f} x "
+                  f"{(iy.max() - iy.min() + 1) * res:.2f} m")
+    return picture_jobs(raster, traj, cfg, f"{log_path.name}, {duration_s:.0f} s{extent}")
 
 
 def picture_jobs(raster: Any, trajectory_m: Any, cfg: Config, what: str) -> list[PictureJob]:

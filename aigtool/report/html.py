@@ -69,9 +69,14 @@ def _fig(width: float, height: float) -> Any:
     return fig
 
 
-def _png(fig: Any) -> bytes:
-    from aigtool.report.png import _default_style
+def _default_style() -> Any:
+    # matplotlib's default style, whatever the user's matplotlibrc says (as report/png.py).
+    import matplotlib.style
 
+    return matplotlib.style.context("default")
+
+
+def _png(fig: Any) -> bytes:
     buf = io.BytesIO()
     with _default_style():
         fig.savefig(buf, format="png", dpi=100, metadata={"Software": None})
@@ -86,8 +91,6 @@ def classification_png(view: BuildView, outcomes: Sequence[str] | None = None) -
     """
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
-
-    from aigtool.report.png import _default_style
 
     seen = np.isfinite(view.elevation_m)
     kind = np.where(view.classified(), 2, np.where(seen, 1, 0))
@@ -132,7 +135,6 @@ def scan_requests_png(view: BuildView) -> bytes | None:
     rows = view.decisions
     if not rows:
         return None
-    from aigtool.report.png import _default_style
 
     t0 = rows[0]["t_ns"]
     t = np.array([(r["t_ns"] - t0) * 1e-9 for r in rows])

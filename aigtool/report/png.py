@@ -7,9 +7,11 @@ Conventions shared by every writer here:
   is the minimum corner of cell ``[0, 0]`` in the world frame ``odom``. ``imshow`` wants
   ``[row, column] = [iy, ix]``, so the writers transpose and draw with ``origin="lower"``: x to
   the right, y up, as seen from above.
-- A cell is unclassified, and drawn white, where the elevation is NaN or ``cred < cred_min``.
+- A cell never seen (NaN elevation) is white; one seen but not credible (``cred < cred_min``) is
+  grey (:data:`NOT_CREDIBLE_COLOR`); the legend names both. The view is cropped to the seen cells
+  plus :data:`CROP_MARGIN_M`.
 - Darker means higher (elevation, Fig. 4) and more credible (credibility, Fig. 3); neither
-  colormap reaches white, so white stays reserved for unclassified cells.
+  colormap reaches white or that grey, so both stay reserved.
 - The bytes are deterministic: fixed figure size and dpi, matplotlib's default style (a user's
   matplotlibrc is ignored), nearest-neighbour drawing, and no PNG text metadata (no Software key,
   no time stamp). The map area is about 550 x 450 pixels, so a map of more cells than that
@@ -47,6 +49,15 @@ CREDIBILITY_CMAP_RANGE = (0.2, 1.0)
 """Part of ``Blues`` used for credibility 0..1: pale blue (never white) to dark navy."""
 PATH_COLOR = "#d62728"
 UNCLASSIFIED_COLOR = "white"
+"""Cells never seen (no elevation)."""
+NOT_CREDIBLE_COLOR = "#bdbdbd"
+"""Cells seen but not credible (``cred < cred_min``): neither white nor in either colormap."""
+MAP_WIDTH_IN = 5.0
+"""About the width of the map area in a picture, inches."""
+MIN_HEIGHT_IN = 3.6
+"""The lowest picture, inches."""
+CROP_MARGIN_M = 0.3
+"""The pictures show the seen cells' bounding box plus this margin (within the map's box)."""
 
 
 _Checked = tuple[np.ndarray, np.ndarray, tuple[float, float], "np.ndarray | None"]
@@ -69,7 +80,7 @@ def _check_map(elevation_m: npt.ArrayLike, cred: npt.ArrayLike, origin_xy_m: Any
 
 def unclassified_mask(elevation_m: npt.ArrayLike, cred: npt.ArrayLike,
                       cred_min: float) -> np.ndarray:
-    """Return the bool mask, shaped like the inputs, of the cells drawn white (unclassified).
+    """Return the bool mask, shaped like the inputs, of the unclassified cells (white or grey).
 
     A cell is unclassified where its elevation is NaN or its credibility is NaN or below
     `cred_min`.
@@ -142,6 +153,18 @@ def _default_style() -> Any:
     return matplotlib.style.context("default")
 
 
+def _crop(seen: np.ndarray, x0: float, y0: float, res: float
+          ) -> tuple[float, float, float, float]:
+    """Return (x_lo, x_hi, y_lo, y_hi): the seen cells plus CROP_MARGIN_M, inside the map."""
+    nx, ny = seen.shape
+    if not seen.any():
+        return x0, x0 + max(nx, 1) * res, y0, y0 + max(ny, 1) * res
+    ix, iy = np.nonzero(seen)
+    m = CROP_MARGIN_M
+    return (max(x0, x0 + ix.min() * res - m), min(x0 + nx * res, x0 + (ix.max() + 1) * res + m),
+            max(y0, y0 + iy.min() * res - m), min(y0 + ny * res, y0 + (iy.max() + 1) * res + m))
+
+
 def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
                 origin_xy_m: Any, resolution_m: float, cred_min: float,
                 path_xy_m: npt.ArrayLike | None, title: str) -> tuple[Figure, Axes]:
@@ -150,6 +173,7 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import ListedColormap, Normalize
     from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
     from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
     elev, cr, (x0, y0), path = _check_map(elevation_m, cred, origin_xy_m, resolution_m,
@@ -162,7 +186,7 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
         lo, hi, extend = elevation_colour_range(values[~mask])
         norm = Normalize(vmin=lo, vmax=hi)
         bar_label = "elevation [m]" if extend == "neither" else \
-            f"elevation [m], {ROBUST_PERCENTILES[0]:g}th-{ROBUST_PERCENTILES[1]:g}th percentile " \
+            f"elevation [m], {ROBUST_PERCENTILES[0]:g}-{ROBUST_PERCENTILES[1]:g}th percentile\n" \
             "(arrows: beyond)"
     else:
         values = cr
@@ -175,8 +199,14 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
     cmap = cmap.with_extremes(bad=UNCLASSIFIED_COLOR)  # a copy: the registered one is untouched
 
     x1, y1 = x0 + nx * resolution_m, y0 + ny * resolution_m
+    weak = np.isfinite(elev) & mask  # seen, but not credible
+    lo_x, hi_x, lo_y, hi_y = _crop(np.isfinite(elev), x0, y0, resolution_m)
+    # The figure's height follows the cropped map's shape (a long walk is a flat strip), within
+    # a range that keeps the colour bar and the legend legible.
+    height = min(FIGSIZE_IN[1], max(MIN_HEIGHT_IN,
+                                    MAP_WIDTH_IN * (hi_y - lo_y) / (hi_x - lo_x) + 1.6))
     with _default_style():
-        fig = Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
+        fig = Figure(figsize=(FIGSIZE_IN[0], height), dpi=DPI, layout="constrained")
         FigureCanvasAgg(fig)
         ax = fig.add_subplot()
         if elev.size:
@@ -185,6 +215,10 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
             mappable: Any = ax.imshow(image, cmap=cmap, norm=norm, origin="lower",
                                       extent=(x0, x1, y0, y1), interpolation="nearest",
                                       aspect="equal")
+            if weak.any():
+                ax.imshow(np.ma.masked_array(np.zeros(weak.T.shape), mask=~weak.T),
+                          cmap=ListedColormap([NOT_CREDIBLE_COLOR]), origin="lower",
+                          extent=(x0, x1, y0, y1), interpolation="nearest", aspect="equal")
         else:
             from matplotlib.cm import ScalarMappable
             mappable = ScalarMappable(norm=norm, cmap=cmap)
@@ -192,11 +226,16 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
             ax.text(0.5, 0.5, "no cells", transform=ax.transAxes, ha="center", va="center")
         if path is not None and len(path):
             ax.plot(path[:, 0], path[:, 1], color=PATH_COLOR, linewidth=1.2, label="robot path")
-            ax.legend(loc="upper right", fontsize="small")
-        span_x = x1 - x0 if nx else resolution_m
-        ax.set_xlim(x0, x0 + span_x)
-        ax.set_ylim(y0, y1 if ny else y0 + resolution_m)
-        length = _nice_length(span_x)
+        handles, _ = ax.get_legend_handles_labels()
+        handles = [Patch(facecolor=UNCLASSIFIED_COLOR, edgecolor="#888888", label="never seen"),
+                   Patch(facecolor=NOT_CREDIBLE_COLOR, edgecolor="#888888",
+                         label=f"seen, credibility < {cred_min:g}"), *handles]
+        # Below the map, so that it hides none of it (constrained layout makes room).
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles),
+                   fontsize="small", frameon=False)
+        ax.set_xlim(lo_x, hi_x)
+        ax.set_ylim(lo_y, hi_y)
+        length = _nice_length(hi_x - lo_x)
         ax.add_artist(AnchoredSizeBar(ax.transData, length, _length_label(length),
                                       loc="lower right", pad=0.4, borderpad=0.5, sep=3,
                                       frameon=True, size_vertical=0))
@@ -209,7 +248,7 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
         cbar = fig.colorbar(mappable, cax=cax, extend=extend)
         cbar.set_label(bar_label)
         if kind == "credibility":
-            # Below this line cells are unclassified and white in the map.
+            # Below this line cells are not credible: grey in the map.
             cbar.ax.axhline(cred_min, color="black", linewidth=1.0)
     return fig, ax
 
@@ -263,7 +302,7 @@ def write_elevation_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike
     resolution_m : float
         Cell side in metres.
     cred_min : float
-        Cells with a lower credibility (or NaN elevation) are unclassified and drawn white.
+        Cells with a lower credibility are drawn grey, cells never seen (NaN elevation) white.
     path_xy_m : array_like, shape (M, 2), optional
         The robot's path, world x, y in metres, drawn as a line.
     title : str
@@ -291,7 +330,7 @@ def write_credibility_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLi
     """Return `path` after writing the credibility map as a PNG (darker = more credible, Fig. 3).
 
     Takes the same arguments as :func:`write_elevation_png`; the colour scale is credibility
-    0..1 with a line at `cred_min`. Cells with NaN elevation or ``cred < cred_min`` are white.
+    0..1 with a line at `cred_min`. Cells with NaN elevation are white, ``cred < cred_min`` grey.
 
     Raises
     ------

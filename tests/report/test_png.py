@@ -80,8 +80,10 @@ def png_chunks(data: bytes) -> list[bytes]:
 @pytest.mark.parametrize("kind", ["elevation", "credibility"])
 def test_unclassified_cells_are_white_and_classified_are_not(kind: str, tmp_path: Path) -> None:
     pixels, _, ax = render(kind, tmp_path)
-    assert is_white(pixel(pixels, ax, *world(4, 10)))  # NaN elevation
-    assert is_white(pixel(pixels, ax, *world(25, 26)))  # cred 0.1 < cred_min
+    assert is_white(pixel(pixels, ax, *world(9, 10)))  # NaN elevation (never seen)
+    # seen but not credible (cred 0.1 < cred_min): grey, told apart from never seen
+    grey = np.array(matplotlib.colors.to_rgb(png.NOT_CREDIBLE_COLOR))
+    np.testing.assert_allclose(pixel(pixels, ax, *world(25, 26)), grey, atol=0.02)
     assert not is_white(pixel(pixels, ax, *world(25, 10)))  # classified, cred 0.9
     assert not is_white(pixel(pixels, ax, *world(15, 10)))  # classified, cred 0.3
 
@@ -121,7 +123,9 @@ def test_axes_colour_bar_scale_bar_and_aspect(tmp_path: Path) -> None:
         _, fig, ax = render(kind, tmp_path)
         assert ax.get_xlabel() == "x [m] (odom)" and ax.get_ylabel() == "y [m] (odom)"
         assert ax.get_aspect() == 1.0
-        assert ax.get_xlim() == pytest.approx((ORIGIN[0], ORIGIN[0] + NX * RES_M))
+        # cropped to the seen cells (ix >= 10) plus the margin, within the map
+        assert ax.get_xlim() == pytest.approx((ORIGIN[0] + 10 * RES_M - png.CROP_MARGIN_M,
+                                               ORIGIN[0] + NX * RES_M))
         assert ax.get_ylim() == pytest.approx((ORIGIN[1], ORIGIN[1] + NY * RES_M))
         (cax,) = ax.child_axes
         assert cax.get_ylabel() == label
