@@ -165,6 +165,28 @@ def _crop(seen: np.ndarray, x0: float, y0: float, res: float
             max(y0, y0 + iy.min() * res - m), min(y0 + ny * res, y0 + (iy.max() + 1) * res + m))
 
 
+def _draw_not_credible(ax: Axes, weak: np.ndarray, extent: tuple[float, ...]) -> None:
+    """Draw the cells seen but not credible (`weak`, [ix, iy]) in NOT_CREDIBLE_COLOR."""
+    from matplotlib.colors import ListedColormap
+
+    ax.imshow(np.ma.masked_array(np.zeros(weak.T.shape), mask=~weak.T),
+              cmap=ListedColormap([NOT_CREDIBLE_COLOR]), origin="lower", extent=extent,
+              interpolation="nearest", aspect="equal")
+
+
+def _legend(fig: Figure, ax: Axes, cred_min: float) -> None:
+    """Add the legend (never seen, seen but not credible, the path) below the map."""
+    from matplotlib.patches import Patch
+
+    handles, _ = ax.get_legend_handles_labels()
+    handles = [Patch(facecolor=UNCLASSIFIED_COLOR, edgecolor="#888888", label="never seen"),
+               Patch(facecolor=NOT_CREDIBLE_COLOR, edgecolor="#888888",
+                     label=f"seen, credibility < {cred_min:g}"), *handles]
+    # Below the map, so that it hides none of it (constrained layout makes room).
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles),
+               fontsize="small", frameon=False)
+
+
 def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
                 origin_xy_m: Any, resolution_m: float, cred_min: float,
                 path_xy_m: npt.ArrayLike | None, title: str) -> tuple[Figure, Axes]:
@@ -173,7 +195,6 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import ListedColormap, Normalize
     from matplotlib.figure import Figure
-    from matplotlib.patches import Patch
     from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
     elev, cr, (x0, y0), path = _check_map(elevation_m, cred, origin_xy_m, resolution_m,
@@ -216,9 +237,7 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
                                       extent=(x0, x1, y0, y1), interpolation="nearest",
                                       aspect="equal")
             if weak.any():
-                ax.imshow(np.ma.masked_array(np.zeros(weak.T.shape), mask=~weak.T),
-                          cmap=ListedColormap([NOT_CREDIBLE_COLOR]), origin="lower",
-                          extent=(x0, x1, y0, y1), interpolation="nearest", aspect="equal")
+                _draw_not_credible(ax, weak, (x0, x1, y0, y1))
         else:
             from matplotlib.cm import ScalarMappable
             mappable = ScalarMappable(norm=norm, cmap=cmap)
@@ -226,13 +245,7 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
             ax.text(0.5, 0.5, "no cells", transform=ax.transAxes, ha="center", va="center")
         if path is not None and len(path):
             ax.plot(path[:, 0], path[:, 1], color=PATH_COLOR, linewidth=1.2, label="robot path")
-        handles, _ = ax.get_legend_handles_labels()
-        handles = [Patch(facecolor=UNCLASSIFIED_COLOR, edgecolor="#888888", label="never seen"),
-                   Patch(facecolor=NOT_CREDIBLE_COLOR, edgecolor="#888888",
-                         label=f"seen, credibility < {cred_min:g}"), *handles]
-        # Below the map, so that it hides none of it (constrained layout makes room).
-        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles),
-                   fontsize="small", frameon=False)
+        _legend(fig, ax, cred_min)
         ax.set_xlim(lo_x, hi_x)
         ax.set_ylim(lo_y, hi_y)
         length = _nice_length(hi_x - lo_x)
