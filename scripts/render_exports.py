@@ -98,7 +98,7 @@ def render_grid_map(path: Path, out: Path) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from aigtool.ingest.ros_messages import TypeResolver
+    from aigtool.ingest.ros.typestore import TypeResolver
     from aigtool.report.gridmap_msg import GRID_MAP
 
     topic, t, data, schema = [m for m in _messages(path) if m[3].name == GRID_MAP][-1]

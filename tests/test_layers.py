@@ -15,10 +15,10 @@ PKG = Path(__file__).resolve().parents[1] / "aigtool"
 LAYERS: list[set[str]] = [
     {"cli", "commands", "__main__"},
     {"live"},
-    {"pipeline", "build", "replay", "api"},
+    {"pipeline", "build", "chunk", "closedloop", "compare", "replay", "api"},
     {"footholds", "robot", "sim"},
     {"report", "ingest"},
-    {"grid", "config", "errors", "rules", "__init__"},
+    {"grid", "config", "errors", "rules", "sensors", "diskcache", "__init__"},
 ]
 # Libraries that touch files, the terminal or the GUI stack: not in the numeric core.
 IO_LIBRARIES = {"click", "matplotlib", "open3d", "pandas", "rosbags", "mcap", "mcap_ros2",

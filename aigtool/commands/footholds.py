@@ -45,6 +45,18 @@ def parse_step(text: str | None) -> tuple[float, float] | None:
     return dx, dy
 
 
+def _build_model(build: BuildDir) -> Any:
+    """Return the baseline cell model the build's map.aig records (None: the AIG)."""
+    from aigtool.grid.models import make_baseline
+    from aigtool.report.diff import model_of
+    from aigtool.report.files import load_map
+
+    if not build.map_path.is_file():
+        return None
+    name = model_of(load_map(build.map_path)[1])
+    return None if name == "aig" else make_baseline(name)
+
+
 def _replay(build: BuildDir, cfg: Any, step: tuple[float, float] | None,
             quiet: bool) -> tuple[list[dict[str, Any]], list[Any]]:
     """Return rows and Decisions recomputed by replaying the build's log."""
@@ -59,9 +71,11 @@ def _replay(build: BuildDir, cfg: Any, step: tuple[float, float] | None,
         recorder = DecisionRecorder(cfg.footholds, step_body_xy_m=step)
     except ValueError as exc:
         raise DecisionsError(f"footholds options: {exc}") from None
+    cell_model = _build_model(build)
     if not quiet:
         click.echo(f"replaying {log_path}", err=True)
-    run_pipeline(read_log(log_path, cfg).ordered, cfg, rules, on_liftoff=recorder)
+    run_pipeline(read_log(log_path, cfg).ordered, cfg, rules, on_liftoff=recorder,
+                 cell_model=cell_model)
     return decision_rows(recorder.decisions), recorder.decisions
 
 
@@ -82,7 +96,7 @@ def _replay(build: BuildDir, cfg: Any, step: tuple[float, float] | None,
               help="Override footholds.cred_min (replays the log).")
 @click.option("--size", "size_m", type=click.FloatRange(0.05, 5.0), default=None, metavar="M",
               help="Override footholds.map_size_m, metres (replays the log).")
-@click.option("--k-l", "k_l", type=click.Choice(("paper",)), default=None,
+@click.option("--k-l", "k_l", type=click.Choice(("paper", "edge")), default=None,
               help="Override footholds.k_l (replays the log).")
 @click.option("--step", "step_text", default=None, metavar="DX,DY",
               help="Fixed step vector, metres, in the body's heading frame (x forward, y left) "

@@ -2,13 +2,16 @@
 
 Design brief section 3 fixes the reading:
 
-- cred(L), eq. 4: ``min(mean, median)`` of the cell credibilities of L, an undefined cell
-  counting 0. ``cred(L) <= cred_min`` carries a scan request for the region of L.
+- cred(L), eq. 4: ``min(mean, median)`` of the credibilities of the defined cells of L (a
+  cell never measured is left out; fewer than a quarter of the cells defined gives 0).
+  ``cred(L) <= cred_min`` carries a scan request for the region of L.
 - The choice, eq. 5-6: the distance of eq. 5 is normalised by the largest distance in L, so
   the weight of a cell is ``1 / (1 + d / d_max)`` (``k_l = "paper"``): a border cell needs twice
   the credibility of a centre cell. The score of a cell is ``cred * weight``. Undefined cells
   are never chosen; when no cell is defined the decision is "none" and the nominal position is
   kept. Ties go to the cell nearest P_v, then to the lower flat index (``i * n + j``).
+- ``k_l = "edge"`` (beyond the paper, docs/footholds.md): the score of a cell at a step edge
+  (a defined neighbour more than 3 cm higher or lower) is multiplied by 0.25.
 """
 
 from __future__ import annotations
@@ -20,38 +23,79 @@ import numpy.typing as npt
 
 from aigtool.footholds.footmap import FootMap
 
-__all__ = ["K_L_CHOICES", "Choice", "Decision", "choose", "decide", "distance_weights",
-           "map_credibility"]
+__all__ = ["EDGE_FACTOR", "EDGE_JUMP_M", "K_L_CHOICES", "MIN_DEFINED_SHARE", "Choice",
+           "Decision", "choose", "decide", "distance_weights", "edge_factors", "map_credibility"]
 
 F64 = npt.NDArray[np.float64]
-K_L_CHOICES = ("paper",)
-"""Distance weightings of eq. 5 that :func:`distance_weights` knows ("paper" = eq. 6)."""
+K_L_CHOICES = ("paper", "edge")
+"""Weightings of eq. 5: "paper" = eq. 6; "edge" = eq. 6 and the edge margin
+(:func:`edge_factors`)."""
+EDGE_JUMP_M = 0.03
+"""A cell of L whose height differs from a defined neighbour's by more than this is at an edge."""
+EDGE_FACTOR = 0.25
+"""With ``k_l = "edge"`` the score of a cell at an edge is multiplied by this."""
 
 
-def map_credibility(credibility: npt.ArrayLike) -> float:
-    """Return cred(L) of eq. 4: min(mean, median) of the cell credibilities, NaN counting 0.
+MIN_DEFINED_SHARE = 0.25
+"""cred(L) is 0 (a scan request) when fewer than this share of the cells of L is defined."""
+
+
+def map_credibility(credibility: npt.ArrayLike, defined: npt.ArrayLike | None = None) -> float:
+    """Return cred(L) of eq. 4: min(mean, median) of the credibilities of the defined cells.
+
+    Cells never measured (or out of the foot's reach) carry no credibility either way: they
+    are left out of the mean and the median (docs/footholds.md). A foot map with fewer than
+    :data:`MIN_DEFINED_SHARE` of its cells defined has cred(L) = 0: there is too little to
+    decide on.
 
     Parameters
     ----------
     credibility : array_like of float, any shape, at least one element
-        Cell credibilities in [0, 1]; NaN (an undefined cell) counts as 0.
+        Cell credibilities in [0, 1]; NaN marks an undefined cell.
+    defined : array_like of bool, same shape, optional
+        Which cells are defined (default: the cells whose credibility is not NaN).
     """
     c = np.asarray(credibility, dtype=np.float64).ravel()
     if c.size == 0:
         raise ValueError("credibility must hold at least one cell")
-    c = np.where(np.isnan(c), 0.0, c)
+    ok = ~np.isnan(c)
+    if defined is not None:
+        ok &= np.asarray(defined, dtype=np.bool_).ravel()
+    c_def = c[ok]
+    if c_def.size == 0 or c_def.size < MIN_DEFINED_SHARE * c.size:
+        return 0.0
     # The median as np.median computes it (the middle value, or the mean of the two middle
     # ones), without its general machinery: this runs before every step.
-    s = np.sort(c)
+    s = np.sort(c_def)
     mid = s.size // 2
     median = s[mid] if s.size % 2 else (s[mid - 1] + s[mid]) / 2.0
-    return float(min(c.mean(), median))
+    return float(min(c_def.mean(), median))
+
+
+def edge_factors(elevation_m: npt.ArrayLike) -> F64:
+    """Return the edge margin of every cell: :data:`EDGE_FACTOR` at an edge, else 1.
+
+    A defined cell is at an edge when one of its eight neighbours in L is defined and lies
+    more than :data:`EDGE_JUMP_M` higher or lower: a foot set down there may land on the other
+    level (its position is known to a few centimetres). Beyond the paper (docs/footholds.md).
+    """
+    e = np.asarray(elevation_m, dtype=np.float64)
+    pad = np.pad(e, 1, constant_values=np.nan)
+    n, m = e.shape
+    jump = np.zeros(e.shape, dtype=np.bool_)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di or dj:
+                nb = pad[1 + di:1 + di + n, 1 + dj:1 + dj + m]
+                with np.errstate(invalid="ignore"):
+                    jump |= np.abs(nb - e) > EDGE_JUMP_M
+    return np.where(jump, EDGE_FACTOR, 1.0)
 
 
 def distance_weights(distance_m: npt.ArrayLike, k_l: str = "paper") -> F64:
     """Return the eq. 5 factor of every cell, shaped like `distance_m`.
 
-    ``k_l = "paper"``: eq. 6 with the distance normalised by the largest one,
+    ``k_l = "paper"`` (and ``"edge"``): eq. 6 with the distance normalised by the largest one,
     ``1 / (1 + d / d_max)`` -- 1 at P_v, 1/2 at the farthest cell. All distances 0 give 1.
     """
     if k_l not in K_L_CHOICES:
@@ -91,7 +135,7 @@ def choose(elevation_m: npt.ArrayLike, credibility: npt.ArrayLike, distance_m: n
         Cell credibilities in [0, 1].
     distance_m : array_like, shape (n, m), float
         Distance of each cell centre to P_v (metres, xy).
-    k_l : {"paper"}
+    k_l : {"paper", "edge"}
         The distance weighting (:func:`distance_weights`).
     """
     elev = np.asarray(elevation_m, dtype=np.float64)
@@ -101,8 +145,10 @@ def choose(elevation_m: npt.ArrayLike, credibility: npt.ArrayLike, distance_m: n
         raise ValueError(f"elevation_m, credibility and distance_m must share one 2D shape, got "
                          f"{elev.shape}, {cred.shape}, {dist.shape}")
     defined = np.isfinite(elev)
-    score = np.where(defined, np.nan_to_num(cred, nan=0.0) * distance_weights(dist, k_l),
-                     -np.inf)
+    weight = distance_weights(dist, k_l)
+    if k_l == "edge":
+        weight = weight * edge_factors(elev)
+    score = np.where(defined, np.nan_to_num(cred, nan=0.0) * weight, -np.inf)
     if not defined.any():
         return Choice(None, score)
     flat_index = np.arange(elev.size)
@@ -185,7 +231,7 @@ def decide(fmap: FootMap, nominal_m: npt.ArrayLike, *, cred_min: float, k_l: str
         P_v in the world frame (metres); its x, y should be the centre of `fmap`.
     cred_min : float
         Scan-request threshold of eq. 4 (config ``footholds.cred_min``).
-    k_l : {"paper"}
+    k_l : {"paper", "edge"}
         Distance weighting of eq. 5.
     index, t_ns, leg, step_xy_m
         Carried into the decision unchanged.
@@ -195,7 +241,7 @@ def decide(fmap: FootMap, nominal_m: npt.ArrayLike, *, cred_min: float, k_l: str
         raise ValueError(f"nominal_m must be (x, y, z), got shape {p_v.shape}")
     centres = fmap.centres_xy_m
     dist = np.hypot(centres[..., 0] - p_v[0], centres[..., 1] - p_v[1])
-    cred_l = map_credibility(fmap.credibility)
+    cred_l = map_credibility(fmap.credibility, fmap.defined)
     choice = choose(fmap.elevation_m, fmap.credibility, dist, k_l)
     if choice.cell is None:
         chosen = np.full(3, np.nan)

@@ -11,7 +11,7 @@ definition:
 - ROS 1 bag: the ROS 1 serialisation, message encoding ``ros1``, schema ``ros1msg`` named
   ``pkg/Type`` (the MCAP ros1 profile);
 - serial capture: it holds no ROS messages; its records are written as the ROS 2 messages
-  aigtool's log writers use (:func:`aigtool.ingest.ros_messages.encode_records`), so the same
+  aigtool's log writers use (:func:`aigtool.ingest.ros.encode.encode_records`), so the same
   values appear under the configured topics.
 """
 
@@ -60,7 +60,7 @@ def _mcap_messages(path: Path) -> Iterator[LogMessage]:
 
 
 def _standard_definition(msgtype: str, ros_version: int) -> str:
-    from aigtool.ingest.ros_messages import builtin_store
+    from aigtool.ingest.ros.typestore import builtin_store
 
     store = builtin_store(ros_version)
     if msgtype not in store.fielddefs:
@@ -105,7 +105,7 @@ def _rosbags_messages(path: Path, ros_version: int) -> Iterator[LogMessage]:
 
 def _serial_messages(path: Path, cfg: Config) -> Iterator[LogMessage]:
     from aigtool.ingest.detect import open_log
-    from aigtool.ingest.ros_messages import encode_records, ros2_definition
+    from aigtool.ingest.ros.encode import encode_records, ros2_definition
 
     with open_log(path, cfg=cfg) as reader:
         records = [rec for block in reader.record_blocks() for rec in block]

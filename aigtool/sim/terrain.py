@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -30,6 +31,8 @@ __all__ = ["TERRAIN_NAMES", "Box", "Cylinder", "Ellipsoid", "Plane", "SineGround
 _INF = math.inf
 
 
+_MANY_BOXES = 16
+"""A terrain with this many boxes or more evaluates their heights all at once."""
 _PARALLEL_REACH_M = 1000.0
 """No ray of a terrain is followed further than this (the laser's range is 5 m)."""
 
@@ -285,13 +288,38 @@ class Terrain:
     survey_bounds_m: tuple[float, float, float, float]
     open_ended: bool = False
 
+    @cached_property
+    def _box_table(self) -> F64 | None:
+        """Return the boxes as rows (x0, x1, y0, y1, top) when there are many, else None."""
+        boxes = [s for s in self.solids if isinstance(s, Box)]
+        if len(boxes) < _MANY_BOXES:
+            return None
+        return np.array([[b.x0_m, b.x1_m, b.y0_m, b.y1_m, b.top_m] for b in boxes])
+
     def height(self, x: ArrayLike, y: ArrayLike) -> F64:
         """Return the terrain height (metres, odom) at points (x, y) of any common shape."""
         xa = np.asarray(x, dtype=np.float64)
         ya = np.asarray(y, dtype=np.float64)
-        z = np.full(np.broadcast(xa, ya).shape, -_INF)
+        shape = np.broadcast(xa, ya).shape
+        z = np.full(shape, -_INF)
+        table = self._box_table if int(np.prod(shape)) <= 2048 else None
         for s in self.solids:
-            z = np.maximum(z, s.height(xa, ya))
+            if table is None or not isinstance(s, Box):
+                z = np.maximum(z, s.height(xa, ya))
+        if table is not None:
+            # Many boxes (the stepping blocks) and few points (the closed loop's foot
+            # queries): all boxes at once, in slices of points -- the same values as one box
+            # at a time (a maximum of the same tops); for many points the loop is faster.
+            px = np.broadcast_to(xa, shape).ravel()
+            py = np.broadcast_to(ya, shape).ravel()
+            flat = z.ravel()
+            for lo in range(0, px.shape[0], 4096):
+                qx, qy = px[lo:lo + 4096, None], py[lo:lo + 4096, None]
+                inside = ((qx >= table[:, 0]) & (qx <= table[:, 1]) & (qy >= table[:, 2])
+                          & (qy <= table[:, 3]))
+                tops = np.where(inside, table[:, 4], -_INF).max(axis=1)
+                flat[lo:lo + 4096] = np.maximum(flat[lo:lo + 4096], tops)
+            z = flat.reshape(shape)
         return z
 
     def raycast(self, origins_m: ArrayLike, dirs: ArrayLike, max_range_m: float = 50.0) -> F64:
@@ -411,8 +439,52 @@ def _outdoor() -> Terrain:
     return Terrain("outdoor", tuple(solids), path, (-0.6, 4.6, -1.4, 1.4))
 
 
+STAIRS_RISERS_M: tuple[float, ...] = (0.06, 0.10, 0.08, -0.12, -0.06, -0.06, 0.12, 0.08,
+                                      -0.10, -0.10, 0.06, 0.06, 0.10, -0.06, -0.08, -0.08,
+                                      0.08, 0.12, -0.12, -0.08)
+"""The stairs' risers in walking order (metres; up positive): flights of 6-12 cm up and down."""
+STAIRS_TREAD_M = 0.24
+"""Depth of every tread of the stairs (two 12 cm steps of a foot)."""
+
+
+def _stairs() -> Terrain:
+    # Flights of 6-12 cm up and down, 24 cm treads, full width, after a 1.5 m floor: every
+    # second step of a foot changes level. The levels never leave 0-0.30 m.
+    half_w = 1.0
+    solids: list[Solid] = [Plane(0.0)]
+    x, z = 1.5, 0.0
+    for rise in STAIRS_RISERS_M:
+        z = round(z + rise, 6)
+        if z > 0.0:
+            solids.append(Box(x, x + STAIRS_TREAD_M, -half_w, half_w, z))
+        x += STAIRS_TREAD_M
+    return Terrain("stairs", tuple(solids), _line(0.5, x + 1.0), (-0.2, x + 2.0, -1.0, 1.0))
+
+
+BLOCKS_AREA_M = (1.4, 6.2, -0.70, 0.70)
+"""x0, x1, y0, y1 of the stepping-block field."""
+BLOCK_SIDE_M, BLOCK_GAP_M = 0.16, 0.04
+
+
+def _blocks() -> Terrain:
+    # Square stepping blocks of 16 cm with 4 cm gaps between them (the floor shows in the
+    # gaps), each 4-15 cm high, from a fixed generator: most steps change level.
+    rng = np.random.default_rng(20260117)
+    x0, x1, y0, y1 = BLOCKS_AREA_M
+    pitch = BLOCK_SIDE_M + BLOCK_GAP_M
+    nx, ny = int(round((x1 - x0) / pitch)), int(round((y1 - y0) / pitch))
+    tops = np.round(rng.uniform(0.04, 0.15, (nx, ny)), 3)
+    solids: list[Solid] = [Plane(0.0)]
+    for i in range(nx):
+        for j in range(ny):
+            bx, by = x0 + i * pitch, y0 + j * pitch
+            solids.append(Box(bx, bx + BLOCK_SIDE_M, by, by + BLOCK_SIDE_M, float(tops[i, j])))
+    return Terrain("blocks", tuple(solids), _line(0.5, x1 + 0.8), (-0.2, x1 + 1.8, -1.0, 1.0))
+
+
 _FACTORIES: dict[str, Callable[[], Terrain]] = {
     "parcours": _parcours, "outdoor": _outdoor, "flat": _flat, "slope": _slope,
+    "stairs": _stairs, "blocks": _blocks,
 }
 TERRAIN_NAMES: tuple[str, ...] = tuple(_FACTORIES)
 

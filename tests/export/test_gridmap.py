@@ -36,7 +36,7 @@ def run(*args: str) -> tuple[int, str, str]:
 
 def decode_with_aigtool(schema_text: str, data: bytes) -> Any:
     """Decode a GridMap with aigtool's own ROS 2 decoder (the type resolved from the log)."""
-    from aigtool.ingest.ros_messages import TypeResolver
+    from aigtool.ingest.ros.typestore import TypeResolver
 
     resolved = TypeResolver(2).resolve(GRID_MAP, schema_text, "ros2msg")
     assert resolved.decodable and resolved.source == "log"
