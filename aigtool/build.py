@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import gc
 import multiprocessing
+import os
 import signal
+import sys
 import time
+import types
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +34,7 @@ from aigtool.report.builddir import BuildDir
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.report.exports import ExportContext
+    from aigtool.report.openbuild import Build
 
 CHUNK_RECORDS = 20_000
 """Records per pipeline chunk: big enough to vectorise, small enough for a lively progress bar."""
@@ -280,7 +284,7 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     if pipe.base_map is None or not any(used.values()):
         raise IngestError(_no_usable_sensor(log_path, pipe))
     raster = combined_raster(pipe.global_map, pipe.base_map)
-    jobs = _picture_jobs(pipe, raster, cfg)
+    jobs = _picture_jobs(pipe, raster, cfg, log_path)
     if pictures is not None:
         pictures.draw(jobs)
     layers, meta = map_layers(pipe, prov)
@@ -348,9 +352,17 @@ PictureJob = tuple[str, str, dict[str, Any]]
 """One PNG map to draw: file name, kind (elevation, credibility), the rest of the arguments."""
 
 
-def _picture_jobs(pipe: Pipeline, raster: Any, cfg: Config) -> list[PictureJob]:
+def _picture_jobs(pipe: Pipeline, raster: Any, cfg: Config, log_path: Path) -> list[PictureJob]:
     _, traj = pipe.trajectory
-    return picture_jobs(raster, traj, cfg, f"{pipe.summary()['records']} records")
+    duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
+    seen = np.isfinite(raster.elevation_m)
+    extent = ""
+    if seen.any():
+        ix, iy = np.nonzero(seen)
+        res = raster.resolution_m
+        extent = (f", mapped {(ix.max() - ix.min() + 1) * res:.2f} x "
+                  f"{(iy.max() - iy.min() + 1) * res:.2f} m")
+    return picture_jobs(raster, traj, cfg, f"{log_path.name}, {duration_s:.0f} s{extent}")
 
 
 def picture_jobs(raster: Any, trajectory_m: Any, cfg: Config, what: str) -> list[PictureJob]:
@@ -441,3 +453,78 @@ class MapPictures:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+
+# ---------------------------------------------------------------- the Python API
+
+def _python_config(config: Config | str | os.PathLike[str] | None) -> Config:
+    """Return `config` as a Config: given, read from a TOML file, or the defaults."""
+    from aigtool.config import load_config
+
+    if config is None or isinstance(config, Config):
+        return config if config is not None else Config()
+    return load_config(Path(config))
+
+
+def python_build(log: str | os.PathLike[str],
+                 config: Config | str | os.PathLike[str] | None = None, *,
+                 out: str | os.PathLike[str] | None = None,
+                 rules: str | os.PathLike[str] | None = None, force: bool = False) -> Build:
+    """Return the build of `log` after running it, as ``aigtool build`` does.
+
+    ``aigtool.build(...)`` of the Python API (docs/python-api.md). The same code as the
+    command (:func:`run_build`): same outputs, same bytes.
+
+    Parameters
+    ----------
+    log : path
+        An MCAP file, a ROS 2 bag folder, a ROS 1 bag or a serial capture.
+    config : Config, path or None
+        A :class:`aigtool.config.Config`, a TOML file (``aigtool config --defaults``), or
+        None for the defaults.
+    out : path, optional
+        The output directory; default ``aigtool-out/<log name>``, as the command.
+    rules : path, optional
+        A fuzzy rules file replacing the shipped rules (as ``--rules``).
+    force : bool
+        Replace an existing output directory (only once the new one is complete).
+
+    Raises
+    ------
+    aigtool.errors.AigtoolError
+        The log cannot be read, nothing could be mapped, or `out` exists without `force`.
+
+    Examples
+    --------
+    >>> import aigtool
+    >>> b = aigtool.build("sample_logs/outdoor/outdoor.mcap", out="/tmp/outdoor",
+    ...                   force=True)                         # doctest: +SKIP
+    >>> b.summary["map"]["cells_classified"]                  # doctest: +SKIP
+    """
+    from aigtool.report.files import protected_inputs
+    from aigtool.report.openbuild import open_build
+    from aigtool.rules import load_rules
+
+    cfg = _python_config(config)
+    if rules is not None:
+        cfg.rules = str(rules)
+    log_path = Path(log)
+    target = Path(out) if out is not None else default_out_dir(log_path)
+    config_file = Path(config) if isinstance(config, (str, os.PathLike)) else None
+    with protected_inputs(log_path, config_file):
+        outcome = run_build(log_path, target, cfg, load_rules(cfg.rules or None), force=force)
+    return open_build(outcome.out_dir)
+
+
+class _CallableModule(types.ModuleType):
+    """This module, callable: ``aigtool.build(log, config=...)`` is :func:`python_build`.
+
+    ``aigtool.build`` names this module once anything has imported it, so the Python API's
+    ``aigtool.build(...)`` (docs/python-api.md) is the module's call.
+    """
+
+    def __call__(self, log: Any, config: Any = None, **kwargs: Any) -> Any:
+        return python_build(log, config, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

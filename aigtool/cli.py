@@ -23,9 +23,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("compare", "Every cell model (AIG and baselines) on one log against a survey."),
     "config": ("config_cmd", "Print the default configuration or check a config file."),
     "diff": ("diff", "Compare two maps for CI: exit 0 equal, 1 different, 2 error."),
+    "export": ("export", "Export a build's map for Foxglove (MCAP) or RViz (grid_map)."),
     "footholds": ("footholds", "Foothold decisions (Alg. 2) per step and leg: table, CSV, JSON."),
     "metrics": ("metrics", "Measure a build's map and footholds against a surveyed terrain."),
     "info": ("info", "Show what a log holds: topics, rates, sensors used, defects."),
+    "report": ("report", "Write a build as one self-contained HTML page to share."),
     "live": ("live", "Map and decide footholds live from the robot's serial line."),
     "simulate": ("simulate", "Simulate LAURON on a known terrain: logs and the terrain's survey."),
 }

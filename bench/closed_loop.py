@@ -52,8 +52,8 @@ def share(steps: Sequence[StepOutcome], *outcomes: str) -> float:
     return 100.0 * sum(s.outcome in outcomes for s in steps) / len(steps)
 
 
-def run(courses: Sequence[str], seeds: Sequence[int], duration: float | None
-        ) -> dict[tuple[str, str], list[Any]]:
+def run(courses: Sequence[str], seeds: Sequence[int], duration: float | None,
+        policies: Sequence[str] = POLICY_NAMES) -> dict[tuple[str, str], list[Any]]:
     """Return the results per (course, policy): one per seed."""
     cfg = load_config(None)
     rules = load_rules(None)
@@ -61,7 +61,7 @@ def run(courses: Sequence[str], seeds: Sequence[int], duration: float | None
     for course in courses:
         for seed in seeds:
             st = settings_from_config(cfg, course, seed=seed, duration_s=duration)
-            for name in POLICY_NAMES:
+            for name in policies:
                 t0 = time.perf_counter()
                 res = run_closed_loop(st, cfg, rules, POLICIES[name])
                 out.setdefault((course, name), []).append(res)
@@ -72,7 +72,8 @@ def run(courses: Sequence[str], seeds: Sequence[int], duration: float | None
 
 
 def table(results: dict[tuple[str, str], list[Any]], courses: Sequence[str],
-          seeds: Sequence[int], duration: float | None) -> tuple[str, str]:
+          seeds: Sequence[int], duration: float | None,
+          policies: Sequence[str] = POLICY_NAMES) -> tuple[str, str]:
     """Return the markdown section and the last line."""
     def steps(course: str | None, name: str) -> list[StepOutcome]:
         return [s for (c, n), rs in results.items() if n == name and course in (None, c)
@@ -81,6 +82,7 @@ def table(results: dict[tuple[str, str], list[Any]], courses: Sequence[str],
     lines = [SECTION, "",
              "Measured with `python bench/closed_loop.py"
              + (f" --duration {duration:g}" if duration else "")
+             + (f" --policies {','.join(policies)}" if tuple(policies) != POLICY_NAMES else "")
              + f" --seeds {','.join(map(str, seeds))}` ({machine()}); courses "
              + ", ".join(courses) + ", each walked under every policy with the same seed and "
              "noise (docs/simulator.md, Closed loop).", "",
@@ -88,7 +90,7 @@ def table(results: dict[tuple[str, str], list[Any]], courses: Sequence[str],
              "stumbles | early | steps with a scan request | waited for scans |",
              "|---|---|---|---|---|---|---|---|---|"]
     for course in [*courses, None]:
-        for name in POLICY_NAMES:
+        for name in policies:
             all_s = steps(course, name)
             nl = [s for s in all_s if s.kind != "level"]
             rs = [r for (c, n), rr in results.items() if n == name and course in (None, c)
@@ -104,7 +106,7 @@ def table(results: dict[tuple[str, str], list[Any]], courses: Sequence[str],
               "|---|---|---|---|---|",
               f"| paper, LAURON III | - | {PAPER_UP[0]:.0f} % | {PAPER_UP[1]:.0f} % | "
               f"{PAPER_UP[2]:.0f} % |"]
-    for name in POLICY_NAMES:
+    for name in policies:
         up = [s for s in steps(None, name) if s.kind == "up"]
         lines.append(f"| {name} | {len(up)} | {share(up, 'expected'):.1f} % | "
                      f"{share(up, 'collision', 'stumble'):.1f} % | {share(up, 'early'):.1f} % |")
@@ -143,12 +145,16 @@ def main() -> None:
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--courses", default="stairs,blocks,parcours")
+    ap.add_argument("--policies", default=",".join(POLICY_NAMES),
+                    help="policies to walk (any of aigtool.sim.policies.POLICIES; the map "
+                         "models too); the last line needs aig, and feet for its aig-feet")
     ap.add_argument("--no-write", action="store_true")
     a = ap.parse_args()
     seeds = [int(s) for s in a.seeds.split(",")]
     courses = [c.strip() for c in a.courses.split(",") if c.strip()]
-    results = run(courses, seeds, a.duration)
-    text, last = table(results, courses, seeds, a.duration)
+    policies = [p.strip() for p in a.policies.split(",") if p.strip()]
+    results = run(courses, seeds, a.duration, policies)
+    text, last = table(results, courses, seeds, a.duration, policies)
     print(text)
     if not a.no_write:
         write_section(text)

@@ -185,6 +185,8 @@ def test_footholds_replay_uses_the_builds_model(short_walk: Path, tmp_path: Path
 
     assert cli("build", short_walk / "parcours.mcap", "-o", tmp_path / "v", "-q",
                "--model", "vfh")[0] == 0
-    model = _build_model(tmp_path / "v")
+    from aigtool.report.builddir import BuildDir
+
+    model = _build_model(BuildDir(tmp_path / "v"))
     assert model is not None and model.name == "vfh"
-    assert _build_model(tmp_path) is None  # no map.aig: the AIG
+    assert _build_model(BuildDir(tmp_path)) is None  # no map.aig: the AIG
