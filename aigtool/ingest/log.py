@@ -9,6 +9,8 @@ records (:mod:`aigtool.ingest.records`) from :meth:`LogReader.records` in log-ti
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import heapq
 import sys
 from abc import ABC, abstractmethod
@@ -89,6 +91,23 @@ class TopicUsage:
     skipped: Counter[str] = field(default_factory=Counter)
 
 
+# Whether a damaged container is refused whole (``--strict``) rather than read up to the damage
+# (docs/formats.md, "Damaged logs"). A context variable, so the commands set it around a whole
+# build without every layer in between passing it on.
+STRICT: contextvars.ContextVar[bool] = contextvars.ContextVar("aigtool_strict_ingest",
+                                                              default=False)
+
+
+@contextlib.contextmanager
+def strict_reading(strict: bool = True) -> Iterator[None]:
+    """Return a context in which the readers opened refuse any damage (``--strict``)."""
+    token = STRICT.set(strict)
+    try:
+        yield
+    finally:
+        STRICT.reset(token)
+
+
 class LogReader(ABC):
     """An open log: what it holds, and its records in log-time order.
 
@@ -131,6 +150,7 @@ class LogReader(ABC):
         self.cfg = cfg
         self._summary: LogSummary | None = None
         self.defects = LogDefects()
+        self.strict = STRICT.get()
         self.usage: dict[str, TopicUsage] = {}
 
     def _set_summary(self, summary: LogSummary) -> None:

@@ -23,6 +23,7 @@ from typing import BinaryIO
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
+from aigtool.ingest.damage import DamageLog
 from aigtool.ingest.log import (
     Run,
     decompress_chunk,
@@ -45,6 +46,7 @@ from aigtool.ingest.mcap_records import (
     parse_channel,
     parse_schema,
 )
+from aigtool.ingest.records import LogDefects
 from aigtool.ingest.ros.names import normalize_msgtype
 from aigtool.ingest.ros.reader import RosConnection, RosLogReader
 
@@ -53,6 +55,7 @@ _MSG = struct.Struct("<HIQQ")
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # op, length, then the Message fields before data
 _LOOSE_BLOCK = 8192  # messages outside chunks handed on together
 _CHUNK = struct.Struct("<QQQI")
+_STAMPS = struct.Struct("<QQ")  # a Chunk's message start and end time
 
 
 @dataclass(frozen=True)
@@ -91,8 +94,10 @@ class McapContainer:
         Number of chunks.
     """
 
-    def __init__(self, source: Path | bytes, label: str) -> None:
+    def __init__(self, source: Path | bytes, label: str, *, defects: LogDefects | None = None,
+                 strict: bool = False) -> None:
         self.source = source
+        self.damage = DamageLog(label, defects if defects is not None else LogDefects(), strict)
         self.label = label
         self.profile = ""
         self.library = ""
@@ -210,6 +215,8 @@ class McapContainer:
         if op != OP_CHUNK or length + 9 > ref.length:
             raise IngestError(f"{self.label}: {fmt_offset(ref.offset)}: chunk index points at "
                               f"op {op} of {length:,} bytes, expected a Chunk record")
+        if self.damage.repeated(rec[9:9 + length], ref.offset, "chunk"):
+            return b"", ref.offset
         return self._chunk_body(rec[9:9 + length], ref.offset)
 
     def _chunk_body(self, body: bytes, offset: int) -> tuple[bytes, int]:
@@ -272,14 +279,23 @@ class McapContainer:
         return out
 
     def _chunk_messages(self, f: BinaryIO, ref: _ChunkRef) -> list[RawMessage]:
-        msgs = self._parse_chunk(*self._chunk_records(f, ref))
-        times = [m[0] for m in msgs]
-        if times and (min(times) < ref.start_ns or max(times) > ref.end_ns):
-            t = next(t for t in times if t < ref.start_ns or t > ref.end_ns)
-            raise IngestError(f"{self.label}: chunk at {fmt_offset(ref.offset)}: message "
-                              f"log time {t} ns lies outside the chunk's indexed range "
-                              f"[{ref.start_ns}, {ref.end_ns}]")
+        try:
+            msgs = self._parse_chunk(*self._chunk_records(f, ref))
+            times = [m[0] for m in msgs]
+            if times and (min(times) < ref.start_ns or max(times) > ref.end_ns):
+                t = next(t for t in times if t < ref.start_ns or t > ref.end_ns)
+                raise IngestError(f"{self.label}: chunk at {fmt_offset(ref.offset)}: message "
+                                  f"log time {t} ns lies outside the chunk's indexed range "
+                                  f"[{ref.start_ns}, {ref.end_ns}]")
+        except IngestError as exc:  # one bad chunk: skip it, report it, go on
+            self.damage.report(ref.offset, ref.length, self._place(exc),
+                               crc="CRC mismatch" in str(exc), span=(ref.start_ns, ref.end_ns))
+            return []
         return sort_by_time(msgs, _log_time, times)
+
+    def _place(self, exc: IngestError) -> str:
+        text = str(exc)
+        return text[len(self.label) + 2:] if text.startswith(self.label + ": ") else text
 
     # ------------------------------------------------------------ linear scan
 
@@ -292,48 +308,9 @@ class McapContainer:
         last = -1
         ordered = True
         chunks = 0
-        f.seek(8)
-        pos = 8
-        while True:
-            head = f.read(9)
-            if not head:
-                raise IngestError(f"{self.label}: {fmt_offset(pos)}: file ends without a Footer "
-                                  "record (truncated?)")
-            if len(head) < 9:
-                raise IngestError(f"{self.label}: {fmt_offset(pos)}: file ends inside a record "
-                                  f"header (truncated?)")
-            op, length = _OPLEN.unpack(head)
-            if pos + 9 + length > self.size:
-                raise IngestError(f"{self.label}: {fmt_offset(pos)}: record (op {op}) of "
-                                  f"{length:,} bytes runs past the end of the file "
-                                  f"({self.size:,} bytes; truncated?)")
-            body = f.read(length)
-            batch: list[RawMessage] = []
-            if op == OP_FOOTER:
-                if f.read(8) != MCAP_MAGIC:
-                    raise IngestError(f"{self.label}: {fmt_offset(pos + 9 + length)}: expected "
-                                      "the closing MCAP magic after the Footer")
-                break
-            if op == OP_CHUNK:
-                chunks += 1
-                batch = self._parse_chunk(*self._chunk_body(body, pos))
-            elif op == OP_MESSAGE:
-                if length < 22:
-                    raise IngestError(f"{self.label}: {fmt_offset(pos)}: Message record is "
-                                      f"{length} bytes long")
-                cid, _seq, log_ns, _pub = _MSG.unpack_from(body, 0)
-                batch = [(log_ns, cid, body[22:])]
-            elif op == OP_SCHEMA:
-                s = parse_schema(RecordBody(body, pos + 9, self.label))
-                self.schemas.setdefault(s.id, s)
-            elif op == OP_CHANNEL:
-                c = parse_channel(RecordBody(body, pos + 9, self.label))
-                self.channels.setdefault(c.id, c)
-            for m in batch:
-                t, cid = m[0], m[1]
-                if cid not in self.channels:
-                    raise IngestError(f"{self.label}: {fmt_offset(pos)}: message on channel "
-                                      f"{cid}, which no Channel record defines")
+        for is_chunk, batch in self._walk(f):
+            chunks += is_chunk
+            for t, cid, _ in batch:
                 counts[cid] = counts.get(cid, 0) + 1
                 if t < last:
                     ordered = False
@@ -342,11 +319,80 @@ class McapContainer:
                 hi = t if hi is None or t > hi else hi
             if collect:
                 msgs.extend(batch)
-            pos += 9 + length
         self.counts, self.start_ns, self.end_ns = counts, lo, hi
         self.chunk_count = chunks
         self._sorted = ordered
         return msgs
+
+    def _walk(self, f: BinaryIO) -> Iterator[tuple[bool, list[RawMessage]]]:
+        """Yield (is a chunk, messages) record by record up to the footer or the damage.
+
+        A cut file gives every complete record before the cut; a chunk that does not check
+        (CRC, compression, records) is skipped; both are reported in the defects (strict mode:
+        refused).
+        """
+        f.seek(8)
+        pos = 8
+        while True:
+            head = f.read(9)
+            if len(head) < 9:
+                what = ("file ends without a Footer record (truncated?)" if not head else
+                        "file ends inside a record header (truncated?)")
+                self.damage.report(pos, len(head), f"{fmt_offset(pos)}: {what}")
+                return
+            op, length = _OPLEN.unpack(head)
+            if pos + 9 + length > self.size:
+                part = f.read(16)
+                span = _STAMPS.unpack(part) if op == OP_CHUNK and len(part) == 16 else None
+                self.damage.report(pos, self.size - pos, f"{fmt_offset(pos)}: record (op {op}) "
+                                   f"of {length:,} bytes runs past the end of the file "
+                                   f"({self.size:,} bytes; truncated?)", span=span)
+                return
+            body = f.read(length)
+            if op == OP_FOOTER:
+                if f.read(8) != MCAP_MAGIC:
+                    end = pos + 9 + length
+                    self.damage.report(end, self.size - end, f"{fmt_offset(end)}: expected the "
+                                       "closing MCAP magic after the Footer")
+                return
+            batch = self._walk_record(op, body, pos)
+            if batch:
+                known = [m for m in batch if m[1] in self.channels]
+                if len(known) < len(batch):
+                    cid = next(m[1] for m in batch if m[1] not in self.channels)
+                    self.damage.report(pos, 0, f"{fmt_offset(pos)}: message on channel {cid}, "
+                                       "which no Channel record defines")
+                    batch = known
+            if op == OP_CHUNK or batch:
+                yield op == OP_CHUNK, batch
+            pos += 9 + length
+
+    def _walk_record(self, op: int, body: bytes, pos: int) -> list[RawMessage]:
+        """Return the messages of one record of the linear scan; learn schemas and channels."""
+        try:
+            if op == OP_CHUNK:
+                if self.damage.repeated(body, pos, "chunk"):
+                    return []
+                return self._parse_chunk(*self._chunk_body(body, pos))
+            if op == OP_MESSAGE:
+                if len(body) < 22:
+                    raise IngestError(f"{self.label}: {fmt_offset(pos)}: Message record is "
+                                      f"{len(body)} bytes long")
+                if self.damage.repeated(body, pos, "Message"):
+                    return []
+                cid, _seq, log_ns, _pub = _MSG.unpack_from(body, 0)
+                return [(log_ns, cid, body[22:])]
+            if op == OP_SCHEMA:
+                s = parse_schema(RecordBody(body, pos + 9, self.label))
+                self.schemas.setdefault(s.id, s)
+            elif op == OP_CHANNEL:
+                c = parse_channel(RecordBody(body, pos + 9, self.label))
+                self.channels.setdefault(c.id, c)
+        except IngestError as exc:  # one bad record: skip it, report it, go on
+            span = _STAMPS.unpack_from(body) if op == OP_CHUNK and len(body) >= 16 else None
+            self.damage.report(pos, 9 + len(body), self._place(exc),
+                               crc="CRC mismatch" in str(exc), span=span)
+        return []
 
     # ------------------------------------------------------------ messages
 
@@ -370,34 +416,20 @@ class McapContainer:
     def _scan_stream(self, f: BinaryIO) -> Iterator[list[RawMessage]]:
         # The scan at open found the messages in order: stream them chunk by chunk (loose
         # messages between chunks gathered in lists of up to _LOOSE_BLOCK).
-        f.seek(8)
-        pos = 8
         loose: list[RawMessage] = []
-        while True:
-            head = f.read(9)
-            if len(head) < 9:
-                if loose:
-                    yield loose
-                raise IngestError(f"{self.label}: {fmt_offset(pos)}: file ends inside a record "
-                                  "header (it changed since it was opened?)")
-            op, length = _OPLEN.unpack(head)
-            if op == OP_FOOTER:
-                if loose:
-                    yield loose
-                return
-            body = f.read(length)
-            if op == OP_CHUNK:
+        for is_chunk, batch in self._walk(f):
+            if is_chunk:
                 if loose:
                     yield loose
                     loose = []
-                yield self._parse_chunk(*self._chunk_body(body, pos))
-            elif op == OP_MESSAGE and length >= 22:
-                cid, _seq, log_ns, _pub = _MSG.unpack_from(body, 0)
-                loose.append((log_ns, cid, body[22:]))
+                yield batch
+            else:
+                loose.extend(batch)
                 if len(loose) >= _LOOSE_BLOCK:
                     yield loose
                     loose = []
-            pos += 9 + length
+        if loose:
+            yield loose
 
     @property
     def detail(self) -> str:
@@ -436,7 +468,8 @@ class McapLog(RosLogReader):
 
     def __init__(self, path: Path, cfg: Config) -> None:
         super().__init__(path, cfg)
-        self.container = McapContainer(path, str(path))
+        self.container = McapContainer(path, str(path), defects=self.defects,
+                                       strict=self.strict)
         self.connections = self.container.connections()
         self.ros_version = 1 if any(c.encoding == "ros1" for c in self.connections) else 2
         c = self.container

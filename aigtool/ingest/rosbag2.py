@@ -358,7 +358,7 @@ class Rosbag2Log(RosLogReader):
             rows = store.topics
             self._sqlite.append((store, local))
         else:
-            mc = McapContainer(source, label)
+            mc = McapContainer(source, label, defects=self.defects, strict=self.strict)
             rows = [(c.key, c.topic, c.msgtype, c.encoding, c.definition, c.definition_format,
                      c.digest, c.count) for c in mc.connections()]
             self._mcap.append((mc, local))

@@ -34,19 +34,21 @@ def bag_folder_files(folder: str | os.PathLike[str]) -> list[Path]:
     """Return the files of a ROS 2 bag folder that :func:`sha256_file` hashes, in hash order.
 
     These are ``metadata.yaml`` and the storage files (``*.db3``, ``*.mcap``, optionally
-    ``.zstd``-compressed) directly inside `folder`, sorted by name (code-point order).
+    ``.zstd``-compressed) directly inside `folder`, sorted by name (code-point order). A folder
+    whose metadata.yaml was never written (a recorder that died) is hashed by its storage files
+    alone, as the reader accepts it (docs/formats.md).
 
     Raises
     ------
     IngestError
-        `folder` holds no ``metadata.yaml``.
+        `folder` holds neither ``metadata.yaml`` nor a storage file.
     """
     folder = Path(folder)
-    if not (folder / _BAG_METADATA).is_file():
-        raise IngestError(f"{folder}: a directory without {_BAG_METADATA}, expected a ROS 2 bag "
-                          "folder or a log file")
     files = [p for p in folder.iterdir()
              if p.is_file() and (p.name == _BAG_METADATA or p.name.endswith(_BAG_STORAGE_SUFFIXES))]
+    if not files:
+        raise IngestError(f"{folder}: a directory without {_BAG_METADATA} or storage files, "
+                          "expected a ROS 2 bag folder or a log file")
     return sorted(files, key=lambda p: p.name)
 
 
@@ -64,7 +66,7 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
     Raises
     ------
     IngestError
-        The path does not exist, cannot be read, or is a folder without ``metadata.yaml``.
+        The path does not exist, cannot be read, or is a folder without a bag's files.
     """
     path = Path(path)
     sha = hashlib.sha256()
