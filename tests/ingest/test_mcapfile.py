@@ -15,6 +15,7 @@ from synthetic import synthetic_records
 from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.mcap_records import MCAP_MAGIC
+from aigtool.ingest.log import strict_reading
 from aigtool.ingest.mcapfile import McapLog
 from aigtool.ingest.ros.encode import Outgoing, encode_records, ros1_definition, ros2_definition
 from aigtool.ingest.ros.names import ros1_msgtype
@@ -156,9 +157,17 @@ def test_truncated_unindexed_file_names_the_offset(tmp_path: Path) -> None:
     p = write_mcap(tmp_path / "x.mcap", _messages(0.5), index=False)
     data = p.read_bytes()
     p.write_bytes(data[: len(data) // 2])
-    with pytest.raises(IngestError, match=r"x\.mcap: byte [\d,]+: record \(op \d+\) of [\d,]+ "
-                                          r"bytes runs past the end of the file .*truncated"):
+    with strict_reading(), pytest.raises(
+            IngestError, match=r"x\.mcap: byte [\d,]+: record \(op \d+\) of [\d,]+ "
+                               r"bytes runs past the end of the file .*truncated"):
         _read_all(p)
+    # Without --strict: every complete record before the cut, and the loss reported.
+    log = McapLog(p, Config())
+    assert 0 < log.message_count < len(_messages(0.5))
+    assert log.defects.bytes_skipped > 0
+    assert any("runs past the end of the file" in n and "bytes skipped" in n
+               for n in log.defects.notes)
+    assert sum(1 for _ in log.records()) > 0
 
 
 def _chunk_offset(p: Path) -> int:
@@ -176,8 +185,15 @@ def test_crc_mismatch(tmp_path: Path) -> None:
     off = _chunk_offset(p)
     data[off + 200] ^= 0x55  # inside the chunk's uncompressed records
     p.write_bytes(bytes(data))
-    with pytest.raises(IngestError, match=r"chunk at byte [\d,]+: CRC mismatch \(stored 0x"):
+    with strict_reading(), pytest.raises(IngestError,
+                                         match=r"chunk at byte [\d,]+: CRC mismatch \(stored 0x"):
         _read_all(p)
+    # Without --strict: that chunk skipped and reported, the others read.
+    log = McapLog(p, Config())
+    got = [t for _, t in log.message_times()]
+    assert 0 < len(got) < len(_messages(0.5))
+    assert log.defects.crc_errors == 1
+    assert any("CRC mismatch" in n and "log time" in n for n in log.defects.notes)
 
 
 def test_bad_zstd_data(tmp_path: Path) -> None:
@@ -190,9 +206,13 @@ def test_bad_zstd_data(tmp_path: Path) -> None:
     for i in range(start + 10, start + 40):
         data[i] ^= 0xFF
     p.write_bytes(bytes(data))
-    with pytest.raises(IngestError, match=r"chunk at byte [\d,]+: (bad zstd data|CRC mismatch|"
-                                          r"decompressed to)"):
+    with strict_reading(), pytest.raises(
+            IngestError, match=r"chunk at byte [\d,]+: (bad zstd data|CRC mismatch|"
+                               r"decompressed to)"):
         _read_all(p)
+    log = McapLog(p, Config())
+    assert 0 < sum(1 for _ in log.message_times()) < len(_messages(0.5))
+    assert log.defects.bytes_skipped > 0
 
 
 def test_unknown_compression(tmp_path: Path) -> None:
@@ -202,8 +222,11 @@ def test_unknown_compression(tmp_path: Path) -> None:
     pos = off + 9 + 8 * 3 + 4 + 4
     assert data[pos:pos + 3] == b"lz4"
     p.write_bytes(data[:pos] + b"xz4" + data[pos + 3:])
-    with pytest.raises(IngestError, match=r"unsupported compression 'xz4'"):
+    with strict_reading(), pytest.raises(IngestError, match=r"unsupported compression 'xz4'"):
         _read_all(p)
+    log = McapLog(p, Config())
+    assert sum(1 for _ in log.records()) >= 0
+    assert any("unsupported compression 'xz4'" in n for n in log.defects.notes)
 
 
 def test_chunk_index_past_the_end(tmp_path: Path) -> None:
@@ -236,8 +259,12 @@ def test_message_on_an_undefined_channel(tmp_path: Path) -> None:
     footer = rec(2, struct.pack("<QQI", 0, 0, 0))
     p = tmp_path / "x.mcap"
     p.write_bytes(MCAP_MAGIC + header + msg + footer + MCAP_MAGIC)
-    with pytest.raises(IngestError, match="message on channel 7, which no Channel record"):
+    with strict_reading(), pytest.raises(IngestError,
+                                         match="message on channel 7, which no Channel record"):
         McapLog(p, Config())
+    log = McapLog(p, Config())
+    assert log.message_count == 0
+    assert any("message on channel 7" in n for n in log.defects.notes)
 
 
 def _fuzz_cases(data: bytes, n: int, seed: int) -> list[tuple[str, bytes]]:
