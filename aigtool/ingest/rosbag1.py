@@ -29,6 +29,7 @@ from typing import BinaryIO
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
+from aigtool.ingest.damage import DamageLog
 from aigtool.ingest.log import (
     Run,
     decompress_chunk,
@@ -178,6 +179,7 @@ class Rosbag1Log(RosLogReader):
         self._indexed = True
         self._scan_end = 0
         self.compressions: set[str] = set()
+        self.damage = DamageLog(self.label, self.defects, self.strict)
         try:
             with open(path, "rb") as f:
                 self.size = f.seek(0, 2)
@@ -208,28 +210,45 @@ class Rosbag1Log(RosLogReader):
         if index_pos == 0:
             self._indexed = False
             self._scan_unindexed(f, hdr.end)
+            self.note("bag not indexed (index_pos is 0): read by scanning its records")
         else:
-            if index_pos > self.size:
-                raise IngestError(f"{self.label}: index_pos {index_pos:,} lies past the end of "
-                                  f"the file ({self.size:,} bytes; truncated?)")
-            pos = index_pos
-            for i in range(conn_count):
-                rec = _read_record(f, pos, self.size, self.label)
-                if rec.op != OP_CONNECTION:
-                    raise IngestError(f"{self.label}: {fmt_offset(pos)}: expected connection "
-                                      f"record {i + 1} of {conn_count} (op 7), found op {rec.op}")
-                self._add_connection(rec)
-                pos = rec.end
-            for i in range(chunk_count):
-                rec = _read_record(f, pos, self.size, self.label)
-                if rec.op != OP_CHUNK_INFO:
-                    raise IngestError(f"{self.label}: {fmt_offset(pos)}: expected chunk info "
-                                      f"record {i + 1} of {chunk_count} (op 6), found op "
-                                      f"{rec.op}")
-                self._chunks.append(self._chunk_info(rec))
-                pos = rec.end
-            for ch in self._chunks:
-                self.compressions.add(self._chunk_header(f, ch.pos))
+            try:
+                self._read_index(f, index_pos, conn_count, chunk_count)
+            except IngestError as exc:
+                if self.strict:
+                    raise
+                # A bag cut before (or inside) its index: read it as the recorder left it.
+                self._chunks, self._indexed = [], False
+                self.compressions.clear()
+                self.note(f"bag index unreadable ({exc}): read by scanning its records")
+                self._scan_unindexed(f, hdr.end)
+        self._summarise_open()
+
+    def _read_index(self, f: BinaryIO, index_pos: int, conn_count: int, chunk_count: int) -> None:
+        """Read the connection and chunk-info records at `index_pos`."""
+        if index_pos > self.size:
+            raise IngestError(f"{self.label}: index_pos {index_pos:,} lies past the end of "
+                              f"the file ({self.size:,} bytes; truncated?)")
+        pos = index_pos
+        for i in range(conn_count):
+            rec = _read_record(f, pos, self.size, self.label)
+            if rec.op != OP_CONNECTION:
+                raise IngestError(f"{self.label}: {fmt_offset(pos)}: expected connection "
+                                  f"record {i + 1} of {conn_count} (op 7), found op {rec.op}")
+            self._add_connection(rec)
+            pos = rec.end
+        for i in range(chunk_count):
+            rec = _read_record(f, pos, self.size, self.label)
+            if rec.op != OP_CHUNK_INFO:
+                raise IngestError(f"{self.label}: {fmt_offset(pos)}: expected chunk info "
+                                  f"record {i + 1} of {chunk_count} (op 6), found op "
+                                  f"{rec.op}")
+            self._chunks.append(self._chunk_info(rec))
+            pos = rec.end
+        for ch in self._chunks:
+            self.compressions.add(self._chunk_header(f, ch.pos))
+
+    def _summarise_open(self) -> None:
         self._chunks.sort(key=lambda c: (c.start_ns, c.pos))
         counts: dict[int, int] = {}
         for ch in self._chunks:
@@ -295,13 +314,17 @@ class Rosbag1Log(RosLogReader):
                 # The recorder was killed: an incomplete last record is what such a bag ends in.
                 skipped = self.size - pos
                 self.defects.bytes_skipped += skipped
-                self.note(f"bag not indexed (recording interrupted?): the last {skipped:,} bytes "
+                self.note(f"recording interrupted?: the last {skipped:,} bytes "
                           f"from {fmt_offset(pos)} are not a complete record ({exc})")
                 break
             if rec.op == OP_CONNECTION:
                 self._add_connection(rec)
             elif rec.op == OP_CHUNK:
-                msgs = self._chunk_messages(f, pos)
+                try:
+                    msgs = self._chunk_messages(f, pos)
+                except IngestError as exc:  # one bad chunk: skip it, report it, go on
+                    self.damage.report(pos, rec.end - pos, _place(exc, self.label))
+                    msgs = []
                 counts: dict[int, int] = {}
                 for _t, cid, _ in msgs:
                     counts[cid] = counts.get(cid, 0) + 1
@@ -309,7 +332,6 @@ class Rosbag1Log(RosLogReader):
                     self._chunks.append(_Chunk(pos, min(m[0] for m in msgs),
                                                max(m[0] for m in msgs), counts))
             pos = rec.end
-        self.note("bag not indexed (index_pos is 0): read by scanning its records")
 
     def _chunk_header(self, f: BinaryIO, pos: int) -> str:
         """Return the compression of the chunk record at `pos`, reading its header only."""
@@ -406,6 +428,18 @@ class Rosbag1Log(RosLogReader):
         return out
 
     def _checked_chunk(self, f: BinaryIO, ch: _Chunk) -> list[RawMessage]:
+        try:
+            return self._checked_chunk_messages(f, ch)
+        except IngestError as exc:  # one bad chunk: skip it, report it, go on
+            try:
+                nbytes = _read_record(f, ch.pos, self.size, self.label).end - ch.pos
+            except IngestError:
+                nbytes = 0
+            self.damage.report(ch.pos, nbytes, _place(exc, self.label),
+                               span=(ch.start_ns, ch.end_ns))
+            return []
+
+    def _checked_chunk_messages(self, f: BinaryIO, ch: _Chunk) -> list[RawMessage]:
         msgs = self._chunk_messages(f, ch.pos)
         if len(msgs) != sum(ch.counts.values()):
             self.note(f"chunk at {fmt_offset(ch.pos)} holds {len(msgs)} messages, its chunk info "
@@ -440,6 +474,11 @@ class Rosbag1Log(RosLogReader):
             yield from merge_run_blocks(runs, _log_time)
         finally:
             f.close()
+
+
+def _place(exc: IngestError, label: str) -> str:
+    text = str(exc)
+    return text[len(label) + 2:] if text.startswith(label + ": ") else text
 
 
 def _log_time(m: RawMessage) -> int:

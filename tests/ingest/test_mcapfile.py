@@ -14,8 +14,8 @@ from synthetic import synthetic_records
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest.mcap_records import MCAP_MAGIC
 from aigtool.ingest.log import strict_reading
+from aigtool.ingest.mcap_records import MCAP_MAGIC
 from aigtool.ingest.mcapfile import McapLog
 from aigtool.ingest.ros.encode import Outgoing, encode_records, ros1_definition, ros2_definition
 from aigtool.ingest.ros.names import ros1_msgtype

@@ -13,6 +13,7 @@ from synthetic import synthetic_records
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
+from aigtool.ingest.log import strict_reading
 from aigtool.ingest.ros.encode import encode_records, ros1_definition
 from aigtool.ingest.ros.names import ros1_msgtype
 from aigtool.ingest.rosbag1 import Rosbag1Log
@@ -281,9 +282,33 @@ def test_format_1_2_is_refused_in_one_line(tmp_path: Path) -> None:
 def test_broken_bags(tmp_path: Path, mutate: Any, match: str) -> None:
     msgs, conns = sample(0.2)
     p = write(tmp_path, mutate(build_bag(msgs, conns)))
-    with pytest.raises(IngestError, match=match):
+    with strict_reading(), pytest.raises(IngestError, match=match):
         log = Rosbag1Log(p, Config())
         list(log.records())
+    # Without --strict: a container the reader can still walk is read up to the damage.
+    try:
+        log = Rosbag1Log(p, Config())
+        list(log.records())
+    except IngestError as exc:
+        assert "not a ROS 1 bag" in str(exc)
+    else:
+        assert log.defects.bytes_skipped > 0 or log.defects.notes
+
+
+def test_truncated_indexed_bag_keeps_every_complete_chunk(tmp_path: Path) -> None:
+    msgs, conns = sample(1.0)
+    groups = [list(range(i, min(i + 10, len(msgs)))) for i in range(0, len(msgs), 10)]
+    data = build_bag(msgs, conns, chunks=groups)
+    whole = Rosbag1Log(write(tmp_path, data), Config())
+    times = [m[0] for m in whole._raw()]
+    for cut in (len(data) - 1, len(data) * 2 // 3, len(data) // 3):
+        p = write(tmp_path, data[:cut])
+        with strict_reading(), pytest.raises(IngestError, match=r"byte [\d,]+|index_pos"):
+            Rosbag1Log(p, Config())
+        log = Rosbag1Log(p, Config())
+        got = [m[0] for m in log._raw()]
+        assert got == times[:len(got)] and len(got) > 0
+        assert any("index unreadable" in n for n in log.defects.notes)
 
 
 def test_index_pos_past_the_end(tmp_path: Path) -> None:
@@ -292,8 +317,10 @@ def test_index_pos_past_the_end(tmp_path: Path) -> None:
     at = data.find(b"index_pos=") + len(b"index_pos=")
     struct.pack_into("<Q", data, at, 10**9)
     p = write(tmp_path, bytes(data))
-    with pytest.raises(IngestError, match=r"index_pos 1,000,000,000 lies past the end"):
+    with strict_reading(), pytest.raises(IngestError,
+                                         match=r"index_pos 1,000,000,000 lies past the end"):
         Rosbag1Log(p, Config())
+    assert Rosbag1Log(p, Config()).message_count == len(msgs)
 
 
 def test_bad_bz2_data(tmp_path: Path) -> None:
@@ -303,8 +330,11 @@ def test_bad_bz2_data(tmp_path: Path) -> None:
     for i in range(at + 20, at + 60):
         data[i] ^= 0xA5
     p = write(tmp_path, bytes(data))
-    with pytest.raises(IngestError, match=r"chunk at byte [\d,]+: bad bz2 data"):
+    with strict_reading(), pytest.raises(IngestError, match=r"chunk at byte [\d,]+: bad bz2 data"):
         list(Rosbag1Log(p, Config()).records())
+    log = Rosbag1Log(p, Config())
+    list(log.records())
+    assert any("bad bz2 data" in n and "bytes skipped" in n for n in log.defects.notes)
 
 
 def test_message_on_an_unknown_connection(tmp_path: Path) -> None:
