@@ -53,12 +53,16 @@ def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None)
 @click.option("--model", "model", default="aig", show_default=True, metavar="NAME",
               help="Cell model: aig, or a baseline to compare with (logodds, vfh, kalman, "
                    "constant; docs/models.md).")
+@click.option("--strict", is_flag=True,
+              help="Refuse a damaged log whole (cut, bad chunk CRC or compression, repeated "
+                   "chunks) instead of reading it up to the damage and reporting what was lost "
+                   "(docs/formats.md).")
 @config_option
 @rules_option
 @force_option
 @quiet_option
 def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_path: Path | None,
-            force: bool, quiet: bool, model: str) -> None:
+            force: bool, quiet: bool, model: str, strict: bool) -> None:
     """Rebuild the advanced inference grid from LOG and export its maps.
 
     LOG is an MCAP file, a ROS 2 bag folder, a ROS 1 bag or a raw serial capture (recognised
@@ -69,6 +73,7 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
     t_start = time.perf_counter()
     from aigtool.build import default_out_dir, run_build
     from aigtool.grid.models import check_model
+    from aigtool.ingest.log import strict_reading
     from aigtool.rules import load_rules
 
     check_model(model)
@@ -76,15 +81,17 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
     cfg = resolve_config(config_path, rules_path)
     rules = load_rules(cfg.rules or None)
     target = out_dir if out_dir is not None else default_out_dir(log)
-    if show_progress(quiet):
-        with click.progressbar(length=1, label="mapping", file=sys.stderr) as bar:
-            def progress(done: int, total: int) -> None:
-                bar.length = total
-                bar.update(done - bar.pos)
-            outcome = run_build(log, target, cfg, rules, force=force, progress=progress,
-                                t_start=t_start, model=model)
-    else:
-        outcome = run_build(log, target, cfg, rules, force=force, t_start=t_start, model=model)
+    with strict_reading(strict):
+        if show_progress(quiet):
+            with click.progressbar(length=1, label="mapping", file=sys.stderr) as bar:
+                def progress(done: int, total: int) -> None:
+                    bar.length = total
+                    bar.update(done - bar.pos)
+                outcome = run_build(log, target, cfg, rules, force=force, progress=progress,
+                                    t_start=t_start, model=model)
+        else:
+            outcome = run_build(log, target, cfg, rules, force=force, t_start=t_start,
+                                model=model)
     if not quiet:
         click.echo(summary_table(outcome.summary, outcome.timing))
     click.echo(f"wrote {outcome.out_dir}")

@@ -13,8 +13,12 @@ from aigtool.commands.options import config_option, resolve_config
 @click.command("info")
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@click.option("--strict", is_flag=True,
+              help="Refuse a damaged log whole (cut, bad chunk CRC or compression, repeated "
+                   "chunks) instead of reading it up to the damage and reporting what was lost "
+                   "(docs/formats.md).")
 @config_option
-def command(log: Path, as_json: bool, config_path: Path | None) -> None:
+def command(log: Path, as_json: bool, config_path: Path | None, strict: bool) -> None:
     """Show what LOG holds: format, duration, topics with counts and rates, defects.
 
     LOG is an MCAP file, a ROS 2 bag (folder or .db3), a ROS 1 bag or a serial capture; the
@@ -24,8 +28,10 @@ def command(log: Path, as_json: bool, config_path: Path | None) -> None:
     going backwards, gaps over 1 s. Topic names come from the [topics] table of --config.
     """
     from aigtool.ingest.describe import describe_log, report_json, report_text
+    from aigtool.ingest.log import strict_reading
 
-    report = describe_log(log, cfg=resolve_config(config_path))
+    with strict_reading(strict):
+        report = describe_log(log, cfg=resolve_config(config_path))
     if as_json:
         click.echo(json.dumps(report_json(report), indent=2, allow_nan=False))
     else:
