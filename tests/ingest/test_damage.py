@@ -206,7 +206,8 @@ def _read(blob: bytes, tmp: Path) -> tuple[list[tuple[int, int, bytes]], McapLog
     return got, log
 
 
-@settings(deadline=None, max_examples=80, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(deadline=None, max_examples=80,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.data())
 def test_damaged_small_log_keeps_what_precedes_the_damage(tmp_path: Path,
                                                           data: st.DataObject) -> None:
