@@ -357,3 +357,31 @@ def test_membership_functions_sample_as_skfuzzy_does() -> None:
             params = (a, b if mf in ("smf", "zmf") else float(rng.uniform(0.01, 3)))
         assert membership(mf, params, x).tobytes() == theirs(mf, params, x).tobytes(), (
             mf, params)
+
+
+def test_truncated_log_builds_what_precedes_the_cut_and_strict_refuses(short_logs: Path,
+                                                                        tmp_path: Path) -> None:
+    import json
+
+    data = (short_logs / FORMAT_FILES["mcap"]).read_bytes()
+    log = tmp_path / "cut.mcap"
+    log.write_bytes(data[: len(data) * 3 // 4])
+    code, _, err = build_cli(log, tmp_path / "strict", "--strict")
+    assert code == 1 and "truncated" in err and "byte" in err, err
+    assert not (tmp_path / "strict").exists()
+    code, _, err = build_cli(log, tmp_path / "out")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text(encoding="utf-8"))
+    assert summary["log"]["bytes_skipped"] > 0
+    assert summary["log"]["records"] > 0
+
+
+def test_bag_folder_without_metadata_builds(short_logs: Path, tmp_path: Path) -> None:
+    bag = tmp_path / "bag"
+    shutil.copytree(short_logs / FORMAT_FILES["ros2"], bag)
+    (bag / "metadata.yaml").unlink()
+    code, _, err = build_cli(bag, tmp_path / "a")
+    assert code == 0, err
+    code, _, err = build_cli(bag, tmp_path / "b")
+    assert code == 0, err
+    assert ((tmp_path / "a" / "map.aig").read_bytes() == (tmp_path / "b" / "map.aig").read_bytes())
