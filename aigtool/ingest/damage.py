@@ -75,3 +75,9 @@ class DamageLog:
             self.defects.notes.append(f"{what} at byte {offset:,} repeats the one at byte "
                                       f"{first:,}: read once")
         return True
+
+
+def place(exc: IngestError, label: str) -> str:
+    """Return an error's text without the leading ``"<label>: "`` (the place and the problem)."""
+    text = str(exc)
+    return text[len(label) + 2:] if text.startswith(label + ": ") else text

@@ -23,7 +23,7 @@ from typing import BinaryIO
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest.damage import DamageLog
+from aigtool.ingest.damage import DamageLog, place
 from aigtool.ingest.log import (
     Run,
     decompress_chunk,
@@ -294,8 +294,7 @@ class McapContainer:
         return sort_by_time(msgs, _log_time, times)
 
     def _place(self, exc: IngestError) -> str:
-        text = str(exc)
-        return text[len(self.label) + 2:] if text.startswith(self.label + ": ") else text
+        return place(exc, self.label)
 
     # ------------------------------------------------------------ linear scan
 

@@ -29,7 +29,7 @@ from typing import BinaryIO
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest.damage import DamageLog
+from aigtool.ingest.damage import DamageLog, place
 from aigtool.ingest.log import (
     Run,
     decompress_chunk,
@@ -39,6 +39,7 @@ from aigtool.ingest.log import (
 )
 from aigtool.ingest.ros.names import normalize_msgtype
 from aigtool.ingest.ros.reader import RosConnection, RosLogReader
+from aigtool.ingest.rosbag1_records import MSG_HEADER_LEN, MessageRecord, message_layout
 
 ROSBAG_MAGIC = b"#ROSBAG V2.0\n"
 ROSRECORD_MAGIC = b"#ROSRECORD V1.2"
@@ -323,7 +324,7 @@ class Rosbag1Log(RosLogReader):
                 try:
                     msgs = self._chunk_messages(f, pos)
                 except IngestError as exc:  # one bad chunk: skip it, report it, go on
-                    self.damage.report(pos, rec.end - pos, _place(exc, self.label))
+                    self.damage.report(pos, rec.end - pos, place(exc, self.label))
                     msgs = []
                 counts: dict[int, int] = {}
                 for _t, cid, _ in msgs:
@@ -368,7 +369,7 @@ class Rosbag1Log(RosLogReader):
         # order, 38 bytes): learnt from the first one, checked by its field names on each
         # record, it saves parsing the fields of every message.
         layout: tuple[int, int, int] | None = None
-        fast: _MessageRecord | None = None
+        fast: MessageRecord | None = None
         while i < n:
             if fast is not None and i + fast.size <= n:
                 hit = fast.match(buf, i)  # the test below, with one unpack
@@ -393,7 +394,7 @@ class Rosbag1Log(RosLogReader):
             if dend > n:
                 raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: record data at "
                                   f"chunk byte {i:,} overruns the chunk by {dend - n:,} bytes")
-            if layout is not None and hlen == _MSG_HEADER_LEN:
+            if layout is not None and hlen == MSG_HEADER_LEN:
                 b = i + 4
                 at_op, at_conn, at_time = layout
                 if (buf[b + at_op - 3:b + at_op + 1] == b"op=\x02"
@@ -405,10 +406,10 @@ class Rosbag1Log(RosLogReader):
                     continue
             fields = parse_fields(buf, i + 4, hend, self.label, pos)
             op = fields.get("op")
-            if op == b"\x02" and layout is None and hlen == _MSG_HEADER_LEN:
-                layout = _message_layout(buf, i + 4, hend)
+            if op == b"\x02" and layout is None and hlen == MSG_HEADER_LEN:
+                layout = message_layout(buf, i + 4, hend)
                 try:
-                    fast = None if layout is None else _MessageRecord(layout)
+                    fast = None if layout is None else MessageRecord(layout)
                 except ValueError:
                     fast = None
             if op == b"\x02":
@@ -435,7 +436,7 @@ class Rosbag1Log(RosLogReader):
                 nbytes = _read_record(f, ch.pos, self.size, self.label).end - ch.pos
             except IngestError:
                 nbytes = 0
-            self.damage.report(ch.pos, nbytes, _place(exc, self.label),
+            self.damage.report(ch.pos, nbytes, place(exc, self.label),
                                span=(ch.start_ns, ch.end_ns))
             return []
 
@@ -476,64 +477,5 @@ class Rosbag1Log(RosLogReader):
             f.close()
 
 
-def _place(exc: IngestError, label: str) -> str:
-    text = str(exc)
-    return text[len(label) + 2:] if text.startswith(label + ": ") else text
-
-
 def _log_time(m: RawMessage) -> int:
     return m[0]
-
-
-_MSG_HEADER_LEN = 38  # op=<1>, conn=<4>, time=<8>: three fields with their lengths
-
-
-class _MessageRecord:
-    """The message records of one learnt header layout, unpacked with one Struct.
-
-    :meth:`match` applies the test of the loop in :meth:`Rosbag1Log._chunk_messages` (header
-    length, the names before the op, conn and time values, op 2) and returns (log time, conn,
-    data length), or None.
-    """
-
-    def __init__(self, layout: tuple[int, int, int]) -> None:
-        at_op, at_conn, at_time = layout
-        fields = sorted([(at_op - 3, "op", "3sB", 4), (at_conn - 5, "conn", "5sI", 9),
-                         (at_time - 5, "time", "5sII", 13)])
-        fmt, pos, index = "<I", 0, 1
-        where: dict[str, int] = {}
-        for begin, name, code, size in fields:
-            if begin < pos:
-                raise ValueError("overlapping header fields")
-            fmt += f"{begin - pos}x{code}" if begin > pos else code
-            where[name] = index
-            index += len(code) - 1
-            pos = begin + size
-        fmt += f"{_MSG_HEADER_LEN - pos}xI" if pos < _MSG_HEADER_LEN else "I"
-        self._struct = struct.Struct(fmt)
-        self.size = self._struct.size
-        self._op, self._conn, self._time = where["op"], where["conn"], where["time"]
-
-    def match(self, buf: bytes, i: int) -> tuple[int, int, int] | None:
-        v = self._struct.unpack_from(buf, i)
-        op, conn, tm = self._op, self._conn, self._time
-        if (v[0] != _MSG_HEADER_LEN or v[op] != b"op=" or v[op + 1] != 2
-                or v[conn] != b"conn=" or v[tm] != b"time="):
-            return None
-        return v[tm + 1] * _NS + v[tm + 2], v[conn + 1], v[-1]
-
-
-def _message_layout(buf: bytes, start: int, end: int) -> tuple[int, int, int] | None:
-    """Return the offsets (from `start`) of the op, conn and time values of a message header."""
-    found: dict[bytes, int] = {}
-    pos = start
-    while pos + 4 <= end:
-        (k,) = _U32.unpack_from(buf, pos)
-        item = buf[pos + 4:pos + 4 + k]
-        eq = item.find(b"=")
-        found[item[:eq]] = pos + 4 + eq + 1 - start
-        pos += 4 + k
-    try:
-        return found[b"op"], found[b"conn"], found[b"time"]
-    except KeyError:
-        return None
