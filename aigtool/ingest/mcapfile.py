@@ -180,8 +180,12 @@ class McapContainer:
             refs.append(_ChunkRef(ci.message_start_time, ci.message_end_time,
                                   ci.chunk_start_offset, ci.chunk_length))
             self.compressions.add(ci.compression)
-        refs.sort(key=lambda r: (r.start_ns, r.offset))
-        self._chunks = refs
+        unique = list({r.offset: r for r in refs}.values())
+        if len(unique) < len(refs):  # a chunk indexed twice is read once
+            self.damage.defects.notes.append(f"{len(refs) - len(unique)} chunk index "
+                                             "record(s) repeat another: read once")
+        unique.sort(key=lambda r: (r.start_ns, r.offset))
+        self._chunks = refs = unique
         self.chunk_count = len(refs)
         self.indexed = True
         stats = summary.statistics
