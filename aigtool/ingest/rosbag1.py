@@ -29,6 +29,7 @@ from typing import BinaryIO
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
+from aigtool.ingest.damage import DamageLog, place
 from aigtool.ingest.log import (
     Run,
     decompress_chunk,
@@ -38,6 +39,7 @@ from aigtool.ingest.log import (
 )
 from aigtool.ingest.ros.names import normalize_msgtype
 from aigtool.ingest.ros.reader import RosConnection, RosLogReader
+from aigtool.ingest.rosbag1_records import MSG_HEADER_LEN, MessageRecord, message_layout
 
 ROSBAG_MAGIC = b"#ROSBAG V2.0\n"
 ROSRECORD_MAGIC = b"#ROSRECORD V1.2"
@@ -178,6 +180,7 @@ class Rosbag1Log(RosLogReader):
         self._indexed = True
         self._scan_end = 0
         self.compressions: set[str] = set()
+        self.damage = DamageLog(self.label, self.defects, self.strict)
         try:
             with open(path, "rb") as f:
                 self.size = f.seek(0, 2)
@@ -208,28 +211,45 @@ class Rosbag1Log(RosLogReader):
         if index_pos == 0:
             self._indexed = False
             self._scan_unindexed(f, hdr.end)
+            self.note("bag not indexed (index_pos is 0): read by scanning its records")
         else:
-            if index_pos > self.size:
-                raise IngestError(f"{self.label}: index_pos {index_pos:,} lies past the end of "
-                                  f"the file ({self.size:,} bytes; truncated?)")
-            pos = index_pos
-            for i in range(conn_count):
-                rec = _read_record(f, pos, self.size, self.label)
-                if rec.op != OP_CONNECTION:
-                    raise IngestError(f"{self.label}: {fmt_offset(pos)}: expected connection "
-                                      f"record {i + 1} of {conn_count} (op 7), found op {rec.op}")
-                self._add_connection(rec)
-                pos = rec.end
-            for i in range(chunk_count):
-                rec = _read_record(f, pos, self.size, self.label)
-                if rec.op != OP_CHUNK_INFO:
-                    raise IngestError(f"{self.label}: {fmt_offset(pos)}: expected chunk info "
-                                      f"record {i + 1} of {chunk_count} (op 6), found op "
-                                      f"{rec.op}")
-                self._chunks.append(self._chunk_info(rec))
-                pos = rec.end
-            for ch in self._chunks:
-                self.compressions.add(self._chunk_header(f, ch.pos))
+            try:
+                self._read_index(f, index_pos, conn_count, chunk_count)
+            except IngestError as exc:
+                if self.strict:
+                    raise
+                # A bag cut before (or inside) its index: read it as the recorder left it.
+                self._chunks, self._indexed = [], False
+                self.compressions.clear()
+                self.note(f"bag index unreadable ({exc}): read by scanning its records")
+                self._scan_unindexed(f, hdr.end)
+        self._summarise_open()
+
+    def _read_index(self, f: BinaryIO, index_pos: int, conn_count: int, chunk_count: int) -> None:
+        """Read the connection and chunk-info records at `index_pos`."""
+        if index_pos > self.size:
+            raise IngestError(f"{self.label}: index_pos {index_pos:,} lies past the end of "
+                              f"the file ({self.size:,} bytes; truncated?)")
+        pos = index_pos
+        for i in range(conn_count):
+            rec = _read_record(f, pos, self.size, self.label)
+            if rec.op != OP_CONNECTION:
+                raise IngestError(f"{self.label}: {fmt_offset(pos)}: expected connection "
+                                  f"record {i + 1} of {conn_count} (op 7), found op {rec.op}")
+            self._add_connection(rec)
+            pos = rec.end
+        for i in range(chunk_count):
+            rec = _read_record(f, pos, self.size, self.label)
+            if rec.op != OP_CHUNK_INFO:
+                raise IngestError(f"{self.label}: {fmt_offset(pos)}: expected chunk info "
+                                  f"record {i + 1} of {chunk_count} (op 6), found op "
+                                  f"{rec.op}")
+            self._chunks.append(self._chunk_info(rec))
+            pos = rec.end
+        for ch in self._chunks:
+            self.compressions.add(self._chunk_header(f, ch.pos))
+
+    def _summarise_open(self) -> None:
         self._chunks.sort(key=lambda c: (c.start_ns, c.pos))
         counts: dict[int, int] = {}
         for ch in self._chunks:
@@ -295,13 +315,17 @@ class Rosbag1Log(RosLogReader):
                 # The recorder was killed: an incomplete last record is what such a bag ends in.
                 skipped = self.size - pos
                 self.defects.bytes_skipped += skipped
-                self.note(f"bag not indexed (recording interrupted?): the last {skipped:,} bytes "
+                self.note(f"recording interrupted?: the last {skipped:,} bytes "
                           f"from {fmt_offset(pos)} are not a complete record ({exc})")
                 break
             if rec.op == OP_CONNECTION:
                 self._add_connection(rec)
             elif rec.op == OP_CHUNK:
-                msgs = self._chunk_messages(f, pos)
+                try:
+                    msgs = self._chunk_messages(f, pos)
+                except IngestError as exc:  # one bad chunk: skip it, report it, go on
+                    self.damage.report(pos, rec.end - pos, place(exc, self.label))
+                    msgs = []
                 counts: dict[int, int] = {}
                 for _t, cid, _ in msgs:
                     counts[cid] = counts.get(cid, 0) + 1
@@ -309,7 +333,6 @@ class Rosbag1Log(RosLogReader):
                     self._chunks.append(_Chunk(pos, min(m[0] for m in msgs),
                                                max(m[0] for m in msgs), counts))
             pos = rec.end
-        self.note("bag not indexed (index_pos is 0): read by scanning its records")
 
     def _chunk_header(self, f: BinaryIO, pos: int) -> str:
         """Return the compression of the chunk record at `pos`, reading its header only."""
@@ -346,7 +369,7 @@ class Rosbag1Log(RosLogReader):
         # order, 38 bytes): learnt from the first one, checked by its field names on each
         # record, it saves parsing the fields of every message.
         layout: tuple[int, int, int] | None = None
-        fast: _MessageRecord | None = None
+        fast: MessageRecord | None = None
         while i < n:
             if fast is not None and i + fast.size <= n:
                 hit = fast.match(buf, i)  # the test below, with one unpack
@@ -371,7 +394,7 @@ class Rosbag1Log(RosLogReader):
             if dend > n:
                 raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: record data at "
                                   f"chunk byte {i:,} overruns the chunk by {dend - n:,} bytes")
-            if layout is not None and hlen == _MSG_HEADER_LEN:
+            if layout is not None and hlen == MSG_HEADER_LEN:
                 b = i + 4
                 at_op, at_conn, at_time = layout
                 if (buf[b + at_op - 3:b + at_op + 1] == b"op=\x02"
@@ -383,10 +406,10 @@ class Rosbag1Log(RosLogReader):
                     continue
             fields = parse_fields(buf, i + 4, hend, self.label, pos)
             op = fields.get("op")
-            if op == b"\x02" and layout is None and hlen == _MSG_HEADER_LEN:
-                layout = _message_layout(buf, i + 4, hend)
+            if op == b"\x02" and layout is None and hlen == MSG_HEADER_LEN:
+                layout = message_layout(buf, i + 4, hend)
                 try:
-                    fast = None if layout is None else _MessageRecord(layout)
+                    fast = None if layout is None else MessageRecord(layout)
                 except ValueError:
                     fast = None
             if op == b"\x02":
@@ -406,6 +429,18 @@ class Rosbag1Log(RosLogReader):
         return out
 
     def _checked_chunk(self, f: BinaryIO, ch: _Chunk) -> list[RawMessage]:
+        try:
+            return self._checked_chunk_messages(f, ch)
+        except IngestError as exc:  # one bad chunk: skip it, report it, go on
+            try:
+                nbytes = _read_record(f, ch.pos, self.size, self.label).end - ch.pos
+            except IngestError:
+                nbytes = 0
+            self.damage.report(ch.pos, nbytes, place(exc, self.label),
+                               span=(ch.start_ns, ch.end_ns))
+            return []
+
+    def _checked_chunk_messages(self, f: BinaryIO, ch: _Chunk) -> list[RawMessage]:
         msgs = self._chunk_messages(f, ch.pos)
         if len(msgs) != sum(ch.counts.values()):
             self.note(f"chunk at {fmt_offset(ch.pos)} holds {len(msgs)} messages, its chunk info "
@@ -444,57 +479,3 @@ class Rosbag1Log(RosLogReader):
 
 def _log_time(m: RawMessage) -> int:
     return m[0]
-
-
-_MSG_HEADER_LEN = 38  # op=<1>, conn=<4>, time=<8>: three fields with their lengths
-
-
-class _MessageRecord:
-    """The message records of one learnt header layout, unpacked with one Struct.
-
-    :meth:`match` applies the test of the loop in :meth:`Rosbag1Log._chunk_messages` (header
-    length, the names before the op, conn and time values, op 2) and returns (log time, conn,
-    data length), or None.
-    """
-
-    def __init__(self, layout: tuple[int, int, int]) -> None:
-        at_op, at_conn, at_time = layout
-        fields = sorted([(at_op - 3, "op", "3sB", 4), (at_conn - 5, "conn", "5sI", 9),
-                         (at_time - 5, "time", "5sII", 13)])
-        fmt, pos, index = "<I", 0, 1
-        where: dict[str, int] = {}
-        for begin, name, code, size in fields:
-            if begin < pos:
-                raise ValueError("overlapping header fields")
-            fmt += f"{begin - pos}x{code}" if begin > pos else code
-            where[name] = index
-            index += len(code) - 1
-            pos = begin + size
-        fmt += f"{_MSG_HEADER_LEN - pos}xI" if pos < _MSG_HEADER_LEN else "I"
-        self._struct = struct.Struct(fmt)
-        self.size = self._struct.size
-        self._op, self._conn, self._time = where["op"], where["conn"], where["time"]
-
-    def match(self, buf: bytes, i: int) -> tuple[int, int, int] | None:
-        v = self._struct.unpack_from(buf, i)
-        op, conn, tm = self._op, self._conn, self._time
-        if (v[0] != _MSG_HEADER_LEN or v[op] != b"op=" or v[op + 1] != 2
-                or v[conn] != b"conn=" or v[tm] != b"time="):
-            return None
-        return v[tm + 1] * _NS + v[tm + 2], v[conn + 1], v[-1]
-
-
-def _message_layout(buf: bytes, start: int, end: int) -> tuple[int, int, int] | None:
-    """Return the offsets (from `start`) of the op, conn and time values of a message header."""
-    found: dict[bytes, int] = {}
-    pos = start
-    while pos + 4 <= end:
-        (k,) = _U32.unpack_from(buf, pos)
-        item = buf[pos + 4:pos + 4 + k]
-        eq = item.find(b"=")
-        found[item[:eq]] = pos + 4 + eq + 1 - start
-        pos += 4 + k
-    try:
-        return found[b"op"], found[b"conn"], found[b"time"]
-    except KeyError:
-        return None
