@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import gc
 import multiprocessing
+import os
 import signal
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -28,6 +29,7 @@ from aigtool.ingest.order import sorted_records
 from aigtool.ingest.records import Odometry, Record, Transform
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
 from aigtool.report.builddir import BuildDir
+from aigtool.report.children import bind_to_parent
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.report.exports import ExportContext
@@ -376,7 +378,9 @@ def draw_pictures(jobs: Sequence[PictureJob]) -> list[tuple[str, bytes]]:
     return [(name, map_png(kind, **kwargs)) for name, kind, kwargs in jobs]
 
 
-def _quiet_worker() -> None:
+def _quiet_worker(parent_pid: int) -> None:
+    # The worker dies with the build (SIGTERM, SIGKILL): it must not hold the caller's stdout.
+    bind_to_parent(parent_pid)
     # Ctrl-C reaches the whole process group: the build stops and reports it, not the worker.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     from aigtool.report.png import preload
@@ -406,7 +410,7 @@ class MapPictures:
         try:
             self._pool = ProcessPoolExecutor(
                 max_workers=1, mp_context=multiprocessing.get_context("fork"),
-                initializer=_quiet_worker)
+                initializer=_quiet_worker, initargs=(os.getpid(),))
             self._pool.submit(int)  # starts the worker (and its import of matplotlib) now
         except (OSError, AssertionError):
             # AssertionError: a daemonic process (a Dask worker by default) may not have

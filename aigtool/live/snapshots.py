@@ -11,6 +11,7 @@ from pathlib import Path
 
 from aigtool.config import Config
 from aigtool.pipeline import Pipeline
+from aigtool.report.children import bind_to_parent, parent_alive
 
 __all__ = ["Snapshots"]
 
@@ -60,11 +61,13 @@ class Snapshots:
             self._write(pipe, prov)
             self.written += 1
             return
+        parent = os.getpid()
         pid = os.fork()
         if pid == 0:  # the child: write, and leave without running any of the parent's exits
             code = 1
             try:
-                self._write(pipe, prov)
+                bind_to_parent(parent)  # dies with the session (docs/live.md)
+                self._write(pipe, prov, parent)
                 code = 0
             except BaseException:
                 pass
@@ -72,7 +75,7 @@ class Snapshots:
                 os._exit(code)
         self._pid = pid
 
-    def _write(self, pipe: Pipeline, prov: dict[str, str]) -> None:
+    def _write(self, pipe: Pipeline, prov: dict[str, str], parent: int | None = None) -> None:
         from aigtool.build import draw_pictures, map_layers, picture_jobs
         from aigtool.grid.globalmap import combined_raster
         from aigtool.report.files import save_map
@@ -86,6 +89,8 @@ class Snapshots:
         for name, data in draw_pictures(picture_jobs(raster, traj, self.cfg,
                                                      f"{pipe.records_seen} records (live)")):
             (tmp / name).write_bytes(data)
+        if parent is not None and not parent_alive(parent):
+            return  # the session is gone: its directory is no longer ours to write into
         for name in ("map.aig", "elevation.png", "credibility.png"):
             os.replace(tmp / name, self.out_dir / name)
         tmp.rmdir()
