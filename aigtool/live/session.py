@@ -162,6 +162,7 @@ class LiveSession:
         self._old_handlers: dict[int, Any] = {}
         self._last_status = self._last_snapshot = 0.0
         self._silent = False
+        self._told_finishing = False
 
     @property
     def line(self) -> SerialLine:
@@ -343,13 +344,27 @@ class LiveSession:
         self._open = False
         line = self.line
         line.flush()
+        # A later SIGTERM must not lose the final outputs (docs/live.md "Stopping"): it is only
+        # reported while they are written; Ctrl-C gets its usual handler back.
         signal.signal(signal.SIGINT, self._old_handlers[signal.SIGINT])
-        signal.signal(signal.SIGTERM, self._old_handlers[signal.SIGTERM])
+        signal.signal(signal.SIGTERM, self._on_signal_while_finishing)
         with contextlib.suppress(Exception):
             line.port.close()
         assert self._capture is not None
         self._capture.close()
         self.snapshots.wait()
+
+    def _on_signal_while_finishing(self, signum: int, _frame: Any) -> None:
+        if self._told_finishing:
+            return
+        self._told_finishing = True
+        self.say("writing the final outputs; they are complete in a moment (SIGKILL stops "
+                 "at once, losing them)")
+
+    def restore_signals(self) -> None:
+        """Give SIGTERM its handler from before :meth:`open` back (after :meth:`finish`)."""
+        if signal.SIGTERM in self._old_handlers:
+            signal.signal(signal.SIGTERM, self._old_handlers.pop(signal.SIGTERM))
 
     def finish(self) -> LiveResult:
         """Close the session, apply the records still held, write the final outputs.
@@ -433,9 +448,11 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
     try:
         while session.step():
             pass
+        session.close()
+        return session.finish()
     finally:
         session.close()
-    return session.finish()
+        session.restore_signals()
 
 
 def _check_outputs(out_dir: Path, capture: Path, force: bool) -> None:

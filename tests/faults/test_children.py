@@ -122,3 +122,35 @@ def test_the_snapshot_child_of_live_dies_with_live_and_writes_nothing(tmp_path: 
     finally:
         robot.send_signal(signal.SIGINT)
         robot.wait(timeout=30)
+
+
+@pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs pseudo-terminals")
+def test_a_second_sigterm_to_live_still_writes_the_final_outputs(tmp_path: Path) -> None:
+    robot = subprocess.Popen([*AIGTOOL, "simulate", "--serial", "--terrain", "parcours",
+                              "--duration", "60", "--speed", "4"],
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                             env=ENV, cwd=tmp_path)
+    try:
+        assert robot.stdout is not None
+        port = robot.stdout.readline().strip()
+        out = tmp_path / "out"
+        err = tmp_path / "live.err"
+        live = subprocess.Popen([*AIGTOOL, "live", "--port", port, "-o", str(out),
+                                 "--snapshot-every", "0"],
+                                stdout=subprocess.DEVNULL, stderr=err.open("w"), env=ENV,
+                                cwd=tmp_path)
+        capture = out / "capture.serial"
+        wait_for(lambda: capture.exists() and capture.stat().st_size > 20_000, 120,
+                 "the capture to grow")
+        live.send_signal(signal.SIGTERM)
+        # the second one arrives while the final outputs are written (the loop notices the
+        # first within 50 ms); before, it killed live there
+        time.sleep(0.3)
+        live.send_signal(signal.SIGTERM)
+        live.wait(timeout=120)
+        assert live.returncode == 0, err.read_text()
+        for name in ("summary.json", "map.aig", "decisions.csv", "elevation.png"):
+            assert (out / name).is_file(), (name, err.read_text())
+    finally:
+        robot.send_signal(signal.SIGINT)
+        robot.wait(timeout=30)
