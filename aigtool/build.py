@@ -11,6 +11,7 @@ import gc
 import multiprocessing
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -57,8 +58,13 @@ def default_out_dir(log_path: Path) -> Path:
 
 
 def remember_latest(out_dir: Path) -> None:
-    """Record `out_dir` as the latest build (:meth:`BuildDir.remember_as_latest`)."""
-    BuildDir(out_dir).remember_as_latest()
+    """Record `out_dir` as the latest build (:meth:`BuildDir.remember_as_latest`).
+
+    A failure is one warning line on stderr: the build's outputs are complete by then.
+    """
+    why = BuildDir(out_dir).remember_as_latest()
+    if why is not None:
+        print(f"aigtool: warning: {why}", file=sys.stderr)
 
 
 def _chunks(items: Sequence[Record], size: int) -> Iterator[Sequence[Record]]:

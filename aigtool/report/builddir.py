@@ -8,6 +8,7 @@ through :class:`BuildDir`: the directory given, or the latest build remembered i
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from dataclasses import dataclass
@@ -111,12 +112,28 @@ class BuildDir:
             raise BuildDirError(f"{found.path}: no such build directory")
         return found
 
-    def remember_as_latest(self) -> None:
-        """Record this directory in :data:`LATEST_FILE`, for the commands that take no build."""
-        LATEST_FILE.parent.mkdir(parents=True, exist_ok=True)
+    def remember_as_latest(self) -> str | None:
+        """Return None once this directory is recorded in :data:`LATEST_FILE`, else why not.
+
+        Recording "latest" is a convenience for the commands that take no build: a failure
+        (a read-only working directory, a path that is not UTF-8) is returned as one line for
+        a warning, never raised, and leaves no ``latest.tmp`` behind.
+        """
         tmp = LATEST_FILE.with_suffix(".tmp")
-        tmp.write_text(str(self.path.resolve()) + "\n")
-        tmp.replace(LATEST_FILE)
+        try:
+            text = (str(self.path.resolve()) + "\n").encode("utf-8")
+        except UnicodeError:
+            return (f"{LATEST_FILE}: not updated: the path {os.fsdecode(self.path)!r} is not "
+                    "UTF-8")
+        try:
+            LATEST_FILE.parent.mkdir(parents=True, exist_ok=True)
+            tmp.write_bytes(text)
+            tmp.replace(LATEST_FILE)
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
+            return f"{LATEST_FILE}: not updated: {exc.strerror or exc}"
+        return None
 
     # ------------------------------------------------------------ its files
 
