@@ -26,7 +26,7 @@ from aigtool.errors import IngestError
 from aigtool.footholds import DecisionRecorder, foot_map_cells
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
-from aigtool.ingest.order import sorted_records
+from aigtool.ingest.order import CLOCK_RESTART_NS, REORDER_WINDOW_NS, sorted_records
 from aigtool.ingest.records import Odometry, Record, Transform
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
 from aigtool.report.builddir import BuildDir
@@ -80,6 +80,7 @@ class LogData:
     late: int
     format: str
     defects: Any
+    clock_restarts: int = 0
 
 
 def read_log(log_path: Path, cfg: Config) -> LogData:
@@ -105,12 +106,15 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
             log_format = reader.format
             defects = reader.defects
             window = reader.reorder_window_ns
-        ordered, late = (sorted_records(records) if window is None
-                         else sorted_records(records, window))
+        # One robot clock (a serial capture): a restart of it starts a new segment.
+        restart = CLOCK_RESTART_NS if log_format == "serial" else None
+        restarts = [0]
+        ordered, late = sorted_records(records, REORDER_WINDOW_NS if window is None else window,
+                                       restart, restarts)
     finally:
         if gc_was_enabled:
             gc.enable()
-    return LogData(ordered, late, log_format, defects)
+    return LogData(ordered, late, log_format, defects, restarts[0])
 
 
 def run_pipeline(ordered: Sequence[Record], cfg: Config, rules: RuleSet, *,
@@ -239,7 +243,7 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
         ctx = export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log.format,
                            defects=log.defects, late=log.late,
                            prov=provenance(log_path, cfg, rules), force=force, t0=t0,
-                           pictures=pictures)
+                           pictures=pictures, clock_restarts=log.clock_restarts)
     finally:
         pictures.close()
     return BuildOutcome(out_dir, ctx.summary, ctx.timing())
@@ -248,7 +252,7 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
 def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, log_path: Path,
                 log_format: str, defects: Any, late: int, prov: dict[str, str], force: bool,
                 t0: float, extra: dict[str, Any] | None = None,
-                pictures: MapPictures | None = None) -> dict[str, Any]:
+                pictures: MapPictures | None = None, clock_restarts: int = 0) -> dict[str, Any]:
     """Write every export of a finished pipeline into `out_dir` at once; return the summary.
 
     The files (:func:`aigtool.report.exports.exports`) appear together (a temporary directory
@@ -266,14 +270,15 @@ def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, lo
     """
     return export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log_format,
                         defects=defects, late=late, prov=prov, force=force, t0=t0,
-                        extra=extra, pictures=pictures).summary
+                        extra=extra, pictures=pictures, clock_restarts=clock_restarts).summary
 
 
 def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
                  log_path: Path, log_format: str, defects: Any, late: int,
                  prov: dict[str, str], force: bool, t0: float,
                  extra: dict[str, Any] | None = None,
-                 pictures: MapPictures | None = None) -> ExportContext:
+                 pictures: MapPictures | None = None,
+                 clock_restarts: int = 0) -> ExportContext:
     """Return the context the exports were written from, after doing :func:`write_build`'s work.
 
     The same as :func:`write_build`, for a caller that wants more than the summary: the
@@ -294,6 +299,7 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     layers, meta = map_layers(pipe, prov)
     duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
     summary = _summary(pipe, log_path, log_format, defects, late, raster, prov, duration_s)
+    summary["log"]["clock_restarts"] = clock_restarts
     summary["footholds"] = decision_counts(recorder.decisions)
     if extra:
         summary.update(extra)

@@ -30,6 +30,7 @@ def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None)
     lines = [f"log        {log['path']} ({log['format']}, {log['duration_s']:.1f} s, "
              f"{log['records']} records)",
              f"pose       {summary['pose_source']}"]
+    lines += order_lines(log)
     lines.append("sensor     readings      used   out-of-range   no-pose   cells-updated")
     for name, s in summary["sensors"].items():
         if s["readings"]:
@@ -43,6 +44,20 @@ def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None)
         lines.append(f"time       {timing['wall_time_s']:.2f} s wall, "
                      f"{timing['real_time_factor']}x real time")
     return "\n".join(lines)
+
+
+def order_lines(log: dict[str, Any]) -> list[str]:
+    """Return the lines saying which records were dropped, and why (docs/pipeline.md)."""
+    out = []
+    late = log.get("late_records_dropped", 0)
+    if late:
+        out.append(f"dropped    {late} records: stamped behind records already applied "
+                   "(beyond the reorder window; docs/pipeline.md \"Record order\")")
+    restarts = log.get("clock_restarts", 0)
+    if restarts:
+        out.append(f"clock      {restarts} restart(s) of the robot's clock: each starts a new "
+                   "segment after the previous one")
+    return out
 
 
 @click.command("build")

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import click
 
+from aigtool.commands.build import order_lines
 from aigtool.commands.options import (
     config_option,
     force_option,
@@ -111,6 +112,8 @@ def command(port: str, baud: int, record: Path | None, out_dir: Path | None,
                    f"{live['scan_requests_sent']} scan requests sent; map latency p50 "
                    f"{lat['p50']} ms, p99 {lat['p99']} ms; decision latency p99 {dec['p99']} ms",
                    err=True)
+        for line in order_lines(result.summary["log"]):
+            click.echo(f"live: {line}", err=True)
         click.echo(f"wrote {opts.out_dir} (capture {opts.capture_path})", err=True)
     if result.lost_port is not None:
         raise AigtoolError(f"{result.lost_port}; everything received until then is saved in "

@@ -7,6 +7,7 @@ the vectorised equivalent `build` uses (docs/pipeline.md).
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 from collections.abc import Iterable, Iterator, Sequence
 from operator import attrgetter
@@ -19,6 +20,11 @@ from aigtool.ingest.records import Record, kind_order
 REORDER_WINDOW_NS = 1_000_000_000
 """A record more than this far behind the newest one seen is dropped as late (counted)."""
 
+CLOCK_RESTART_NS = 100_000_000
+"""On one robot clock that sends its frames in time order (the serial line), a record more than
+this far behind the newest one seen is no reordering but a restart of the clock (a robot that
+rebooted): it starts a new segment instead of being dropped (docs/pipeline.md)."""
+
 
 class RecordOrder:
     """The release rule of :func:`order_records`, one record at a time (for a live stream).
@@ -29,11 +35,18 @@ class RecordOrder:
     the end of the stream. ``late`` counts the records dropped for arriving too late.
     """
 
-    def __init__(self, window_ns: int = REORDER_WINDOW_NS) -> None:
+    def __init__(self, window_ns: int = REORDER_WINDOW_NS,
+                 restart_ns: int | None = None) -> None:
         if window_ns < 0:
             raise ValueError(f"window_ns must be >= 0, got {window_ns}")
+        if restart_ns is not None and restart_ns <= window_ns:
+            raise ValueError(f"restart_ns must be > window_ns, got {restart_ns}")
         self.window_ns = window_ns
+        self.restart_ns = restart_ns
         self.late = 0
+        self.restarts = 0
+        self._offset = 0  # added to the stamps of the current segment
+        self._seg_newest: int | None = None  # the newest stamp of the segment, as sent
         self._heap: list[tuple[int, int, int, Record, Any]] = []
         self._newest: int | None = None
         self._released: tuple[int, int] | None = None
@@ -43,6 +56,8 @@ class RecordOrder:
         """Take the next record of the stream; drop it (counted) if it comes too late."""
         arrival = self._arrival
         self._arrival += 1
+        if self.restart_ns is not None:
+            rec = self._segment(rec)
         t, kind = rec.t_ns, kind_order(rec)
         if self._released is not None and (t, kind) < self._released:
             self.late += 1
@@ -50,6 +65,22 @@ class RecordOrder:
         heapq.heappush(self._heap, (t, kind, arrival, rec, tag))
         if self._newest is None or t > self._newest:
             self._newest = t
+
+    def _segment(self, rec: Record) -> Record:
+        """Return `rec` on the time axis of its segment: a clock restart starts a new one."""
+        t = rec.t_ns
+        seg = self._seg_newest
+        assert self.restart_ns is not None
+        if seg is not None and t < seg - self.restart_ns and self._newest is not None:
+            # The new segment follows every record held or applied, past the window.
+            self.restarts += 1
+            self._offset = self._newest + self.window_ns + 1 - t
+            seg = None
+        if seg is None or t > seg:
+            self._seg_newest = t
+        if self._offset:
+            rec = dataclasses.replace(rec, t_ns=t + self._offset)
+        return rec
 
     def ready(self) -> list[tuple[Record, Any]]:
         """Return the records (with their tags) that are due, in apply order."""
@@ -75,7 +106,8 @@ class RecordOrder:
 
 
 def order_records(records: Iterable[Record], window_ns: int = REORDER_WINDOW_NS,
-                  late: list[int] | None = None) -> Iterator[Record]:
+                  late: list[int] | None = None, restart_ns: int | None = None,
+                  restarts: list[int] | None = None) -> Iterator[Record]:
     """Yield records in apply order: time, then sensor kind, then arrival.
 
     A record is held until every record that could still precede it has arrived: one whose
@@ -83,8 +115,11 @@ def order_records(records: Iterable[Record], window_ns: int = REORDER_WINDOW_NS,
     that arrives later than that (its time already behind the released ones) is dropped and
     counted in ``late[0]``. The same rule (:class:`RecordOrder`) runs offline and live, so a
     live session and the build of its capture apply the same records in the same order.
+    With `restart_ns`, a record that far behind the newest one restarts the clock: it and the
+    records after it form a new segment, re-stamped to follow the previous one (counted in
+    ``restarts[0]``).
     """
-    order = RecordOrder(window_ns)
+    order = RecordOrder(window_ns, restart_ns)
     for rec in records:
         order.push(rec)
         for r, _ in order.ready():
@@ -93,15 +128,19 @@ def order_records(records: Iterable[Record], window_ns: int = REORDER_WINDOW_NS,
         yield r
     if late is not None:
         late[0] += order.late
+    if restarts is not None:
+        restarts[0] += order.restarts
 
 
-def sorted_records(records: Sequence[Record], window_ns: int = REORDER_WINDOW_NS
+def sorted_records(records: Sequence[Record], window_ns: int = REORDER_WINDOW_NS,
+                   restart_ns: int | None = None, restarts: list[int] | None = None
                    ) -> tuple[list[Record], int]:
     """Return `records` in the order :func:`order_records` gives, and how many were late.
 
-    The offline equivalent of :func:`order_records`. A record can only be late if its time lies
-    more than `window_ns` behind the newest time before it; when no record is (the usual case)
-    a stable sort gives the same order at a fraction of the cost of the heap.
+    The offline equivalent of :func:`order_records` (`restart_ns` and `restarts` as there). A
+    record can only be late, or restart the clock, if its time lies more than `window_ns`
+    behind the newest time before it; when no record does (the usual case) a stable sort gives
+    the same order at a fraction of the cost of the heap.
     """
     n = len(records)
     if n == 0:
@@ -110,7 +149,7 @@ def sorted_records(records: Sequence[Record], window_ns: int = REORDER_WINDOW_NS
     newest_before = np.maximum.accumulate(t)[:-1]
     if n > 1 and bool((t[1:] < newest_before - window_ns).any()):
         late = [0]
-        out = list(order_records(records, window_ns, late))
+        out = list(order_records(records, window_ns, late, restart_ns, restarts))
         return out, late[0]
     kinds = np.fromiter(map(kind_order, records), dtype=np.int64, count=n)
     order = np.lexsort((np.arange(n), kinds, t))

@@ -27,7 +27,7 @@ from aigtool.config import Config
 from aigtool.errors import OutputError
 from aigtool.footholds import DecisionRecorder
 from aigtool.grid.fuzzy import RuleSet
-from aigtool.ingest.order import RecordOrder
+from aigtool.ingest.order import CLOCK_RESTART_NS, RecordOrder
 from aigtool.ingest.records import FootForce, LogDefects, Record
 from aigtool.ingest.serial import (
     FrameType,
@@ -148,7 +148,7 @@ class LiveSession:
         self.stats = _Stats()
         self.decoder = StreamDecoder(opts.port)
         self.stop = threading.Event()  # set by SIGINT/SIGTERM
-        self.order = RecordOrder(SERIAL_REORDER_WINDOW_NS)
+        self.order = RecordOrder(SERIAL_REORDER_WINDOW_NS, CLOCK_RESTART_NS)
         self.sha = hashlib.sha256()
         self.snapshots = Snapshots(opts.out_dir, cfg)
         self.pipe: Pipeline  # made by open(), after the warm-up
@@ -391,7 +391,8 @@ class LiveSession:
         summary = write_build(final_tmp, self.pipe, self.recorder, log_path=opts.capture_path,
                               log_format="serial", defects=defects, late=self.order.late,
                               prov=self._provenance(), force=True, t0=self.t0,
-                              extra=self._live_summary(line))
+                              extra=self._live_summary(line),
+                              clock_restarts=self.order.restarts)
         for member in sorted(final_tmp.iterdir()):
             os.replace(member, out_dir / member.name)
         final_tmp.rmdir()

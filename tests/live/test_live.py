@@ -248,9 +248,11 @@ def test_a_restarted_robot_behind_the_same_link_is_found_again(tmp_path: Path) -
     second.stop()
     s = live.summary()
     assert s["live"]["reconnects"] == 1
-    # The second robot's clock starts again from its beginning: those frames are late (the
-    # serial stream's order rule) in the session and in the rebuild alike.
-    assert s["log"]["late_records_dropped"] > 0
+    # The second robot's clock starts again from its beginning: a new segment, nothing dropped,
+    # in the session and in the rebuild alike (docs/pipeline.md "Record order").
+    assert s["log"]["clock_restarts"] == 1, s["log"]
+    assert s["log"]["late_records_dropped"] == 0
+    assert "1 restart(s) of the robot's clock" in live.log()
     diff = rebuild_equals_live(tmp_path, live.out)
     assert diff.returncode == 0, diff.stdout + diff.stderr
 
