@@ -14,7 +14,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,7 +26,7 @@ from aigtool.errors import IngestError
 from aigtool.footholds import DecisionRecorder, foot_map_cells
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
-from aigtool.ingest.order import CLOCK_RESTART_NS, REORDER_WINDOW_NS, sorted_records
+from aigtool.ingest.order import CLOCK_RESTART_NS, REORDER_WINDOW_NS, OrderCounts, sorted_records
 from aigtool.ingest.records import Odometry, Record, Transform
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
 from aigtool.report.builddir import BuildDir
@@ -80,7 +80,7 @@ class LogData:
     late: int
     format: str
     defects: Any
-    clock_restarts: int = 0
+    counts: OrderCounts = field(default_factory=OrderCounts)
 
 
 def read_log(log_path: Path, cfg: Config) -> LogData:
@@ -108,13 +108,13 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
             window = reader.reorder_window_ns
         # One robot clock (a serial capture): a restart of it starts a new segment.
         restart = CLOCK_RESTART_NS if log_format == "serial" else None
-        restarts = [0]
+        counts = OrderCounts()
         ordered, late = sorted_records(records, REORDER_WINDOW_NS if window is None else window,
-                                       restart, restarts)
+                                       restart, counts)
     finally:
         if gc_was_enabled:
             gc.enable()
-    return LogData(ordered, late, log_format, defects, restarts[0])
+    return LogData(ordered, late, log_format, defects, counts)
 
 
 def run_pipeline(ordered: Sequence[Record], cfg: Config, rules: RuleSet, *,
@@ -243,7 +243,7 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
         ctx = export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log.format,
                            defects=log.defects, late=log.late,
                            prov=provenance(log_path, cfg, rules), force=force, t0=t0,
-                           pictures=pictures, clock_restarts=log.clock_restarts)
+                           pictures=pictures, order_counts=log.counts)
     finally:
         pictures.close()
     return BuildOutcome(out_dir, ctx.summary, ctx.timing())
@@ -252,7 +252,8 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
 def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, log_path: Path,
                 log_format: str, defects: Any, late: int, prov: dict[str, str], force: bool,
                 t0: float, extra: dict[str, Any] | None = None,
-                pictures: MapPictures | None = None, clock_restarts: int = 0) -> dict[str, Any]:
+                pictures: MapPictures | None = None,
+                order_counts: OrderCounts | None = None) -> dict[str, Any]:
     """Write every export of a finished pipeline into `out_dir` at once; return the summary.
 
     The files (:func:`aigtool.report.exports.exports`) appear together (a temporary directory
@@ -270,7 +271,7 @@ def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, lo
     """
     return export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log_format,
                         defects=defects, late=late, prov=prov, force=force, t0=t0,
-                        extra=extra, pictures=pictures, clock_restarts=clock_restarts).summary
+                        extra=extra, pictures=pictures, order_counts=order_counts).summary
 
 
 def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
@@ -278,7 +279,7 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
                  prov: dict[str, str], force: bool, t0: float,
                  extra: dict[str, Any] | None = None,
                  pictures: MapPictures | None = None,
-                 clock_restarts: int = 0) -> ExportContext:
+                 order_counts: OrderCounts | None = None) -> ExportContext:
     """Return the context the exports were written from, after doing :func:`write_build`'s work.
 
     The same as :func:`write_build`, for a caller that wants more than the summary: the
@@ -299,7 +300,9 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     layers, meta = map_layers(pipe, prov)
     duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
     summary = _summary(pipe, log_path, log_format, defects, late, raster, prov, duration_s)
-    summary["log"]["clock_restarts"] = clock_restarts
+    counts = order_counts or OrderCounts()
+    summary["log"]["clock_restarts"] = counts.restarts
+    summary["log"]["stamps_refused"] = counts.stamps_refused
     summary["footholds"] = decision_counts(recorder.decisions)
     if extra:
         summary.update(extra)

@@ -57,6 +57,10 @@ def order_lines(log: dict[str, Any]) -> list[str]:
     if restarts:
         out.append(f"clock      {restarts} restart(s) of the robot's clock: each starts a new "
                    "segment after the previous one")
+    refused = log.get("stamps_refused", 0)
+    if refused:
+        out.append(f"defects    {refused} records refused: time stamp beyond +-2**62 ns "
+                   "(no clock gives it)")
     return out
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import heapq
 from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from operator import attrgetter
 from typing import Any
 
@@ -24,6 +25,19 @@ CLOCK_RESTART_NS = 100_000_000
 """On one robot clock that sends its frames in time order (the serial line), a record more than
 this far behind the newest one seen is no reordering but a restart of the clock (a robot that
 rebooted): it starts a new segment instead of being dropped (docs/pipeline.md)."""
+
+
+STAMP_LIMIT_NS = 2**62
+"""A record stamped at or beyond +-this (146 years from the epoch) is refused as a defect: no
+clock gives such a stamp, and the differences of such stamps overflow int64."""
+
+
+@dataclass
+class OrderCounts:
+    """What the order rule did besides ordering: clock restarts, stamps refused."""
+
+    restarts: int = 0
+    stamps_refused: int = 0
 
 
 class RecordOrder:
@@ -45,6 +59,7 @@ class RecordOrder:
         self.restart_ns = restart_ns
         self.late = 0
         self.restarts = 0
+        self.stamps_refused = 0
         self._offset = 0  # added to the stamps of the current segment
         self._seg_newest: int | None = None  # the newest stamp of the segment, as sent
         self._heap: list[tuple[int, int, int, Record, Any]] = []
@@ -56,8 +71,15 @@ class RecordOrder:
         """Take the next record of the stream; drop it (counted) if it comes too late."""
         arrival = self._arrival
         self._arrival += 1
+        if not -STAMP_LIMIT_NS < rec.t_ns < STAMP_LIMIT_NS:
+            self.stamps_refused += 1
+            return
         if self.restart_ns is not None:
-            rec = self._segment(rec)
+            shifted = self._segment(rec)
+            if not -STAMP_LIMIT_NS < shifted.t_ns < STAMP_LIMIT_NS:
+                self.stamps_refused += 1
+                return
+            rec = shifted
         t, kind = rec.t_ns, kind_order(rec)
         if self._released is not None and (t, kind) < self._released:
             self.late += 1
@@ -107,7 +129,7 @@ class RecordOrder:
 
 def order_records(records: Iterable[Record], window_ns: int = REORDER_WINDOW_NS,
                   late: list[int] | None = None, restart_ns: int | None = None,
-                  restarts: list[int] | None = None) -> Iterator[Record]:
+                  counts: OrderCounts | None = None) -> Iterator[Record]:
     """Yield records in apply order: time, then sensor kind, then arrival.
 
     A record is held until every record that could still precede it has arrived: one whose
@@ -116,8 +138,8 @@ def order_records(records: Iterable[Record], window_ns: int = REORDER_WINDOW_NS,
     counted in ``late[0]``. The same rule (:class:`RecordOrder`) runs offline and live, so a
     live session and the build of its capture apply the same records in the same order.
     With `restart_ns`, a record that far behind the newest one restarts the clock: it and the
-    records after it form a new segment, re-stamped to follow the previous one (counted in
-    ``restarts[0]``).
+    records after it form a new segment, re-stamped to follow the previous one. A record
+    stamped beyond :data:`STAMP_LIMIT_NS` is refused. Both are counted in `counts`.
     """
     order = RecordOrder(window_ns, restart_ns)
     for rec in records:
@@ -128,28 +150,30 @@ def order_records(records: Iterable[Record], window_ns: int = REORDER_WINDOW_NS,
         yield r
     if late is not None:
         late[0] += order.late
-    if restarts is not None:
-        restarts[0] += order.restarts
+    if counts is not None:
+        counts.restarts += order.restarts
+        counts.stamps_refused += order.stamps_refused
 
 
 def sorted_records(records: Sequence[Record], window_ns: int = REORDER_WINDOW_NS,
-                   restart_ns: int | None = None, restarts: list[int] | None = None
+                   restart_ns: int | None = None, counts: OrderCounts | None = None
                    ) -> tuple[list[Record], int]:
     """Return `records` in the order :func:`order_records` gives, and how many were late.
 
-    The offline equivalent of :func:`order_records` (`restart_ns` and `restarts` as there). A
+    The offline equivalent of :func:`order_records` (`restart_ns` and `counts` as there). A
     record can only be late, or restart the clock, if its time lies more than `window_ns`
-    behind the newest time before it; when no record does (the usual case) a stable sort gives
-    the same order at a fraction of the cost of the heap.
+    behind the newest time before it; when no record does and no stamp is refused (the usual
+    case) a stable sort gives the same order at a fraction of the cost of the heap.
     """
     n = len(records)
     if n == 0:
         return [], 0
     t = np.fromiter(map(attrgetter("t_ns"), records), dtype=np.int64, count=n)
+    refused = bool(((t >= STAMP_LIMIT_NS) | (t <= -STAMP_LIMIT_NS)).any())
     newest_before = np.maximum.accumulate(t)[:-1]
-    if n > 1 and bool((t[1:] < newest_before - window_ns).any()):
+    if refused or (n > 1 and bool((t[1:] < newest_before - window_ns).any())):
         late = [0]
-        out = list(order_records(records, window_ns, late, restart_ns, restarts))
+        out = list(order_records(records, window_ns, late, restart_ns, counts))
         return out, late[0]
     kinds = np.fromiter(map(kind_order, records), dtype=np.int64, count=n)
     order = np.lexsort((np.arange(n), kinds, t))

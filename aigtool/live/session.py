@@ -27,7 +27,7 @@ from aigtool.config import Config
 from aigtool.errors import OutputError
 from aigtool.footholds import DecisionRecorder
 from aigtool.grid.fuzzy import RuleSet
-from aigtool.ingest.order import CLOCK_RESTART_NS, RecordOrder
+from aigtool.ingest.order import CLOCK_RESTART_NS, OrderCounts, RecordOrder
 from aigtool.ingest.records import FootForce, LogDefects, Record
 from aigtool.ingest.serial import (
     FrameType,
@@ -392,7 +392,8 @@ class LiveSession:
                               log_format="serial", defects=defects, late=self.order.late,
                               prov=self._provenance(), force=True, t0=self.t0,
                               extra=self._live_summary(line),
-                              clock_restarts=self.order.restarts)
+                              order_counts=OrderCounts(self.order.restarts,
+                                                       self.order.stamps_refused))
         for member in sorted(final_tmp.iterdir()):
             os.replace(member, out_dir / member.name)
         final_tmp.rmdir()
