@@ -292,7 +292,7 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     cfg = pipe.cfg
     used = {k: v.used for k, v in pipe.counts.items()}
     if pipe.base_map is None or not any(used.values()):
-        raise IngestError(_no_usable_sensor(log_path, pipe))
+        raise IngestError(_no_usable_sensor(log_path, pipe, log_format, defects))
     raster = combined_raster(pipe.global_map, pipe.base_map)
     jobs = _picture_jobs(pipe, raster, cfg)
     if pictures is not None:
@@ -317,11 +317,19 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     return ctx
 
 
-def _no_usable_sensor(log_path: Path, pipe: Pipeline) -> str:
+def _no_usable_sensor(log_path: Path, pipe: Pipeline, log_format: str = "",
+                      defects: Any = None) -> str:
     seen = {k: v for k, v in pipe.counts.items() if v.readings}
     if not seen:
+        why = ""
+        if log_format == "serial" and defects is not None:
+            # Say what the bytes were: a stream of nothing but garbage or of another protocol
+            # version decodes to no frame at all.
+            parts = [f"{defects.frames_decoded} frames decoded", f"{defects.bytes_skipped} bytes "
+                     f"skipped", f"{defects.crc_errors} CRC errors", *defects.notes]
+            why = f" ({', '.join(parts)})"
         return (f"{log_path}: no usable sensor: no laser or IR range, scan, point cloud or foot "
-                f"force in {pipe.records_seen} records")
+                f"force in {pipe.records_seen} records{why}")
     why = "; ".join(f"{k}: {v.readings} readings, {v.dropped_out_of_range} out of range, "
                     f"{v.dropped_no_pose} without pose, {v.dropped_no_geometry} without a "
                     f"sensor mount" for k, v in seen.items())

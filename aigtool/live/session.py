@@ -24,7 +24,7 @@ import numpy as np
 
 from aigtool.build import remember_latest, write_build
 from aigtool.config import Config
-from aigtool.errors import OutputError
+from aigtool.errors import IngestError, OutputError
 from aigtool.footholds import DecisionRecorder
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.ingest.order import CLOCK_RESTART_NS, OrderCounts, RecordOrder
@@ -383,22 +383,39 @@ class LiveSession:
         self._apply(self.order.drain(), at_end=True)
         if self._timing is not None:
             self._timing.close()
-        opts, out_dir = self.opts, self.opts.out_dir
+        out_dir = self.opts.out_dir
         dstats = self.decoder.stats
         defects = LogDefects(bytes_skipped=dstats.bytes_skipped, crc_errors=dstats.crc_errors,
                              frames_decoded=dstats.frames_decoded)
+        for n, what in ((dstats.unknown_frames, "frames of an unknown type or protocol version "
+                         "skipped"),
+                        (dstats.length_errors, "frame headers with a wrong length rejected"),
+                        (dstats.truncated_frames, "frames cut off")):
+            if n:
+                defects.notes.append(f"{n} {what}")
         final_tmp = out_dir / ".final"
-        summary = write_build(final_tmp, self.pipe, self.recorder, log_path=opts.capture_path,
-                              log_format="serial", defects=defects, late=self.order.late,
-                              prov=self._provenance(), force=True, t0=self.t0,
-                              extra=self._live_summary(line),
-                              order_counts=OrderCounts(self.order.restarts,
-                                                       self.order.stamps_refused))
+        try:
+            summary = self._write_final(final_tmp, defects, line)
+        except IngestError as exc:
+            if line.lost is None:
+                raise
+            # Nothing mappable arrived before the port was lost: say both.
+            raise IngestError(f"{exc}; {line.lost}") from None
         for member in sorted(final_tmp.iterdir()):
             os.replace(member, out_dir / member.name)
         final_tmp.rmdir()
         remember_latest(out_dir)
         return LiveResult(summary, line.lost)
+
+    def _write_final(self, final_tmp: Path, defects: LogDefects,
+                     line: SerialLine) -> dict[str, Any]:
+        """Return the summary, after writing every export of the session into `final_tmp`."""
+        return write_build(final_tmp, self.pipe, self.recorder, log_path=self.opts.capture_path,
+                           log_format="serial", defects=defects, late=self.order.late,
+                           prov=self._provenance(), force=True, t0=self.t0,
+                           extra=self._live_summary(line),
+                           order_counts=OrderCounts(self.order.restarts,
+                                                    self.order.stamps_refused))
 
     def _live_summary(self, line: SerialLine) -> dict[str, Any]:
         """Return the ``live`` section of summary.json."""
