@@ -347,7 +347,8 @@ def _summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any, late
     classified = defined & (cred >= pipe.cfg.grid.cred_min)
     cd = cred[defined]
     return {
-        "log": {"path": str(log_path), "format": log_format, "duration_s": round(duration_s, 3),
+        "log": {"path": str(log_path), "absolute_path": str(log_path.absolute()),
+                "format": log_format, "duration_s": round(duration_s, 3),
                 "records": pipe.records_seen, "late_records_dropped": late,
                 "bytes_skipped": defects.bytes_skipped, "crc_errors": defects.crc_errors,
                 "time_backwards": defects.time_backwards},

@@ -223,11 +223,17 @@ class BuildDir:
         Raises
         ------
         BuildDirError
-            ``summary.json`` is unreadable, or the log it names does not exist (a relative
-            path is relative to the directory the build was made in).
+            ``summary.json`` is unreadable, or the log it names does not exist (neither the
+            path as given, relative to the directory the build was made in, nor
+            ``log.absolute_path``).
         """
         summary = self.summary()
-        log_path = Path(summary["log"]["path"])
+        log = summary["log"]
+        log_path = Path(log["path"])
+        # The path as given (relative to where the build ran), else the absolute one beside it.
+        absolute = log.get("absolute_path")
+        if not log_path.exists() and absolute and Path(absolute).exists():
+            log_path = Path(absolute)
         if not log_path.exists():
             raise BuildDirError(f"{self.summary_path}: the build's log {log_path} "
                                 "(\"log\".\"path\") does not exist; run from the directory the "
