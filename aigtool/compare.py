@@ -105,8 +105,8 @@ def compare_models(log_path: Path, survey: Survey, out_dir: Path, cfg: Config, r
     ------
     UnknownModelError
         `models` is empty or names an unknown model.
-    CompareError
-        The survey does not overlap the map.
+    MetricsError
+        The survey does not overlap the map (both extents named).
     IngestError, OutputError
         The log cannot be read, or `out_dir` exists without `force`.
     """
@@ -132,12 +132,9 @@ def compare_models(log_path: Path, survey: Survey, out_dir: Path, cfg: Config, r
             pipeline_s = time.perf_counter() - t0
             write_build(tmp / name, pipe, recorder, log_path=log_path, log_format=log.format,
                         defects=log.defects, late=log.late, prov=prov, force=False, t0=t0)
+            # A survey that does not overlap the map is a MetricsError naming both extents.
             result = compute_metrics(tmp / name, survey, cfg, truth_path=truth_path,
                                      corridor_m=corridor_m)
-            if result.report["cells"]["compared"] == 0:
-                raise CompareError(f"{survey.path}: the survey does not overlap the map of "
-                                   f"{log_path} (no classified cell of model '{name}' has a "
-                                   f"surveyed height): is it in the map's frame?")
             if i == 0:
                 ops = rec.ops
             runs.append(ModelRun(name, rec.params(), result, pipeline_s, rec.seconds))

@@ -94,3 +94,16 @@ def test_bad_inputs_are_one_line_errors(sim_build: tuple[Path, Path], tmp_path: 
     empty.mkdir()
     code, _, err = run("metrics", "--survey", str(sim / "survey.ply"), "--build", str(empty))
     assert code == 1 and "map.aig: no such map file" in err
+
+
+def test_a_survey_that_does_not_overlap_the_map_is_an_error_naming_both(
+        sim_build: tuple[Path, Path], tmp_path: Path) -> None:
+    _, build = sim_build
+    far = tmp_path / "far.csv"
+    far.write_text("x,y,z\n" + "".join(f"{100 + i * 0.02},{100 + j * 0.02},0.0\n"
+                                       for i in range(20) for j in range(20)))
+    code, out, err = run("metrics", "--survey", str(far), "--build", str(build),
+                         "--no-align")
+    assert code == 1 and out == "", out
+    assert err.count("\n") == 1 and str(far) in err and "does not overlap" in err, err
+    assert "x 100.00..100.38 m" in err and "the map's classified cells (x " in err, err

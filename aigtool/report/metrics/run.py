@@ -11,6 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from aigtool.config import Config
+from aigtool.errors import MetricsError
 from aigtool.report.builddir import BuildDir
 from aigtool.report.metrics.footholds import classify_footholds, foothold_metrics
 from aigtool.report.metrics.inputs import (
@@ -200,7 +201,8 @@ def compute_metrics(build: BuildDir | Path, survey: Survey, cfg: Config, *,
     Raises
     ------
     MetricsError, MapFileError
-        Missing or malformed inputs, naming the file.
+        Missing or malformed inputs, naming the file; a survey that does not overlap the
+        map's classified cells (both extents named).
     """
     for name, v in (("tolerance_m", tolerance_m), ("corridor_m", corridor_m),
                     ("obstacle_m", obstacle_m), ("edge_m", edge_m)):
@@ -224,7 +226,8 @@ def compute_metrics(build: BuildDir | Path, survey: Survey, cfg: Config, *,
     maps = map_metrics(grid, survey_z, path_xy_m=placed.path_xy_m, corridor_m=corridor_m,
                        obstacle_m=obstacle_m)
     if maps["cells"]["compared"] == 0:
-        notes.append(_overlap_note(placed.survey_m, grid, res))
+        # Nothing to compare is no measurement: an error naming both extents.
+        raise MetricsError(f"{survey.path}: {_overlap_note(placed.survey_m, grid, res)}")
     footholds, outcomes = _footholds(dec, placed, survey_z, grid, res, tolerance_m, edge_m,
                                      truth_path is not None, notes)
     report = MetricsReport(  # type: ignore[typeddict-item]  # MapReport's keys, then these
