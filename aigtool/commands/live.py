@@ -93,12 +93,12 @@ def command(port: str, baud: int, record: Path | None, out_dir: Path | None,
         state["status"] = True
 
     def emit(line: str) -> None:
+        # stdout and stderr may be the same terminal: the status line goes before a decision.
+        clear_status()
         sys.stdout.write(line + "\n")
         sys.stdout.flush()
 
-    if not quiet:
-        click.echo(f"live: reading {port} at {baud} baud; recording to {opts.capture_path}; "
-                   f"Ctrl-C to stop", err=True)
+    # The session announces itself (through say) once the port and the outputs are checked.
     result = run_live(opts, cfg, rules, emit=emit, say=say, status=status if tty else None,
                       t_start=t_start)
     clear_status()

@@ -190,6 +190,8 @@ class LiveSession:
         # for good.
         open_port(opts.port, opts.baud).close()
         _prepare_outputs(opts.out_dir, capture_path, opts.force)
+        self.say(f"reading {opts.port} at {opts.baud} baud; recording to {capture_path}; "
+                 "Ctrl-C to stop")
         warm_up(self.rules)
         port = open_port(opts.port, opts.baud)
         try:

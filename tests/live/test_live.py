@@ -353,6 +353,7 @@ def test_no_such_port_is_one_line_naming_it(tmp_path: Path) -> None:
     assert r.stderr.strip().splitlines()[-1] == "Error: /dev/ttyNOPE9: no such port"
     assert "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists(), "nothing created for a session that never started"
+    assert "Ctrl-C to stop" not in r.stderr, "no session announced before the port is checked"
 
 
 def test_a_busy_port_is_one_line_naming_it(tmp_path: Path) -> None:
@@ -436,6 +437,34 @@ def test_the_status_line_shows_on_a_terminal(tmp_path: Path) -> None:
     line = seen.decode(errors="replace").split("\r")[-1]
     for part in ("frames/s", "skipped", "CRC errors", "queue", "latency p50/p99", "decisions"):
         assert part in line, line
+
+
+def test_the_status_line_is_cleared_before_each_decision_on_the_same_terminal(
+        tmp_path: Path) -> None:
+    import select
+
+    robot = Robot(tmp_path, duration_s=60.0, speed=2.0)
+    term_master, term_slave = os.openpty()  # one terminal for live's stdout and stderr
+    proc = subprocess.Popen([*AIGTOOL, "live", "--port", robot.port, "-o", str(tmp_path / "o")],
+                            stdout=term_slave, stderr=term_slave, env=ENV, cwd=tmp_path)
+    os.close(term_slave)
+    seen = b""
+    t0 = time.monotonic()
+    try:
+        while seen.count(b'{"') < 2 or b"frames/s" not in seen:
+            assert time.monotonic() - t0 < 120, seen.decode(errors="replace")
+            if select.select([term_master], [], [], 0.2)[0]:
+                seen += os.read(term_master, 4096)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+        robot.stop()
+        os.close(term_master)
+    start = 0
+    while (i := seen.find(b'{"', start)) >= 0:
+        before = seen[:i]
+        assert before.endswith((b"\n", b"\r\x1b[K")), before[-120:]
+        start = i + 2
 
 
 def test_the_time_factor_without_serial_points_to_the_walking_speed(tmp_path: Path) -> None:
