@@ -106,4 +106,5 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
         outcome = run_build(log, target, cfg, rules, force=force, t_start=t_start, model=model)
     if not quiet:
         click.echo(summary_table(outcome.summary, outcome.timing))
-    click.echo(f"wrote {outcome.out_dir}")
+    if not quiet:
+        click.echo(f"wrote {outcome.out_dir}")

@@ -35,7 +35,8 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
 @click.option("--terrain", required=True, type=click.Choice(TERRAIN_NAMES),
               help="parcours: the indoor course of the paper's Fig. 4/6 (steps up and down, "
               "a dead end); outdoor: uneven ground with stumps and bushes; flat; slope.")
-@click.option("--duration", "duration_s", type=float, default=None, metavar="SECONDS",
+@click.option("--duration", "duration_s", default=None, metavar="SECONDS",
+              type=click.FloatRange(0, 86400, min_open=True),
               help="Log length [default: parcours 120, outdoor 60, flat 60, slope 60].")
 @click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=0, show_default=True,
               help="Seed of every noise source (the terrain is fixed).")

@@ -45,6 +45,9 @@ SENSOR_GROUPS: dict[str, str] = {
     "Range+JointState": _RANGES,
 }
 
+MIN_RATE_SPAN_NS = 1_000_000
+"""A topic whose stamps span less than this (1 ms) has no meaningful rate: ``info`` shows "-"."""
+
 
 @dataclass
 class Gap:
@@ -191,7 +194,7 @@ def describe_log(path: str | os.PathLike[str], *, cfg: Config | None = None) -> 
                              ti.use, ti.reason)
             n = counts.get(ti.name, 0)
             if n >= 2 and tr.first_ns is not None and tr.last_ns is not None \
-                    and tr.last_ns > tr.first_ns:
+                    and tr.last_ns - tr.first_ns >= MIN_RATE_SPAN_NS:
                 tr.rate_hz = (n - 1) / ((tr.last_ns - tr.first_ns) / 1e9)
             u = log.usage.get(ti.name)
             if u is not None:

@@ -1,0 +1,48 @@
+"""Small things of issue 10 item 19: -q, --duration 0, a rate over no span, the compile note."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from aigtool.config import load_config
+from aigtool.ingest.records import Imu
+from aigtool.ingest.writers import write_log
+
+REPO = Path(__file__).resolve().parents[2]
+AIGTOOL = [sys.executable, "-m", "aigtool"]
+ENV = dict(os.environ, PYTHONPATH=str(REPO))
+
+
+def run(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*AIGTOOL, *args], cwd=cwd, env=ENV, capture_output=True, text=True)
+
+
+def test_build_quiet_prints_nothing_on_success(tmp_path: Path) -> None:
+    r = run(tmp_path, "build", str(REPO / "sample_logs" / "parcours" / "parcours.serial"),
+            "-o", "o", "-q")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == ""
+    assert (tmp_path / "o" / "map.aig").is_file()
+
+
+def test_simulate_duration_zero_is_a_usage_error(tmp_path: Path) -> None:
+    r = run(tmp_path, "simulate", "--duration", "0", "-o", "o")
+    assert r.returncode == 2, r.stderr
+    assert "--duration" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_info_shows_no_rate_over_a_span_below_a_millisecond(tmp_path: Path) -> None:
+    recs = [Imu(10**9 + i * 1000, "imu", None, np.zeros(3), np.array([0.0, 0.0, 9.81]))
+            for i in range(3)]
+    log = write_log(recs, tmp_path / "short.mcap", "mcap", cfg=load_config(None))
+    r = run(tmp_path, "info", str(log))
+    assert r.returncode == 0, r.stderr
+    assert " Hz" not in r.stdout, r.stdout
+    imu_rows = [line for line in r.stdout.splitlines() if "Imu" in line]
+    assert imu_rows and all(" - " in row for row in imu_rows), r.stdout
