@@ -67,6 +67,36 @@ def remember_latest(out_dir: Path) -> None:
         print(f"aigtool: warning: {why}", file=sys.stderr)
 
 
+# The compiled kernels a build runs (module, name): their numba cache index files tell whether
+# the first build still has to compile them (~25 s) or finds them cached.
+_BUILD_KERNELS = (("aigtool.grid.integrate", "_many_kernel"),
+                  ("aigtool.grid.raycast", "gather_rays"), ("aigtool.grid.raycast", "gather_foot"),
+                  ("aigtool.grid.raycast", "grow"), ("aigtool.grid.elevation", "_elevation_kernel"),
+                  ("aigtool.grid.fuzzy.kernel", "k_gains"),
+                  ("aigtool.robot.pose", "_attitude_kernel"),
+                  ("aigtool.robot.pose", "_leg_odometry_kernel"))
+
+
+def grid_kernels_cold() -> bool:
+    """Return whether a build's kernels are not yet in numba's cache (the first build compiles).
+
+    Looks for the cache index file of each kernel's dispatcher (in ``__pycache__`` or
+    ``NUMBA_CACHE_DIR``); a kernel without a disk cache, or any failure to tell, counts as warm
+    so that nothing is said by mistake.
+    """
+    import importlib
+
+    for module, name in _BUILD_KERNELS:
+        try:
+            disp = getattr(importlib.import_module(module), name)
+            index = Path(disp._cache._cache_file._index_path)
+        except (AttributeError, ImportError):
+            continue
+        if not index.exists():
+            return True
+    return False
+
+
 def _chunks(items: Sequence[Record], size: int) -> Iterator[Sequence[Record]]:
     for start in range(0, len(items), size):
         yield items[start:start + size]

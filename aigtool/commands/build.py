@@ -86,7 +86,7 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
     which is remembered as the latest build.
     """
     t_start = time.perf_counter()
-    from aigtool.build import default_out_dir, run_build
+    from aigtool.build import default_out_dir, grid_kernels_cold, run_build
     from aigtool.grid.models import check_model
     from aigtool.rules import load_rules
 
@@ -95,6 +95,8 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
     cfg = resolve_config(config_path, rules_path)
     rules = load_rules(cfg.rules or None)
     target = out_dir if out_dir is not None else default_out_dir(log)
+    if not quiet and grid_kernels_cold():
+        click.echo("aigtool: compiling the grid kernels (once)", err=True)
     if show_progress(quiet):
         with click.progressbar(length=1, label="mapping", file=sys.stderr) as bar:
             def progress(done: int, total: int) -> None:

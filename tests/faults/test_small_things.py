@@ -46,3 +46,16 @@ def test_info_shows_no_rate_over_a_span_below_a_millisecond(tmp_path: Path) -> N
     assert " Hz" not in r.stdout, r.stdout
     imu_rows = [line for line in r.stdout.splitlines() if "Imu" in line]
     assert imu_rows and all(" - " in row for row in imu_rows), r.stdout
+
+
+def test_the_first_build_says_it_compiles_and_a_warm_one_does_not(tmp_path: Path) -> None:
+    env = dict(ENV, NUMBA_CACHE_DIR=str(tmp_path / "numba"))  # a cold cache of its own
+    log = str(REPO / "sample_logs" / "parcours" / "parcours.serial")
+    first = subprocess.run([*AIGTOOL, "build", log, "-o", "a"], cwd=tmp_path, env=env,
+                           capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr
+    assert "compiling the grid kernels (once)" in first.stderr
+    second = subprocess.run([*AIGTOOL, "build", log, "-o", "b"], cwd=tmp_path, env=env,
+                            capture_output=True, text=True)
+    assert second.returncode == 0, second.stderr
+    assert "compiling" not in second.stderr, second.stderr
