@@ -78,6 +78,12 @@ def command(plan_path: Path, out_dir: Path, scheduler: str | None, workers: int,
     content hash of its inputs. Results: one row per job in DIR/results.parquet,
     results.csv and results.html. Exit status 0 when every job is done, 1 when some failed,
     2 when the plan or the cluster is bad. The plan's format: docs/batch.md.
+
+    Examples:
+
+    \b
+      aigtool batch plan.toml -o out/batch --workers 2
+      aigtool batch plan.toml -o out/batch --resume
     """
     from aigtool.batch.engine import require_dask
 

@@ -47,6 +47,11 @@ def command(log: Path, survey_path: Path, truth_path: Path | None, models: str, 
     curve (error and coverage with at most k readings per cell). Writes DIR/<model>/ (a full
     build), compare.json, compare.csv, compare.png, curve.csv and curve.png. --rules replaces
     the AIG's fuzzy rules (the baselines use none).
+
+    Examples:
+
+    \b
+      aigtool compare run.mcap --survey survey.ply --models aig,logodds -o out/cmp
     """
     from aigtool.compare import compare_models
     from aigtool.grid.models import parse_models

@@ -53,6 +53,12 @@ def command(a: Path, b: Path, tol_height_m: float | None, tol_cred: float | None
     (resolution, window size or position) differ; they are no error. The summary on stdout
     gives the number of differing cells and the largest differences with their world position.
     Wiring it into CI, tolerances and golden maps: docs/ci.md.
+
+    Examples:
+
+    \b
+      aigtool diff --exact out/a/map.aig out/b/map.aig
+      aigtool diff out/a/map.aig out/b/map.aig --tol-height 0.01 --png diff.png
     """
     from aigtool.report.diff import diff_files, format_summary, write_diff_png
 

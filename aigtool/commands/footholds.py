@@ -112,6 +112,12 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
     Reads decisions.csv of the build (default: the latest). With --cred-min, --size, --k-l or
     --step, replays the build's log through the pipeline with the changed parameters (pass the
     build's --config too) and reports the recomputed decisions; the build is not changed.
+
+    Examples:
+
+    \b
+      aigtool footholds --build out/parcours --leg LF
+      aigtool footholds --build out/parcours --plot 3 -o decision-3.png
     """
     from aigtool.report.decisions import (
         decisions_csv,

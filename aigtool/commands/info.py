@@ -22,6 +22,12 @@ def command(log: Path, as_json: bool, config_path: Path | None) -> None:
     mapping (ranges, scans, clouds, foot forces, joints, IMU, TF, odometry), which topics it
     ignores and why, and what is wrong with the log: bytes skipped, CRC errors, header stamps
     going backwards, gaps over 1 s. Topic names come from the [topics] table of --config.
+
+    Examples:
+
+    \b
+      aigtool info sample_logs/parcours/parcours.mcap
+      aigtool info sample_logs/parcours/parcours_ros2 --json
     """
     from aigtool.ingest.describe import describe_log, report_json, report_text
 

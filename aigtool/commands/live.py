@@ -60,6 +60,12 @@ def command(port: str, baud: int, record: Path | None, out_dir: Path | None,
     recorded. Ctrl-C or SIGTERM stops: the final map, the PNGs, the PLYs, the decisions and
     summary.json are written into DIR (exit 0). A port that vanishes is retried for
     --reconnect seconds; after that the session ends the same way but exits 1.
+
+    Examples:
+
+    \b
+      aigtool live --port /dev/ttyUSB0 -o out/session
+      aigtool live --port /dev/ttyUSB0 --record run.serial --snapshot-every 5
     """
     t_start = time.perf_counter()
     from aigtool.errors import AigtoolError

@@ -50,6 +50,12 @@ def command(survey_path: Path, build_dir: Path | None, as_json: bool, tolerance_
     (the build's decisions.csv): as expected, collision and early positive, per leg, with the
     distance to the nearest edge and the share of scan requests. Definitions: docs/metrics.md.
     Nothing is written unless --png is given (an existing file only with --force).
+
+    Examples:
+
+    \b
+      aigtool metrics --survey sample_logs/parcours/survey.ply --build out/parcours
+      aigtool metrics --survey survey.ply --truth truth.csv --json
     """
     from aigtool.report.builddir import BuildDir
     from aigtool.report.metrics import compute_metrics, format_table, to_json, write_metrics_png

@@ -111,6 +111,12 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
     the same bytes.
 
     With --serial the robot walks live instead: see `aigtool live`.
+
+    Examples:
+
+    \b
+      aigtool simulate --terrain parcours -o sim
+      aigtool simulate --serial --terrain parcours --speed 2
     """
     from aigtool.sim.outputs import write_outputs
     from aigtool.sim.simulate import settings_from_config, simulate

@@ -59,3 +59,18 @@ def test_the_first_build_says_it_compiles_and_a_warm_one_does_not(tmp_path: Path
                             capture_output=True, text=True)
     assert second.returncode == 0, second.stderr
     assert "compiling" not in second.stderr, second.stderr
+
+
+def test_every_command_help_has_an_example() -> None:
+    from click.testing import CliRunner
+
+    from aigtool.cli import cli
+
+    for name in ("build", "info", "live", "metrics", "footholds", "diff", "compare",
+                 "simulate", "batch", "config"):
+        r = CliRunner().invoke(cli, [name, "--help"])
+        assert r.exit_code == 0, r.output
+        assert f"aigtool {name} " in r.output, (name, r.output)
+    r = CliRunner().invoke(cli, ["build", "--help"])
+    for out in ("decisions.csv", "footholds.aig", "pyramid.aig"):
+        assert out in r.output
