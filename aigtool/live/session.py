@@ -36,6 +36,7 @@ from aigtool.ingest.serial import (
     encode_frame,
     frame_type_of,
 )
+from aigtool.live.outputs import check_outputs, prepare_outputs
 from aigtool.live.port import SerialLine, open_port
 from aigtool.live.snapshots import Snapshots
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
@@ -184,12 +185,12 @@ class LiveSession:
         """
         opts = self.opts
         capture_path = opts.capture_path
-        _check_outputs(opts.out_dir, capture_path, opts.force)
+        check_outputs(opts.out_dir, capture_path, opts.force)
         # Fail fast on a wrong port, before anything is created or compiled; then warm up with
         # the port closed (a UART's few kilobytes of buffer would overflow meanwhile) and open it
         # for good.
         open_port(opts.port, opts.baud).close()
-        _prepare_outputs(opts.out_dir, capture_path, opts.force)
+        prepare_outputs(opts.out_dir, capture_path, opts.force)
         self.say(f"reading {opts.port} at {opts.baud} baud; recording to {capture_path}; "
                  "Ctrl-C to stop")
         warm_up(self.rules)
@@ -474,38 +475,6 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
     finally:
         session.close()
         session.restore_signals()
-
-
-def _check_outputs(out_dir: Path, capture: Path, force: bool) -> None:
-    from aigtool.report.files import check_replaceable
-
-    # live writes its files into out_dir (it never removes the directory itself): refuse a
-    # directory that holds an input, and a capture path that is one.
-    check_replaceable(out_dir, directory=True, working_dir=False)
-    check_replaceable(capture, directory=False)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise OutputError(f"{out_dir}: exists and is not a directory")
-    if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
-        raise OutputError(f"{out_dir} exists and is not empty; use --force to overwrite")
-    if capture.exists() and not force:
-        raise OutputError(f"{capture} exists; use --force to overwrite")
-
-
-def _prepare_outputs(out_dir: Path, capture: Path, force: bool) -> None:
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        capture.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{out_dir}: cannot create: {exc.strerror or exc}") from None
-    if force:
-        import shutil
-
-        for p in [out_dir / "summary.json", out_dir / ".final",
-                  *out_dir.glob(".snapshot-*.tmp")]:
-            if p.is_dir():
-                shutil.rmtree(p, ignore_errors=True)
-            else:
-                p.unlink(missing_ok=True)
 
 
 def _percentiles(values: np.ndarray) -> dict[str, float | int | None]:
