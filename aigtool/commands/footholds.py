@@ -88,8 +88,7 @@ def _replay(build: BuildDir, cfg: Any, step: tuple[float, float] | None,
 @click.option("--format", "fmt", type=click.Choice(FORMATS), default="table", show_default=True,
               help="Output format.")
 @click.option("--plot", "plot", type=click.IntRange(min=0), default=None, metavar="N",
-              help="Draw decision N (its index column) as a PNG (to -o, default "
-                   "decision-N.png).")
+              help="Draw decision N (its index column) as a PNG to -o FILE (required).")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Write to FILE instead of printing.")
 @click.option("--cred-min", type=click.FloatRange(0.0, 1.0), default=None,
@@ -131,6 +130,11 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
 
     legs = parse_legs(leg_text)
     step = parse_step(step_text)
+    if plot is not None and output is None:
+        # Never a picture dropped into the working directory unasked.
+        raise click.UsageError("--plot N needs -o FILE (the PNG to write)")
+    if plot is not None and fmt != "table":
+        raise click.UsageError(f"--format {fmt} does not apply to --plot (a PNG)")
     bdir = BuildDir.find(build).require_summary()
     cfg = resolve_config(config_path)
     overrides: dict[str, Any] = {k: v for k, v in (("cred_min", cred_min), ("map_size_m", size_m),
@@ -159,7 +163,7 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
             cred = layers["footmap/credibility"][plot]
             origin = layers["footmap/origin_xy_m"][plot]
         chosen = None if r["foothold"] == "none" else (r["chosen_x"], r["chosen_y"])
-        target = output if output is not None else Path(f"decision-{plot}.png")
+        target = output
         write_decision_png(target, elev, cred, origin_xy_m=origin, cell_m=cell_m,
                            nominal_xy_m=(r["nominal_x"], r["nominal_y"]), chosen_xy_m=chosen,
                            title=f"decision {plot}: {r['leg']} at {r['t_ns'] * 1e-9:.3f} s, "

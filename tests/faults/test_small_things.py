@@ -74,3 +74,18 @@ def test_every_command_help_has_an_example() -> None:
     r = CliRunner().invoke(cli, ["build", "--help"])
     for out in ("decisions.csv", "footholds.aig", "pyramid.aig"):
         assert out in r.output
+
+
+def test_footholds_plot_needs_an_output_and_takes_no_format(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from aigtool.cli import cli
+
+    runner = CliRunner()
+    with runner.isolated_filesystem(temp_dir=tmp_path):
+        r = runner.invoke(cli, ["footholds", "--build", str(tmp_path), "--plot", "0"])
+        assert r.exit_code == 2 and "--plot N needs -o FILE" in r.output, r.output
+        r = runner.invoke(cli, ["footholds", "--build", str(tmp_path), "--plot", "0",
+                                "--format", "json", "-o", "d.png"])
+        assert r.exit_code == 2 and "--format json does not apply" in r.output, r.output
+        assert not list(Path.cwd().iterdir())
