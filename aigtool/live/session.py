@@ -22,7 +22,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from aigtool.build import remember_latest, write_build
+from aigtool.build import grid_kernels_cold, remember_latest, write_build
 from aigtool.config import Config
 from aigtool.errors import IngestError, OutputError
 from aigtool.footholds import DecisionRecorder
@@ -193,6 +193,8 @@ class LiveSession:
         prepare_outputs(opts.out_dir, capture_path, opts.force)
         self.say(f"reading {opts.port} at {opts.baud} baud; recording to {capture_path}; "
                  "Ctrl-C to stop")
+        if grid_kernels_cold():
+            self.say("compiling the grid kernels (once)")
         warm_up(self.rules)
         port = open_port(opts.port, opts.baud)
         try:
