@@ -15,7 +15,7 @@ import sys
 import time
 import types
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -27,10 +27,11 @@ from aigtool.errors import IngestError
 from aigtool.footholds import DecisionRecorder, foot_map_cells
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
-from aigtool.ingest.order import sorted_records
+from aigtool.ingest.order import CLOCK_RESTART_NS, REORDER_WINDOW_NS, OrderCounts, sorted_records
 from aigtool.ingest.records import Odometry, Record, Transform
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
 from aigtool.report.builddir import BuildDir
+from aigtool.report.children import bind_to_parent
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.report.exports import ExportContext
@@ -59,8 +60,43 @@ def default_out_dir(log_path: Path) -> Path:
 
 
 def remember_latest(out_dir: Path) -> None:
-    """Record `out_dir` as the latest build (:meth:`BuildDir.remember_as_latest`)."""
-    BuildDir(out_dir).remember_as_latest()
+    """Record `out_dir` as the latest build (:meth:`BuildDir.remember_as_latest`).
+
+    A failure is one warning line on stderr: the build's outputs are complete by then.
+    """
+    why = BuildDir(out_dir).remember_as_latest()
+    if why is not None:
+        print(f"aigtool: warning: {why}", file=sys.stderr)
+
+
+# The compiled kernels a build runs (module, name): their numba cache index files tell whether
+# the first build still has to compile them (~25 s) or finds them cached.
+_BUILD_KERNELS = (("aigtool.grid.integrate", "_many_kernel"),
+                  ("aigtool.grid.raycast", "gather_rays"), ("aigtool.grid.raycast", "gather_foot"),
+                  ("aigtool.grid.raycast", "grow"), ("aigtool.grid.elevation", "_elevation_kernel"),
+                  ("aigtool.grid.fuzzy.kernel", "k_gains"),
+                  ("aigtool.robot.pose", "_attitude_kernel"),
+                  ("aigtool.robot.pose", "_leg_odometry_kernel"))
+
+
+def grid_kernels_cold() -> bool:
+    """Return whether a build's kernels are not yet in numba's cache (the first build compiles).
+
+    Looks for the cache index file of each kernel's dispatcher (in ``__pycache__`` or
+    ``NUMBA_CACHE_DIR``); a kernel without a disk cache, or any failure to tell, counts as warm
+    so that nothing is said by mistake.
+    """
+    import importlib
+
+    for module, name in _BUILD_KERNELS:
+        try:
+            disp = getattr(importlib.import_module(module), name)
+            index = Path(disp._cache._cache_file._index_path)
+        except (AttributeError, ImportError):
+            continue
+        if not index.exists():
+            return True
+    return False
 
 
 def _chunks(items: Sequence[Record], size: int) -> Iterator[Sequence[Record]]:
@@ -76,6 +112,7 @@ class LogData:
     late: int
     format: str
     defects: Any
+    counts: OrderCounts = field(default_factory=OrderCounts)
 
 
 def read_log(log_path: Path, cfg: Config) -> LogData:
@@ -101,12 +138,15 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
             log_format = reader.format
             defects = reader.defects
             window = reader.reorder_window_ns
-        ordered, late = (sorted_records(records) if window is None
-                         else sorted_records(records, window))
+        # One robot clock (a serial capture): a restart of it starts a new segment.
+        restart = CLOCK_RESTART_NS if log_format == "serial" else None
+        counts = OrderCounts()
+        ordered, late = sorted_records(records, REORDER_WINDOW_NS if window is None else window,
+                                       restart, counts)
     finally:
         if gc_was_enabled:
             gc.enable()
-    return LogData(ordered, late, log_format, defects)
+    return LogData(ordered, late, log_format, defects, counts)
 
 
 def run_pipeline(ordered: Sequence[Record], cfg: Config, rules: RuleSet, *,
@@ -235,7 +275,7 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
         ctx = export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log.format,
                            defects=log.defects, late=log.late,
                            prov=provenance(log_path, cfg, rules), force=force, t0=t0,
-                           pictures=pictures)
+                           pictures=pictures, order_counts=log.counts)
     finally:
         pictures.close()
     return BuildOutcome(out_dir, ctx.summary, ctx.timing())
@@ -244,7 +284,8 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
 def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, log_path: Path,
                 log_format: str, defects: Any, late: int, prov: dict[str, str], force: bool,
                 t0: float, extra: dict[str, Any] | None = None,
-                pictures: MapPictures | None = None) -> dict[str, Any]:
+                pictures: MapPictures | None = None,
+                order_counts: OrderCounts | None = None) -> dict[str, Any]:
     """Write every export of a finished pipeline into `out_dir` at once; return the summary.
 
     The files (:func:`aigtool.report.exports.exports`) appear together (a temporary directory
@@ -262,14 +303,15 @@ def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, lo
     """
     return export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log_format,
                         defects=defects, late=late, prov=prov, force=force, t0=t0,
-                        extra=extra, pictures=pictures).summary
+                        extra=extra, pictures=pictures, order_counts=order_counts).summary
 
 
 def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
                  log_path: Path, log_format: str, defects: Any, late: int,
                  prov: dict[str, str], force: bool, t0: float,
                  extra: dict[str, Any] | None = None,
-                 pictures: MapPictures | None = None) -> ExportContext:
+                 pictures: MapPictures | None = None,
+                 order_counts: OrderCounts | None = None) -> ExportContext:
     """Return the context the exports were written from, after doing :func:`write_build`'s work.
 
     The same as :func:`write_build`, for a caller that wants more than the summary: the
@@ -282,7 +324,7 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     cfg = pipe.cfg
     used = {k: v.used for k, v in pipe.counts.items()}
     if pipe.base_map is None or not any(used.values()):
-        raise IngestError(_no_usable_sensor(log_path, pipe))
+        raise IngestError(_no_usable_sensor(log_path, pipe, log_format, defects))
     raster = combined_raster(pipe.global_map, pipe.base_map)
     jobs = _picture_jobs(pipe, raster, cfg, log_path)
     if pictures is not None:
@@ -290,6 +332,9 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     layers, meta = map_layers(pipe, prov)
     duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
     summary = _summary(pipe, log_path, log_format, defects, late, raster, prov, duration_s)
+    counts = order_counts or OrderCounts()
+    summary["log"]["clock_restarts"] = counts.restarts
+    summary["log"]["stamps_refused"] = counts.stamps_refused
     summary["footholds"] = decision_counts(recorder.decisions)
     if extra:
         summary.update(extra)
@@ -304,11 +349,19 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     return ctx
 
 
-def _no_usable_sensor(log_path: Path, pipe: Pipeline) -> str:
+def _no_usable_sensor(log_path: Path, pipe: Pipeline, log_format: str = "",
+                      defects: Any = None) -> str:
     seen = {k: v for k, v in pipe.counts.items() if v.readings}
     if not seen:
+        why = ""
+        if log_format == "serial" and defects is not None:
+            # Say what the bytes were: a stream of nothing but garbage or of another protocol
+            # version decodes to no frame at all.
+            parts = [f"{defects.frames_decoded} frames decoded", f"{defects.bytes_skipped} bytes "
+                     f"skipped", f"{defects.crc_errors} CRC errors", *defects.notes]
+            why = f" ({', '.join(parts)})"
         return (f"{log_path}: no usable sensor: no laser or IR range, scan, point cloud or foot "
-                f"force in {pipe.records_seen} records")
+                f"force in {pipe.records_seen} records{why}")
     why = "; ".join(f"{k}: {v.readings} readings, {v.dropped_out_of_range} out of range, "
                     f"{v.dropped_no_pose} without pose, {v.dropped_no_geometry} without a "
                     f"sensor mount" for k, v in seen.items())
@@ -326,7 +379,8 @@ def _summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any, late
     classified = defined & (cred >= pipe.cfg.grid.cred_min)
     cd = cred[defined]
     return {
-        "log": {"path": str(log_path), "format": log_format, "duration_s": round(duration_s, 3),
+        "log": {"path": str(log_path), "absolute_path": str(log_path.absolute()),
+                "format": log_format, "duration_s": round(duration_s, 3),
                 "records": pipe.records_seen, "late_records_dropped": late,
                 "bytes_skipped": defects.bytes_skipped, "crc_errors": defects.crc_errors,
                 "time_backwards": defects.time_backwards},
@@ -388,7 +442,9 @@ def draw_pictures(jobs: Sequence[PictureJob]) -> list[tuple[str, bytes]]:
     return [(name, map_png(kind, **kwargs)) for name, kind, kwargs in jobs]
 
 
-def _quiet_worker() -> None:
+def _quiet_worker(parent_pid: int) -> None:
+    # The worker dies with the build (SIGTERM, SIGKILL): it must not hold the caller's stdout.
+    bind_to_parent(parent_pid)
     # Ctrl-C reaches the whole process group: the build stops and reports it, not the worker.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     from aigtool.report.png import preload
@@ -418,7 +474,7 @@ class MapPictures:
         try:
             self._pool = ProcessPoolExecutor(
                 max_workers=1, mp_context=multiprocessing.get_context("fork"),
-                initializer=_quiet_worker)
+                initializer=_quiet_worker, initargs=(os.getpid(),))
             self._pool.submit(int)  # starts the worker (and its import of matplotlib) now
         except (OSError, AssertionError):
             # AssertionError: a daemonic process (a Dask worker by default) may not have

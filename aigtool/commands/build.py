@@ -30,6 +30,7 @@ def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None)
     lines = [f"log        {log['path']} ({log['format']}, {log['duration_s']:.1f} s, "
              f"{log['records']} records)",
              f"pose       {summary['pose_source']}"]
+    lines += order_lines(log)
     lines.append("sensor     readings      used   out-of-range   no-pose   cells-updated")
     for name, s in summary["sensors"].items():
         if s["readings"]:
@@ -43,6 +44,24 @@ def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None)
         lines.append(f"time       {timing['wall_time_s']:.2f} s wall, "
                      f"{timing['real_time_factor']}x real time")
     return "\n".join(lines)
+
+
+def order_lines(log: dict[str, Any]) -> list[str]:
+    """Return the lines saying which records were dropped, and why (docs/pipeline.md)."""
+    out = []
+    late = log.get("late_records_dropped", 0)
+    if late:
+        out.append(f"dropped    {late} records: stamped behind records already applied "
+                   "(beyond the reorder window; docs/pipeline.md \"Record order\")")
+    restarts = log.get("clock_restarts", 0)
+    if restarts:
+        out.append(f"clock      {restarts} restart(s) of the robot's clock: each starts a new "
+                   "segment after the previous one")
+    refused = log.get("stamps_refused", 0)
+    if refused:
+        out.append(f"defects    {refused} records refused: time stamp beyond +-2**62 ns "
+                   "(no clock gives it)")
+    return out
 
 
 @click.command("build")
@@ -67,11 +86,17 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
 
     LOG is an MCAP file, a ROS 2 bag folder, a ROS 1 bag or a raw serial capture (recognised
     from its content). Writes map.aig, elevation.png, credibility.png, map.ply, elevation.ply,
-    decisions.csv, footholds.aig, summary.json and timing.json into the output directory,
-    which is remembered as the latest build.
+    decisions.csv, footholds.aig, pyramid.aig, summary.json and timing.json into the output
+    directory, which is remembered as the latest build.
+
+    Examples:
+
+    \b
+      aigtool build sample_logs/parcours/parcours.mcap -o out/parcours
+      aigtool build capture.serial --model logodds -o out/logodds --force
     """
     t_start = time.perf_counter()
-    from aigtool.build import default_out_dir, run_build
+    from aigtool.build import default_out_dir, grid_kernels_cold, run_build
     from aigtool.grid.models import check_model
     from aigtool.ingest.log import strict_reading
     from aigtool.rules import load_rules
@@ -81,6 +106,8 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
     cfg = resolve_config(config_path, rules_path)
     rules = load_rules(cfg.rules or None)
     target = out_dir if out_dir is not None else default_out_dir(log)
+    if not quiet and grid_kernels_cold():
+        click.echo("aigtool: compiling the grid kernels (once)", err=True)
     with strict_reading(strict):
         if show_progress(quiet):
             with click.progressbar(length=1, label="mapping", file=sys.stderr) as bar:
@@ -94,4 +121,5 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
                                 model=model)
     if not quiet:
         click.echo(summary_table(outcome.summary, outcome.timing))
-    click.echo(f"wrote {outcome.out_dir}")
+    if not quiet:
+        click.echo(f"wrote {outcome.out_dir}")

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import click
 
+from aigtool.commands.build import order_lines
 from aigtool.commands.options import (
     config_option,
     force_option,
@@ -59,6 +60,12 @@ def command(port: str, baud: int, record: Path | None, out_dir: Path | None,
     recorded. Ctrl-C or SIGTERM stops: the final map, the PNGs, the PLYs, the decisions and
     summary.json are written into DIR (exit 0). A port that vanishes is retried for
     --reconnect seconds; after that the session ends the same way but exits 1.
+
+    Examples:
+
+    \b
+      aigtool live --port /dev/ttyUSB0 -o out/session
+      aigtool live --port /dev/ttyUSB0 --record run.serial --snapshot-every 5
     """
     t_start = time.perf_counter()
     from aigtool.errors import AigtoolError
@@ -92,12 +99,12 @@ def command(port: str, baud: int, record: Path | None, out_dir: Path | None,
         state["status"] = True
 
     def emit(line: str) -> None:
+        # stdout and stderr may be the same terminal: the status line goes before a decision.
+        clear_status()
         sys.stdout.write(line + "\n")
         sys.stdout.flush()
 
-    if not quiet:
-        click.echo(f"live: reading {port} at {baud} baud; recording to {opts.capture_path}; "
-                   f"Ctrl-C to stop", err=True)
+    # The session announces itself (through say) once the port and the outputs are checked.
     result = run_live(opts, cfg, rules, emit=emit, say=say, status=status if tty else None,
                       t_start=t_start)
     clear_status()
@@ -111,6 +118,8 @@ def command(port: str, baud: int, record: Path | None, out_dir: Path | None,
                    f"{live['scan_requests_sent']} scan requests sent; map latency p50 "
                    f"{lat['p50']} ms, p99 {lat['p99']} ms; decision latency p99 {dec['p99']} ms",
                    err=True)
+        for line in order_lines(result.summary["log"]):
+            click.echo(f"live: {line}", err=True)
         click.echo(f"wrote {opts.out_dir} (capture {opts.capture_path})", err=True)
     if result.lost_port is not None:
         raise AigtoolError(f"{result.lost_port}; everything received until then is saved in "

@@ -22,12 +22,12 @@ from typing import IO, Any
 
 import numpy as np
 
-from aigtool.build import remember_latest, write_build
+from aigtool.build import grid_kernels_cold, remember_latest, write_build
 from aigtool.config import Config
-from aigtool.errors import OutputError
+from aigtool.errors import IngestError, OutputError
 from aigtool.footholds import DecisionRecorder
 from aigtool.grid.fuzzy import RuleSet
-from aigtool.ingest.order import RecordOrder
+from aigtool.ingest.order import CLOCK_RESTART_NS, OrderCounts, RecordOrder
 from aigtool.ingest.records import FootForce, LogDefects, Record
 from aigtool.ingest.serial import (
     FrameType,
@@ -36,6 +36,7 @@ from aigtool.ingest.serial import (
     encode_frame,
     frame_type_of,
 )
+from aigtool.live.outputs import check_outputs, prepare_outputs
 from aigtool.live.port import SerialLine, open_port
 from aigtool.live.snapshots import Snapshots
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
@@ -148,7 +149,7 @@ class LiveSession:
         self.stats = _Stats()
         self.decoder = StreamDecoder(opts.port)
         self.stop = threading.Event()  # set by SIGINT/SIGTERM
-        self.order = RecordOrder(SERIAL_REORDER_WINDOW_NS)
+        self.order = RecordOrder(SERIAL_REORDER_WINDOW_NS, CLOCK_RESTART_NS)
         self.sha = hashlib.sha256()
         self.snapshots = Snapshots(opts.out_dir, cfg)
         self.pipe: Pipeline  # made by open(), after the warm-up
@@ -162,6 +163,7 @@ class LiveSession:
         self._old_handlers: dict[int, Any] = {}
         self._last_status = self._last_snapshot = 0.0
         self._silent = False
+        self._told_finishing = False
 
     @property
     def line(self) -> SerialLine:
@@ -183,12 +185,16 @@ class LiveSession:
         """
         opts = self.opts
         capture_path = opts.capture_path
-        _check_outputs(opts.out_dir, capture_path, opts.force)
+        check_outputs(opts.out_dir, capture_path, opts.force)
         # Fail fast on a wrong port, before anything is created or compiled; then warm up with
         # the port closed (a UART's few kilobytes of buffer would overflow meanwhile) and open it
         # for good.
         open_port(opts.port, opts.baud).close()
-        _prepare_outputs(opts.out_dir, capture_path, opts.force)
+        prepare_outputs(opts.out_dir, capture_path, opts.force)
+        self.say(f"reading {opts.port} at {opts.baud} baud; recording to {capture_path}; "
+                 "Ctrl-C to stop")
+        if grid_kernels_cold():
+            self.say("compiling the grid kernels (once)")
         warm_up(self.rules)
         port = open_port(opts.port, opts.baud)
         try:
@@ -343,13 +349,27 @@ class LiveSession:
         self._open = False
         line = self.line
         line.flush()
+        # A later SIGTERM must not lose the final outputs (docs/live.md "Stopping"): it is only
+        # reported while they are written; Ctrl-C gets its usual handler back.
         signal.signal(signal.SIGINT, self._old_handlers[signal.SIGINT])
-        signal.signal(signal.SIGTERM, self._old_handlers[signal.SIGTERM])
+        signal.signal(signal.SIGTERM, self._on_signal_while_finishing)
         with contextlib.suppress(Exception):
             line.port.close()
         assert self._capture is not None
         self._capture.close()
         self.snapshots.wait()
+
+    def _on_signal_while_finishing(self, signum: int, _frame: Any) -> None:
+        if self._told_finishing:
+            return
+        self._told_finishing = True
+        self.say("writing the final outputs; they are complete in a moment (SIGKILL stops "
+                 "at once, losing them)")
+
+    def restore_signals(self) -> None:
+        """Give SIGTERM its handler from before :meth:`open` back (after :meth:`finish`)."""
+        if signal.SIGTERM in self._old_handlers:
+            signal.signal(signal.SIGTERM, self._old_handlers.pop(signal.SIGTERM))
 
     def finish(self) -> LiveResult:
         """Close the session, apply the records still held, write the final outputs.
@@ -368,20 +388,39 @@ class LiveSession:
         self._apply(self.order.drain(), at_end=True)
         if self._timing is not None:
             self._timing.close()
-        opts, out_dir = self.opts, self.opts.out_dir
+        out_dir = self.opts.out_dir
         dstats = self.decoder.stats
         defects = LogDefects(bytes_skipped=dstats.bytes_skipped, crc_errors=dstats.crc_errors,
                              frames_decoded=dstats.frames_decoded)
+        for n, what in ((dstats.unknown_frames, "frames of an unknown type or protocol version "
+                         "skipped"),
+                        (dstats.length_errors, "frame headers with a wrong length rejected"),
+                        (dstats.truncated_frames, "frames cut off")):
+            if n:
+                defects.notes.append(f"{n} {what}")
         final_tmp = out_dir / ".final"
-        summary = write_build(final_tmp, self.pipe, self.recorder, log_path=opts.capture_path,
-                              log_format="serial", defects=defects, late=self.order.late,
-                              prov=self._provenance(), force=True, t0=self.t0,
-                              extra=self._live_summary(line))
+        try:
+            summary = self._write_final(final_tmp, defects, line)
+        except IngestError as exc:
+            if line.lost is None:
+                raise
+            # Nothing mappable arrived before the port was lost: say both.
+            raise IngestError(f"{exc}; {line.lost}") from None
         for member in sorted(final_tmp.iterdir()):
             os.replace(member, out_dir / member.name)
         final_tmp.rmdir()
         remember_latest(out_dir)
         return LiveResult(summary, line.lost)
+
+    def _write_final(self, final_tmp: Path, defects: LogDefects,
+                     line: SerialLine) -> dict[str, Any]:
+        """Return the summary, after writing every export of the session into `final_tmp`."""
+        return write_build(final_tmp, self.pipe, self.recorder, log_path=self.opts.capture_path,
+                           log_format="serial", defects=defects, late=self.order.late,
+                           prov=self._provenance(), force=True, t0=self.t0,
+                           extra=self._live_summary(line),
+                           order_counts=OrderCounts(self.order.restarts,
+                                                    self.order.stamps_refused))
 
     def _live_summary(self, line: SerialLine) -> dict[str, Any]:
         """Return the ``live`` section of summary.json."""
@@ -433,41 +472,11 @@ def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
     try:
         while session.step():
             pass
+        session.close()
+        return session.finish()
     finally:
         session.close()
-    return session.finish()
-
-
-def _check_outputs(out_dir: Path, capture: Path, force: bool) -> None:
-    from aigtool.report.files import check_replaceable
-
-    # live writes its files into out_dir (it never removes the directory itself): refuse a
-    # directory that holds an input, and a capture path that is one.
-    check_replaceable(out_dir, directory=True, working_dir=False)
-    check_replaceable(capture, directory=False)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise OutputError(f"{out_dir}: exists and is not a directory")
-    if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
-        raise OutputError(f"{out_dir} exists and is not empty; use --force to overwrite")
-    if capture.exists() and not force:
-        raise OutputError(f"{capture} exists; use --force to overwrite")
-
-
-def _prepare_outputs(out_dir: Path, capture: Path, force: bool) -> None:
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        capture.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{out_dir}: cannot create: {exc.strerror or exc}") from None
-    if force:
-        import shutil
-
-        for p in [out_dir / "summary.json", out_dir / ".final",
-                  *out_dir.glob(".snapshot-*.tmp")]:
-            if p.is_dir():
-                shutil.rmtree(p, ignore_errors=True)
-            else:
-                p.unlink(missing_ok=True)
+        session.restore_signals()
 
 
 def _percentiles(values: np.ndarray) -> dict[str, float | int | None]:

@@ -248,9 +248,11 @@ def test_a_restarted_robot_behind_the_same_link_is_found_again(tmp_path: Path) -
     second.stop()
     s = live.summary()
     assert s["live"]["reconnects"] == 1
-    # The second robot's clock starts again from its beginning: those frames are late (the
-    # serial stream's order rule) in the session and in the rebuild alike.
-    assert s["log"]["late_records_dropped"] > 0
+    # The second robot's clock starts again from its beginning: a new segment, nothing dropped,
+    # in the session and in the rebuild alike (docs/pipeline.md "Record order").
+    assert s["log"]["clock_restarts"] == 1, s["log"]
+    assert s["log"]["late_records_dropped"] == 0
+    assert "1 restart(s) of the robot's clock" in live.log()
     diff = rebuild_equals_live(tmp_path, live.out)
     assert diff.returncode == 0, diff.stdout + diff.stderr
 
@@ -351,6 +353,7 @@ def test_no_such_port_is_one_line_naming_it(tmp_path: Path) -> None:
     assert r.stderr.strip().splitlines()[-1] == "Error: /dev/ttyNOPE9: no such port"
     assert "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists(), "nothing created for a session that never started"
+    assert "Ctrl-C to stop" not in r.stderr, "no session announced before the port is checked"
 
 
 def test_a_busy_port_is_one_line_naming_it(tmp_path: Path) -> None:
@@ -434,6 +437,34 @@ def test_the_status_line_shows_on_a_terminal(tmp_path: Path) -> None:
     line = seen.decode(errors="replace").split("\r")[-1]
     for part in ("frames/s", "skipped", "CRC errors", "queue", "latency p50/p99", "decisions"):
         assert part in line, line
+
+
+def test_the_status_line_is_cleared_before_each_decision_on_the_same_terminal(
+        tmp_path: Path) -> None:
+    import select
+
+    robot = Robot(tmp_path, duration_s=60.0, speed=2.0)
+    term_master, term_slave = os.openpty()  # one terminal for live's stdout and stderr
+    proc = subprocess.Popen([*AIGTOOL, "live", "--port", robot.port, "-o", str(tmp_path / "o")],
+                            stdout=term_slave, stderr=term_slave, env=ENV, cwd=tmp_path)
+    os.close(term_slave)
+    seen = b""
+    t0 = time.monotonic()
+    try:
+        while seen.count(b'{"') < 2 or b"frames/s" not in seen:
+            assert time.monotonic() - t0 < 120, seen.decode(errors="replace")
+            if select.select([term_master], [], [], 0.2)[0]:
+                seen += os.read(term_master, 4096)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+        robot.stop()
+        os.close(term_master)
+    start = 0
+    while (i := seen.find(b'{"', start)) >= 0:
+        before = seen[:i]
+        assert before.endswith((b"\n", b"\r\x1b[K")), before[-120:]
+        start = i + 2
 
 
 def test_the_time_factor_without_serial_points_to_the_walking_speed(tmp_path: Path) -> None:
