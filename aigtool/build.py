@@ -8,9 +8,7 @@ when all of it is complete. The CLI adds the progress bar and the summary table.
 from __future__ import annotations
 
 import gc
-import multiprocessing
 import os
-import signal
 import sys
 import time
 import types
@@ -31,7 +29,7 @@ from aigtool.ingest.order import CLOCK_RESTART_NS, REORDER_WINDOW_NS, OrderCount
 from aigtool.ingest.records import Odometry, Record, Transform
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
 from aigtool.report.builddir import BuildDir
-from aigtool.report.children import bind_to_parent
+from aigtool.report.pictures import MapPictures, PictureJob, draw_pictures, picture_jobs
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.report.exports import ExportContext
@@ -402,10 +400,6 @@ def _summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any, late
     }
 
 
-PictureJob = tuple[str, str, dict[str, Any]]
-"""One PNG map to draw: file name, kind (elevation, credibility), the rest of the arguments."""
-
-
 def _picture_jobs(pipe: Pipeline, raster: Any, cfg: Config, log_path: Path) -> list[PictureJob]:
     _, traj = pipe.trajectory
     duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
@@ -417,98 +411,6 @@ def _picture_jobs(pipe: Pipeline, raster: Any, cfg: Config, log_path: Path) -> l
         extent = (f", mapped {(ix.max() - ix.min() + 1) * res:.2f} x "
                   f"{(iy.max() - iy.min() + 1) * res:.2f} m")
     return picture_jobs(raster, traj, cfg, f"{log_path.name}, {duration_s:.0f} s{extent}")
-
-
-def picture_jobs(raster: Any, trajectory_m: Any, cfg: Config, what: str) -> list[PictureJob]:
-    """Return the jobs of ``elevation.png`` and ``credibility.png`` of `raster`.
-
-    `trajectory_m` is the body trajectory (N, 3) in the world, drawn as the robot's path;
-    `what` ends the titles.
-    """
-    res = raster.resolution_m
-    origin = (raster.gx0 * res, raster.gy0 * res)
-    path_xy = trajectory_m[:, :2] if len(trajectory_m) else None
-    return [(f"{kind}.png", kind,
-             {"elevation_m": raster.elevation_m, "cred": raster.credibility,
-              "origin_xy_m": origin, "resolution_m": res, "cred_min": cfg.grid.cred_min,
-              "path_xy_m": path_xy, "title": f"{kind}: {what}"})
-            for kind in ("elevation", "credibility")]
-
-
-def draw_pictures(jobs: Sequence[PictureJob]) -> list[tuple[str, bytes]]:
-    """Return (file name, PNG bytes) of each job (:func:`aigtool.report.png.map_png`)."""
-    from aigtool.report.png import map_png
-
-    return [(name, map_png(kind, **kwargs)) for name, kind, kwargs in jobs]
-
-
-def _quiet_worker(parent_pid: int) -> None:
-    # The worker dies with the build (SIGTERM, SIGKILL): it must not hold the caller's stdout.
-    bind_to_parent(parent_pid)
-    # Ctrl-C reaches the whole process group: the build stops and reports it, not the worker.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from aigtool.report.png import preload
-
-    preload()
-
-
-class MapPictures:
-    """The PNG maps of a build, drawn by a worker process forked when the build starts.
-
-    Importing matplotlib (~0.5 s) and drawing the two maps (~0.3 s each) are the largest fixed
-    costs of a build, and the drawing needs only the final raster: the worker imports
-    matplotlib while the log is read and mapped, and draws while ``map.aig`` is compressed and
-    the PLY files are written. The bytes are the same either way (the same code on the same
-    arrays). Where there is no ``fork`` start method, or the worker cannot start or dies, the
-    maps are drawn in this process.
-    """
-
-    def __init__(self) -> None:
-        self._pool: Any = None
-        self._future: Any = None
-        self._jobs: Sequence[PictureJob] = ()
-        if "fork" not in multiprocessing.get_all_start_methods():
-            return
-        from concurrent.futures import ProcessPoolExecutor
-
-        try:
-            self._pool = ProcessPoolExecutor(
-                max_workers=1, mp_context=multiprocessing.get_context("fork"),
-                initializer=_quiet_worker, initargs=(os.getpid(),))
-            self._pool.submit(int)  # starts the worker (and its import of matplotlib) now
-        except (OSError, AssertionError):
-            # AssertionError: a daemonic process (a Dask worker by default) may not have
-            # children; the maps are then drawn in this process.
-            self.close()
-
-    def draw(self, jobs: Sequence[PictureJob]) -> None:
-        """Start drawing `jobs` (in the worker if there is one)."""
-        self._jobs = jobs
-        if self._pool is not None:
-            from concurrent.futures.process import BrokenProcessPool
-
-            try:
-                self._future = self._pool.submit(draw_pictures, jobs)
-            except (BrokenProcessPool, RuntimeError):
-                self._future = None
-
-    def result(self) -> list[tuple[str, bytes]]:
-        """Return (file name, PNG bytes) of the jobs of :meth:`draw`; errors are re-raised."""
-        if self._future is not None:
-            from concurrent.futures.process import BrokenProcessPool
-
-            try:
-                out: list[tuple[str, bytes]] = self._future.result()
-                return out
-            except BrokenProcessPool:
-                pass
-        return draw_pictures(self._jobs)
-
-    def close(self) -> None:
-        """Stop the worker (it ends once it has nothing left to do)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
 
 
 # ---------------------------------------------------------------- the Python API

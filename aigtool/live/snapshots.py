@@ -76,9 +76,10 @@ class Snapshots:
         self._pid = pid
 
     def _write(self, pipe: Pipeline, prov: dict[str, str], parent: int | None = None) -> None:
-        from aigtool.build import draw_pictures, map_layers, picture_jobs
+        from aigtool.build import map_layers
         from aigtool.grid.globalmap import combined_raster
         from aigtool.report.files import save_map
+        from aigtool.report.pictures import draw_pictures, picture_jobs
 
         tmp = self.out_dir / f".snapshot-{os.getpid()}.tmp"
         tmp.mkdir(exist_ok=True)

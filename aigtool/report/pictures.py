@@ -1,0 +1,115 @@
+"""The PNG maps of a build: the drawing jobs, and the worker process that draws them.
+
+``elevation.png`` and ``credibility.png`` (docs/pipeline.md, "Outputs of `aigtool build`") are
+drawn by :func:`aigtool.report.png.map_png` from the build's 2D raster. :class:`MapPictures`
+forks one worker when the build starts, so that importing matplotlib and drawing overlap the
+mapping; the worker dies with the build (:mod:`aigtool.report.children`).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+from collections.abc import Sequence
+from typing import Any
+
+from aigtool.config import Config
+from aigtool.report.children import bind_to_parent
+
+__all__ = ["MapPictures", "PictureJob", "draw_pictures", "picture_jobs"]
+
+PictureJob = tuple[str, str, dict[str, Any]]
+"""One PNG map to draw: file name, kind (elevation, credibility), the rest of the arguments."""
+
+
+def picture_jobs(raster: Any, trajectory_m: Any, cfg: Config, what: str) -> list[PictureJob]:
+    """Return the jobs of ``elevation.png`` and ``credibility.png`` of `raster`.
+
+    `trajectory_m` is the body trajectory (N, 3) in the world, drawn as the robot's path;
+    `what` ends the titles.
+    """
+    res = raster.resolution_m
+    origin = (raster.gx0 * res, raster.gy0 * res)
+    path_xy = trajectory_m[:, :2] if len(trajectory_m) else None
+    return [(f"{kind}.png", kind,
+             {"elevation_m": raster.elevation_m, "cred": raster.credibility,
+              "origin_xy_m": origin, "resolution_m": res, "cred_min": cfg.grid.cred_min,
+              "path_xy_m": path_xy, "title": f"{kind}: {what}"})
+            for kind in ("elevation", "credibility")]
+
+
+def draw_pictures(jobs: Sequence[PictureJob]) -> list[tuple[str, bytes]]:
+    """Return (file name, PNG bytes) of each job (:func:`aigtool.report.png.map_png`)."""
+    from aigtool.report.png import map_png
+
+    return [(name, map_png(kind, **kwargs)) for name, kind, kwargs in jobs]
+
+
+def _quiet_worker(parent_pid: int) -> None:
+    # The worker dies with the build (SIGTERM, SIGKILL): it must not hold the caller's stdout.
+    bind_to_parent(parent_pid)
+    # Ctrl-C reaches the whole process group: the build stops and reports it, not the worker.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from aigtool.report.png import preload
+
+    preload()
+
+
+class MapPictures:
+    """The PNG maps of a build, drawn by a worker process forked when the build starts.
+
+    Importing matplotlib (~0.5 s) and drawing the two maps (~0.3 s each) are the largest fixed
+    costs of a build, and the drawing needs only the final raster: the worker imports
+    matplotlib while the log is read and mapped, and draws while ``map.aig`` is compressed and
+    the PLY files are written. The bytes are the same either way (the same code on the same
+    arrays). Where there is no ``fork`` start method, or the worker cannot start or dies, the
+    maps are drawn in this process.
+    """
+
+    def __init__(self) -> None:
+        self._pool: Any = None
+        self._future: Any = None
+        self._jobs: Sequence[PictureJob] = ()
+        if "fork" not in multiprocessing.get_all_start_methods():
+            return
+        from concurrent.futures import ProcessPoolExecutor
+
+        try:
+            self._pool = ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context("fork"),
+                initializer=_quiet_worker, initargs=(os.getpid(),))
+            self._pool.submit(int)  # starts the worker (and its import of matplotlib) now
+        except (OSError, AssertionError):
+            # AssertionError: a daemonic process (a Dask worker by default) may not have
+            # children; the maps are then drawn in this process.
+            self.close()
+
+    def draw(self, jobs: Sequence[PictureJob]) -> None:
+        """Start drawing `jobs` (in the worker if there is one)."""
+        self._jobs = jobs
+        if self._pool is not None:
+            from concurrent.futures.process import BrokenProcessPool
+
+            try:
+                self._future = self._pool.submit(draw_pictures, jobs)
+            except (BrokenProcessPool, RuntimeError):
+                self._future = None
+
+    def result(self) -> list[tuple[str, bytes]]:
+        """Return (file name, PNG bytes) of the jobs of :meth:`draw`; errors are re-raised."""
+        if self._future is not None:
+            from concurrent.futures.process import BrokenProcessPool
+
+            try:
+                out: list[tuple[str, bytes]] = self._future.result()
+                return out
+            except BrokenProcessPool:
+                pass
+        return draw_pictures(self._jobs)
+
+    def close(self) -> None:
+        """Stop the worker (it ends once it has nothing left to do)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
