@@ -81,7 +81,7 @@ def test_build_writes_every_output(short_logs: Path, tmp_path: Path) -> None:
     layers, meta = load_map(out / "map.aig")
     assert meta["provenance"] == summary["provenance"]
     assert layers["base/occ"].shape == (160, 160, 200)
-    assert f"wrote {out}" in stdout
+    assert stdout == ""  # --quiet: nothing on success (build_cli passes it)
 
 
 def _bytes_of(out: Path) -> dict[str, bytes]:
@@ -290,13 +290,13 @@ def test_leg_odometry_stays_within_the_simulated_odometric_error(tmp_path: Path)
 
 def test_pictures_drawn_in_the_worker_or_here_are_the_same_bytes(
         short_logs: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import aigtool.build as build
+    import aigtool.report.pictures as pics
 
     cfg = Config()
     rules = load_rules(None)
     run_build(short_logs / "parcours.serial", tmp_path / "worker", cfg, rules, force=False)
-    monkeypatch.setattr(build.multiprocessing, "get_all_start_methods", lambda: ["spawn"])
-    pictures = build.MapPictures()
+    monkeypatch.setattr(pics.multiprocessing, "get_all_start_methods", lambda: ["spawn"])
+    pictures = pics.MapPictures()
     assert pictures._pool is None  # no fork: drawn in this process
     run_build(short_logs / "parcours.serial", tmp_path / "here", cfg, rules, force=False)
     for name in ("elevation.png", "credibility.png"):
