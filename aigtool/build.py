@@ -259,10 +259,12 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
 def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, force: bool,
                progress: Callable[[int, int], None] | None, t0: float,
                model: str = "aig") -> BuildOutcome:
+    from aigtool.grid.budget import check_window_memory
     from aigtool.grid.models import check_model, make_baseline
     from aigtool.report.provenance import provenance
 
     cell_model = None if check_model(model) == "aig" else make_baseline(model)
+    check_window_memory(cfg.grid)  # before the log is read (the pipeline checks it again)
 
     pictures = MapPictures()
     try:

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from aigtool.chunk import Batches, LiftOff, Measurements, SegmentColumns, SensorCounts, Splitter
 from aigtool.config import Config
 from aigtool.grid.basemap import BaseMap
+from aigtool.grid.budget import check_window_memory
 from aigtool.grid.fuzzy import (
     GainTable,
     RuleSet,
@@ -72,6 +73,7 @@ class Pipeline:
     def __init__(self, cfg: Config, rules: RuleSet, *, pose_source: str = "legs",
                  on_liftoff: Callable[[Pipeline, LiftOff], None] | None = None,
                  gains: GainTable | None = None, cell_model: Any = None) -> None:
+        check_window_memory(cfg.grid)  # before any work: a window the machine cannot hold
         self.pose_state = PoseState(pose_source, cfg.pose, cfg.robot.max_speed_mps)
         self.cfg = cfg
         self.rules = rules

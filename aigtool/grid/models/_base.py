@@ -15,10 +15,11 @@ from __future__ import annotations
 import types
 from typing import Any
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["ModelScratch", "batch_arrays", "code_digest", "window_arrays"]
+__all__ = ["ModelScratch", "batch_arrays", "code_digest", "measured", "put_stats", "window_arrays"]
 
 
 def code_digest(*modules: types.ModuleType) -> int:
@@ -44,6 +45,31 @@ def window_arrays(window: Any) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.fl
                 np.ascontiguousarray(window.res(), dtype=np.float64))
     return (np.array([*window.origin_index, *window.shape], dtype=np.int64),
             np.array(window.resolution_m, dtype=np.float64))
+
+
+@numba.njit(inline="always")
+def measured(c, mark, f, t_ns, bit):  # type: ignore[no-untyped-def]
+    """Return None after writing the meta of a measured cell and clearing its mark byte.
+
+    The tail every ray model shares (docs/grid.md): ``count + 1`` saturating at 65535,
+    ``t_last_ns = t_ns``, ``sensor_mask |= bit`` and ``mark[f] = 0``, so that the mark is 0
+    again between batches. `c` is the cell record of flat slot `f`. Not cached on its own: it
+    is inlined into the cached kernels, whose digest hashes this module.
+    """
+    count = np.int64(c.count)
+    if count < 65535:
+        c.count = count + 1
+    c.t_last_ns = t_ns
+    c.sensor_mask = np.int64(c.sensor_mask) | bit
+    mark[f] = 0
+
+
+@numba.njit(inline="always")
+def put_stats(stats, i, hits, n, n_clipped):  # type: ignore[no-untyped-def]
+    """Return None after writing batch `i`'s hits, free cells and clipped rays into `stats`."""
+    stats[i, 0] = hits
+    stats[i, 1] = n - hits
+    stats[i, 2] = n_clipped
 
 
 _FIELDS = ("is_foot", "ray_start", "ray_stop", "origins_m", "ends_m", "soles_m",

@@ -26,7 +26,15 @@ import numpy as np
 import numpy.typing as npt
 
 from aigtool.grid import raycast
-from aigtool.grid.models._base import ModelScratch, batch_arrays, code_digest, window_arrays
+from aigtool.grid.models import _base
+from aigtool.grid.models._base import (
+    ModelScratch,
+    batch_arrays,
+    code_digest,
+    measured,
+    put_stats,
+    window_arrays,
+)
 from aigtool.grid.raycast import FLAT_MASK, gather_foot, gather_rays
 
 __all__ = ["LogOdds", "logit"]
@@ -69,20 +77,14 @@ def _make_kernel(callee_digest: int) -> Any:
                 lo = min(max(lo, l_min), l_max)
                 c.occ = 1.0 / (1.0 + math.exp(-lo))
                 c.cred = lo / l_max if lo >= 0.0 else lo / l_min
-                if count < 65535:
-                    c.count = count + 1
-                c.t_last_ns = t_ns[i]
-                c.sensor_mask = np.int64(c.sensor_mask) | bit
-                mark[f] = 0
-            stats[i, 0] = hits
-            stats[i, 1] = n - hits
-            stats[i, 2] = n_clipped
+                measured(c, mark, f, t_ns[i], bit)
+            put_stats(stats, i, hits, n, n_clipped)
         return 0 * callee_digest, touched
 
     return many
 
 
-_kernel = _make_kernel(code_digest(raycast))
+_kernel = _make_kernel(code_digest(raycast, _base))
 
 
 @dataclass

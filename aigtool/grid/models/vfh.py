@@ -22,7 +22,15 @@ import numpy as np
 import numpy.typing as npt
 
 from aigtool.grid import raycast
-from aigtool.grid.models._base import ModelScratch, batch_arrays, code_digest, window_arrays
+from aigtool.grid.models import _base
+from aigtool.grid.models._base import (
+    ModelScratch,
+    batch_arrays,
+    code_digest,
+    measured,
+    put_stats,
+    window_arrays,
+)
 from aigtool.grid.raycast import FLAT_MASK, gather_foot, gather_rays
 
 __all__ = ["Himm"]
@@ -58,20 +66,14 @@ def _make_kernel(callee_digest: int) -> Any:
                 cv = min(max(cv, 0), cv_max)
                 c.occ = 0.5 + 0.5 * cv / cv_max
                 c.cred = cv / cv_max
-                if count < 65535:
-                    c.count = count + 1
-                c.t_last_ns = t_ns[i]
-                c.sensor_mask = np.int64(c.sensor_mask) | bit
-                mark[f] = 0
-            stats[i, 0] = hits
-            stats[i, 1] = n - hits
-            stats[i, 2] = n_clipped
+                measured(c, mark, f, t_ns[i], bit)
+            put_stats(stats, i, hits, n, n_clipped)
         return 0 * callee_digest, touched
 
     return many
 
 
-_kernel = _make_kernel(code_digest(raycast))
+_kernel = _make_kernel(code_digest(raycast, _base))
 
 
 @dataclass
