@@ -1,8 +1,16 @@
 """Benchmark: AIG base-map insertion against OctoMap on one seeded ray set.
 
-The scene: a ground plane z = 0 with six boxes; a sensor 1 m above the ground moves 5 cm along x
-per scan; 200 scans of 1,000 rays with ranges 0.6-4 m (seeded generator, every ray a hit).
-The same rays go, in one run, into
+Two scenes (seeded generators, every ray a hit):
+
+* ``long``: a ground plane z = 0 with six boxes; a sensor 1 m above the ground moves 5 cm along
+  x per scan; 200 scans of 1,000 rays with ranges 0.6-4 m in every direction below the
+  horizon;
+* ``pitched``: a 2D lidar as a walking robot carries one: 1,000 beams over 270 deg in one plane,
+  pitched 30 deg down, 0.6 m above the floor of a corridor 2.5 m wide and 1.6 m high with the
+  same six boxes, the base moving 2.5 cm per scan and rocking +-3 deg in pitch and roll; rays
+  mostly 1-2 m (floor ahead, walls beside, ceiling behind).
+
+The same rays of a scene go, in one run, into
 
 (a) OctoMap (``pyoctomap.OcTree(0.05)``, ``insertPointCloud(..., lazy_eval=True)`` per scan and
     ``updateInnerOccupancy()`` at the end),
@@ -16,7 +24,8 @@ It also measures the resident memory per cell of the default base map.
 
 Usage::
 
-    python bench/grid_vs_octomap.py [--scans 200] [--rays 1000] [--repeats 3] [--no-write]
+    python bench/grid_vs_octomap.py [--scene long|pitched|all] [--scans 200] [--rays 1000]
+                                    [--repeats 3] [--no-write]
 
 Prints the figures and rewrites the section "## Grid insertion vs OctoMap" of
 docs/performance.md (other sections are kept).
@@ -27,6 +36,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
+import os
 import sys
 import time
 from pathlib import Path
@@ -106,6 +116,62 @@ def make_scans(n_scans: int, n_rays: int) -> tuple[list[np.ndarray], list[np.nda
         origins.append(o)
         ends.append(np.concatenate(pts)[:n_rays])
     return origins, ends
+
+
+PITCH_RAD = np.radians(30.0)
+LIDAR_HEIGHT_M = 0.6
+CORRIDOR_HALF_WIDTH_M, CEILING_M = 1.25, 1.6
+PITCHED_STEP_M = 0.025
+FOV_RAD = np.radians(270.0)
+
+
+def _rot(roll: float, pitch: float) -> np.ndarray:
+    """Return the rotation R_x(roll) @ R_y(pitch)."""
+    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    return rx @ ry
+
+
+def corridor_hit(origin: np.ndarray, dirs: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Return the range of the first hit of each unit ray: floor, boxes, walls or ceiling."""
+    best = first_hit(origin, dirs, boxes)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for t in (np.where(dirs[:, 1] > 0, (CORRIDOR_HALF_WIDTH_M - origin[1]) / dirs[:, 1],
+                           np.inf),
+                  np.where(dirs[:, 1] < 0, (-CORRIDOR_HALF_WIDTH_M - origin[1]) / dirs[:, 1],
+                           np.inf),
+                  np.where(dirs[:, 2] > 0, (CEILING_M - origin[2]) / dirs[:, 2], np.inf)):
+            best = np.minimum(best, t)
+    return best
+
+
+def make_pitched_scans(n_scans: int, n_beams: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Return per scan the lidar origin (3,) and its beams' hit points (n_beams, 3), seeded.
+
+    A planar scan of `n_beams` beams evenly over 270 deg, the plane pitched 30 deg down, on a
+    base that moves along the corridor and rocks as a walking body does.
+    """
+    rng = np.random.default_rng(SEED)
+    boxes = make_boxes(rng)
+    boxes[:, :, 1] = np.clip(boxes[:, :, 1], -CORRIDOR_HALF_WIDTH_M, CORRIDOR_HALF_WIDTH_M)
+    az = np.linspace(-FOV_RAD / 2, FOV_RAD / 2, n_beams)
+    beam = np.c_[np.cos(az), np.sin(az), np.zeros(n_beams)]  # in the scan plane
+    origins, ends = [], []
+    for k in range(n_scans):
+        phase = 2 * np.pi * k / 20.0  # one gait cycle every 20 scans
+        rot = _rot(np.radians(3.0) * np.sin(phase), PITCH_RAD + np.radians(3.0) * np.cos(phase))
+        o = np.array([k * PITCHED_STEP_M, 0.05 * np.sin(phase / 2),
+                      LIDAR_HEIGHT_M + 0.02 * np.sin(2 * phase)])
+        d = beam @ rot.T
+        r = corridor_hit(o, d, boxes)
+        r = r + rng.normal(0.0, 0.005, n_beams)  # range noise, 5 mm
+        origins.append(o)
+        ends.append(o + d * r[:, None])
+    return origins, ends
+
+
+SCENES = {"long": make_scans, "pitched": make_pitched_scans}
 
 
 def gains_for(cfg: Config) -> fuzzy.GainTable:
@@ -229,12 +295,60 @@ def memory(cfg: Config, gains: fuzzy.GainTable) -> dict[str, Any]:
             "rss_per_cell": (after - before) / n, "shape": bmap.shape}
 
 
+def load() -> str:
+    """Return the machine's load averages (1, 5, 15 minutes) as a short string."""
+    one, five, fifteen = os.getloadavg()
+    return f"{one:.2f}, {five:.2f}, {fifteen:.2f}"
+
+
+def run_scene(name: str, cfg: Config, gains: fuzzy.GainTable, ns: argparse.Namespace,
+              baselines: bool) -> dict[str, Any]:
+    """Return the figures of one scene: OctoMap, the AIG at 5 cm and 5 x 5 x 1 cm, baselines."""
+    origins, ends = SCENES[name](ns.scans, ns.rays)
+    lengths = np.concatenate([np.linalg.norm(e - o, axis=1) for o, e in zip(origins, ends,
+                                                                              strict=True)])
+    out: dict[str, Any] = {"name": name, "p5_p95_m": np.percentile(lengths, [5, 95]),
+                           "load_before": load()}
+    out["octo"] = run_octomap(origins, ends, ns.repeats)
+    out["aig5"] = run_aig(cfg, gains, 0.05, origins, ends, ns.repeats)
+    out["aig1"] = run_aig(cfg, gains, 0.01, origins, ends, ns.repeats)
+    out["baselines"] = {} if not baselines else {
+        b: run_aig(cfg, gains, 0.05, origins, ends, ns.repeats, lambda b=b: make_baseline(b))
+        for b in BASELINES}
+    out["load_after"] = load()
+    return out
+
+
+def scene_rows(sc: dict[str, Any]) -> list[str]:
+    """Return the table rows of one scene (the ratio column is against its OctoMap row)."""
+    octo, aig5, aig1 = sc["octo"], sc["aig5"], sc["aig1"]
+    name = sc["name"]
+    rows = [
+        f"| {name} | (a) OctoMap `OcTree(0.05)` | 5 cm cubes | {octo['rays_per_s']:,.0f} | "
+        f"1.00 | insertPointCloud lazy_eval, updateInnerOccupancy {octo['inner_s'] * 1e3:.0f} "
+        f"ms included; {octo['leaves']:,} leaves |",
+        f"| {name} | (b) AIG | 5 cm cubes {aig5['shape']} | {aig5['rays_per_s']:,.0f} | "
+        f"{aig5['rays_per_s'] / octo['rays_per_s']:.2f} | {aig5['cells_per_scan']:,.0f} cells "
+        f"updated per scan; with scrolling {aig5['rays_per_s_with_scroll']:,.0f} rays/s |",
+        f"| {name} | (c) AIG | 5 x 5 x 1 cm {aig1['shape']} | {aig1['rays_per_s']:,.0f} | "
+        f"{aig1['rays_per_s'] / octo['rays_per_s']:.2f} | {aig1['cells_per_scan']:,.0f} cells "
+        f"updated per scan; with scrolling {aig1['rays_per_s_with_scroll']:,.0f} rays/s |"]
+    for i, (b, r) in enumerate(sc["baselines"].items()):
+        rows.append(f"| {name} | ({chr(ord('d') + i)}) `{b}` baseline | 5 cm cubes | "
+                    f"{r['rays_per_s']:,.0f} | {r['rays_per_s'] / octo['rays_per_s']:.2f} | "
+                    f"the same rays and DDA (docs/models.md); with scrolling "
+                    f"{r['rays_per_s_with_scroll']:,.0f} rays/s |")
+    return rows
+
+
 def main() -> None:
     """Run the benchmark, print the figures and update docs/performance.md."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", choices=[*SCENES, "all"], default="all")
     ap.add_argument("--scans", type=int, default=200)
     ap.add_argument("--rays", type=int, default=1000)
     ap.add_argument("--repeats", type=int, default=3, help="runs per map; the best counts")
+    ap.add_argument("--no-baselines", action="store_true", help="skip the baseline models' rows")
     ap.add_argument("--no-write", action="store_true", help="only print")
     ap.add_argument("--models-only", action="store_true",
                     help="only the cell models on the same rays (no OctoMap, no memory; "
@@ -246,57 +360,49 @@ def main() -> None:
     cfg = Config()
     gains = gains_for(cfg)
     mem = memory(cfg, gains)
-    origins, ends = make_scans(ns.scans, ns.rays)
-    octo = run_octomap(origins, ends, ns.repeats)
-    aig5 = run_aig(cfg, gains, 0.05, origins, ends, ns.repeats)
-    aig1 = run_aig(cfg, gains, 0.01, origins, ends, ns.repeats)
-    baselines = {name: run_aig(cfg, gains, 0.05, origins, ends, ns.repeats,
-                               lambda name=name: make_baseline(name))
-                 for name in BASELINES}
+    names = list(SCENES) if ns.scene == "all" else [ns.scene]
+    scenes = [run_scene(n, cfg, gains, ns, baselines=not ns.no_baselines and n == "long")
+              for n in names]
     kg_ns = gains_ns_per_call(gains)
-    kg_ms = kg_ns * aig5["cells_per_scan"] / 1e6
-    scan_ms = 1e3 * aig5["insert_s"] / ns.scans
-    t5_ms = 1e3 * ns.rays / (5 * octo["rays_per_s"])
     date = datetime.date.today().isoformat()
-    r5, r1 = aig5["rays_per_s"] / octo["rays_per_s"], aig1["rays_per_s"] / octo["rays_per_s"]
     lines = [
         SECTION, "",
         f"Measured {date} with `python bench/grid_vs_octomap.py` on {machine()}, "
-        f"numba {numba.__version__}.",
-        f"Ray set: {ns.scans} scans x {ns.rays} rays, sensor 1 m above a ground plane with six "
-        f"boxes, moving {STEP_M * 100:.0f} cm per scan, ranges {RANGE_MIN_M}-{RANGE_MAX_M} m, "
-        f"seed {SEED}. AIG: full update (fuzzy gains from the shipped rules, eq. 3 "
-        f"neighbourhood, meta), single thread, numba kernels warmed up. Rates are rays per "
-        f"second of process CPU time (the machine is shared), best of {ns.repeats} runs.", "",
-        "| map | cells | rays/s | vs OctoMap | notes |",
-        "|---|---|---|---|---|",
-        f"| (a) OctoMap `OcTree(0.05)` | 5 cm cubes | {octo['rays_per_s']:,.0f} | 1.00 | "
-        f"insertPointCloud lazy_eval, updateInnerOccupancy {octo['inner_s'] * 1e3:.0f} ms "
-        f"included; {octo['leaves']:,} leaves |",
-        f"| (b) AIG | 5 cm cubes {aig5['shape']} | {aig5['rays_per_s']:,.0f} | {r5:.2f} | "
-        f"{aig5['cells_per_scan']:,.0f} cells updated per scan; with scrolling "
-        f"{aig5['rays_per_s_with_scroll']:,.0f} rays/s |",
-        f"| (c) AIG | 5 x 5 x 1 cm {aig1['shape']} | {aig1['rays_per_s']:,.0f} | {r1:.2f} | "
-        f"{aig1['cells_per_scan']:,.0f} cells updated per scan; with scrolling "
-        f"{aig1['rays_per_s_with_scroll']:,.0f} rays/s |",
-        *(f"| ({chr(ord('d') + i)}) `{name}` baseline | 5 cm cubes | {b['rays_per_s']:,.0f} | "
-          f"{b['rays_per_s'] / octo['rays_per_s']:.2f} | the same rays and DDA "
-          f"(docs/models.md); with scrolling {b['rays_per_s_with_scroll']:,.0f} rays/s |"
-          for i, (name, b) in enumerate(baselines.items())),
-        "",
-        f"Target: (b) >= 5x OctoMap: {'met' if r5 >= 5 else 'NOT met'} ({r5:.2f}x).", "",
-        f"Where (b)'s time goes: `k_gains` costs {kg_ns:.0f} ns per call on random inputs, "
-        f"i.e. about {kg_ms:.2f} ms of the {scan_ms:.2f} ms per scan "
-        f"({aig5['cells_per_scan']:,.0f} calls); the remaining {scan_ms - kg_ms:.2f} ms are "
-        f"the ray walk, eq. 3, the meta and the writes. 5x OctoMap means {t5_ms:.2f} ms per "
-        f"scan.", "",
+        f"numba {numba.__version__}; load average (1, 5, 15 min) "
+        + "; ".join(f"{sc['name']}: {sc['load_before']} before, {sc['load_after']} after"
+                    for sc in scenes) + ".",
+        f"Scenes ({ns.scans} scans x {ns.rays} rays, seed {SEED}; module docstring): `long`, a "
+        f"sensor 1 m above a ground plane with six boxes, moving {STEP_M * 100:.0f} cm per "
+        f"scan, ranges {RANGE_MIN_M}-{RANGE_MAX_M} m in every direction; `pitched`, a 2D lidar "
+        f"(270 deg, pitched 30 deg down, 0.6 m up) on a walking base in a corridor, moving "
+        f"{PITCHED_STEP_M * 100:.1f} cm per scan. Ray lengths p5-p95: "
+        + "; ".join(f"{sc['name']} {sc['p5_p95_m'][0]:.2f}-{sc['p5_p95_m'][1]:.2f} m"
+                    for sc in scenes) + ". AIG: full update (fuzzy gains from the shipped "
+        f"rules, eq. 3 neighbourhood, meta), single thread, numba kernels warmed up. Rates are "
+        f"rays per second of process CPU time (the machine is shared), best of {ns.repeats} "
+        f"runs.", "",
+        "| scene | map | cells | rays/s | vs OctoMap | notes |",
+        "|---|---|---|---|---|---|",
+        *(row for sc in scenes for row in scene_rows(sc)), ""]
+    for sc in scenes:
+        r5 = sc["aig5"]["rays_per_s"] / sc["octo"]["rays_per_s"]
+        r1 = sc["aig1"]["rays_per_s"] / sc["octo"]["rays_per_s"]
+        scan_ms = 1e3 * sc["aig5"]["insert_s"] / ns.scans
+        kg_ms = kg_ns * sc["aig5"]["cells_per_scan"] / 1e6
+        t8_ms = 1e3 * ns.rays / (8 * sc["octo"]["rays_per_s"])
+        lines += [
+            f"Scene `{sc['name']}`: target (b) >= 8x OctoMap "
+            f"{'met' if r5 >= 8 else 'NOT met'} ({r5:.2f}x); (c) >= 3x "
+            f"{'met' if r1 >= 3 else 'NOT met'} ({r1:.2f}x). Per scan (b) takes "
+            f"{scan_ms:.2f} ms, of which `k_gains` at {kg_ns:.0f} ns per call (random inputs) "
+            f"would be at most {kg_ms:.2f} ms ({sc['aig5']['cells_per_scan']:,.0f} cells, "
+            f"before the memo of equal inputs); 8x OctoMap means {t8_ms:.2f} ms per scan.", ""]
+    lines += [
         f"Memory of the default base map {mem['shape']} ({mem['cells']:,} cells): "
         f"{mem['nbytes_per_cell']:.1f} bytes per cell in arrays (19 cell bytes + 1 scratch "
         f"byte), RSS growth {mem['rss_per_cell']:.1f} bytes per cell once every cell was "
-        f"written (target <= 25: "
-        f"{'met' if max(mem['nbytes_per_cell'], mem['rss_per_cell']) <= 25 else 'NOT met'}).",
-        "",
-    ]
+        f"written (dense: every cell of the window, observed or not; `bench/memory.py` gives "
+        f"the bytes per observed cell).", ""]
     text = "\n".join(lines)
     print(text)
     if not ns.no_write:

@@ -189,13 +189,20 @@ class Batches:
         if origins.ndim != 2 or origins.shape[1:] != (3,) or ends.shape != origins.shape:
             raise ValueError(f"origins_m and ends_m must both have shape (N, 3), got "
                              f"{origins.shape} and {ends.shape}")
-        if not (np.isfinite(origins).all() and np.isfinite(ends).all()):
-            raise ValueError("origins_m and ends_m must be finite")
-        if origins.size and max(np.abs(origins).max(), np.abs(ends).max()) > MAX_COORD_M:
+        # One pass per array on the common path: the maximum of |x| is NaN when any x is NaN,
+        # so `<=` fails for NaN, infinities and coordinates beyond the limit alike; only then
+        # is the cause looked for. (This constructor is the per-scan cost of a small batch.)
+        if origins.size and not (np.abs(origins).max() <= MAX_COORD_M
+                                 and np.abs(ends).max() <= MAX_COORD_M):
+            if not (np.isfinite(origins).all() and np.isfinite(ends).all()):
+                raise ValueError("origins_m and ends_m must be finite")
             raise ValueError(f"origins_m and ends_m must lie within +-{MAX_COORD_M:g} m")
-        return cls.of(is_foot=[False], ray_start=[0], ray_stop=[len(ends)], origins_m=origins,
-                      ends_m=ends, soles_m=np.zeros((1, 3)), foot_height_m=[0.0], kinds=[kind_i],
-                      t_ns=[t_i], motion=[motion_f])
+        # Already checked: the arrays of one batch, as `of` would return them.
+        return cls(np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.int64),
+                   np.array([len(ends)], dtype=np.int64), origins, ends,
+                   np.zeros((1, 3), dtype=np.float64), np.zeros(1, dtype=np.float64),
+                   np.array([kind_i], dtype=np.int64), np.array([t_i], dtype=np.int64),
+                   np.array([motion_f], dtype=np.float64))
 
     @classmethod
     def foot(cls, sole_m: npt.ArrayLike, foot_height_m: float, *, t_ns: int, motion: float,
