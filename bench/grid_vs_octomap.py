@@ -261,19 +261,39 @@ def _gain_loop(args, kinds, motion, neigh, count, age_ms, n_sensors):  # type: i
     return acc
 
 
-def gains_ns_per_call(gains: fuzzy.GainTable, n: int = 200_000) -> float:
-    """Return the CPU ns per ``k_gains`` call on seeded random inputs (best of 3)."""
+@numba.njit
+def _batch_gain_loop(args, kind, motion, neigh, count, age_ms, n_sensors):  # type: ignore[no-untyped-def]
+    # The grid's way inside one batch: the batch constants once, then k_gains_batch per cell.
+    acc = 0.0
+    prep = fuzzy.gains_prep(args, kind, motion)
+    for i in range(neigh.shape[0]):
+        k_cred, k_in = fuzzy.k_gains_batch(args, prep, kind, motion, neigh[i], count[i],
+                                           age_ms[i], n_sensors[i])
+        acc += k_cred + k_in
+    return acc
+
+
+def gains_ns_per_call(gains: fuzzy.GainTable, n: int = 200_000) -> tuple[float, float]:
+    """Return the CPU ns per ``k_gains`` and per ``k_gains_batch`` call (random inputs, best of 3).
+
+    The two loops alternate, so that a change of the machine's load hits both alike.
+    """
     rng = np.random.default_rng(SEED)
-    args = (np.full(n, fuzzy.SENSOR_SCANNER, dtype=np.int64), rng.uniform(0, 1, n),
-            rng.uniform(0, 1, n), rng.integers(0, 12, n), rng.uniform(0, 2000, n),
+    kinds = np.full(n, fuzzy.SENSOR_SCANNER, dtype=np.int64)
+    motion = np.full(n, 0.2)
+    rest = (rng.uniform(0, 1, n), rng.integers(0, 12, n), rng.uniform(0, 2000, n),
             rng.integers(0, 3, n))
-    _gain_loop(gains.kernel_args, *(a[:10] for a in args))
-    best = np.inf
+    _gain_loop(gains.kernel_args, kinds[:10], motion[:10], *(a[:10] for a in rest))
+    _batch_gain_loop(gains.kernel_args, fuzzy.SENSOR_SCANNER, 0.2, *(a[:10] for a in rest))
+    best_one = best_batch = np.inf
     for _ in range(3):
         t0 = time.process_time()
-        _gain_loop(gains.kernel_args, *args)
-        best = min(best, time.process_time() - t0)
-    return best / n * 1e9
+        _gain_loop(gains.kernel_args, kinds, motion, *rest)
+        t1 = time.process_time()
+        _batch_gain_loop(gains.kernel_args, fuzzy.SENSOR_SCANNER, 0.2, *rest)
+        t2 = time.process_time()
+        best_one, best_batch = min(best_one, t1 - t0), min(best_batch, t2 - t1)
+    return best_one / n * 1e9, best_batch / n * 1e9
 
 
 def memory(cfg: Config, gains: fuzzy.GainTable) -> dict[str, Any]:
@@ -363,7 +383,7 @@ def main() -> None:
     names = list(SCENES) if ns.scene == "all" else [ns.scene]
     scenes = [run_scene(n, cfg, gains, ns, baselines=not ns.no_baselines and n == "long")
               for n in names]
-    kg_ns = gains_ns_per_call(gains)
+    kg_ns, kgb_ns = gains_ns_per_call(gains)
     date = datetime.date.today().isoformat()
     lines = [
         SECTION, "",
@@ -388,15 +408,20 @@ def main() -> None:
         r5 = sc["aig5"]["rays_per_s"] / sc["octo"]["rays_per_s"]
         r1 = sc["aig1"]["rays_per_s"] / sc["octo"]["rays_per_s"]
         scan_ms = 1e3 * sc["aig5"]["insert_s"] / ns.scans
-        kg_ms = kg_ns * sc["aig5"]["cells_per_scan"] / 1e6
+        kg_ms = kgb_ns * sc["aig5"]["cells_per_scan"] / 1e6
         t8_ms = 1e3 * ns.rays / (8 * sc["octo"]["rays_per_s"])
         lines += [
             f"Scene `{sc['name']}`: target (b) >= 8x OctoMap "
             f"{'met' if r5 >= 8 else 'NOT met'} ({r5:.2f}x); (c) >= 3x "
             f"{'met' if r1 >= 3 else 'NOT met'} ({r1:.2f}x). Per scan (b) takes "
-            f"{scan_ms:.2f} ms, of which `k_gains` at {kg_ns:.0f} ns per call (random inputs) "
-            f"would be at most {kg_ms:.2f} ms ({sc['aig5']['cells_per_scan']:,.0f} cells, "
-            f"before the memo of equal inputs); 8x OctoMap means {t8_ms:.2f} ms per scan.", ""]
+            f"{scan_ms:.2f} ms, of which the gains (`k_gains_batch`, {kgb_ns:.0f} ns per call "
+            f"on random inputs) are at most {kg_ms:.2f} ms "
+            f"({sc['aig5']['cells_per_scan']:,.0f} cells, before the memo of equal inputs); "
+            f"8x OctoMap means {t8_ms:.2f} ms per scan.", ""]
+    lines += [
+        f"The gain lookup: `k_gains` alone {kg_ns:.1f} ns per call, `k_gains_batch` with the "
+        f"batch's constants from `gains_prep` (what the update calls; the same bits) "
+        f"{kgb_ns:.1f} ns, random inputs, best of 3, alternating.", ""]
     lines += [
         f"Memory of the default base map {mem['shape']} ({mem['cells']:,} cells): "
         f"{mem['nbytes_per_cell']:.1f} bytes per cell in arrays (19 cell bytes + 1 scratch "

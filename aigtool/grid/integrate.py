@@ -23,8 +23,8 @@ compare the two. The thin functions :func:`integrate_rays`, :func:`integrate_foo
 :func:`integrate_batches` validate their arguments into :class:`~.batches.Batches` and hand them
 to any cell-update model.
 
-The kernels call :func:`aigtool.grid.fuzzy.k_gains` directly (a gain function passed as a value
-would make numba refuse to cache them); everything the gains depend on comes in through
+The kernels call :func:`aigtool.grid.fuzzy.k_gains_batch` directly (a gain function passed as a
+value would make numba refuse to cache them); everything the gains depend on comes in through
 ``GainTable.kernel_args``. Their numba cache entries carry a digest of the code of the modules
 they inline (the fuzzy kernel, ``raycast``), so editing those recompiles them
 (:func:`_make_kernels`).
@@ -44,7 +44,7 @@ from aigtool.grid import raycast
 from aigtool.grid.batches import Batches, BatchStats
 from aigtool.grid.cells import SENSOR_FOOT, Window
 from aigtool.grid.fuzzy import kernel as fuzzy_kernel
-from aigtool.grid.fuzzy.kernel import k_gains
+from aigtool.grid.fuzzy.kernel import gains_prep, k_gains_batch
 from aigtool.grid.raycast import CODE_SHIFT, FLAT_MASK, gather_foot, gather_rays, grow
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -168,6 +168,9 @@ def _apply(gain_args, cells, mark, geom, touched, n, kind, t_ns, motion,  # type
     # table lookup costs more than the comparison.
     last_neigh, last_count, last_age, last_ns = -1.0, np.int64(-1), -1.0, np.int64(-1)
     last_kc, last_ki = 0.0, 0.0
+    # The gains' constants of the batch's kind and motion, once (k_gains_batch returns the
+    # bits of k_gains; about 0.2 us, less than the gather's own set-up of a batch).
+    prep = gains_prep(gain_args, kind, motion)
     for j in range(n):
         e = touched[j]
         f = e & FLAT_MASK
@@ -186,7 +189,8 @@ def _apply(gain_args, cells, mark, geom, touched, n, kind, t_ns, motion,  # type
                 and n_sensors == last_ns):
             k_cred, k_in = last_kc, last_ki
         else:
-            k_cred, k_in = k_gains(gain_args, kind, motion, neigh, count, age_ms, n_sensors)
+            k_cred, k_in = k_gains_batch(gain_args, prep, kind, motion, neigh, count, age_ms,
+                                         n_sensors)
             # The table interpolates; keep a hair of overshoot from leaving [0, 1].
             k_cred = min(max(k_cred, 0.0), 1.0)
             k_in = min(max(k_in, 0.0), 1.0)

@@ -365,6 +365,55 @@ def test_rules_that_are_not_separable_fall_back_to_a_2d_grid(rules: fuzzy.RuleSe
     assert np.abs(cred - ref_cred).max() < 4 * table.error_estimate[0]
 
 
+# ---------------------------------------------------------------- k_gains_batch
+
+@numba.njit
+def _batch_gains(args, kind, motion, neigh, count, age, sensors):  # type: ignore[no-untyped-def]
+    # The grid's way: one gains_prep per (kind, motion), then k_gains_batch per cell.
+    n = len(neigh)
+    k_cred = np.empty(n)
+    k_in = np.empty(n)
+    prep = fuzzy.gains_prep(args, kind, motion)
+    for i in range(n):
+        k_cred[i], k_in[i] = fuzzy.k_gains_batch(args, prep, kind, motion, neigh[i], count[i],
+                                                 age[i], sensors[i])
+    return k_cred, k_in
+
+
+def _batch_equals_k_gains(table: fuzzy.GainTable, seed: int) -> None:
+    x = random_inputs(4000, seed)
+    x["neigh"][:200] = np.repeat([0.0, 1.0, -0.5, 1.5], 50)  # the edges and beyond (clamped)
+    x["count"][200:300] = 70_000
+    for kind in range(fuzzy.N_SENSOR_KINDS):
+        for motion in (0.0, 0.2, 0.37, 1.0, 1.5):
+            n = len(x["neigh"])
+            ref_c, ref_i = table_gains(table, np.full(n, kind), np.full(n, motion), x["neigh"],
+                                       x["count"], x["age"], x["sensors"])
+            got_c, got_i = _batch_gains(table.kernel_args, kind, motion, x["neigh"],
+                                        x["count"].astype(np.int64), x["age"],
+                                        x["sensors"].astype(np.int64))
+            # bit for bit: the grid's update must not change by a single ulp
+            assert got_c.tobytes() == ref_c.tobytes()
+            assert got_i.tobytes() == ref_i.tobytes()
+
+
+def test_k_gains_batch_returns_the_bits_of_k_gains(table: fuzzy.GainTable) -> None:
+    _batch_equals_k_gains(table, seed=11)
+
+
+def test_k_gains_batch_falls_back_on_a_table_that_is_not_separable() -> None:
+    text = DEFAULT_RULES_PATH.read_text(encoding="utf-8") + (
+        "IF motion IS rest AND neighbourhood IS homogeneous THEN k_cred IS very_high\n")
+    table = fuzzy.compile_gain_table(fuzzy.parse_rules(text, "mine.rules"), QUALITIES)
+    assert not table.stages()[0].separable
+    _batch_equals_k_gains(table, seed=12)
+
+
+def test_gains_prep_rejects_an_unknown_sensor_kind(table: fuzzy.GainTable) -> None:
+    with pytest.raises(ValueError, match="sensor kind"):
+        fuzzy.gains_prep(table.kernel_args, fuzzy.N_SENSOR_KINDS, 0.0)
+
+
 def test_rules_leaving_an_output_empty_are_a_config_error() -> None:
     text = DEFAULT_RULES_PATH.read_text(encoding="utf-8")
     kept = [s for s in text.splitlines() if not (s.startswith("IF") and "THEN k_cred" in s)]

@@ -48,7 +48,7 @@ from aigtool.grid.fuzzy.compiler import (
     remember_table,
     separable_regions,
 )
-from aigtool.grid.fuzzy.kernel import k_gains
+from aigtool.grid.fuzzy.kernel import gains_prep, k_gains, k_gains_batch
 from aigtool.grid.fuzzy.mamdani import direct_gains, evaluate
 from aigtool.grid.fuzzy.syntax import (
     INPUTS,
@@ -72,6 +72,7 @@ __all__ = [
     "SENSOR_LASER", "SENSOR_SCANNER", "STAGE1_INPUTS", "STAGE2_INPUTS", "TABLE_FORMAT",
     "TABLE_TOLERANCE", "TABLE_TOLERANCE_UNIFORM", "TENSOR_KNOTS", "Cond", "GainTable", "Rule",
     "RuleSet", "StageTable", "Term", "Variable", "cached_table", "compile_gain_table",
-    "cond_vars", "direct_gains", "evaluate", "forget_tables", "k_gains", "membership",
+    "cond_vars", "direct_gains", "evaluate", "forget_tables", "gains_prep", "k_gains",
+    "k_gains_batch", "membership",
     "parse_rules", "remember_table", "separable_regions",
 ]

@@ -1,7 +1,9 @@
 """The hot path of the fuzzy gains: :func:`k_gains` reads a compiled table in numba code.
 
 Called once per updated cell by the grid's kernel (:mod:`aigtool.grid.integrate`), which
-compiles it in. The layout of the table's int buffer is defined here, by named constants that
+compiles it in; inside a batch of many cells it calls :func:`k_gains_batch` with the batch's
+constants from :func:`gains_prep` instead (the same bits, less work per cell). The layout of
+the table's int buffer is defined here, by named constants that
 :mod:`.table` packs with: numba freezes them into the machine code, so they must live in the
 file that keys this function's cache, and the grid kernel's cache key hashes them too.
 """
@@ -11,8 +13,9 @@ from __future__ import annotations
 from typing import Any
 
 import numba
+import numpy as np
 
-__all__ = ["k_gains"]
+__all__ = ["gains_prep", "k_gains", "k_gains_batch"]
 
 # ---------------------------------------------------------------- table layout
 # The int buffer of a GainTable (:mod:`.table`) starts with the table header. Offsets marked
@@ -127,4 +130,76 @@ def k_gains(args: tuple[Any, Any], kind: int, motion: float, neigh: float, count
     s2 = ibuf[ibuf[H_GAIN_SLICE] + (kind * n_count + c) * n_srows + s]
     k_cred = _stage(fbuf, ibuf, ibuf[H_STAGES], s1, motion, neigh)
     k_in = _stage(fbuf, ibuf, ibuf[H_STAGES + 1], s2, k_cred, age_ms)
+    return k_cred, k_in
+
+
+# ---------------------------------------------------------------- one batch at a time
+# Inside a batch the sensor kind and the motion are fixed, so the first stage's lerp over its
+# first axis (motion) and every header look-up are the same for all its cells. `gains_prep`
+# computes them once; `k_gains_batch` then does the rest with the same operations in the same
+# order as `k_gains`, so it returns the same bits (exact by construction; tested).
+
+
+@numba.njit(cache=True)
+def gains_prep(args: tuple[Any, Any], kind: int, motion: float) -> Any:
+    """Return the batch constants of :func:`k_gains` for one sensor kind and motion.
+
+    The result goes to :func:`k_gains_batch` unchanged. For tables that are not separable it
+    only marks them so, and :func:`k_gains_batch` calls :func:`k_gains`.
+    """
+    fbuf, ibuf = args
+    if kind < 0 or kind >= ibuf[H_KINDS]:
+        raise ValueError("k_gains: sensor kind out of range")
+    b1 = ibuf[H_STAGES]
+    b2 = ibuf[H_STAGES + 1]
+    n_slices = ibuf[b1 + S_SLICES]
+    separable = ibuf[b1 + S_SEPARABLE] == 1 and ibuf[b2 + S_SEPARABLE] == 1
+    ax1 = ibuf[b1 + S_AXIS]
+    ax2 = ibuf[b2 + S_AXIS]
+    pre = np.zeros(2 * n_slices)
+    if separable:
+        for s in range(n_slices):
+            aa, ma = _lerp(fbuf, ibuf[b1 + S_VALUES_A], ibuf[b1 + S_NA], fbuf[ax1 + AX_LO],
+                           fbuf[ax1 + AX_SCALE], s, motion)
+            c = ibuf[b1 + S_CONST] + 2 * s
+            # The left-hand parts of `_stage`'s numerator and denominator, as it adds them.
+            pre[2 * s] = fbuf[c + 1] + ma
+            pre[2 * s + 1] = fbuf[c] + aa
+    n_count = ibuf[H_COUNTS]
+    n_srows = ibuf[H_SENSOR_ROWS]
+    ints = (np.int64(separable), n_count, n_srows, ibuf[H_CRED_SLICE] + kind * n_count,
+            ibuf[H_GAIN_SLICE] + kind * n_count * n_srows, ibuf[b1 + S_VALUES_B],
+            ibuf[b1 + S_NB], ibuf[b2 + S_VALUES_A], ibuf[b2 + S_NA], ibuf[b2 + S_VALUES_B],
+            ibuf[b2 + S_NB], ibuf[b2 + S_CONST])
+    bx1 = ax1 + AX_SIZE
+    bx2 = ax2 + AX_SIZE
+    floats = (fbuf[bx1 + AX_LO], fbuf[bx1 + AX_SCALE], fbuf[ax2 + AX_LO], fbuf[ax2 + AX_SCALE],
+              fbuf[bx2 + AX_LO], fbuf[bx2 + AX_SCALE])
+    return pre, ints, floats
+
+
+@numba.njit(inline="always")
+def k_gains_batch(args: tuple[Any, Any], prep: Any, kind: int, motion: float, neigh: float,
+                  count: int, age_ms: float, n_sensors: int) -> tuple[float, float]:
+    """Return :func:`k_gains` ``(args, kind, motion, ...)`` bit for bit, using its `prep`.
+
+    `prep` is :func:`gains_prep` ``(args, kind, motion)`` of the same `kind` and `motion`.
+    """
+    pre, ints, floats = prep
+    (separable, n_count, n_srows, cred_row, gain_row, vb1, nb1, va2, na2, vb2, nb2,
+     const2) = ints
+    if separable == 0:
+        return k_gains(args, kind, motion, neigh, count, age_ms, n_sensors)
+    fbuf, ibuf = args
+    lo_b1, sc_b1, lo_a2, sc_a2, lo_b2, sc_b2 = floats
+    c = min(max(count, 0), n_count - 1)
+    s = min(max(n_sensors, 0), n_srows - 1)
+    s1 = ibuf[cred_row + c]
+    s2 = ibuf[gain_row + c * n_srows + s]
+    ab, mb = _lerp(fbuf, vb1, nb1, lo_b1, sc_b1, s1, neigh)
+    k_cred = (pre[2 * s1] + mb) / (pre[2 * s1 + 1] + ab)
+    aa2, ma2 = _lerp(fbuf, va2, na2, lo_a2, sc_a2, s2, k_cred)
+    ab2, mb2 = _lerp(fbuf, vb2, nb2, lo_b2, sc_b2, s2, age_ms)
+    cc = const2 + 2 * s2
+    k_in = (fbuf[cc + 1] + ma2 + mb2) / (fbuf[cc] + aa2 + ab2)
     return k_cred, k_in
