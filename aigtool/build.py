@@ -12,7 +12,8 @@ import os
 import sys
 import time
 import types
-from collections.abc import Callable, Iterator, Sequence
+from collections import ChainMap
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -185,23 +186,27 @@ def pose_source_for(cfg: Config, records: Sequence[Record]) -> str:
     return choose_pose_source(cfg.pose.source, has_tf, has_odom)
 
 
-def map_layers(pipe: Pipeline, provenance: dict[str, str]) -> tuple[dict[str, Any], dict[str, Any]]:
+def map_layers(pipe: Pipeline, provenance: dict[str, str]
+               ) -> tuple[Mapping[str, Any], dict[str, Any]]:
     """Return the layers and meta of ``map.aig``: base map, global map and provenance.
 
     A baseline model's map also records ``model`` (name and parameters; docs/models.md); a
-    map without it is the AIG's.
+    map without it is the AIG's. The base map's layers are unrolled when read
+    (:meth:`~aigtool.grid.basemap.BaseMap.layer_views`): use the mapping before the pipeline
+    goes on.
     """
-    layers: dict[str, Any] = {}
     meta: dict[str, Any] = {"aigtool": {"tool_version": __version__, "kind": "build"},
                             "provenance": provenance}
     if pipe.cell_model is not None and pipe.cell_model.name != "aig":
         meta["model"] = {"name": pipe.cell_model.name, "params": pipe.cell_model.params()}
-    if pipe.base_map is not None:
-        lb, mb = pipe.base_map.to_layers()
-        layers.update(lb)
-        meta.update(mb)
     lg, mg = pipe.global_map.to_layers()
-    layers.update(lg)
+    if pipe.base_map is None:
+        layers: Mapping[str, Any] = lg
+    else:
+        # The base layers unroll one at a time while map.aig is written (layer_views): the
+        # peak of a build with a large window (docs/storage.md). Names do not collide.
+        meta.update(pipe.base_map.layers_meta())
+        layers = ChainMap(lg, pipe.base_map.layer_views())  # type: ignore[arg-type]
     meta.update(mg)
     return layers, meta
 

@@ -19,7 +19,7 @@ Three parts:
 
 Usage::
 
-    python bench/memory.py [--no-builds] [--blocks 2x2x4,4x4x4,8x8x8,16x16x16]
+    python bench/memory.py [--no-builds | --builds-only] [--blocks 2x2x4,4x4x4,8x8x8,16x16x16]
 
 Prints the tables (it writes nothing; docs/performance.md quotes them).
 """
@@ -238,6 +238,7 @@ def main() -> None:
     ap.add_argument("--blocks", default="2x2x4,4x4x4,8x8x8,16x16x16",
                     help="block shapes (cells x, y, z) for the block-sparse figures")
     ap.add_argument("--no-builds", action="store_true", help="skip part 3")
+    ap.add_argument("--builds-only", action="store_true", help="only part 3")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--build-child", help=argparse.SUPPRESS)
     ns = ap.parse_args()
@@ -249,6 +250,22 @@ def main() -> None:
         return
     blocks = [tuple(int(v) for v in b.split("x")) for b in ns.blocks.split(",")]
     print(f"load average (1 min) at the start: {load()}\n")
+    if not ns.builds_only:
+        grid_alone(blocks)
+    if not ns.no_builds:
+        print("\nWhole builds of the 2-minute sample (parcours.mcap), peak RSS of the process:\n")
+        print("| window | peak RSS | wall |")
+        print("|---|---|---|")
+        for size in (None, 20.0):
+            r = build_peak(size)
+            print(f"| {'default 8 m' if size is None else f'{size:g} m'} | "
+                  f"{mib(r['peak_rss'])} | "
+                  f"{r['wall_s']:.1f} s |")
+    print(f"\nload average (1 min) at the end: {load()}")
+
+
+def grid_alone(blocks: list[tuple[int, ...]]) -> None:
+    """Print the tables of parts 1 and 2."""
     print("Sample walks (golden maps, end of the walk), 20 B per cell, 32 B per block:\n")
     print("\n".join(sample_walks(blocks)))  # type: ignore[arg-type]
     print("\nThe grid alone, each in a fresh process (peak RSS = VmHWM):\n")
@@ -264,16 +281,6 @@ def main() -> None:
               f"({100 * r['observed'] / r['cells']:.1f} %) | {mib(r['array_bytes'])} | "
               f"{r['array_bytes'] / max(1, r['observed']):.1f} B | {mib(r['peak_rss'])} | "
               f"{r['cpu_s']:.2f} s |")
-    if not ns.no_builds:
-        print("\nWhole builds of the 2-minute sample (parcours.mcap), peak RSS of the process:\n")
-        print("| window | peak RSS | wall |")
-        print("|---|---|---|")
-        for size in (None, 20.0):
-            r = build_peak(size)
-            print(f"| {'default 8 m' if size is None else f'{size:g} m'} | "
-                  f"{mib(r['peak_rss'])} | "
-                  f"{r['wall_s']:.1f} s |")
-    print(f"\nload average (1 min) at the end: {load()}")
 
 
 if __name__ == "__main__":

@@ -340,6 +340,15 @@ class BaseMap:
         shift = tuple(-(o % n) for o, n in zip(self.origin_index, self.shape, strict=True))
         return np.roll(getattr(self, name), shift, axis=(0, 1, 2))
 
+    def layer_views(self) -> Mapping[str, npt.NDArray[Any]]:
+        """Return the layers of :meth:`to_layers` as a mapping that unrolls each one when read.
+
+        Nothing is kept: a map writer that reads one layer at a time holds one window-order
+        copy (at most 8 bytes per cell) instead of all five (19), which is the peak of a build
+        with a large window (docs/storage.md). Read it before the map changes again.
+        """
+        return _WindowLayers(self)
+
     def to_layers(self) -> tuple[dict[str, npt.NDArray[Any]], dict[str, Any]]:
         """Return the base map as named layers and a JSON-able meta dict (for ``encode_map``).
 
@@ -350,14 +359,17 @@ class BaseMap:
         (:meth:`GlobalMap.to_layers`); the two dicts can be merged, their names do not collide.
         """
         layers = {BASE_LAYER_PREFIX + name: self.window_array(name) for name, _, _ in CELL_LAYERS}
-        meta = {"base": {
+        return layers, self.layers_meta()
+
+    def layers_meta(self) -> dict[str, Any]:
+        """Return the meta dict ``{"base": {...}}`` of :meth:`to_layers`."""
+        return {"base": {
             "format": _FORMAT, "version": _FORMAT_VERSION,
             "origin_index": list(self.origin_index), "shape": list(self.shape),
             "resolution_m": list(self.resolution_m), "z_anchor_index": self._z_anchor,
             "grid": dataclasses.asdict(self.grid), "t_never_ns": int(T_NEVER_NS),
             "layout": "window order: element [i, j, k] is cell (ox+i, oy+j, oz+k); "
                       "cell k covers z in [(oz+k)*rz, (oz+k+1)*rz)"}}
-        return layers, meta
 
     @classmethod
     def from_layers(cls, layers: Mapping[str, npt.NDArray[Any]], meta: Mapping[str, Any], *,
@@ -410,3 +422,20 @@ class BaseMap:
                                    f"{shape}, found {arr.dtype} of shape {arr.shape}")
             getattr(bmap, name)[...] = np.roll(arr, shift, axis=(0, 1, 2))
         return bmap
+
+
+class _WindowLayers(Mapping[str, Any]):
+    """The base map's cell layers in window order, each unrolled when it is read."""
+
+    def __init__(self, bmap: BaseMap) -> None:
+        self._bmap = bmap
+        self._names = {BASE_LAYER_PREFIX + name: name for name, _, _ in CELL_LAYERS}
+
+    def __getitem__(self, key: str) -> npt.NDArray[Any]:
+        return self._bmap.window_array(self._names[key])
+
+    def __iter__(self) -> Any:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
