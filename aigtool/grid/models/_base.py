@@ -12,6 +12,7 @@ per batch and a hit wins over a pass-through, as in the AIG.
 
 from __future__ import annotations
 
+import sys
 import types
 from typing import Any
 
@@ -23,7 +24,7 @@ __all__ = ["ModelScratch", "batch_arrays", "code_digest", "measured", "put_stats
 
 
 def code_digest(*modules: types.ModuleType) -> int:
-    """Return the grid's digest of the numba code (and constants) of `modules`.
+    """Return the grid's digest of the numba code (and constants) of `modules` and of this module.
 
     A cached numba kernel holds the machine code of what it inlines (the raycast gather) but is
     keyed on its own file only; the digest, a closure variable of the kernel, keys it on the
@@ -31,7 +32,9 @@ def code_digest(*modules: types.ModuleType) -> int:
     """
     from aigtool.grid.integrate import code_digest
 
-    return code_digest(*modules)
+    # This module's inline helpers (`measured`, `put_stats`) are compiled into every kernel
+    # that asks for a digest here, so they are hashed too.
+    return code_digest(*modules, sys.modules[__name__])
 
 
 def window_arrays(window: Any) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:

@@ -26,7 +26,6 @@ import numpy as np
 import numpy.typing as npt
 
 from aigtool.grid import raycast
-from aigtool.grid.models import _base
 from aigtool.grid.models._base import (
     ModelScratch,
     batch_arrays,
@@ -84,7 +83,7 @@ def _make_kernel(callee_digest: int) -> Any:
     return many
 
 
-_kernel = _make_kernel(code_digest(raycast, _base))
+_kernel = _make_kernel(code_digest(raycast))
 
 
 @dataclass
