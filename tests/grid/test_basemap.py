@@ -166,6 +166,28 @@ def test_layers_round_trip_is_exact(integrator: Integrator, small_grid: Any) -> 
     assert BaseMap.from_layers(layers2, meta2).to_layers()[1] == meta
 
 
+
+def test_layer_views_unroll_the_same_layers_and_bytes(integrator: Integrator,
+                                                     small_grid: Any) -> None:
+    from collections import ChainMap
+
+    bmap = BaseMap(small_grid(), center_m=(0.3, -0.2, 0.0))
+    scan(bmap, integrator, 1, 10**9)
+    bmap.move_to((0.47, -0.31, 0.13))
+    scan(bmap, integrator, 2, 2 * 10**9)
+    layers, meta = bmap.to_layers()
+    views = bmap.layer_views()
+    assert list(views) == list(layers) and len(views) == len(layers)
+    for name, arr in layers.items():
+        assert views[name].dtype == arr.dtype and views[name].tobytes() == arr.tobytes()
+    assert bmap.layers_meta() == meta
+    g_layers, g_meta = bmap.global_map.to_layers()
+    # what the build hands the map writer: the global layers and the views, chained
+    eager = encode_map({**layers, **g_layers}, {**meta, **g_meta})
+    assert encode_map(ChainMap(g_layers, views), {**meta, **g_meta}) == eager
+    with pytest.raises(KeyError):
+        views["base/nope"]
+
 def test_layers_are_in_window_order(small_grid: Any) -> None:
     bmap = BaseMap(small_grid())
     bmap.move_to((0.37, 0.61, 0.0))
