@@ -26,10 +26,11 @@ from aigtool.footholds import DecisionRecorder, foot_map_cells
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
 from aigtool.ingest.order import CLOCK_RESTART_NS, REORDER_WINDOW_NS, OrderCounts, sorted_records
-from aigtool.ingest.records import Odometry, Record, Transform
-from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
+from aigtool.ingest.records import Record
+from aigtool.pipeline import LiftOff, Pipeline
 from aigtool.report.builddir import BuildDir
 from aigtool.report.pictures import MapPictures, PictureJob, draw_pictures, picture_jobs
+from aigtool.robot.framepose import PoseError, PosePlan, plan_pose
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.report.exports import ExportContext
@@ -150,16 +151,18 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
 def run_pipeline(ordered: Sequence[Record], cfg: Config, rules: RuleSet, *,
                  on_liftoff: Callable[[Pipeline, LiftOff], None] | None = None,
                  progress: Callable[[int, int], None] | None = None,
-                 cell_model: Any = None) -> Pipeline:
+                 cell_model: Any = None, log_path: Path | None = None) -> Pipeline:
     """Return the pipeline after feeding it `ordered` (in chunks of :data:`CHUNK_RECORDS`).
 
     The one replay loop: ``build`` and ``footholds`` (when it recomputes) both use it, so a
     replay sees exactly what the build saw. `on_liftoff` goes to :class:`Pipeline`;
     `progress` is called as ``progress(done, total)`` in records. `cell_model` is a baseline
-    of :mod:`aigtool.grid.models` (None: the AIG).
+    of :mod:`aigtool.grid.models` (None: the AIG). `log_path` names the log in an error.
     """
-    pipe = Pipeline(cfg, rules, pose_source=pose_source_for(cfg, ordered), on_liftoff=on_liftoff,
-                    cell_model=cell_model)
+    plan = pose_plan_for(cfg, ordered, log_path)
+    pipe = Pipeline(cfg, rules, pose_source=plan.source, on_liftoff=on_liftoff,
+                    cell_model=cell_model, tf_buffer=plan.buffer)
+    pipe.pose_plan = plan
     done = 0
     for chunk in _chunks(ordered, CHUNK_RECORDS):
         pipe.feed(chunk)
@@ -170,19 +173,31 @@ def run_pipeline(ordered: Sequence[Record], cfg: Config, rules: RuleSet, *,
 
 
 def pose_source_for(cfg: Config, records: Sequence[Record]) -> str:
-    """Return the pose source for a log: the configured one, or for "auto" what the log has."""
-    if cfg.pose.source != "auto":
-        return choose_pose_source(cfg.pose.source, False, False)
-    world, body = cfg.pose.world_frame, cfg.pose.body_frame
-    has_tf = has_odom = False
-    for r in records:  # one pass, looking closer only at transforms and odometry
-        if type(r) is Transform:
-            has_tf = has_tf or (not r.static and r.parent.lstrip("/") == world
-                                and r.child.lstrip("/") == body)
-        elif type(r) is Odometry:
-            has_odom = has_odom or (r.parent.lstrip("/") == world
-                                    and r.child.lstrip("/") == body)
-    return choose_pose_source(cfg.pose.source, has_tf, has_odom)
+    """Return the pose source for a log: the configured one, or for "auto" what the log has.
+
+    Raises
+    ------
+    IngestError
+        The pose cannot come from this log (:func:`aigtool.robot.framepose.plan_pose`).
+    """
+    return pose_plan_for(cfg, records).source
+
+
+def pose_plan_for(cfg: Config, records: Sequence[Record], log_path: Path | None = None
+                  ) -> PosePlan:
+    """Return the pose plan of a log (docs/frames.md); a bad TF is an IngestError.
+
+    Raises
+    ------
+    IngestError
+        TF has a cycle, or the configured frames are in no TF message or in different trees:
+        one line naming the frame (and `log_path`).
+    """
+    try:
+        return plan_pose(cfg.pose, records)
+    except PoseError as exc:
+        where = f"{log_path}: " if log_path is not None else ""
+        raise IngestError(f"{where}{exc}") from None
 
 
 def map_layers(pipe: Pipeline, provenance: dict[str, str]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -269,7 +284,7 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
         log = read_log(log_path, cfg)
         recorder = DecisionRecorder(cfg.footholds)
         pipe = run_pipeline(log.ordered, cfg, rules, on_liftoff=recorder, progress=progress,
-                            cell_model=cell_model)
+                            cell_model=cell_model, log_path=log_path)
         ctx = export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log.format,
                            defects=log.defects, late=log.late,
                            prov=provenance(log_path, cfg, rules), force=force, t0=t0,
@@ -363,7 +378,14 @@ def _no_usable_sensor(log_path: Path, pipe: Pipeline, log_format: str = "",
     why = "; ".join(f"{k}: {v.readings} readings, {v.dropped_out_of_range} out of range, "
                     f"{v.dropped_no_pose} without pose, {v.dropped_no_geometry} without a "
                     f"sensor mount" for k, v in seen.items())
-    if pipe.unmounted_frames:
+    drops = [f"{k}: {v.dropped_tf_gap} in a TF gap, {v.dropped_tf_extrapolation} outside TF's "
+             f"time span" for k, v in seen.items()
+             if v.dropped_tf_gap or v.dropped_tf_extrapolation]
+    if drops:
+        why += "; " + "; ".join(drops)
+    if pipe.unmounted_frames and pipe.chain is not None:
+        why += "; " + "; ".join(pipe.chain.why_not(f) for f in sorted(pipe.unmounted_frames))
+    elif pipe.unmounted_frames:
         frames = ", ".join(sorted(pipe.unmounted_frames))
         why += (f"; frame(s) {frames} not connected to {pipe.cfg.pose.body_frame} by /tf or "
                 f"/tf_static")
@@ -383,6 +405,7 @@ def _summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any, late
                 "bytes_skipped": defects.bytes_skipped, "crc_errors": defects.crc_errors,
                 "time_backwards": defects.time_backwards},
         "pose_source": pipe.pose_source,
+        **_pose_summary(pipe),
         "sensors": pipe.summary()["sensors"],
         "map": {
             "cells_defined": int(defined.sum()),
@@ -398,6 +421,14 @@ def _summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any, late
         "liftoffs": len(pipe.liftoffs),
         "provenance": prov,
     }
+
+
+def _pose_summary(pipe: Pipeline) -> dict[str, Any]:
+    """Return the ``pose`` section of summary.json for the tf and odometry sources (else none)."""
+    plan = pipe.pose_plan
+    if plan is None or plan.source == "legs":
+        return {}
+    return {"pose": {"why": plan.why, "chain": plan.chain}}
 
 
 def _picture_jobs(pipe: Pipeline, raster: Any, cfg: Config, log_path: Path) -> list[PictureJob]:

@@ -73,9 +73,20 @@ def _ir() -> RangeSensorConfig:
                              noise_min_m=0.005, noise_max_m=0.02)
 
 
-def _scanner() -> RangeSensorConfig:
-    return RangeSensorConfig(quality=0.7, min_range_m=0.1, max_range_m=30.0,
-                             noise_min_m=0.01, noise_max_m=0.03)
+@dataclass
+class ScannerConfig(RangeSensorConfig):
+    """A scanning sensor: the range sensor's keys, and the echo a multi-echo scan gives."""
+
+    quality: float = _f(0.7, "sensor quality fed to the fuzzy rules (expert knowledge)", 0.0, 1.0)
+    min_range_m: float = _f(0.1, "readings below this (or below the message's range_min) are "
+                                 "dropped and counted", 0.0, 1000.0)
+    max_range_m: float = _f(30.0, "readings above this (or above the message's range_max) are "
+                                  "dropped and counted", 0.0, 1000.0)
+    noise_min_m: float = _f(0.01, "standard deviation of the reading at min range", 0.0, 1.0)
+    noise_max_m: float = _f(0.03, "standard deviation of the reading at max range", 0.0, 1.0)
+    echo: str = _f("first", "the echo of a sensor_msgs/MultiEchoLaserScan beam taken: the first "
+                            "(nearest surface) or the last (through dust, rain, foliage)",
+                   choices=("first", "last"))
 
 
 @dataclass
@@ -93,7 +104,8 @@ class SensorsConfig:
     laser: RangeSensorConfig = _sub(_laser, "the laser distance sensor in the head (paper: "
                                             "20-500 cm, resolution 0.5-3 cm)")
     ir: RangeSensorConfig = _sub(_ir, "the infrared distance sensor in the head")
-    scanner: RangeSensorConfig = _sub(_scanner, "LaserScan and PointCloud2 sensors of other robots")
+    scanner: ScannerConfig = _sub(ScannerConfig, "LaserScan, MultiEchoLaserScan and PointCloud2 "
+                                                 "sensors (2D and 3D lidars, depth cameras)")
     foot: FootSensorConfig = _sub(FootSensorConfig, "foot force sensors")
 
 
@@ -261,10 +273,21 @@ class TopicsConfig:
 class PoseConfig:
     """Where the body pose comes from."""
 
-    source: str = _f("auto", "auto: /tf, then odometry, then leg odometry with the IMU",
+    source: str = _f("auto", "auto: TF joining world and body, then odometry, then leg odometry "
+                             "with the IMU (docs/frames.md)",
                      choices=("auto", "tf", "odometry", "legs"))
-    world_frame: str = _f("odom", "world frame, z up")
-    body_frame: str = _f("base_link", "body frame, x forward")
+    world_frame: str = _f("odom", "world frame, z up (a leading slash and tf_prefix are "
+                                  "ignored)")
+    body_frame: str = _f("base_link", "body frame, x forward; the world frame itself for a "
+                                      "sensor on a fixed base")
+    tf_prefix: str = _f("", "removed from the front of every frame name, the log's and these "
+                            "(ROS 1 tf_prefix: 'robot1' turns '/robot1/laser' into 'laser')")
+    max_tf_gap_s: float = _f(0.5, "a reading between two samples of a moving TF edge further "
+                                  "apart than this is dropped (counted as tf_gap)", 0.0, 3600.0)
+    max_tf_extrapolation_s: float = _f(0.1, "a reading this much before the first or after the "
+                                            "last sample of a moving TF edge takes that sample; "
+                                            "further it is dropped (tf_extrapolation)",
+                                       0.0, 3600.0)
     calibrate_at_rest: bool = _f(True, "leg odometry: while the robot stands still on all feet "
                                        "at the start of the log, take the ground as level and "
                                        "calibrate the IMU's gyro and accelerometer biases "

@@ -31,8 +31,16 @@ from aigtool.grid.globalmap import GlobalMap
 from aigtool.grid.integrate import Integrator, integrate_batches
 from aigtool.ingest.records import Record, ScanRequest, Transform
 from aigtool.robot import RobotModel
-from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
+from aigtool.robot.framepose import ChainPose, PosePlan, new_buffer
+from aigtool.robot.posestate import (
+    ContactSamples,
+    LegSamples,
+    PoseSamples,
+    PoseState,
+    SegmentPoses,
+)
 from aigtool.robot.tf import TfTree
+from aigtool.robot.tfbuffer import TfBuffer
 from aigtool.rules import gain_table
 from aigtool.sensors import SENSORS, qualities
 
@@ -67,11 +75,17 @@ class Pipeline:
     cell_model : CellModel, optional
         The cell-update model (:mod:`aigtool.grid.models`, docs/models.md); None = the AIG
         (:class:`~aigtool.grid.integrate.Integrator` with the rules' gain table).
+    tf_buffer : TfBuffer, optional
+        With the ``tf`` and ``odometry`` sources: the transforms of the whole log
+        (:func:`aigtool.robot.framepose.buffer_for`), so that every reading interpolates TF at
+        its stamp. Without it the pipeline collects them as records come, and a reading sees
+        the transforms before it in the record order (docs/frames.md).
     """
 
     def __init__(self, cfg: Config, rules: RuleSet, *, pose_source: str = "legs",
                  on_liftoff: Callable[[Pipeline, LiftOff], None] | None = None,
-                 gains: GainTable | None = None, cell_model: Any = None) -> None:
+                 gains: GainTable | None = None, cell_model: Any = None,
+                 tf_buffer: TfBuffer | None = None) -> None:
         self.pose_state = PoseState(pose_source, cfg.pose, cfg.robot.max_speed_mps)
         self.cfg = cfg
         self.rules = rules
@@ -90,10 +104,18 @@ class Pipeline:
         self.liftoffs: list[LiftOff] = []
         self.scan_requests: list[ScanRequest] = []
         self.unmounted_frames: set[str] = set()  # sensor frames TF never connected to the body
+        # the tf and odometry sources: every sensor placed through the TF chain (docs/frames.md)
+        self.chain: ChainPose | None = None
+        if pose_source in ("tf", "odometry"):
+            self.chain = ChainPose(tf_buffer if tf_buffer is not None else new_buffer(cfg.pose),
+                                   cfg.pose, complete=tf_buffer is not None,
+                                   odometry=pose_source == "odometry")
+        self._position = 0  # records fed so far: the next chunk's first position
+        self.pose_plan: PosePlan | None = None  # what chose the source (set by the build)
         self._splitter = Splitter(pose_source, cfg.pose.world_frame, cfg.pose.body_frame,
-                                  self.tf)
+                                  self.tf, self.chain)
         self._measure = Measurements(cfg, self.model, self.tf, self.counts,
-                                     self.unmounted_frames)
+                                     self.unmounted_frames, self.chain)
         self._force_threshold_n = cfg.sensors.foot.contact_force_n
         self._last_cell = np.full(3, np.iinfo(np.int64).min, dtype=np.int64)
 
@@ -112,6 +134,13 @@ class Pipeline:
     def feed(self, records: Sequence[Record]) -> None:
         """Apply a chunk of records, already in apply order (:mod:`aigtool.ingest.order`)."""
         if not records:
+            return
+        if self.chain is not None:
+            # Every transform is in the buffer with its place in the record order: one segment.
+            self.chain.base = self._position
+            self.chain.feed(records)
+            self._feed_segment(records)
+            self._position += len(records)
             return
         # Transforms that change the tree (mounts) split the chunk, so each measurement sees
         # the tree as it stood at its place in the record order.
@@ -166,7 +195,7 @@ class Pipeline:
         if state.source == "legs":
             samples = state.leg_poses(legs, contacts, cols.imu.samples())
         else:
-            samples = cols.poses.samples()
+            samples = self._chain_samples(cols.poses.samples(), records[0].t_ns)
         poses = state.advance(samples)
         batches, liftoffs = self._measurements(cols, contacts, legs, poses)
         # carry the state to the next segment
@@ -174,6 +203,17 @@ class Pipeline:
         self._measure.carry_head(cols.head)
         self._run(batches.table(), poses.seq, poses.poses[:, :3, 3], liftoffs)
         state.finish(poses)
+
+    def _chain_samples(self, candidates: PoseSamples, t0_ns: int) -> PoseSamples:
+        """Return the body poses of a segment from the TF chain (the tf and odometry sources)."""
+        chain = self.chain
+        assert chain is not None
+        seq, t, poses = chain.body_poses(candidates.seq, candidates.t_ns)
+        if self.pose_state.pose is None and not len(seq) and not chain.moves:
+            # a chain that never moves (a fixed base): one pose, at the first record it is known
+            first = chain.body_poses(np.zeros(1, dtype=np.int64), np.array([t0_ns]))
+            seq, t, poses = first
+        return PoseSamples(seq, t, poses)
 
     def _measurements(self, cols: SegmentColumns, contacts: ContactSamples, legs: LegSamples,
                       poses: SegmentPoses) -> tuple[Batches, list[tuple[int, LiftOff]]]:

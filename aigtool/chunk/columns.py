@@ -29,6 +29,7 @@ from aigtool.ingest.records import (
     Transform,
 )
 from aigtool.robot import RobotModel
+from aigtool.robot.framepose import ChainPose
 from aigtool.robot.kinematics import LEG_JOINT_NAMES
 from aigtool.robot.posestate import ContactSamples, ImuSamples, LegSamples, PoseSamples
 from aigtool.robot.tf import TfTree
@@ -168,13 +169,19 @@ class Splitter:
     tf : TfTree
         The mounts: a laser or IR range in a frame TF does not connect to the body is taken as
         a head range.
+    chain : ChainPose, optional
+        With the tf and odometry sources: which transforms and odometry records are body pose
+        samples (a moving edge of the chain world -> body), and which frames TF connects. Its
+        pose samples are placeholders; the pipeline evaluates the chain at their stamps.
     """
 
-    def __init__(self, pose_source: str, world_frame: str, body_frame: str, tf: TfTree) -> None:
+    def __init__(self, pose_source: str, world_frame: str, body_frame: str, tf: TfTree,
+                 chain: ChainPose | None = None) -> None:
         self.pose_source = pose_source
         self.world_frame = world_frame
         self.body_frame = body_frame
         self.tf = tf
+        self.chain = chain
         self._legs = {leg: i for i, leg in enumerate(LEG_NAMES)}
         self._joint_index: dict[tuple[str, ...], tuple[I64 | None, int, int]] = {}
 
@@ -208,6 +215,9 @@ class Splitter:
         hr_seq, hr_rec = c.head_ranges.seq.append, c.head_ranges.rec.append
         fr_seq, fr_rec = c.frame_readings.seq.append, c.frame_readings.rec.append
         layouts = self._joint_index
+        chain = self.chain
+        if chain is not None:
+            placeholder = np.eye(4)
         for seq, rec in enumerate(records):
             kind = type(rec)
             if kind is FootForce:
@@ -236,7 +246,8 @@ class Splitter:
                 assert isinstance(rec, Range)
                 if rec.frame_id.lstrip("/") in HEAD_FRAMES or (
                         rec.sensor in ("laser", "ir")
-                        and self.tf.lookup(body, rec.frame_id) is None):
+                        and (not chain.connected(rec.frame_id) if chain is not None
+                             else self.tf.lookup(body, rec.frame_id) is None)):
                     hr_seq(seq)
                     hr_rec(rec)
                 else:
@@ -250,12 +261,23 @@ class Splitter:
                 imu_accel(rec.linear_acceleration_mps2)
             elif kind is Transform:  # a pose transform (the others split the chunk)
                 assert isinstance(rec, Transform)
+                if chain is not None:
+                    if chain.is_pose_record(rec):
+                        pose_seq(seq)
+                        pose_t(rec.t_ns)
+                        pose_mat(placeholder)
+                    continue
                 pose_seq(seq)
                 pose_t(rec.t_ns)
                 pose_mat(pose_from_quat(rec.translation_m, rec.rotation_xyzw))
             elif kind is Odometry:
                 assert isinstance(rec, Odometry)
-                if (odometry_poses and rec.child.lstrip("/") == body
+                if chain is not None:
+                    if chain.is_pose_record(rec):
+                        pose_seq(seq)
+                        pose_t(rec.t_ns)
+                        pose_mat(placeholder)
+                elif (odometry_poses and rec.child.lstrip("/") == body
                         and rec.parent.lstrip("/") == world):
                     pose_seq(seq)
                     pose_t(rec.t_ns)

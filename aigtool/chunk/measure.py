@@ -21,6 +21,7 @@ from aigtool.config import LEG_NAMES, Config
 from aigtool.grid.fuzzy import SENSOR_IR, SENSOR_LASER, SENSOR_SCANNER
 from aigtool.ingest.records import LaserScan, PointCloud, Range, Record
 from aigtool.robot import RobotModel
+from aigtool.robot.framepose import ChainPose
 from aigtool.robot.observe import frame_rays_world, head_rays_world, scan_directions, valid_ranges
 from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
 from aigtool.robot.tf import TfTree
@@ -41,6 +42,8 @@ class SensorCounts:
     dropped_out_of_range: int = 0
     dropped_no_pose: int = 0
     dropped_no_geometry: int = 0
+    dropped_tf_gap: int = 0
+    dropped_tf_extrapolation: int = 0
     clipped_by_window: int = 0
     cells_updated: int = 0
 
@@ -70,10 +73,15 @@ class Measurements:
         The counts per sensor name, updated in place.
     unmounted_frames : set of str
         Collects the sensor frames TF never connected to the body.
+    chain : ChainPose, optional
+        With the tf and odometry sources: each reading is placed by world <- its frame at its
+        stamp, through the TF chain (docs/frames.md).
     """
 
     def __init__(self, cfg: Config, model: RobotModel, tf: TfTree,
-                 counts: dict[str, SensorCounts], unmounted_frames: set[str]) -> None:
+                 counts: dict[str, SensorCounts], unmounted_frames: set[str],
+                 chain: ChainPose | None = None) -> None:
+        self.chain = chain
         self.cfg = cfg
         self.model = model
         self.tf = tf
@@ -165,7 +173,10 @@ class Measurements:
             scfg = getattr(self.cfg.sensors, "ir" if rec.sensor == "ir" else "laser")
             directions = np.array([[1.0, 0.0, 0.0]])
             ranges = np.array([rec.range_m])
-            lo, hi = scfg.min_range_m, scfg.max_range_m
+            # the message's own limits, where it gives them, narrow the configured ones
+            lo = max(scfg.min_range_m, rec.min_range_m)
+            hi = min(scfg.max_range_m, rec.max_range_m) if rec.max_range_m > 0 else \
+                scfg.max_range_m
             name = "ir" if rec.sensor == "ir" else "laser"
         elif isinstance(rec, LaserScan):
             name, kind = "scanner", SENSOR_SCANNER
@@ -191,15 +202,25 @@ class Measurements:
         counts.dropped_out_of_range += int((~ok).sum())
         if not ok.any():
             return
-        mount = self.tf.lookup(body, rec.frame_id)
+        if self.chain is not None:
+            mount, why = self.chain.world_from(rec.frame_id, rec.t_ns, seq)
+        else:
+            mount, why = self.tf.lookup(body, rec.frame_id), ""
         if mount is None:
-            counts.dropped_no_geometry += int(ok.sum())
-            self.unmounted_frames.add(rec.frame_id.lstrip("/"))
+            if why == "tf_gap":
+                counts.dropped_tf_gap += int(ok.sum())
+            elif why == "tf_extrapolation":
+                counts.dropped_tf_extrapolation += int(ok.sum())
+            else:
+                counts.dropped_no_geometry += int(ok.sum())
+                self.unmounted_frames.add(rec.frame_id.lstrip("/"))
             return
         pose, motion, have = poses.latest(np.array([seq], dtype=np.int64))
         if not have[0]:
             counts.dropped_no_pose += int(ok.sum())
             return
+        if self.chain is not None:  # `mount` is world <- sensor at the reading's stamp
+            pose = np.eye(4)[None]
         origin, ends = frame_rays_world(mount, pose[0], directions[ok], ranges[ok])
         batches.add_rays(np.array([seq]), np.array([kind]), np.array([rec.t_ns]), motion[:1],
                          np.repeat(origin[None], len(ends), 0), ends, np.array([len(ends)]))

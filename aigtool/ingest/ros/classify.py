@@ -55,11 +55,14 @@ class TopicRole:
         The sensor kind of a Range topic named by its topic key (None: from radiation_type).
     static : bool
         TF on ``topics.tf_static``.
+    last_echo : bool
+        A MultiEchoLaserScan gives the last echo of each beam (``sensors.scanner.echo``).
     """
 
     leg: str | None = None
     sensor: str | None = None
     static: bool = False
+    last_echo: bool = False
 
 
 def foot_topic_regex(cfg: Config) -> re.Pattern[str]:
@@ -104,7 +107,7 @@ def classify(topic: str, msgtype: str, cfg: Config) -> Usage:
     if kind == "Transform":
         return Usage(kind, "(static)" if t == norm_topic(cfg.topics.tf_static) else "")
     if msgtype == MULTI_ECHO:
-        return Usage(kind, "(first echo)")
+        return Usage(kind, f"({cfg.sensors.scanner.echo} echo)")
     return Usage(kind)
 
 
@@ -118,7 +121,8 @@ def topic_role(topic: str, msgtype: str, cfg: Config) -> TopicRole:
         leg = m.group("leg") if m and m.group("leg") else None
     elif msgtype == RANGE:
         sensor = range_kind_by_topic(t, cfg)
-    return TopicRole(leg, sensor, t == norm_topic(cfg.topics.tf_static))
+    return TopicRole(leg, sensor, t == norm_topic(cfg.topics.tf_static),
+                     cfg.sensors.scanner.echo == "last")
 
 
 def leg_from_frame(frame: str) -> str | None:

@@ -430,8 +430,8 @@ def odometry_decoder(topic: str, cdr: bool) -> Decoder:
     return decode
 
 
-def scan_decoder(topic: str, multi_echo: bool, cdr: bool) -> Decoder:
-    """Return the decoder of a LaserScan topic, or of a MultiEchoLaserScan (first echoes)."""
+def scan_decoder(topic: str, multi_echo: bool, cdr: bool, last_echo: bool = False) -> Decoder:
+    """Return the decoder of a LaserScan topic, or of a MultiEchoLaserScan (first or last echo)."""
     def decode(buf: bytes, log_ns: int) -> Sequence[Record] | str:
         if cdr:
             stamp, frame, pos = _cdr_header(buf)
@@ -454,7 +454,7 @@ def scan_decoder(topic: str, multi_echo: bool, cdr: bool) -> Decoder:
                     pos += (4 - pos) & 3
                 (c,) = unpack_u32(buf, pos)
                 if c:
-                    first[i] = unpack_f32(buf, pos + 4)[0]
+                    first[i] = unpack_f32(buf, pos + 4 * (c if last_echo else 1))[0]
                 pos += 4 + 4 * c
             if pos > len(buf):
                 raise DecodeError(f"echoes overrun the message ({pos} of {len(buf)} bytes)")
@@ -484,4 +484,4 @@ def fast_decoder(msgtype: str, topic: str, role: TopicRole, cdr: bool
         return tf_decoder(topic, role.static, cdr), None
     if msgtype == ODOMETRY:
         return odometry_decoder(topic, cdr), None
-    return scan_decoder(topic, msgtype == MULTI_ECHO, cdr), None
+    return scan_decoder(topic, msgtype == MULTI_ECHO, cdr, role.last_echo), None

@@ -120,7 +120,7 @@ def cloud_points(fields: Sequence[tuple[str, int, int, int]], is_bigendian: bool
 
 def record_from_object(msgtype: str, msg: Any, topic: str, log_ns: int, *,
                        leg: str | None = None, sensor: str | None = None,
-                       static: bool = False) -> Sequence[Record] | str:
+                       static: bool = False, last_echo: bool = False) -> Sequence[Record] | str:
     """Return the records of one deserialised rosbags message, or the reason it is skipped.
 
     Parameters
@@ -133,9 +133,9 @@ def record_from_object(msgtype: str, msg: Any, topic: str, log_ns: int, *,
         The topic, stored as the records' ``source``.
     log_ns : int
         Log time, used when the header stamp is zero.
-    leg, sensor, static
+    leg, sensor, static, last_echo
         What the topic decides (see :func:`classify`): the foot of a WrenchStamped topic, the
-        sensor of a Range topic, whether TF is static.
+        sensor of a Range topic, whether TF is static, which echo of a MultiEchoLaserScan.
     """
     if msgtype == JOINT_STATE:
         names = tuple(str(n) for n in msg.name)
@@ -183,11 +183,12 @@ def record_from_object(msgtype: str, msg: Any, topic: str, log_ns: int, *,
                           float(msg.range_min), float(msg.range_max),
                           np.asarray(msg.ranges, dtype=np.float64).copy(), topic),)
     if msgtype == MULTI_ECHO:
-        first = np.array([e.echoes[0] if len(e.echoes) else math.nan for e in msg.ranges],
-                         dtype=np.float64)
+        k = -1 if last_echo else 0
+        echo = np.array([e.echoes[k] if len(e.echoes) else math.nan for e in msg.ranges],
+                        dtype=np.float64)
         return (LaserScan(_obj_stamp(msg.header, log_ns), norm_frame(msg.header.frame_id),
                           float(msg.angle_min), float(msg.angle_increment),
-                          float(msg.range_min), float(msg.range_max), first, topic),)
+                          float(msg.range_min), float(msg.range_max), echo, topic),)
     if msgtype == POINT_CLOUD2:
         fields = [(f.name, int(f.offset), int(f.datatype), int(f.count)) for f in msg.fields]
         pts = cloud_points(fields, bool(msg.is_bigendian), int(msg.point_step),

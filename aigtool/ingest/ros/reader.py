@@ -97,7 +97,8 @@ def make_decoders(conn: RosConnection, cfg: Config, resolver: TypeResolver
         store = resolved.store  # built on first use
         msg = store.deserialize_cdr(buf, msgtype) if cdr else store.deserialize_ros1(buf, msgtype)
         return record_from_object(msgtype, msg, topic, log_ns, leg=role.leg,
-                                  sensor=role.sensor, static=role.static)
+                                  sensor=role.sensor, static=role.static,
+                                  last_echo=role.last_echo)
 
     if not resolved.standard or msgtype not in FAST_TYPES:
         return generic, None, usage, resolved
