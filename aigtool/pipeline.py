@@ -80,12 +80,16 @@ class Pipeline:
         (:func:`aigtool.robot.framepose.buffer_for`), so that every reading interpolates TF at
         its stamp. Without it the pipeline collects them as records come, and a reading sees
         the transforms before it in the record order (docs/frames.md).
+    dry : bool
+        Count what the grid would receive, and update no map (``aigtool info``'s prediction of
+        a build: the counts are the build's).
     """
 
     def __init__(self, cfg: Config, rules: RuleSet, *, pose_source: str = "legs",
                  on_liftoff: Callable[[Pipeline, LiftOff], None] | None = None,
                  gains: GainTable | None = None, cell_model: Any = None,
-                 tf_buffer: TfBuffer | None = None) -> None:
+                 tf_buffer: TfBuffer | None = None, dry: bool = False) -> None:
+        self.dry = dry
         self.pose_state = PoseState(pose_source, cfg.pose, cfg.robot.max_speed_mps)
         self.cfg = cfg
         self.rules = rules
@@ -201,7 +205,10 @@ class Pipeline:
         # carry the state to the next segment
         state.carry_legs(legs, contacts)
         self._measure.carry_head(cols.head)
-        self._run(batches.table(), poses.seq, poses.poses[:, :3, 3], liftoffs)
+        if self.dry:
+            self._count(batches.table())
+        else:
+            self._run(batches.table(), poses.seq, poses.poses[:, :3, 3], liftoffs)
         state.finish(poses)
 
     def _chain_samples(self, candidates: PoseSamples, t0_ns: int) -> PoseSamples:
@@ -281,6 +288,15 @@ class Pipeline:
                 if self.on_liftoff is not None:
                     self.on_liftoff(self, event)
         self._flush(table, done, len(b_seq))
+
+    def _count(self, table: dict[str, Any]) -> None:
+        """Count the readings the batches give the grid, as :meth:`_flush` does (a dry run)."""
+        kinds = table["kind"]
+        used = np.where(table["is_foot"], 1, table["stop"] - table["start"])
+        for kind, name in SENSOR_NAMES.items():
+            sel = kinds == kind
+            if sel.any():
+                self.counts[name].used += int(used[sel].sum())
 
     def _flush(self, table: dict[str, Any], lo: int, hi: int) -> None:
         if hi <= lo:

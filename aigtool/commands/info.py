@@ -27,18 +27,28 @@ def command(log: Path, as_json: bool, config_path: Path | None, strict: bool) ->
     ignores and why, and what is wrong with the log: bytes skipped, CRC errors, header stamps
     going backwards, gaps over 1 s. Topic names come from the [topics] table of --config.
 
+    Then what `aigtool build` will do with the log under --config: the TF tree with the rate
+    of each edge, the pose source and its chain of frames, each sensor frame's chain to the
+    world, and how many readings the build will use and why it drops the others (the build's
+    own counts, from a dry run). When nothing would be mapped, it prints config lines that
+    would map the log (docs/frames.md).
+
     Examples:
 
     \b
       aigtool info sample_logs/parcours/parcours.mcap
       aigtool info sample_logs/parcours/parcours_ros2 --json
     """
+    from aigtool.chunk.predict import predict_build, prediction_text
     from aigtool.ingest.describe import describe_log, report_json, report_text
     from aigtool.ingest.log import strict_reading
 
+    cfg = resolve_config(config_path)
     with strict_reading(strict):
-        report = describe_log(log, cfg=resolve_config(config_path))
+        report = describe_log(log, cfg=cfg)
+        prediction = predict_build(log, cfg)
     if as_json:
-        click.echo(json.dumps(report_json(report), indent=2, allow_nan=False))
+        click.echo(json.dumps({**report_json(report), "pose": prediction}, indent=2,
+                              allow_nan=False))
     else:
-        click.echo(report_text(report), nl=False)
+        click.echo(report_text(report) + "\n" + prediction_text(prediction), nl=False)
