@@ -14,6 +14,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
+from aigtool.chunk.columns import HEAD_FRAMES
 from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.records import LaserScan, PointCloud, Range, Record
@@ -32,14 +33,14 @@ def _tree(buf: TfBuffer) -> list[dict[str, Any]]:
     roots = sorted(f for f in buf.frames() if buf.parent_of(f) is None)
 
     def walk(frame: str, depth: int, seen: set[str]) -> None:
-        for child in sorted(children.get(frame, [])):
+        for i, child in enumerate(sorted(children.get(frame, []))):
             if child in seen:
                 continue
             seen.add(child)
             edge = buf.edges[child]
             out.append({"parent": frame, "child": child, "depth": depth,
-                        "static": edge.static, "samples": len(edge.t),
-                        "rate_hz": edge.rate_hz()})
+                        "first": depth == 0 and i == 0, "static": edge.static,
+                        "samples": len(edge.t), "rate_hz": edge.rate_hz()})
             walk(child, depth + 1, seen)
 
     for root in roots:
@@ -124,10 +125,12 @@ def predict_build(log_path: Path, cfg: Config) -> dict[str, Any]:
         out.update(_dry_run(ordered, cfg, log_path))
     except IngestError as exc:
         out["error"] = str(exc).removeprefix(f"{log_path}: ")
-    world = buf.norm(cfg.pose.world_frame)
+    # a sensor's chain starts at the world (tf, odometry) or at the body (leg odometry)
+    start = buf.norm(cfg.pose.world_frame if out["source"] in ("tf", "odometry")
+                     else cfg.pose.body_frame)
     for (topic, frame), n in sorted(sensors.items()):
         f = buf.norm(frame)
-        chain = buf.chain(world, f) if out["source"] in ("tf", "odometry") else None
+        chain = buf.chain(start, f) if f not in HEAD_FRAMES else None
         out["frames"].append({"topic": topic, "frame": f, "messages": n, "chain": chain})
     used = sum(v["used"] for v in out["sensors"].values())
     if not used:
@@ -147,7 +150,7 @@ def prediction_text(pred: dict[str, Any]) -> str:
     for e in pred["tree"]:
         rate = "static" if e["static"] else (f"{e['rate_hz']:.1f} Hz" if e["rate_hz"]
                                              else f"{e['samples']} sample(s)")
-        if e["depth"] == 0:
+        if e["first"]:
             lines.append(f"  {e['parent']}")
         lines.append(f"  {'   ' * e['depth']}+- {e['child']}  ({rate})")
     lines.append("")
@@ -158,7 +161,9 @@ def prediction_text(pred: dict[str, Any]) -> str:
         lines.append(f"pose: {pred['source']} ({pred['why']}){chain}")
     for fr in pred["frames"]:
         where = (" -> ".join(fr["chain"]) if fr["chain"] else
-                 pred["unconnected"].get(fr["frame"], "placed by the pose source"))
+                 pred["unconnected"].get(fr["frame"], "on the sensor head (joint states)"
+                                         if fr["frame"] in HEAD_FRAMES else
+                                         "in no TF tree of the pose's frames"))
         lines.append(f"  {fr['topic']} (frame {fr['frame']}): {where}")
     lines.append("")
     lines.append("the build will use" if pred["sensors"] else "the build will use: nothing")
