@@ -265,6 +265,9 @@ class TopicsConfig:
     tf: str = _f("/tf", "tf2_msgs/TFMessage")
     tf_static: str = _f("/tf_static", "tf2_msgs/TFMessage, latched mounts")
     odometry: str = _f("/odom", "nav_msgs/Odometry")
+    pose: str = _f("/pose", "geometry_msgs/PoseStamped or PoseWithCovarianceStamped: the body's "
+                            "pose in the message's frame (other topics of these types are "
+                            "ignored)")
     scan: str = _f("/scan", "sensor_msgs/LaserScan (other robots)")
     points: str = _f("/points", "sensor_msgs/PointCloud2 (other robots)")
 

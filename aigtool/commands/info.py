@@ -51,4 +51,4 @@ def command(log: Path, as_json: bool, config_path: Path | None, strict: bool) ->
         click.echo(json.dumps({**report_json(report), "pose": prediction}, indent=2,
                               allow_nan=False))
     else:
-        click.echo(report_text(report) + "\n" + prediction_text(prediction), nl=False)
+        click.echo(report_text(report, prediction_text(prediction)), nl=False)

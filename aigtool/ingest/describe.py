@@ -281,8 +281,11 @@ def _table(rows: list[list[str]], right: set[int]) -> list[str]:
     return out
 
 
-def report_text(rep: LogReport) -> str:
-    """Return the report as the text `aigtool info` prints."""
+def report_text(rep: LogReport, prediction: str = "") -> str:
+    """Return the report as the text `aigtool info` prints.
+
+    `prediction` (lines ending in a newline: what the build will do) goes before the defects.
+    """
     lines = [rep.path,
              f"  format    {rep.format} ({rep.detail})",
              f"  size      {_human_bytes(rep.size_bytes)}",
@@ -313,6 +316,9 @@ def report_text(rep: LogReport) -> str:
         for t in ignored:
             lines.append(f"  {t.name}: {t.reason}")
     lines.append("")
+    if prediction:
+        lines += prediction.splitlines()
+        lines.append("")
     defects = []
     if rep.bytes_skipped:
         defects.append(f"  bytes skipped: {rep.bytes_skipped:,}")

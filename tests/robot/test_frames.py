@@ -8,6 +8,7 @@ height cell, and the counts must say what was dropped and why (docs/frames.md).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import json
 from pathlib import Path
@@ -164,3 +165,15 @@ def test_a_tf_cycle_is_one_line_naming_a_frame(tmp_path: Path) -> None:
     lines = err.strip().splitlines()
     assert code != 0 and len(lines) == 1, err
     assert "cycle" in lines[0] and any(f"'{f}'" in lines[0] for f in ("laser", "mast", "post"))
+
+
+def test_a_pose_topic_without_child_frame_is_the_body_pose(rules) -> None:
+    # geometry_msgs/PoseStamped decodes to an Odometry record with no child: the body's pose
+    scene = SCENES["odometry_pose"]()
+    from aigtool.ingest.records import Odometry
+    recs = [dataclasses.replace(r, child="") if isinstance(r, Odometry) else r
+            for r in scene.records]
+    cfg = load_config(None)
+    pipe = run_pipeline(recs, cfg, rules)
+    assert pipe.pose_source == "odometry" and pipe.counts["scanner"].used > 0
+    check_map(pipe)

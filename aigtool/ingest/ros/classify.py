@@ -12,7 +12,14 @@ import re
 from dataclasses import dataclass
 
 from aigtool.config import LEG_NAMES, Config
-from aigtool.ingest.ros.names import MAPPED_TYPES, MULTI_ECHO, RANGE, WRENCH_STAMPED, norm_topic
+from aigtool.ingest.ros.names import (
+    MAPPED_TYPES,
+    MULTI_ECHO,
+    POSE_TYPES,
+    RANGE,
+    WRENCH_STAMPED,
+    norm_topic,
+)
 from aigtool.sensors import SENSORS, kinds_of
 
 #: radiation_type values as sensor_msgs/Range names them.
@@ -108,6 +115,11 @@ def classify(topic: str, msgtype: str, cfg: Config) -> Usage:
         return Usage(kind, "(static)" if t == norm_topic(cfg.topics.tf_static) else "")
     if msgtype == MULTI_ECHO:
         return Usage(kind, f"({cfg.sensors.scanner.echo} echo)")
+    if msgtype in POSE_TYPES:
+        if t != norm_topic(cfg.topics.pose):
+            return Usage("", reason=f"{msgtype.rsplit('/', 1)[-1]} on a topic other than "
+                                    f"topics.pose ({cfg.topics.pose})")
+        return Usage(kind, "(the body's pose)")
     return Usage(kind)
 
 

@@ -39,6 +39,7 @@ from aigtool.ingest.ros.names import (
     MULTI_ECHO,
     ODOMETRY,
     POINT_CLOUD2,
+    POSE_TYPES,
     RANGE,
     TF_TYPES,
     WRENCH_STAMPED,
@@ -177,6 +178,11 @@ def record_from_object(msgtype: str, msg: Any, topic: str, log_ns: int, *,
         return (Odometry(_obj_stamp(msg.header, log_ns), norm_frame(msg.header.frame_id),
                          norm_frame(msg.child_frame_id), _vec3(pose.position),
                          _quat(pose.orientation), topic),)
+    if msgtype in POSE_TYPES:
+        # no child frame: the body's pose in header.frame_id (docs/frames.md)
+        pose = msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose
+        return (Odometry(_obj_stamp(msg.header, log_ns), norm_frame(msg.header.frame_id), "",
+                         _vec3(pose.position), _quat(pose.orientation), topic),)
     if msgtype == LASER_SCAN:
         return (LaserScan(_obj_stamp(msg.header, log_ns), norm_frame(msg.header.frame_id),
                           float(msg.angle_min), float(msg.angle_increment),

@@ -13,12 +13,17 @@ IMU = "sensor_msgs/msg/Imu"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 TF1_MESSAGE = "tf/msg/tfMessage"
 ODOMETRY = "nav_msgs/msg/Odometry"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
+POSE_TYPES = (POSE_STAMPED, POSE_COV_STAMPED)
+"""Pose messages without a child frame: on ``topics.pose`` they are the body's pose."""
 
 #: message type -> Record type it maps to
 MAPPED_TYPES: dict[str, str] = {
     JOINT_STATE: "JointState", WRENCH_STAMPED: "FootForce", RANGE: "Range", IMU: "Imu",
     TF_MESSAGE: "Transform", TF1_MESSAGE: "Transform", ODOMETRY: "Odometry",
     LASER_SCAN: "LaserScan", MULTI_ECHO: "LaserScan", POINT_CLOUD2: "PointCloud",
+    POSE_STAMPED: "Odometry", POSE_COV_STAMPED: "Odometry",
 }
 
 #: types with hand-written decoders (the high-rate sensors, and the types whose generic
@@ -32,7 +37,8 @@ TF_TYPES = (TF_MESSAGE, TF1_MESSAGE)
 """The two names of the TF message (ROS 2 tf2_msgs, ROS 1 tf)."""
 
 __all__ = ["FAST_TYPES", "IMU", "JOINT_STATE", "LASER_SCAN", "LAYOUT_ALIASES", "MAPPED_TYPES",
-           "MULTI_ECHO", "ODOMETRY", "POINT_CLOUD2", "RANGE", "TF1_MESSAGE", "TF_MESSAGE",
+           "MULTI_ECHO", "ODOMETRY", "POINT_CLOUD2", "POSE_COV_STAMPED", "POSE_STAMPED",
+           "POSE_TYPES", "RANGE", "TF1_MESSAGE", "TF_MESSAGE",
            "TF_TYPES", "WRENCH_STAMPED", "norm_frame", "norm_topic", "normalize_msgtype",
            "ros1_msgtype"]
 
