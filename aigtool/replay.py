@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from aigtool.build import CHUNK_RECORDS, pose_source_for, read_log
+from aigtool.build import CHUNK_RECORDS, pose_plan_for, read_log
 from aigtool.config import Config
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
@@ -134,7 +134,8 @@ def replay_log(log_path: Path, cfg: Config, rules: RuleSet, *, every_s: float,
     from aigtool.robot.transforms import matrix_to_quat_xyzw
 
     ordered = read_log(log_path, cfg).ordered
-    pipe = Pipeline(cfg, rules, pose_source=pose_source_for(cfg, ordered))
+    plan = pose_plan_for(cfg, ordered, log_path)  # the build's pose, TF interpolated alike
+    pipe = Pipeline(cfg, rules, pose_source=plan.source, tf_buffer=plan.buffer)
     times = np.fromiter((r.t_ns for r in ordered), dtype=np.int64, count=len(ordered))
     snapshots: list[tuple[int, Map2D]] = []
     pose_t: list[int] = []

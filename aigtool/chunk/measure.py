@@ -100,6 +100,8 @@ class Measurements:
         seqs = np.asarray(ranges.seq, dtype=np.int64)
         recs: list[Range] = ranges.rec  # type: ignore[assignment]
         r = np.fromiter((x.range_m for x in recs), dtype=np.float64, count=len(recs))
+        msg_lo = np.fromiter((x.min_range_m for x in recs), dtype=np.float64, count=len(recs))
+        msg_hi = np.fromiter((x.max_range_m for x in recs), dtype=np.float64, count=len(recs))
         sensor = np.array([HEAD_FRAMES.get(x.frame_id.lstrip("/"), x.sensor) for x in recs])
         # head angles just before each reading
         h_seq = np.asarray(head.seq, dtype=np.int64)
@@ -119,7 +121,10 @@ class Measurements:
             n_sel = int(sel.sum())
             counts.messages += n_sel
             counts.readings += n_sel
-            ok_range = valid_ranges(r, scfg.min_range_m, scfg.max_range_m)
+            # the message's own limits, where it gives them, narrow the configured ones
+            lo = np.maximum(scfg.min_range_m, msg_lo)
+            hi = np.where(msg_hi > 0, np.minimum(scfg.max_range_m, msg_hi), scfg.max_range_m)
+            ok_range = valid_ranges(r, lo, hi)
             counts.dropped_out_of_range += int((sel & ~ok_range).sum())
             counts.dropped_no_geometry += int((sel & ok_range & ~have_head).sum())
             counts.dropped_no_pose += int((sel & ok_range & have_head & ~have_pose).sum())

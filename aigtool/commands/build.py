@@ -29,7 +29,7 @@ def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None)
     log, m = summary["log"], summary["map"]
     lines = [f"log        {log['path']} ({log['format']}, {log['duration_s']:.1f} s, "
              f"{log['records']} records)",
-             f"pose       {summary['pose_source']}"]
+             f"pose       {summary['pose_source']}" + _chain(summary)]
     lines += order_lines(log)
     lines.append("sensor     readings      used   out-of-range   no-pose   cells-updated")
     for name, s in summary["sensors"].items():
@@ -37,6 +37,13 @@ def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None)
             lines.append(f"{name:<10} {s['readings']:>8} {s['used']:>9} "
                          f"{s['dropped_out_of_range']:>14} {s['dropped_no_pose']:>9} "
                          f"{s['cells_updated']:>15}")
+    for name, s in summary["sensors"].items():
+        tf_drops = [(s.get("dropped_tf_gap", 0), "in a TF gap"),
+                    (s.get("dropped_tf_extrapolation", 0), "outside TF's time span"),
+                    (s.get("dropped_no_geometry", 0), "without a sensor mount")]
+        if any(n for n, _ in tf_drops[:2]):
+            lines.append(f"{name:<10} dropped " + ", ".join(f"{n} {why}" for n, why in tf_drops
+                                                             if n) + " (docs/frames.md)")
     cm = m["credibility_mean"]
     lines.append(f"map        {m['cells_defined']} cells defined, {m['cells_classified']} "
                  f"classified, mean credibility {cm if cm is None else f'{cm:.3f}'}")
@@ -44,6 +51,11 @@ def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None)
         lines.append(f"time       {timing['wall_time_s']:.2f} s wall, "
                      f"{timing['real_time_factor']}x real time")
     return "\n".join(lines)
+
+
+def _chain(summary: dict[str, Any]) -> str:
+    pose = summary.get("pose")
+    return f": {' -> '.join(pose['chain'])}" if pose and pose.get("chain") else ""
 
 
 def order_lines(log: dict[str, Any]) -> list[str]:

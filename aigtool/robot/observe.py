@@ -66,8 +66,11 @@ def scan_directions(angle_min_rad: float, angle_increment_rad: float, n: int) ->
     return np.stack([np.cos(a), np.sin(a), np.zeros(n)], -1)
 
 
-def valid_ranges(range_m: F64, lo_m: float, hi_m: float) -> NDArray[np.bool_]:
-    """Return True where a reading is finite and within [lo_m, hi_m] (the sensor's valid range)."""
+def valid_ranges(range_m: F64, lo_m: float | F64, hi_m: float | F64) -> NDArray[np.bool_]:
+    """Return True where a reading is finite and within [lo_m, hi_m] (the sensor's valid range).
+
+    The limits may be arrays of the readings' shape (each message's own limits).
+    """
     r = np.asarray(range_m, dtype=np.float64)
     with np.errstate(invalid="ignore"):
         return np.isfinite(r) & (r >= lo_m) & (r <= hi_m)

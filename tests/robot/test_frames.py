@@ -74,7 +74,8 @@ def check_map(pipe, margin_m: float = 0.1) -> None:
          & (x > x0 - margin_m) & (x < x1 + margin_m))
     far = ~near_edge
     err = np.abs(z[far] - height_at(x[far], y[far]))
-    tol = 1.5 * pipe.cfg.grid.resolution_z_m  # the height cell, and the half cell of its centre
+    # one height cell, and the half cell of its centre (float32 heights)
+    tol = 1.5 * pipe.cfg.grid.resolution_z_m + 1e-6
     assert np.quantile(err, 0.98) <= tol, (np.quantile(err, 0.98), err.max())
     on_box = far & (height_at(x, y) > FLOOR_Z)
     assert on_box.sum() >= 5 and (~on_box & far).sum() >= 5, "floor and box both seen"
@@ -176,4 +177,26 @@ def test_a_pose_topic_without_child_frame_is_the_body_pose(rules) -> None:
     cfg = load_config(None)
     pipe = run_pipeline(recs, cfg, rules)
     assert pipe.pose_source == "odometry" and pipe.counts["scanner"].used > 0
+    check_map(pipe)
+
+
+@pytest.mark.parametrize("name", ["tilting_unit", "odometry_pose"])
+def test_a_log_fed_as_it_comes_gives_the_same_map_in_any_chunks(name: str, rules) -> None:
+    # aigtool live: no buffer known in advance, a reading sees the transforms before it
+    from aigtool.pipeline import Pipeline
+    scene = SCENES[name]()
+    cfg = load_config(None)
+    if scene.config:
+        cfg = dataclasses.replace(cfg, pose=dataclasses.replace(cfg.pose,
+                                                                **scene.config["pose"]))
+    source = "odometry" if name == "odometry_pose" else "tf"
+    maps = []
+    for size in (1, 7, len(scene.records)):
+        pipe = Pipeline(cfg, rules, pose_source=source)
+        for i in range(0, len(scene.records), size):
+            pipe.feed(scene.records[i:i + size])
+        r = combined_raster(pipe.global_map, pipe.base_map)
+        maps.append((pipe.counts["scanner"], r.elevation_m.tobytes(), r.credibility.tobytes()))
+    assert maps[0] == maps[1] == maps[2]
+    assert maps[0][0].used > 0
     check_map(pipe)
