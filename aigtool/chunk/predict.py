@@ -88,15 +88,20 @@ def _suggest(ordered: Sequence[Record], cfg: Config, buf: TfBuffer,
     f = buf.norm(frame)
     if f not in buf.frames():
         return None
-    root = buf.ancestors(f)[-1]
-    pose = replace(cfg.pose, source="tf", world_frame=root, body_frame=root)
+    up = buf.ancestors(f)
+    root = up[-1]
+    # the body: the child of the topmost moving edge above the sensor (a robot's base_link
+    # under odom), or the root itself when nothing above the sensor moves (a fixed base)
+    moving = [g for g in up[:-1] if not buf.is_static(g)]
+    body = moving[-1] if moving else root
+    pose = replace(cfg.pose, source="tf", world_frame=root, body_frame=body)
     try:
         trial = _dry_run(ordered, replace(cfg, pose=pose), log_path)
     except IngestError:
         return None
     if not sum(v["used"] for v in trial["sensors"].values()):
         return None
-    return f'[pose]\nsource = "tf"\nworld_frame = "{root}"\nbody_frame = "{root}"\n'
+    return f'[pose]\nsource = "tf"\nworld_frame = "{root}"\nbody_frame = "{body}"\n'
 
 
 def predict_build(log_path: Path, cfg: Config) -> dict[str, Any]:

@@ -200,3 +200,24 @@ def test_a_log_fed_as_it_comes_gives_the_same_map_in_any_chunks(name: str, rules
     assert maps[0] == maps[1] == maps[2]
     assert maps[0][0].used > 0
     check_map(pipe)
+
+
+def test_info_suggests_config_lines_that_build_when_the_defaults_map_nothing(
+        tmp_path: Path) -> None:
+    scene = SCENES["tilting_unit"]()
+    scene.config = {}
+    log, cfg_path = write_scene(scene, tmp_path, "mcap")
+    code, out, err = run_cli("info", str(log), "--json")
+    assert code == 0, err
+    pred = json.loads(out)["pose"]
+    assert pred["source"] == "legs" and not any(v["used"] for v in pred["sensors"].values())
+    suggestion = pred["suggestion"]
+    assert 'world_frame = "unit_base"' in suggestion and 'body_frame = "tilt_link"' in suggestion
+    (tmp_path / "suggested.toml").write_text(suggestion, encoding="utf-8")
+    code, _, err = run_cli("build", str(log), "--config", str(tmp_path / "suggested.toml"),
+                           "-o", str(tmp_path / "out"), "-q")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text(encoding="utf-8"))
+    assert summary["sensors"]["scanner"]["used"] == 4880
+    code, text, _ = run_cli("info", str(log))
+    assert "this config would map the log:" in text and '  world_frame = "unit_base"' in text
