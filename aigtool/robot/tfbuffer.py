@@ -69,6 +69,7 @@ class _Edge:
     trans: list[F64] = field(default_factory=list)
     quat: list[F64] = field(default_factory=list)
     conflicts: int = 0  # samples with another parent, ignored
+    seq_sorted: bool = True  # the record positions ascend in stamp order
     _arrays: tuple[I64, I64, F64, F64] | None = None
 
     def arrays(self) -> tuple[I64, I64, F64, F64]:
@@ -76,7 +77,9 @@ class _Edge:
         if self._arrays is None:
             t = np.asarray(self.t, dtype=np.int64)
             order = np.argsort(t, kind="stable")
-            self._arrays = (t[order], np.asarray(self.seq, dtype=np.int64)[order],
+            seq = np.asarray(self.seq, dtype=np.int64)[order]
+            self.seq_sorted = bool(np.all(np.diff(seq) >= 0))
+            self._arrays = (t[order], seq,
                             np.asarray(self.trans, dtype=np.float64).reshape(-1, 3)[order],
                             np.asarray(self.quat, dtype=np.float64).reshape(-1, 4)[order])
         return self._arrays
@@ -221,9 +224,12 @@ class TfBuffer:
     def _edge_at(self, edge: _Edge, t_ns: int, upto: int | None) -> F64 | str:
         """Return parent <- child at `t_ns` (4x4), or the reason there is none."""
         t, seq, trans, quat = edge.arrays()
-        if upto is not None:
-            known = seq < upto
-            if not known.all():
+        if upto is not None and len(seq) and seq[-1] >= upto:
+            if edge.seq_sorted:  # the usual case: stamps in record order, a prefix is known
+                n = int(np.searchsorted(seq, upto, side="left"))
+                t, trans, quat = t[:n], trans[:n], quat[:n]
+            else:
+                known = seq < upto
                 t, trans, quat = t[known], trans[known], quat[known]
         if len(t) == 0:
             return NOT_CONNECTED
