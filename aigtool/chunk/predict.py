@@ -113,19 +113,21 @@ def predict_build(log_path: Path, cfg: Config) -> dict[str, Any]:
     build's counts per sensor kind: readings, used, dropped per reason), ``suggestion`` (config
     lines that would map something, when nothing would be).
 
-    Raises
-    ------
-    IngestError
-        The log cannot be read.
+    A log the build cannot read gives its one-line reason as ``error``.
     """
     from aigtool.build import read_log
 
-    ordered = read_log(log_path, cfg).ordered
+    out: dict[str, Any] = {"source": None, "why": "", "chain": None, "error": None,
+                           "tree": [], "frames": [], "sensors": {},
+                           "unconnected": {}, "suggestion": None}
+    try:
+        ordered = read_log(log_path, cfg).ordered
+    except IngestError as exc:
+        out["error"] = str(exc).removeprefix(f"{log_path}: ")
+        return out
     buf = buffer_for(ordered, cfg.pose, cfg.pose.source == "odometry")
     sensors = _sensor_frames(ordered)
-    out: dict[str, Any] = {"source": None, "why": "", "chain": None, "error": None,
-                           "tree": _tree(buf), "frames": [], "sensors": {},
-                           "unconnected": {}, "suggestion": None}
+    out["tree"] = _tree(buf)
     try:
         out.update(_dry_run(ordered, cfg, log_path))
     except IngestError as exc:
