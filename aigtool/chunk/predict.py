@@ -40,7 +40,8 @@ def _tree(buf: TfBuffer) -> list[dict[str, Any]]:
             edge = buf.edges[child]
             out.append({"parent": frame, "child": child, "depth": depth,
                         "first": depth == 0 and i == 0, "static": edge.static,
-                        "samples": len(edge.t), "rate_hz": edge.rate_hz()})
+                        "samples": len(edge.t), "rate_hz": edge.rate_hz(),
+                        "other_parent": edge.conflicts})
             walk(child, depth + 1, seen)
 
     for root in roots:
@@ -159,7 +160,9 @@ def prediction_text(pred: dict[str, Any]) -> str:
                                              else f"{e['samples']} sample(s)")
         if e["first"]:
             lines.append(f"  {e['parent']}")
-        lines.append(f"  {'   ' * e['depth']}+- {e['child']}  ({rate})")
+        other = (f", {e['other_parent']:,} transform(s) naming another parent ignored"
+                 if e["other_parent"] else "")
+        lines.append(f"  {'   ' * e['depth']}+- {e['child']}  ({rate}{other})")
     lines.append("")
     if pred["error"]:
         lines.append(f"pose: the build would stop: {pred['error']}")
