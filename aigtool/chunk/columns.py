@@ -259,29 +259,21 @@ class Splitter:
                 imu_t(rec.t_ns)
                 imu_gyro(rec.angular_velocity_rps)
                 imu_accel(rec.linear_acceleration_mps2)
-            elif kind is Transform:  # a pose transform (the others split the chunk)
-                assert isinstance(rec, Transform)
+            elif kind is Transform or kind is Odometry:
+                # with a chain: its moving edges' samples (evaluated later at their stamps);
+                # else a pose transform (the others split the chunk), or the body's odometry
+                mat = None
                 if chain is not None:
-                    if chain.is_pose_record(rec):
-                        pose_seq(seq)
-                        pose_t(rec.t_ns)
-                        pose_mat(placeholder)
-                    continue
-                pose_seq(seq)
-                pose_t(rec.t_ns)
-                pose_mat(pose_from_quat(rec.translation_m, rec.rotation_xyzw))
-            elif kind is Odometry:
-                assert isinstance(rec, Odometry)
-                if chain is not None:
-                    if chain.is_pose_record(rec):
-                        pose_seq(seq)
-                        pose_t(rec.t_ns)
-                        pose_mat(placeholder)
-                elif (odometry_poses and rec.child.lstrip("/") == body
-                        and rec.parent.lstrip("/") == world):
+                    mat = placeholder if chain.is_pose_record(rec) else None
+                elif kind is Transform:
+                    mat = pose_from_quat(rec.translation_m, rec.rotation_xyzw)  # type: ignore[union-attr]
+                elif (odometry_poses and rec.child.lstrip("/") == body  # type: ignore[union-attr]
+                        and rec.parent.lstrip("/") == world):  # type: ignore[union-attr]
+                    mat = pose_from_quat(rec.position_m, rec.orientation_xyzw)  # type: ignore[union-attr]
+                if mat is not None:
                     pose_seq(seq)
                     pose_t(rec.t_ns)
-                    pose_mat(pose_from_quat(rec.position_m, rec.orientation_xyzw))
+                    pose_mat(mat)
             elif kind is LaserScan or kind is PointCloud:
                 fr_seq(seq)
                 fr_rec(rec)

@@ -223,7 +223,11 @@ def test_robot_localization_frames(real: Path) -> None:
 def test_plotjuggler_rosbag2_v2_values(real: Path) -> None:
     with open_log(real / "ros2" / "plotjuggler_rosbag2_test" / "rosbag2_test") as log:
         assert log.detail.startswith("rosbag2 v2, sqlite3 storage")
-        recs = list(log.records())
+        every = list(log.records())
+    # its /pose topic (geometry_msgs/PoseStamped on topics.pose) is a body pose
+    poses = [r for r in every if isinstance(r, Odometry)]
+    assert poses and all(r.source == "/pose" and r.child == "" for r in poses)
+    recs = [r for r in every if not isinstance(r, Odometry)]
     assert len(recs) == 1565 and {r.frame_id for r in recs} == {"hello_world"}  # type: ignore
     assert recs[0].linear_acceleration_mps2.tolist() == [151.0, 152.0, 153.0]  # type: ignore
     rate = (len(recs) - 1) / ((recs[-1].t_ns - recs[0].t_ns) / 1e9)
