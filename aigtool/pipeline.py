@@ -199,7 +199,7 @@ class Pipeline:
         if state.source == "legs":
             samples = state.leg_poses(legs, contacts, cols.imu.samples())
         else:
-            samples = self._chain_samples(cols.poses.samples(), records[0].t_ns)
+            samples = self._chain_samples(cols.poses.samples(), records)
         poses = state.advance(samples)
         batches, liftoffs = self._measurements(cols, contacts, legs, poses)
         # carry the state to the next segment
@@ -211,15 +211,17 @@ class Pipeline:
             self._run(batches.table(), poses.seq, poses.poses[:, :3, 3], liftoffs)
         state.finish(poses)
 
-    def _chain_samples(self, candidates: PoseSamples, t0_ns: int) -> PoseSamples:
+    def _chain_samples(self, candidates: PoseSamples, records: Sequence[Record]) -> PoseSamples:
         """Return the body poses of a segment from the TF chain (the tf and odometry sources)."""
         chain = self.chain
         assert chain is not None
         seq, t, poses = chain.body_poses(candidates.seq, candidates.t_ns)
         if self.pose_state.pose is None and not len(seq) and not chain.moves:
-            # a chain that never moves (a fixed base): one pose, at the first record it is known
-            first = chain.body_poses(np.zeros(1, dtype=np.int64), np.array([t0_ns]))
-            seq, t, poses = first
+            # a chain that never moves (a fixed base): one pose, where it is first known
+            first = chain.fixed_pose(records)
+            if first is not None:
+                seq, t = np.array([first[0]]), np.array([first[1]])
+                poses = first[2][None]
         return PoseSamples(seq, t, poses)
 
     def _measurements(self, cols: SegmentColumns, contacts: ContactSamples, legs: LegSamples,

@@ -142,16 +142,36 @@ class ChainPose:
         return False
 
     def body_poses(self, seq: I64, t_ns: I64) -> tuple[I64, I64, F64]:
-        """Return the records (positions, stamps) that have a body pose, and the poses (N, 4, 4)."""
+        """Return the records (positions, stamps) that have a body pose, and the poses (N, 4, 4).
+
+        The pose at a record is the one after it: its own sample counts.
+        """
         keep, mats = [], []
         for i, (s, t) in enumerate(zip(seq.tolist(), t_ns.tolist(), strict=True)):
-            m, _why = self.buffer.lookup(self.world, self.body, t, self.upto(s))
+            m, _why = self.buffer.lookup(self.world, self.body, t, self.upto(s + 1))
             if m is not None:
                 keep.append(i)
                 mats.append(m)
         idx = np.asarray(keep, dtype=np.int64)
         poses = np.stack(mats) if mats else np.zeros((0, 4, 4))
         return seq[idx], t_ns[idx], poses
+
+    def fixed_pose(self, records: Sequence[Record]) -> tuple[int, int, F64] | None:
+        """Return (position, stamp, pose) of the first pose of a chain that never moves, or None.
+
+        Position -1 when the chain is known before the segment's first record (the whole log
+        in a build); else the first transform of the segment after which it is known.
+        """
+        t0 = records[0].t_ns
+        m, _ = self.buffer.lookup(self.world, self.body, t0, self.upto(0))
+        if m is not None:
+            return -1, t0, m
+        for s, rec in enumerate(records):
+            if type(rec) is Transform or type(rec) is Odometry:
+                m, _ = self.buffer.lookup(self.world, self.body, rec.t_ns, self.upto(s + 1))
+                if m is not None:
+                    return s, rec.t_ns, m
+        return None
 
     def world_from(self, frame: str, t_ns: int, seq: int) -> tuple[F64 | None, str]:
         """Return (world <- frame at `t_ns`, "") or (None, why): a sensor's place in the world."""

@@ -221,3 +221,18 @@ def test_info_suggests_config_lines_that_build_when_the_defaults_map_nothing(
     assert summary["sensors"]["scanner"]["used"] == 4880
     code, text, _ = run_cli("info", str(log))
     assert "this config would map the log:" in text and '  world_frame = "unit_base"' in text
+
+
+def test_a_fixed_base_fed_as_it_comes_maps_the_same_in_any_chunks(rules) -> None:
+    from aigtool.pipeline import Pipeline
+    scene = SCENES["fixed_sensor"]()
+    cfg = load_config(None)
+    cfg = dataclasses.replace(cfg, pose=dataclasses.replace(cfg.pose, **scene.config["pose"]))
+    out = []
+    for size in (1, 3, len(scene.records)):
+        pipe = Pipeline(cfg, rules, pose_source="tf")
+        for i in range(0, len(scene.records), size):
+            pipe.feed(scene.records[i:i + size])
+        r = combined_raster(pipe.global_map, pipe.base_map)
+        out.append((pipe.counts["scanner"], r.elevation_m.tobytes()))
+    assert out[0] == out[1] == out[2] and out[0][0].dropped_no_pose == 0
