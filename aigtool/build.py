@@ -388,7 +388,7 @@ def _no_usable_sensor(log_path: Path, pipe: Pipeline, log_format: str = "",
     elif pipe.unmounted_frames:
         frames = ", ".join(sorted(pipe.unmounted_frames))
         why += (f"; frame(s) {frames} not connected to {pipe.cfg.pose.body_frame} by /tf or "
-                f"/tf_static")
+                f"/tf_static (`aigtool info {log_path}` suggests a [pose] config)")
     return f"{log_path}: no usable sensor: nothing could be mapped ({why})"
 
 
