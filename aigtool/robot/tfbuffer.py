@@ -210,11 +210,6 @@ class TfBuffer:
             return None
         return up_t[:up_t.index(common) + 1] + list(reversed(up_s[:up_s.index(common)]))
 
-    def chain_moves(self, chain: list[str]) -> bool:
-        """Return whether any edge along `chain` (from :meth:`chain`) is a moving one."""
-        return any(not self.is_static(a) if self.parent_of(a) == b else not self.is_static(b)
-                   for a, b in zip(chain, chain[1:], strict=False))
-
     def connected(self, target: str, source: str) -> bool:
         """Return whether one tree holds both frames."""
         return self.chain(target, source) is not None
