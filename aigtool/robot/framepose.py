@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from aigtool.config import PoseConfig
 from aigtool.ingest.records import Odometry, Record, Transform
-from aigtool.robot.tfbuffer import NOT_CONNECTED, TfBuffer
+from aigtool.robot.tfbuffer import TfBuffer
 
 __all__ = ["ChainPose", "PoseError", "PosePlan", "buffer_for", "new_buffer", "plan_pose"]
 
@@ -190,12 +190,6 @@ class ChainPose:
                 f"the world frame '{self.world}'")
 
 
-def reason_label(reason: str) -> str:
-    """Return how text output names a lookup's reason."""
-    return {NOT_CONNECTED: "not connected", "tf_gap": "in a TF gap",
-            "tf_extrapolation": "outside the TF's time span"}.get(reason, reason)
-
-
 class PoseError(ValueError):
     """The configured pose cannot come from this log; the message names the frame."""
 
@@ -240,9 +234,8 @@ def plan_pose(pose: PoseConfig, records: Sequence[Record]) -> PosePlan:
     if src == "auto":
         if chain is not None and (world == body or world in buf.frames()):
             return PosePlan("tf", buf, f"auto: TF joins {world} and {body}", chain)
-        tf_only = buf
-        odo = buffer_for(records, pose, True)
-        if _has_odometry(records, tf_only, body):
+        if _has_odometry(records, buf, body):
+            odo = buffer_for(records, pose, True)
             ch = odo.chain(world, body)
             if ch is not None:
                 return PosePlan("odometry", odo, f"auto: odometry messages of {body}", ch)
