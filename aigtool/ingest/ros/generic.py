@@ -39,6 +39,7 @@ from aigtool.ingest.ros.names import (
     MULTI_ECHO,
     ODOMETRY,
     POINT_CLOUD2,
+    POSE_TYPES,
     RANGE,
     TF_TYPES,
     WRENCH_STAMPED,
@@ -120,7 +121,7 @@ def cloud_points(fields: Sequence[tuple[str, int, int, int]], is_bigendian: bool
 
 def record_from_object(msgtype: str, msg: Any, topic: str, log_ns: int, *,
                        leg: str | None = None, sensor: str | None = None,
-                       static: bool = False) -> Sequence[Record] | str:
+                       static: bool = False, last_echo: bool = False) -> Sequence[Record] | str:
     """Return the records of one deserialised rosbags message, or the reason it is skipped.
 
     Parameters
@@ -133,9 +134,9 @@ def record_from_object(msgtype: str, msg: Any, topic: str, log_ns: int, *,
         The topic, stored as the records' ``source``.
     log_ns : int
         Log time, used when the header stamp is zero.
-    leg, sensor, static
+    leg, sensor, static, last_echo
         What the topic decides (see :func:`classify`): the foot of a WrenchStamped topic, the
-        sensor of a Range topic, whether TF is static.
+        sensor of a Range topic, whether TF is static, which echo of a MultiEchoLaserScan.
     """
     if msgtype == JOINT_STATE:
         names = tuple(str(n) for n in msg.name)
@@ -177,17 +178,23 @@ def record_from_object(msgtype: str, msg: Any, topic: str, log_ns: int, *,
         return (Odometry(_obj_stamp(msg.header, log_ns), norm_frame(msg.header.frame_id),
                          norm_frame(msg.child_frame_id), _vec3(pose.position),
                          _quat(pose.orientation), topic),)
+    if msgtype in POSE_TYPES:
+        # no child frame: the body's pose in header.frame_id (docs/frames.md)
+        pose = msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose
+        return (Odometry(_obj_stamp(msg.header, log_ns), norm_frame(msg.header.frame_id), "",
+                         _vec3(pose.position), _quat(pose.orientation), topic),)
     if msgtype == LASER_SCAN:
         return (LaserScan(_obj_stamp(msg.header, log_ns), norm_frame(msg.header.frame_id),
                           float(msg.angle_min), float(msg.angle_increment),
                           float(msg.range_min), float(msg.range_max),
                           np.asarray(msg.ranges, dtype=np.float64).copy(), topic),)
     if msgtype == MULTI_ECHO:
-        first = np.array([e.echoes[0] if len(e.echoes) else math.nan for e in msg.ranges],
-                         dtype=np.float64)
+        k = -1 if last_echo else 0
+        echo = np.array([e.echoes[k] if len(e.echoes) else math.nan for e in msg.ranges],
+                        dtype=np.float64)
         return (LaserScan(_obj_stamp(msg.header, log_ns), norm_frame(msg.header.frame_id),
                           float(msg.angle_min), float(msg.angle_increment),
-                          float(msg.range_min), float(msg.range_max), first, topic),)
+                          float(msg.range_min), float(msg.range_max), echo, topic),)
     if msgtype == POINT_CLOUD2:
         fields = [(f.name, int(f.offset), int(f.datatype), int(f.count)) for f in msg.fields]
         pts = cloud_points(fields, bool(msg.is_bigendian), int(msg.point_step),
