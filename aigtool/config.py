@@ -83,7 +83,14 @@ class FootSensorConfig:
     """The three-axis foot force sensors on the lower legs."""
 
     quality: float = _f(0.95, "sensor quality of a foot contact fed to the fuzzy rules", 0.0, 1.0)
-    contact_force_n: float = _f(15.0, "a foot is in stance when |F| exceeds this", 0.0, 10000.0)
+    contact_force_n: float = _f(20.0, "a swinging foot touches down when |F| exceeds this for "
+                                      "debounce_samples readings in a row (docs/robot.md, "
+                                      "Foot contact)", 0.0, 10000.0)
+    release_force_n: float = _f(15.0, "a standing foot lifts off when |F| stays below this for "
+                                      "debounce_samples readings in a row (hysteresis: at most "
+                                      "contact_force_n)", 0.0, 10000.0)
+    debounce_samples: int = _f(2, "readings in a row beyond a contact threshold before the "
+                                  "stance changes (1: at once, no debouncing)", 1, 100)
     foot_height_m: float = _f(0.03, "height of the foot above its sole: these cells are free "
                                     "while it stands", 0.0, 0.5)
 
@@ -211,7 +218,8 @@ class SimConfig:
                                   0.0, 5.0)
     scan_period_s: float = _f(1.5, "time of one left-right-left sweep of the head", 0.1, 60.0)
     encoder_resolution_rad: float = _f(0.0005, "joint encoder quantisation step", 1e-6, 0.1)
-    force_noise_n: float = _f(1.0, "standard deviation of each foot force axis", 0.0, 100.0)
+    force_noise_n: float = _f(4.0, "standard deviation of each foot force axis (a real foot "
+                                   "sensor: 3-5 N)", 0.0, 100.0)
     gyro_noise_rps: float = _f(0.002, "standard deviation of each gyro axis", 0.0, 10.0)
     gyro_bias_rps: float = _f(0.005, "standard deviation of each gyro axis' constant bias",
                               0.0, 10.0)

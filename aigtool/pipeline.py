@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aigtool.chunk import Batches, LiftOff, Measurements, SegmentColumns, SensorCounts, Splitter
-from aigtool.config import Config
+from aigtool.config import LEG_NAMES, Config
 from aigtool.grid.basemap import BaseMap
 from aigtool.grid.fuzzy import (
     GainTable,
@@ -31,6 +31,7 @@ from aigtool.grid.globalmap import GlobalMap
 from aigtool.grid.integrate import Integrator, integrate_batches
 from aigtool.ingest.records import Record, ScanRequest, Transform
 from aigtool.robot import RobotModel
+from aigtool.robot.contact import ContactDetector
 from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
 from aigtool.robot.tf import TfTree
 from aigtool.rules import gain_table
@@ -94,7 +95,9 @@ class Pipeline:
                                   self.tf)
         self._measure = Measurements(cfg, self.model, self.tf, self.counts,
                                      self.unmounted_frames)
-        self._force_threshold_n = cfg.sensors.foot.contact_force_n
+        foot = cfg.sensors.foot
+        self._contacts = ContactDetector(foot.contact_force_n, foot.release_force_n,
+                                         foot.debounce_samples, len(LEG_NAMES))
         self._last_cell = np.full(3, np.iinfo(np.int64).min, dtype=np.int64)
 
     # ------------------------------------------------------------ public
@@ -161,7 +164,7 @@ class Pipeline:
         self._note_time(records[0].t_ns)
         self._note_time(records[-1].t_ns)
         state = self.pose_state
-        contacts = cols.feet.samples(self._force_threshold_n)
+        contacts = cols.feet.detect(self._contacts)
         legs = cols.joints.samples(self.model)
         if state.source == "legs":
             samples = state.leg_poses(legs, contacts, cols.imu.samples())

@@ -29,6 +29,7 @@ from aigtool.ingest.records import (
     Transform,
 )
 from aigtool.robot import RobotModel
+from aigtool.robot.contact import ContactDetector, force_norms
 from aigtool.robot.kinematics import LEG_JOINT_NAMES
 from aigtool.robot.posestate import ContactSamples, ImuSamples, LegSamples, PoseSamples
 from aigtool.robot.tf import TfTree
@@ -64,8 +65,17 @@ class FootColumns:
 
     def in_contact(self, threshold_n: float) -> NDArray[np.bool_]:
         """Return whether each force's magnitude exceeds `threshold_n`."""
+        return np.asarray(self.norms() > threshold_n, dtype=np.bool_)
+
+    def detect(self, detector: ContactDetector) -> ContactSamples:
+        """Return the readings as arrays, the stance from `detector` (hysteresis, debouncing)."""
+        leg = _i64(self.leg)
+        return ContactSamples(_i64(self.seq), leg, detector.update(leg, self.norms()),
+                              _i64(self.t))
+
+    def norms(self) -> F64:
+        """Return each force's magnitude |F| in newtons."""
         forces = self.force
-        thr2 = threshold_n ** 2
         try:
             f = np.array(forces, dtype=np.float64) if forces else np.zeros((0, 3))
         except ValueError:  # forces of different lengths
@@ -73,8 +83,7 @@ class FootColumns:
         if f.ndim != 2 or f.shape[1] < 3:  # not all (3,) arrays: one by one
             f = np.array([[float(x[0]), float(x[1]), float(x[2])] for x in forces],
                          dtype=np.float64).reshape(-1, 3)
-        fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
-        return np.asarray(fx * fx + fy * fy + fz * fz > thr2, dtype=np.bool_)
+        return force_norms(f)
 
 
 @dataclass

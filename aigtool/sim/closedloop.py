@@ -28,9 +28,10 @@ from numpy.typing import NDArray
 
 from aigtool.config import LEG_NAMES, Config
 from aigtool.errors import AigtoolError
-from aigtool.ingest.records import Record
+from aigtool.ingest.records import FootForce, Record
 from aigtool.ingest.serial import decode_bytes, encode_records
 from aigtool.robot import RobotModel
+from aigtool.robot.contact import ContactDetector, force_norms
 from aigtool.robot.head import head_aim
 from aigtool.sim.gait import GRAVITY_MPS2, BodyState, GaitParams, plan_walk, slide_caps
 from aigtool.sim.legstate import Focus, LegState, LiftEvent, ScanSquare, Stance, Swing, swing_true
@@ -126,6 +127,9 @@ class ClosedLoopWalk:
         self.scan_time_ns = 0
         self.out_of_workspace = 0  # footholds the caller found out of the leg's reach
         self._first = True
+        foot = cfg.sensors.foot
+        self._detector = ContactDetector(foot.contact_force_n, foot.release_force_n,
+                                         foot.debounce_samples, len(LEG_NAMES))
 
     # ------------------------------------------------------------ time
 
@@ -187,9 +191,20 @@ class ClosedLoopWalk:
                 self._end_swing(i)
         if t_evt >= self.run_end_ns:
             return None
+        # The load is gone `debounce_samples` readings before the lift-off sample, so that
+        # the pipeline's contact detector (aigtool.robot.contact) can confirm it there; force
+        # noise above the release threshold delays it, and the legs wait on the ground until
+        # the detector, fed the very readings the log holds, has seen every one of them lift.
+        t_up = t_evt - (self._detector.samples - 1) * JOINT_PERIOD_NS
         for i in legs_i:
-            self._unload(i, t_evt)
+            self._unload(i, max(t_up, self._done_ns + 1))
         recs = self._make_until(t_evt)
+        while (self._detector.stance[list(legs_i)].any()
+               and t_evt + JOINT_PERIOD_NS < self.run_end_ns):
+            t_evt += JOINT_PERIOD_NS
+            recs += self._make_until(t_evt)
+        for i in legs_i:
+            self.legs[i].stance.t_up_ns = t_evt
         return LiftEvent(t_evt, tuple(LEG_NAMES[i] for i in legs_i), recs, retry)
 
     def finish(self) -> list[Record]:
@@ -461,6 +476,10 @@ class ClosedLoopWalk:
                 or len(decoded) != len(canonical)):
             raise AigtoolError(f"simulate: the serial round trip lost data ({dstats})")
         recs = list(decoded)
+        feet = [r for r in recs if type(r) is FootForce]
+        if feet:
+            self._detector.update(np.array([LEG_NAMES.index(r.leg) for r in feet]),
+                                  force_norms(np.array([r.force_n for r in feet])))
         if self._first:
             recs = merge_records(static_transforms(self.model, cfg), recs)
             self._first = False

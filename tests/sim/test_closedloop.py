@@ -124,12 +124,14 @@ def test_a_closed_loop_log_rebuilds_to_the_same_decisions(stairs_run: ClosedLoop
 
 
 def test_an_honoured_scan_raises_cred_l(stairs_run: ClosedLoopResult) -> None:
-    # a retry is the same leg deciding again at its next decision while the step waits
+    # a retry is the same leg deciding again at its next decision while the step waits (one
+    # square: 1.08 s later; a gait cycle is 2 s, less the few readings by which the contact
+    # detector's debouncing may shift a lift-off)
     by_leg: dict[str, list] = {}
     for d in stairs_run.decisions:
         by_leg.setdefault(d.leg, []).append(d)
     pairs = [(a, b) for ds in by_leg.values() for a, b in zip(ds, ds[1:], strict=False)
-             if a.scan_request and b.t_ns - a.t_ns < 2_000_000_000]
+             if a.scan_request and b.t_ns - a.t_ns < 1_500_000_000]
     assert pairs
     raised = [b.cred_l > a.cred_l for a, b in pairs]
     assert sum(raised) > len(raised) / 2, [(a.cred_l, b.cred_l) for a, b in pairs]

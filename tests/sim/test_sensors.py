@@ -82,9 +82,12 @@ def test_foot_forces_carry_the_weight_in_stance(gait: str, share: int) -> None:
     loaded = stance & (p.load_weights(tau, stance) > 0.99 / share)
     fz = f[..., 2][walking[:, None] & loaded]
     assert fz.mean() == pytest.approx(weight / share, rel=0.02)
-    # Swinging feet read only noise; the contact threshold separates the two clearly.
-    assert mag[~stance].max() < CFG.sensors.foot.contact_force_n / 2
-    assert mag[loaded].min() > 2 * CFG.sensors.foot.contact_force_n
+    # Swinging feet read only noise (4 N per axis: a rare reading crosses a threshold, which
+    # the contact detector's debouncing absorbs, tests/robot/test_contact.py); the thresholds
+    # separate nearly all readings.
+    foot = CFG.sensors.foot
+    assert np.quantile(mag[~stance], 0.99) < foot.release_force_n
+    assert np.quantile(mag[loaded], 0.001) > foot.contact_force_n
     # At rest all six feet share the weight.
     assert f[tau < 0.9, :, 2].mean() == pytest.approx(weight / 6, rel=0.02)
 

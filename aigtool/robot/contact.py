@@ -1,0 +1,94 @@
+"""Foot contact from noisy force readings: hysteresis and debouncing (docs/robot.md, "Foot contact").
+
+A foot's force sensor reads a few newtons of noise while it swings and 30-60 N while it bears
+the body. A single threshold on |F| turns every noise spike above it into a touch-down (and the
+next reading into a lift-off): at 5 N of noise per axis, 15 N is crossed by 3 % of the readings
+of a swinging foot. :class:`ContactDetector` therefore
+
+* uses two thresholds (hysteresis): a swinging foot touches down only when |F| exceeds
+  ``contact_force_n``; a standing foot lifts off only when |F| falls below
+  ``release_force_n`` (or reaches it); between the two it keeps its state;
+* debounces: the state changes only after ``debounce_samples`` readings of the same leg in a
+  row are beyond the threshold. The change is dated at the last of them (the reading at which
+  the robot can know it), so a lift-off is decided on that record.
+
+With one sample and equal thresholds it is the plain rule ``|F| > contact_force_n``. The
+state (each leg's stance and its current runs) carries from one segment of readings to the
+next, so a log fed in pieces gives the same contacts as in one piece.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["ContactDetector", "force_norms"]
+
+I64 = NDArray[np.int64]
+F64 = NDArray[np.float64]
+B = NDArray[np.bool_]
+
+
+def force_norms(forces_n: F64) -> F64:
+    """Return the magnitudes |F| (N,) of force vectors (N, 3), the same way everywhere."""
+    f = np.asarray(forces_n, dtype=np.float64).reshape(-1, 3)
+    fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+    return np.sqrt(fx * fx + fy * fy + fz * fz)
+
+
+def _runs(hit: B, carried: int) -> I64:
+    """Return the length of the run of True ending at each element (`carried` before the first)."""
+    n = hit.shape[0]
+    idx = np.arange(n, dtype=np.int64)
+    last_miss = np.maximum.accumulate(np.where(~hit, idx, -1)) if n else idx
+    run = idx - last_miss
+    return np.where(last_miss < 0, run + carried, run) * hit
+
+
+class ContactDetector:
+    """Stance of each foot from its force magnitudes, with hysteresis and debouncing.
+
+    Parameters
+    ----------
+    contact_force_n : float
+        A swinging foot touches down when |F| exceeds this.
+    release_force_n : float
+        A standing foot lifts off when |F| falls below this (at most `contact_force_n`).
+    debounce_samples : int
+        Readings in a row beyond a threshold before the state changes (1: at once).
+    n_legs : int
+        Number of legs.
+    """
+
+    def __init__(self, contact_force_n: float, release_force_n: float,
+                 debounce_samples: int, n_legs: int) -> None:
+        self.contact_force_n = float(contact_force_n)
+        self.release_force_n = float(min(release_force_n, contact_force_n))
+        self.samples = max(int(debounce_samples), 1)
+        self.stance = np.zeros(n_legs, dtype=np.bool_)
+        self._run_on = np.zeros(n_legs, dtype=np.int64)   # readings in a row above contact
+        self._run_off = np.zeros(n_legs, dtype=np.int64)  # readings in a row below release
+
+    def update(self, leg: I64, force_norm_n: F64) -> B:
+        """Return the stance after each reading; readings of all legs in their record order."""
+        leg = np.asarray(leg, dtype=np.int64)
+        f = np.asarray(force_norm_n, dtype=np.float64)
+        out = np.zeros(leg.shape[0], dtype=np.bool_)
+        k = self.samples
+        for i in np.unique(leg).tolist():
+            sel = np.flatnonzero(leg == i)
+            fi = f[sel]
+            on_hit = fi > self.contact_force_n
+            off_hit = fi <= self.release_force_n
+            run_on = _runs(on_hit, int(self._run_on[i]))
+            run_off = _runs(off_hit, int(self._run_off[i]))
+            # +1: touch-down confirmed here, 0: lift-off confirmed, -1: keep the state
+            code = np.where(run_on >= k, 1, np.where(run_off >= k, 0, -1))
+            pos = np.arange(sel.shape[0])
+            last = np.maximum.accumulate(np.where(code >= 0, pos, -1))
+            state = np.where(last >= 0, code[np.maximum(last, 0)] == 1, self.stance[i])
+            out[sel] = state
+            self.stance[i] = bool(state[-1])
+            self._run_on[i] = min(int(run_on[-1]), k)
+            self._run_off[i] = min(int(run_off[-1]), k)
+        return out
