@@ -212,6 +212,13 @@ class SimConfig:
                                         "stroke the encoders show", 0.0, 50.0)
     outlier_fraction: float = _f(0.0, "share of laser and IR readings that are wrong (uniform "
                                       "within range; daylight outdoors)", 0.0, 1.0)
+    glare_directions: int = _f(3, "outdoor: sun reflections along this many directions give "
+                                  "clustered outliers (0: none; docs/simulator.md, Realism)",
+                               0, 20)
+    glare_radius_rad: float = _f(0.1, "outdoor: a beam within this angle of a glare direction "
+                                      "may be an outlier", 0.0, 1.0)
+    glare_probability: float = _f(0.7, "outdoor: the share of readings along a glare direction "
+                                       "that are outliers", 0.0, 1.0)
     scan_distance_m: float = _f(0.40, "the laser scans a line this far in front of the head "
                                       "(paper IV: about 40 cm)", 0.05, 5.0)
     scan_half_width_m: float = _f(0.35, "half length of the scanned line, left and right",
@@ -220,6 +227,16 @@ class SimConfig:
     encoder_resolution_rad: float = _f(0.0005, "joint encoder quantisation step", 1e-6, 0.1)
     force_noise_n: float = _f(4.0, "standard deviation of each foot force axis (a real foot "
                                    "sensor: 3-5 N)", 0.0, 100.0)
+    link_error_m: float = _f(0.002, "kinematic calibration error: standard deviation of each "
+                                    "leg link's true length from robot.coxa_m/femur_m/tibia_m",
+                             0.0, 0.05)
+    joint_offset_rad: float = _f(0.005, "kinematic calibration error: standard deviation of each "
+                                        "leg encoder's zero", 0.0, 0.2)
+    imu_latency_s: float = _f(0.004, "the IMU's readings are stamped this long after they were "
+                                     "measured", 0.0, 0.1)
+    range_latency_s: float = _f(0.005, "the laser's and IR's readings are stamped this long "
+                                       "after they were measured (the head has moved on)",
+                                0.0, 0.1)
     gyro_noise_rps: float = _f(0.002, "standard deviation of each gyro axis", 0.0, 10.0)
     gyro_bias_rps: float = _f(0.005, "standard deviation of each gyro axis' constant bias",
                               0.0, 10.0)

@@ -85,6 +85,10 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
 @click.option("--policy", "policy", default="aig", show_default=True, metavar="LIST",
               help="With --closed-loop: comma list of policies (aig, paper, feet, blind); "
               "several give one subdirectory each.")
+@click.option("--ideal-robot", "ideal", is_flag=True,
+              help="The ideal robot of the shipped samples: 1 N of foot-force noise, no "
+              "kinematic calibration error, no sensor latency, no clustered outliers "
+              "(docs/simulator.md, Realism).")
 @click.option("-o", "--output", "output", default=None,
               type=click.Path(file_okay=False, path_type=Path),
               help="Output directory (created; refused if it exists and is not empty, unless "
@@ -98,7 +102,8 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
             speed_mps: float | None, with_pose: bool, survey_noise_m: float | None,
             survey_spacing_m: float | None, no_survey_csv: bool, serial: bool,
             time_factor: float, link: Path | None, no_drop: bool, exit_at_end: bool,
-            timing_path: Path | None, closed_loop: bool, policy: str, output: Path | None,
+            timing_path: Path | None, closed_loop: bool, policy: str, ideal: bool,
+            output: Path | None,
             force: bool, quiet: bool,
             config_path: Path | None) -> None:
     """Simulate LAURON III walking a known terrain and write its logs, survey and truth.
@@ -119,9 +124,11 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
       aigtool simulate --serial --terrain parcours --speed 2
     """
     from aigtool.sim.outputs import write_outputs
-    from aigtool.sim.simulate import settings_from_config, simulate
+    from aigtool.sim.simulate import ideal_robot, settings_from_config, simulate
 
     cfg = load_config(config_path)
+    if ideal:
+        cfg = ideal_robot(cfg)
     settings = settings_from_config(
         cfg, terrain, duration_s=duration_s, seed=seed, gait=gait, speed_mps=speed_mps,
         odometry_error_pct=odometry_error_pct, outlier_fraction=outlier_fraction,

@@ -1,4 +1,4 @@
-"""Foot contact from noisy force readings: hysteresis and debouncing (docs/robot.md, "Foot contact").
+"""Foot contact from noisy force readings: hysteresis and debouncing (docs/robot.md).
 
 A foot's force sensor reads a few newtons of noise while it swings and 30-60 N while it bears
 the body. A single threshold on |F| turns every noise spike above it into a touch-down (and the

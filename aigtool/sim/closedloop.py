@@ -35,7 +35,13 @@ from aigtool.robot.contact import ContactDetector, force_norms
 from aigtool.robot.head import head_aim
 from aigtool.sim.gait import GRAVITY_MPS2, BodyState, GaitParams, plan_walk, slide_caps
 from aigtool.sim.legstate import Focus, LegState, LiftEvent, ScanSquare, Stance, Swing, swing_true
-from aigtool.sim.sensors import joint_angles, quantize, range_readings
+from aigtool.sim.sensors import (
+    calibration_error,
+    glare_for,
+    joint_angles,
+    quantize,
+    range_readings,
+)
 from aigtool.sim.simulate import (
     JOINT_PERIOD_NS,
     RANGE_SENSORS,
@@ -64,7 +70,7 @@ FOOT_SCAN_HALF_WIDTH_M = 0.55
 """... and this far left and right: the foot maps of both foot tracks (y = +-0.35 +- 0.175)."""
 FOOT_SCAN_DEPTH_PERIOD_S = 0.37
 _FOCUS_PERIODS_S = (0.37, 0.23)  # Lissajous sweep over a square (as the virtual robot's)
-_SEED_STREAMS = ("forces", "imu", "laser", "ir", "survey")
+_SEED_STREAMS = ("forces", "imu", "laser", "ir", "survey", "calibration")
 
 
 class ClosedLoopWalk:
@@ -99,6 +105,8 @@ class ClosedLoopWalk:
                                                                  strict=True)}
         self._gyro_bias = self.rngs["imu"].normal(0.0, s.gyro_bias_rps, 3)
         self._acc_bias = self.rngs["imu"].normal(0.0, s.accel_bias_mps2, 3)
+        self.calibration = calibration_error(self.model, s, self.rngs["calibration"])
+        self._glare = glare_for(settings.terrain, s)
         self.end_ns = START_NS + int(round(settings.duration_s * 1e9))
         plan = self.plan
         self.legs = [LegState(Stance(plan.td_xyz_m[i][0].copy(), plan.td_body_xy_m[i][0].copy(),
@@ -443,7 +451,7 @@ class ClosedLoopWalk:
         tau_j, _ = self.tau(t_j)
         body = self.body(t_j)
         feet = self._feet(t_j, tau_j, body)
-        legs_q = joint_angles(self.plan, tau_j, body, feet)
+        legs_q = joint_angles(self.plan, tau_j, body, feet, self.calibration)
         pan, tilt = self._head(t_j)
         q20 = quantize(np.concatenate([legs_q.reshape(-1, 18), pan[:, None], tilt[:, None]],
                                       axis=1), res)
@@ -453,20 +461,27 @@ class ClosedLoopWalk:
         forces = self._weights(t_j)[:, :, None] * total_body[:, None, :]
         forces = forces + self.rngs["forces"].normal(0.0, sim.force_noise_n, forces.shape)
         n = t_j.shape[0]
-        specific = body.imu_acceleration_mps2 + np.array([0.0, 0.0, GRAVITY_MPS2])
-        acc = np.einsum("nji,nj->ni", body.rotation, specific)
-        gyro = (body.angular_velocity_rps + self._gyro_bias
+        # the IMU's readings are stamped sim.imu_latency_s after they were measured
+        lat_imu = int(round(sim.imu_latency_s * 1e9))
+        body_imu = self.body(t_j - lat_imu) if lat_imu else body
+        specific = body_imu.imu_acceleration_mps2 + np.array([0.0, 0.0, GRAVITY_MPS2])
+        acc = np.einsum("nji,nj->ni", body_imu.rotation, specific)
+        gyro = (body_imu.angular_velocity_rps + self._gyro_bias
                 + self.rngs["imu"].normal(0.0, sim.gyro_noise_rps, (n, 3)))
         acc = acc + self._acc_bias + self.rngs["imu"].normal(0.0, sim.accel_noise_mps2, (n, 3))
         ranges: list[tuple[I64, str, F64, F64, F64, float]] = []
         if self.ranges:
             for name, period, offset, sensor, fov in RANGE_SENSORS:
                 t_r = self._stream_ticks(lo, t_end_ns, period, offset)
-                body_r = self.body(t_r)
-                pan_r, tilt_r = self._head(t_r)
-                readings = range_readings(self.plan, body_r, pan_r, tilt_r, name,
+                # measured sim.range_latency_s before the stamp, the head where it was then;
+                # the reading carries the head angles of its stamp
+                t_m = t_r - int(round(sim.range_latency_s * 1e9))
+                pan_m, tilt_m = self._head(t_m)
+                readings = range_readings(self.plan, self.body(t_m), pan_m, tilt_m, name,
                                           getattr(cfg.sensors, sensor),
-                                          self.settings.outlier_fraction, self.rngs[name])
+                                          self.settings.outlier_fraction, self.rngs[name],
+                                          self._glare)
+                pan_r, tilt_r = self._head(t_r)
                 ranges.append((t_r, name, quantize(pan_r, res), quantize(tilt_r, res),
                                readings.range_m, fov))
         canonical = canonical_stream(t_j, q20, forces, gyro, acc, ranges, cfg)

@@ -8,19 +8,22 @@ and ``config.sensors`` (laser and IR), see docs/simulator.md.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from aigtool.config import LEG_NAMES, RangeSensorConfig, SimConfig
 from aigtool.errors import AigtoolError
+from aigtool.robot import RobotModel
 from aigtool.robot.head import head_aim, head_beams
 from aigtool.sim.gait import GRAVITY_MPS2, BodyState, WalkPlan
 
 F64 = NDArray[np.float64]
 
-__all__ = ["LASER_FOV_RAD", "IR_FOV_RAD", "RangeDraws", "RangeReadings", "foot_forces",
+__all__ = ["LASER_FOV_RAD", "IR_FOV_RAD", "GLARE_TERRAINS", "Calibration", "Glare",
+           "calibration_error", "glare_for",
+           "RangeDraws", "RangeReadings", "foot_forces",
            "head_scan", "imu_readings", "joint_angles", "quantize", "range_draws",
            "range_readings", "range_noise_sigma"]
 
@@ -58,9 +61,44 @@ def head_scan(tau_s: F64, plan: WalkPlan, sim: SimConfig) -> tuple[F64, F64]:
     return pan, tilt
 
 
-def joint_angles(plan: WalkPlan, tau_s: F64, body: BodyState, feet_world_m: F64
-                 ) -> F64:
-    """Return the 18 true leg joint angles (N, 6, 3) that put the soles where the walk has them.
+@dataclass(frozen=True)
+class Calibration:
+    """How the true robot differs from its configuration (kinematic calibration error).
+
+    Attributes
+    ----------
+    model : RobotModel
+        The true geometry: every leg's coxa, femur and tibia off by a length drawn once.
+    joint_offset_rad : ndarray, shape (6, 3)
+        Each encoder's zero error: it reads the true joint angle plus this.
+    """
+
+    model: RobotModel
+    joint_offset_rad: F64
+
+
+def calibration_error(model: RobotModel, sim: SimConfig, rng: np.random.Generator
+                      ) -> Calibration:
+    """Return the true robot of a run: link lengths and encoder zeros drawn once (`rng`).
+
+    Standard deviations ``sim.link_error_m`` per link and leg, ``sim.joint_offset_rad`` per
+    joint; the pipeline computes the feet with the configured geometry, as a robot whose
+    calibration is that far off does.
+    """
+    n = len(model.legs)
+    dl = rng.normal(0.0, sim.link_error_m, (n, 3))
+    offset = rng.normal(0.0, sim.joint_offset_rad, (n, 3))
+    legs = tuple(replace(leg, coxa_m=leg.coxa_m + dl[i, 0], femur_m=leg.femur_m + dl[i, 1],
+                         tibia_m=leg.tibia_m + dl[i, 2]) for i, leg in enumerate(model.legs))
+    return Calibration(replace(model, legs=legs), offset)
+
+
+def joint_angles(plan: WalkPlan, tau_s: F64, body: BodyState, feet_world_m: F64,
+                 calibration: Calibration | None = None) -> F64:
+    """Return the 18 leg encoder angles (N, 6, 3) that put the soles where the walk has them.
+
+    With a `calibration`, the true robot's geometry puts them there and each encoder reads
+    its joint's angle plus its zero error; without, the configured robot, read exactly.
 
     Raises
     ------
@@ -70,14 +108,15 @@ def joint_angles(plan: WalkPlan, tau_s: F64, body: BodyState, feet_world_m: F64
     """
     rel = feet_world_m - body.position_m[:, None, :]
     feet_body = np.einsum("nji,nkj->nki", body.rotation, rel)
-    angles, ok = plan.model.feet_ik(feet_body)
+    model = plan.model if calibration is None else calibration.model
+    angles, ok = model.feet_ik(feet_body)
     if not np.all(ok):
         n, leg = np.argwhere(~ok)[0]
         raise AigtoolError(
             f"simulate: leg {LEG_NAMES[leg]} cannot reach its foot at t = {tau_s[n]:.3f} s "
             f"(foot at {np.round(feet_body[n, leg], 3).tolist()} m in base_link); check "
             "robot.coxa_m/femur_m/tibia_m, the joint limits and robot.body_height_m")
-    return angles
+    return angles if calibration is None else angles + calibration.joint_offset_rad[None]
 
 
 def foot_forces(plan: WalkPlan, tau_s: F64, body: BodyState, stance: NDArray[np.bool_],
@@ -157,9 +196,43 @@ def range_draws(n: int, sensor: RangeSensorConfig, rng: np.random.Generator) -> 
     return RangeDraws(noise, outlier, wrong)
 
 
+GLARE_TERRAINS = ("outdoor",)
+"""Terrains in daylight: their range readings carry clustered outliers (:class:`Glare`)."""
+_GLARE_SEED = 20240611  # the sun's reflections are part of the course, not of the noise
+
+
+@dataclass(frozen=True)
+class Glare:
+    """Clustered outliers: sun reflections along a few directions in the world.
+
+    A reading whose beam points within `radius_rad` of one of the `directions` (unit vectors
+    in odom, pointing down at the ground ahead, as the head's beams do) is an outlier with
+    probability `probability` (on top of the independent ones): as the head sweeps through such a
+    direction the wrong readings come in bursts, as daylight reflections do.
+    """
+
+    directions: F64     # (K, 3)
+    radius_rad: float
+    probability: float
+
+
+def glare_for(terrain_name: str, sim: SimConfig) -> Glare | None:
+    """Return the glare of a terrain (fixed directions per course), or None indoors / when off."""
+    k = sim.glare_directions
+    if terrain_name not in GLARE_TERRAINS or k <= 0 or sim.glare_probability <= 0.0:
+        return None
+    rng = np.random.default_rng(_GLARE_SEED)
+    azimuth = rng.uniform(-0.8, 0.8, k)        # around the walking direction (+x)
+    elevation = rng.uniform(-0.75, -0.35, k)   # down at the ground 0.3-0.8 m ahead
+    d = np.column_stack([np.cos(elevation) * np.cos(azimuth),
+                         np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    return Glare(d, sim.glare_radius_rad, sim.glare_probability)
+
+
 def range_readings(plan: WalkPlan, body: BodyState, pan_rad: F64, tilt_rad: F64,
                    sensor_name: str, sensor: RangeSensorConfig, outlier_fraction: float,
-                   rng: np.random.Generator | RangeDraws) -> RangeReadings:
+                   rng: np.random.Generator | RangeDraws, glare: Glare | None = None
+                   ) -> RangeReadings:
     """Return the laser or IR readings for head angles at the body states.
 
     The beam is intersected exactly with the terrain. A reading has Gaussian noise of
@@ -168,6 +241,8 @@ def range_readings(plan: WalkPlan, body: BodyState, pan_rad: F64, tilt_rad: F64,
     paper IV) is replaced by a value drawn uniformly within [min_range, max_range]. `rng` is a
     Generator, or the :func:`range_draws` of these readings (a streamed run draws the numbers of
     the whole run at once and takes them in slices, so it reads the same values as one call).
+    With `glare`, a reading along a glare direction is an outlier with its probability too; it
+    uses the same draws (no new ones), so the other readings do not change.
     """
     origin_b, laser_b, ir_b = head_beams(pan_rad, tilt_rad, plan.model.head)
     dir_b = laser_b if sensor_name == "laser" else ir_b
@@ -180,6 +255,12 @@ def range_readings(plan: WalkPlan, body: BodyState, pan_rad: F64, tilt_rad: F64,
         np.where(finite, true_r, 0.0), sensor), math.inf)
     measured = np.where(finite & (measured > sensor.max_range_m), math.inf, measured)
     measured = np.where(finite, np.maximum(measured, 0.0), measured)
-    outlier = draws.outlier < outlier_fraction
+    threshold = np.full(true_r.shape[0], outlier_fraction)
+    if glare is not None:
+        cos = direction @ glare.directions.T
+        inside = np.any(cos >= math.cos(glare.radius_rad), axis=1)
+        threshold = np.where(inside, outlier_fraction
+                             + glare.probability * (1.0 - outlier_fraction), threshold)
+    outlier = draws.outlier < threshold
     measured = np.where(outlier, draws.wrong, measured)
     return RangeReadings(measured, true_r, outlier, origin, direction)

@@ -44,7 +44,9 @@ from aigtool.sim.gait import BodyState, GaitParams, WalkPlan, plan_walk
 from aigtool.sim.sensors import (
     IR_FOV_RAD,
     LASER_FOV_RAD,
+    calibration_error,
     foot_forces,
+    glare_for,
     head_scan,
     imu_readings,
     joint_angles,
@@ -56,7 +58,8 @@ from aigtool.sim.terrain import TERRAIN_NAMES, Terrain, make_terrain
 F64 = NDArray[np.float64]
 
 __all__ = ["DEFAULT_DURATION_S", "IR_PERIOD_NS", "JOINT_PERIOD_NS", "LASER_PERIOD_NS",
-           "START_NS", "SimSettings", "Simulation", "Truth", "settings_from_config", "simulate"]
+           "START_NS", "SimSettings", "Simulation", "Truth", "ideal_robot", "settings_from_config",
+           "simulate"]
 
 START_NS = 1_000_000_000
 """Robot clock at the first sample (1 s: a zero stamp means "unset" to some ROS tools)."""
@@ -72,7 +75,8 @@ DEFAULT_DURATION_S: dict[str, float] = {"parcours": 120.0, "outdoor": 60.0, "fla
                                         "slope": 60.0, "stairs": 130.0, "blocks": 110.0}
 """Log length per terrain when --duration is not given."""
 
-_SEED_STREAMS = ("forces", "imu", "laser", "ir", "survey")
+_SEED_STREAMS = ("forces", "imu", "laser", "ir", "survey", "calibration")
+"""One Generator each; a new source is appended, so the others keep their draws."""
 
 
 @dataclass(frozen=True)
@@ -93,6 +97,17 @@ class SimSettings:
     def as_dict(self) -> dict[str, Any]:
         """Return the settings as a JSON-able dict (for sim.json)."""
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def ideal_robot(cfg: Config) -> Config:
+    """Return `cfg` with the ideal robot of the shipped samples (``--ideal-robot``).
+
+    1 N of foot-force noise per axis, exact link lengths and encoder zeros, no sensor latency
+    and no clustered outliers: the robot before the realism of docs/simulator.md ("Realism").
+    """
+    return replace(cfg, sim=replace(cfg.sim, force_noise_n=1.0, link_error_m=0.0,
+                                    joint_offset_rad=0.0, imu_latency_s=0.0,
+                                    range_latency_s=0.0, glare_directions=0))
 
 
 def settings_from_config(cfg: Config, terrain: str, **overrides: Any) -> SimSettings:
@@ -253,12 +268,16 @@ def prepare_run(settings: SimSettings, cfg: Config) -> PreparedRun:
     tau_j = sim_seconds(t_j)
     body_j = plan.body_state(tau_j)
     feet_w, stance = plan.feet(tau_j, body_j)
-    legs_q = joint_angles(plan, tau_j, body_j, feet_w)
+    calibration = calibration_error(model, sim_cfg, rngs["calibration"])
+    legs_q = joint_angles(plan, tau_j, body_j, feet_w, calibration)
     pan_j, tilt_j = head_scan(tau_j, plan, sim_cfg)
     q20 = quantize(np.concatenate([legs_q.reshape(-1, 18), pan_j[:, None], tilt_j[:, None]],
                                   axis=1), sim_cfg.encoder_resolution_rad)
     forces = foot_forces(plan, tau_j, body_j, stance, sim_cfg, rngs["forces"])
-    gyro, acc = imu_readings(body_j, sim_cfg, rngs["imu"])
+    # the IMU's readings are stamped imu_latency_s after they were measured
+    body_imu = (plan.body_state(tau_j - sim_cfg.imu_latency_s) if sim_cfg.imu_latency_s
+                else body_j)
+    gyro, acc = imu_readings(body_imu, sim_cfg, rngs["imu"])
     return PreparedRun(plan, rngs, t_j, body_j, q20, forces, gyro, acc)
 
 
@@ -283,10 +302,15 @@ def simulate(settings: SimSettings, cfg: Config) -> Simulation:
         sensor_cfg = getattr(cfg.sensors, sensor)
         t_r = sample_ticks(settings.duration_s, period, offset)
         tau_r = sim_seconds(t_r)
-        body_r = plan.body_state(tau_r)
+        # measured range_latency_s before its stamp, with the head where it was then; the
+        # reading carries the head angles of its stamp
+        tau_m = tau_r - sim_cfg.range_latency_s
+        body_r = plan.body_state(tau_m)
+        pan_m, tilt_m = head_scan(tau_m, plan, sim_cfg)
+        readings = range_readings(plan, body_r, pan_m, tilt_m, name, sensor_cfg,
+                                  settings.outlier_fraction, rngs[name],
+                                  glare_for(terrain.name, sim_cfg))
         pan, tilt = head_scan(tau_r, plan, sim_cfg)
-        readings = range_readings(plan, body_r, pan, tilt, name, sensor_cfg,
-                                  settings.outlier_fraction, rngs[name])
         ranges.append((t_r, name, quantize(pan, res), quantize(tilt, res), readings.range_m,
                        fov))
 

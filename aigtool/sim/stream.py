@@ -42,7 +42,7 @@ from aigtool.ingest.serial import (
 )
 from aigtool.robot.head import head_aim
 from aigtool.sim.gait import BodyState
-from aigtool.sim.sensors import head_scan, quantize, range_draws, range_readings
+from aigtool.sim.sensors import glare_for, head_scan, quantize, range_draws, range_readings
 from aigtool.sim.simulate import (
     RANGE_SENSORS,
     START_NS,
@@ -118,15 +118,19 @@ class VirtualRobot:
         res = cfg.sim.encoder_resolution_rad
         self._res = res
         self._ranges: list[_RangeStream] = []
+        self._glare = glare_for(settings.terrain, cfg.sim)
         for name, period, offset, section, fov in RANGE_SENSORS:
             sensor = getattr(cfg.sensors, section)
             t_r = sample_ticks(settings.duration_s, period, offset)
             tau = sim_seconds(t_r)
-            body = self.plan.body_state(tau)
-            pan, tilt = head_scan(tau, self.plan, cfg.sim)
+            # measured sim.range_latency_s before the stamp (as aigtool.sim.simulate)
+            tau_m = tau - cfg.sim.range_latency_s
+            body = self.plan.body_state(tau_m)
+            pan_m, tilt_m = head_scan(tau_m, self.plan, cfg.sim)
             draws = range_draws(t_r.shape[0], sensor, run.rngs[name])
-            readings = range_readings(self.plan, body, pan, tilt, name, sensor,
-                                      settings.outlier_fraction, draws)
+            readings = range_readings(self.plan, body, pan_m, tilt_m, name, sensor,
+                                      settings.outlier_fraction, draws, self._glare)
+            pan, tilt = head_scan(tau, self.plan, cfg.sim)
             self._ranges.append(_RangeStream(name, t_r, body, quantize(pan, res),
                                              quantize(tilt, res), readings.range_m, draws,
                                              sensor, fov))
@@ -277,7 +281,8 @@ class VirtualRobot:
         idx, pan, tilt = idx[ok], pan[ok], tilt[ok]
         draws = rs.draws[idx]
         readings = range_readings(self.plan, _body_rows(rs.body, idx), pan, tilt, rs.name,
-                                  rs.sensor, self.settings.outlier_fraction, draws)
+                                  rs.sensor, self.settings.outlier_fraction, draws,
+                                  self._glare)
         self.readings_on_request += int(idx.shape[0])
         return {int(i): (p, q, r) for i, p, q, r in zip(
             idx.tolist(), pan.tolist(), tilt.tolist(), readings.range_m.tolist(), strict=True)}
