@@ -31,7 +31,7 @@ from aigtool.pipeline import Pipeline
 from aigtool.report.files import atomic_output_dir
 from aigtool.sim.closedloop import ClosedLoopWalk, ScanSquare
 from aigtool.sim.policies import Policy
-from aigtool.sim.simulate import SimSettings, Simulation, Truth, survey_points
+from aigtool.sim.simulate import SimSettings, Simulation, Truth, make_survey
 from aigtool.sim.swing import SwingPlan, path_heights, plan_swing
 
 __all__ = ["EDGE_M", "MAX_SCANS", "OUTCOME_COLUMNS", "ClosedLoopResult", "StepOutcome",
@@ -275,8 +275,7 @@ def _simulation(walk: ClosedLoopWalk, settings: SimSettings) -> Simulation:
                   touchdown_leg=tuple(LEG_NAMES[x[1]] for x in tds),
                   touchdown_xyz_m=np.array([x[2] for x in tds]).reshape(-1, 3),
                   walked_m=walk.plan.profile.distance_m)
-    survey = survey_points(walk.terrain, settings.survey_spacing_m, settings.survey_noise_m,
-                     walk.rngs["survey"])
+    survey = make_survey(walk.terrain, settings, walk.rngs["survey"])
     recs = walk.log_records
     stats = {"walked_m": round(truth.walked_m, 6), "records": len(recs),
              "joint_states": int(truth.body_t_ns.shape[0]),

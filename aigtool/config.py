@@ -86,11 +86,11 @@ class FootSensorConfig:
     contact_force_n: float = _f(20.0, "a swinging foot touches down when |F| exceeds this for "
                                       "debounce_samples readings in a row (docs/robot.md, "
                                       "Foot contact)", 0.0, 10000.0)
-    release_force_n: float = _f(15.0, "a standing foot lifts off when |F| stays below this for "
-                                      "debounce_samples readings in a row (hysteresis: at most "
-                                      "contact_force_n)", 0.0, 10000.0)
-    debounce_samples: int = _f(2, "readings in a row beyond a contact threshold before the "
-                                  "stance changes (1: at once, no debouncing)", 1, 100)
+    release_force_n: float = _f(12.0, "a standing foot lifts off at the first reading with |F| at "
+                                      "or below this (hysteresis: at most contact_force_n)",
+                                0.0, 10000.0)
+    debounce_samples: int = _f(2, "readings in a row above contact_force_n before a touch-down "
+                                  "(1: at once)", 1, 100)
     foot_height_m: float = _f(0.03, "height of the foot above its sole: these cells are free "
                                     "while it stands", 0.0, 0.5)
 
@@ -227,10 +227,10 @@ class SimConfig:
     encoder_resolution_rad: float = _f(0.0005, "joint encoder quantisation step", 1e-6, 0.1)
     force_noise_n: float = _f(4.0, "standard deviation of each foot force axis (a real foot "
                                    "sensor: 3-5 N)", 0.0, 100.0)
-    link_error_m: float = _f(0.002, "kinematic calibration error: standard deviation of each "
+    link_error_m: float = _f(0.001, "kinematic calibration error: standard deviation of each "
                                     "leg link's true length from robot.coxa_m/femur_m/tibia_m",
                              0.0, 0.05)
-    joint_offset_rad: float = _f(0.005, "kinematic calibration error: standard deviation of each "
+    joint_offset_rad: float = _f(0.002, "kinematic calibration error: standard deviation of each "
                                         "leg encoder's zero", 0.0, 0.2)
     imu_latency_s: float = _f(0.004, "the IMU's readings are stamped this long after they were "
                                      "measured", 0.0, 0.1)

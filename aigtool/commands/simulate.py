@@ -59,6 +59,10 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
               "[default: 0.002].")
 @click.option("--survey-spacing", "survey_spacing_m", type=click.FloatRange(0.002, 1.0),
               default=None, metavar="M", help="Point spacing of the survey [default: 0.02].")
+@click.option("--survey-method", "survey_method", type=click.Choice(("stations", "grid")),
+              default="stations", show_default=True,
+              help="stations: ray-cast from four survey stations (occlusion holes, noise along "
+              "the rays); grid: the terrain's heights on a grid (the shipped samples).")
 @click.option("--no-survey-csv", is_flag=True, help="Write survey.ply only, not survey.csv.")
 @click.option("--serial", "serial", is_flag=True,
               help="Be a virtual robot: open a pseudo-terminal, print its device path, and "
@@ -100,7 +104,7 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
 def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[str, ...],
             outlier_fraction: float | None, odometry_error_pct: float | None, gait: str | None,
             speed_mps: float | None, with_pose: bool, survey_noise_m: float | None,
-            survey_spacing_m: float | None, no_survey_csv: bool, serial: bool,
+            survey_spacing_m: float | None, survey_method: str, no_survey_csv: bool, serial: bool,
             time_factor: float, link: Path | None, no_drop: bool, exit_at_end: bool,
             timing_path: Path | None, closed_loop: bool, policy: str, ideal: bool,
             output: Path | None,
@@ -132,7 +136,8 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
     settings = settings_from_config(
         cfg, terrain, duration_s=duration_s, seed=seed, gait=gait, speed_mps=speed_mps,
         odometry_error_pct=odometry_error_pct, outlier_fraction=outlier_fraction,
-        with_pose=with_pose, survey_noise_m=survey_noise_m, survey_spacing_m=survey_spacing_m)
+        with_pose=with_pose, survey_noise_m=survey_noise_m, survey_spacing_m=survey_spacing_m,
+        survey_method=survey_method)
     if closed_loop or policy != "aig":
         from aigtool.commands.simulate_closed import run_closed
 

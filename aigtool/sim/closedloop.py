@@ -199,11 +199,11 @@ class ClosedLoopWalk:
                 self._end_swing(i)
         if t_evt >= self.run_end_ns:
             return None
-        # The load is gone `debounce_samples` readings before the lift-off sample, so that
-        # the pipeline's contact detector (aigtool.robot.contact) can confirm it there; force
-        # noise above the release threshold delays it, and the legs wait on the ground until
-        # the detector, fed the very readings the log holds, has seen every one of them lift.
-        t_up = t_evt - (self._detector.samples - 1) * JOINT_PERIOD_NS
+        # The load is gone at the lift-off sample, where the pipeline's contact detector
+        # (aigtool.robot.contact) sees it; force noise above the release threshold delays
+        # that, and the legs wait on the ground until the detector, fed the very readings the
+        # log holds, has seen every one of them lift.
+        t_up = t_evt - (self._detector.release_samples - 1) * JOINT_PERIOD_NS
         for i in legs_i:
             self._unload(i, max(t_up, self._done_ns + 1))
         recs = self._make_until(t_evt)

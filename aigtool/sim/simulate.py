@@ -58,7 +58,8 @@ from aigtool.sim.terrain import TERRAIN_NAMES, Terrain, make_terrain
 F64 = NDArray[np.float64]
 
 __all__ = ["DEFAULT_DURATION_S", "IR_PERIOD_NS", "JOINT_PERIOD_NS", "LASER_PERIOD_NS",
-           "START_NS", "SimSettings", "Simulation", "Truth", "ideal_robot", "settings_from_config",
+           "START_NS", "SimSettings", "Simulation", "Truth", "ideal_robot", "make_survey",
+           "settings_from_config", "station_survey",
            "simulate"]
 
 START_NS = 1_000_000_000
@@ -93,6 +94,7 @@ class SimSettings:
     with_pose: bool = False
     survey_noise_m: float = 0.002
     survey_spacing_m: float = 0.02
+    survey_method: str = "stations"
 
     def as_dict(self) -> dict[str, Any]:
         """Return the settings as a JSON-able dict (for sim.json)."""
@@ -145,6 +147,8 @@ def check_settings(st: SimSettings, cfg: Config) -> None:
                   f"m/s in (0, {cfg.robot.max_speed_mps}] (robot.max_speed_mps)")
     if not 0.0 <= st.odometry_error_pct < 50.0:
         raise bad("--odometry-error", st.odometry_error_pct, "percent in [0, 50)")
+    if st.survey_method not in SURVEY_METHODS:
+        raise bad("--survey-method", st.survey_method, " or ".join(SURVEY_METHODS))
     if not 0.0 <= st.outlier_fraction <= 1.0:
         raise bad("--outliers", st.outlier_fraction, "a fraction in [0, 1]")
     if st.gait not in ("tripod", "wave"):
@@ -225,6 +229,57 @@ def survey_points(terrain: Terrain, spacing_m: float, noise_m: float,
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
     z = np.round(terrain.height(gx, gy) + rng.normal(0.0, noise_m, gx.shape), 4)
     return np.column_stack([gx.ravel(), gy.ravel(), z.ravel()])
+
+
+SURVEY_METHODS = ("stations", "grid")
+"""How survey.ply is made: ray-cast from survey stations (default), or a grid of heights."""
+SURVEY_STATIONS = 4
+SURVEY_STATION_HEIGHT_M = 1.6
+"""A terrestrial laser scanner on its tripod, this high above the ground under it."""
+
+
+def station_survey(terrain: Terrain, spacing_m: float, noise_m: float,
+                   rng: np.random.Generator) -> F64:
+    """Return the (N, 3) survey of `terrain` as a laser scanner on a few stations measures it.
+
+    :data:`SURVEY_STATIONS` stations stand along the middle of the survey area,
+    :data:`SURVEY_STATION_HEIGHT_M` above the ground; each casts rays at a grid of aim points
+    on z = 0 of spacing 2 x `spacing_m` (offset by half of that per station, so that the
+    stations together aim at every point of a `spacing_m` grid) and records its first hit on
+    the terrain, with Gaussian noise `noise_m` along the ray. What no station sees (behind a
+    riser, a block or an obstacle) is missing: occlusion holes, as in a real survey; a surface
+    seen at a grazing angle is sampled sparsely. The rays are exact (:meth:`Terrain.raycast`),
+    not the terrain's height function.
+    """
+    x0, x1, y0, y1 = terrain.survey_bounds_m
+    step = 2.0 * spacing_m
+    out = []
+    for k in range(SURVEY_STATIONS):
+        sx = x0 + (k + 0.5) * (x1 - x0) / SURVEY_STATIONS
+        sy = 0.5 * (y0 + y1)
+        sz = float(terrain.height(np.array([sx]), np.array([sy]))[0]) + SURVEY_STATION_HEIGHT_M
+        ox, oy = (k % 2) * spacing_m, (k // 2 % 2) * spacing_m
+        xs = np.arange(x0 + ox, x1 + 1e-9, step)
+        ys = np.arange(y0 + oy, y1 + 1e-9, step)
+        gx, gy = np.meshgrid(xs, ys, indexing="ij")
+        aim = np.column_stack([gx.ravel() - sx, gy.ravel() - sy, np.full(gx.size, -sz)])
+        dirs = aim / np.linalg.norm(aim, axis=1)[:, None]
+        origin = np.repeat(np.array([[sx, sy, sz]]), dirs.shape[0], axis=0)
+        r = terrain.raycast(origin, dirs, 30.0)
+        r = r + rng.normal(0.0, noise_m, r.shape)
+        hit = np.isfinite(r)
+        pts = origin[hit] + r[hit, None] * dirs[hit]
+        inside = ((pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0)
+                  & (pts[:, 1] <= y1))
+        out.append(pts[inside])
+    return np.round(np.concatenate(out), 4)
+
+
+def make_survey(terrain: Terrain, settings: SimSettings, rng: np.random.Generator) -> F64:
+    """Return the run's survey points by `settings.survey_method`."""
+    if settings.survey_method == "grid":
+        return survey_points(terrain, settings.survey_spacing_m, settings.survey_noise_m, rng)
+    return station_survey(terrain, settings.survey_spacing_m, settings.survey_noise_m, rng)
 
 
 RANGE_SENSORS: tuple[tuple[str, int, int, str, float], ...] = (
@@ -336,8 +391,7 @@ def simulate(settings: SimSettings, cfg: Config) -> Simulation:
     log_records = merge_records(extra, log_records)
 
     truth = _truth(plan, t_j, body_j)
-    survey = survey_points(terrain, settings.survey_spacing_m, settings.survey_noise_m,
-                     rngs["survey"])
+    survey = make_survey(terrain, settings, rngs["survey"])
     n_laser = ranges[0][0].shape[0]
     stats = {
         "walked_m": round(truth.walked_m, 6),

@@ -20,11 +20,15 @@ def detector(cfg=CFG) -> ContactDetector:
 
 
 def test_one_spike_changes_nothing_two_in_a_row_do() -> None:
-    det = ContactDetector(20.0, 15.0, 2, 1)
+    det = ContactDetector(20.0, 12.0, 2, 1, release_samples=2)
     f = np.array([0, 25, 0, 25, 25, 30, 10, 30, 17, 12, 12, 30], dtype=float)
     got = det.update(np.zeros(len(f), dtype=np.int64), f)
     #            0  25  0  25 25  30  10  30  17  12  12  30
     want = [0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 0, 0]
+    assert got.astype(int).tolist() == want
+    # the configured detector: touch-down debounced, lift-off at the first reading <= 12 N
+    got = detector().update(np.zeros(len(f), dtype=np.int64), f)
+    want = [0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0]
     assert got.astype(int).tolist() == want
 
 

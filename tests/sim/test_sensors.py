@@ -86,7 +86,8 @@ def test_foot_forces_carry_the_weight_in_stance(gait: str, share: int) -> None:
     # the contact detector's debouncing absorbs, tests/robot/test_contact.py); the thresholds
     # separate nearly all readings.
     foot = CFG.sensors.foot
-    assert np.quantile(mag[~stance], 0.99) < foot.release_force_n
+    assert np.quantile(mag[~stance], 0.95) < foot.release_force_n
+    assert np.quantile(mag[~stance], 0.999) < foot.contact_force_n
     assert np.quantile(mag[loaded], 0.001) > foot.contact_force_n
     # At rest all six feet share the weight.
     assert f[tau < 0.9, :, 2].mean() == pytest.approx(weight / 6, rel=0.02)
