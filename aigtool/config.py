@@ -262,8 +262,9 @@ class FootholdConfig:
     cred_min: float = _f(0.25, "cred(L) at or below this requests a scan (eq. 4)", 0.0, 1.0)
     reach_up_m: float = _f(0.15, "a foot can step this far above its current height", 0.0, 2.0)
     reach_down_m: float = _f(0.20, "a foot can step this far below its current height", 0.0, 2.0)
-    k_l: str = _f("paper", "distance weighting of eq. 5: 'paper' uses eq. 6; 'edge' also keeps "
-                  "off step edges (docs/footholds.md)", choices=("paper", "edge"))
+    k_l: str = _f("edge", "distance weighting of eq. 5: 'paper' uses eq. 6 as published; 'edge' "
+                  "(default) also keeps off step edges (docs/footholds.md)",
+                  choices=("paper", "edge"))
 
 
 @dataclass

@@ -40,8 +40,8 @@ from aigtool.sim.policies import POLICIES  # noqa: E402
 from aigtool.sim.simulate import settings_from_config  # noqa: E402
 
 SECTION = "## Closed loop"
-POLICY_NAMES = ("aig", "edge", "feet", "blind")
-"""aig as configured (default: eq. 5 as published), edge (the edge margin), feet, blind."""
+POLICY_NAMES = ("aig", "paper", "feet", "blind")
+"""aig as configured (default: the edge margin), paper (eq. 5 as published), feet, blind."""
 PAPER_UP = (65.0, 5.0, 30.0)  # paper IV, upward steps: expected, collision, early
 
 

@@ -6,12 +6,12 @@ A policy is a map source and a decision rule (docs/simulator.md, "Closed loop"):
 name      map the decision is made on                   foothold carried out
 ========  ============================================  =========================================
 aig       the pipeline on everything the robot measures  the decision of Alg. 2 (eq. 4-6) with the
-                                                        configuration's ``footholds.k_l``
-paper     the same                                      eq. 5 as published (``k_l = "paper"``,
-                                                        the default: then the same as ``aig``)
-edge      the same                                      Alg. 2 with the edge margin (``k_l =
-                                                        "edge"``, docs/footholds.md): beyond the
-                                                        paper
+                                                        configuration's ``footholds.k_l`` (default
+                                                        ``"edge"``: the edge margin,
+                                                        docs/footholds.md; beyond the paper)
+paper     the same                                      eq. 5 as published (``k_l = "paper"``)
+edge      the same                                      Alg. 2 with the edge margin whatever the
+                                                        configuration (``k_l = "edge"``)
 feet      the pipeline on the foot contacts only (the   the decision of Alg. 2 on that map
           head's laser and IR are not recorded)
 blind     the pipeline as ``aig`` (the log is the same)  the nominal foothold P_v, the ground
@@ -19,7 +19,7 @@ blind     the pipeline as ``aig`` (the log is the same)  the nominal foothold P_
 ========  ============================================  =========================================
 
 ``aigtool build`` of a policy's log reproduces its decisions with the same configuration (for
-``edge``: ``footholds.k_l = "edge"``).
+``paper``: ``footholds.k_l = "paper"``).
 
 The map models of docs/models.md are policies too (``logodds``, ``vfh``, ``kalman``,
 ``constant``): the pipeline on everything the robot measures with that cell model instead of the
