@@ -10,8 +10,8 @@ Design brief section 3 fixes the reading:
   the credibility of a centre cell. The score of a cell is ``cred * weight``. Undefined cells
   are never chosen; when no cell is defined the decision is "none" and the nominal position is
   kept. Ties go to the cell nearest P_v, then to the lower flat index (``i * n + j``).
-- ``k_l = "edge"`` (the default; beyond the paper, docs/footholds.md): the score of a cell at a step edge
-  (a defined neighbour more than 3 cm higher or lower) is multiplied by 0.25.
+- ``k_l = "edge"`` (the default; beyond the paper, docs/footholds.md): the score of a cell at a
+  step edge (a defined neighbour more than 3 cm higher or lower) is multiplied by 0.25.
 """
 
 from __future__ import annotations
