@@ -1,8 +1,9 @@
 """Steps: lift-off and touch-down per leg from the foot forces, and the step vector of Alg. 2.
 
-A foot is in stance while ``|F| > sensors.foot.contact_force_n`` (the pipeline's rule). A
-lift-off is a stance sample followed by a swing sample of the same leg; a touch-down the
-reverse. :func:`detect_steps` pairs every lift-off with the next touch-down of that leg.
+A foot's stance comes from the pipeline's contact detector (:mod:`aigtool.robot.contact`:
+hysteresis, the touch-down debounced). A lift-off is a stance sample followed by a swing
+sample of the same leg; a touch-down the reverse. :func:`detect_steps` pairs every lift-off
+with the next touch-down of that leg.
 
 The step vector (s_x, s_y) of Alg. 2 comes from the body velocity over the gait cycle
 (:class:`StepPlanner`): it is the body's xy displacement since this leg's previous lift-off --

@@ -96,7 +96,7 @@ def test_overrides_recompute(parcours_build: tuple[Path, Path]) -> None:
     assert all(d["scan_request"] == (d["cred_L"] == 0.0) for d in got)
     assert [d["t_ns"] for d in got] == [r["t_ns"] for r in base]
     # the same parameters as the build reproduce its decisions exactly
-    code, out, _ = run("--build", build, "--format", "csv", "--k-l", "paper", "-q")
+    code, out, _ = run("--build", build, "--format", "csv", "--k-l", "edge", "-q")
     assert out == (parcours_build[0] / "decisions.csv").read_text()
     # a fixed step of 12 cm forward moves every nominal position off the foot by 12 cm
     code, out, _ = run("--build", build, "--format", "json", "--step", "0.12,0", "-q")

@@ -168,7 +168,8 @@ def test_cli_rejects_bad_options(tmp_path: Path) -> None:
 
 
 def test_survey_files_agree_and_open3d_reads_the_ply(tmp_path: Path) -> None:
-    sim = run("parcours", 4.0, survey_spacing_m=0.05)
+    # the grid survey: heights with noise in z (the station survey: tests/sim/test_survey.py)
+    sim = run("parcours", 4.0, survey_spacing_m=0.05, survey_method="grid")
     write_outputs(sim, tmp_path / "o", ["serial"], cfg=CFG)
     csv = np.loadtxt(tmp_path / "o" / "survey.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(csv, sim.survey_xyz_m, atol=1e-9)
