@@ -94,7 +94,14 @@ class FootSensorConfig:
     """The three-axis foot force sensors on the lower legs."""
 
     quality: float = _f(0.95, "sensor quality of a foot contact fed to the fuzzy rules", 0.0, 1.0)
-    contact_force_n: float = _f(15.0, "a foot is in stance when |F| exceeds this", 0.0, 10000.0)
+    contact_force_n: float = _f(20.0, "a swinging foot touches down when |F| exceeds this for "
+                                      "debounce_samples readings in a row (docs/robot.md, "
+                                      "Foot contact)", 0.0, 10000.0)
+    release_force_n: float = _f(12.0, "a standing foot lifts off at the first reading with |F| at "
+                                      "or below this (hysteresis: at most contact_force_n)",
+                                0.0, 10000.0)
+    debounce_samples: int = _f(2, "readings in a row above contact_force_n before a touch-down "
+                                  "(1: at once)", 1, 100)
     foot_height_m: float = _f(0.03, "height of the foot above its sole: these cells are free "
                                     "while it stands", 0.0, 0.5)
 
@@ -217,13 +224,31 @@ class SimConfig:
                                         "stroke the encoders show", 0.0, 50.0)
     outlier_fraction: float = _f(0.0, "share of laser and IR readings that are wrong (uniform "
                                       "within range; daylight outdoors)", 0.0, 1.0)
+    glare_directions: int = _f(3, "outdoor: sun reflections along this many directions give "
+                                  "clustered outliers (0: none; docs/simulator.md, Realism)",
+                               0, 20)
+    glare_radius_rad: float = _f(0.1, "outdoor: a beam within this angle of a glare direction "
+                                      "may be an outlier", 0.0, 1.0)
+    glare_probability: float = _f(0.7, "outdoor: the share of readings along a glare direction "
+                                       "that are outliers", 0.0, 1.0)
     scan_distance_m: float = _f(0.40, "the laser scans a line this far in front of the head "
                                       "(paper IV: about 40 cm)", 0.05, 5.0)
     scan_half_width_m: float = _f(0.35, "half length of the scanned line, left and right",
                                   0.0, 5.0)
     scan_period_s: float = _f(1.5, "time of one left-right-left sweep of the head", 0.1, 60.0)
     encoder_resolution_rad: float = _f(0.0005, "joint encoder quantisation step", 1e-6, 0.1)
-    force_noise_n: float = _f(1.0, "standard deviation of each foot force axis", 0.0, 100.0)
+    force_noise_n: float = _f(4.0, "standard deviation of each foot force axis (a real foot "
+                                   "sensor: 3-5 N)", 0.0, 100.0)
+    link_error_m: float = _f(0.001, "kinematic calibration error: standard deviation of each "
+                                    "leg link's true length from robot.coxa_m/femur_m/tibia_m",
+                             0.0, 0.05)
+    joint_offset_rad: float = _f(0.002, "kinematic calibration error: standard deviation of each "
+                                        "leg encoder's zero", 0.0, 0.2)
+    imu_latency_s: float = _f(0.004, "the IMU's readings are stamped this long after they were "
+                                     "measured", 0.0, 0.1)
+    range_latency_s: float = _f(0.005, "the laser's and IR's readings are stamped this long "
+                                       "after they were measured (the head has moved on)",
+                                0.0, 0.1)
     gyro_noise_rps: float = _f(0.002, "standard deviation of each gyro axis", 0.0, 10.0)
     gyro_bias_rps: float = _f(0.005, "standard deviation of each gyro axis' constant bias",
                               0.0, 10.0)
@@ -249,8 +274,9 @@ class FootholdConfig:
     cred_min: float = _f(0.25, "cred(L) at or below this requests a scan (eq. 4)", 0.0, 1.0)
     reach_up_m: float = _f(0.15, "a foot can step this far above its current height", 0.0, 2.0)
     reach_down_m: float = _f(0.20, "a foot can step this far below its current height", 0.0, 2.0)
-    k_l: str = _f("paper", "distance weighting of eq. 5: 'paper' uses eq. 6; 'edge' also keeps "
-                  "off step edges (docs/footholds.md)", choices=("paper", "edge"))
+    k_l: str = _f("edge", "distance weighting of eq. 5: 'paper' uses eq. 6 as published; 'edge' "
+                  "(default) also keeps off step edges (docs/footholds.md)",
+                  choices=("paper", "edge"))
 
 
 @dataclass
