@@ -11,6 +11,7 @@ time range that was lost (docs/formats.md, "Damaged logs").
 from __future__ import annotations
 
 import hashlib
+from bisect import bisect_left, bisect_right
 
 from aigtool.errors import IngestError
 from aigtool.ingest.records import LogDefects
@@ -75,6 +76,82 @@ class DamageLog:
             self.defects.notes.append(f"{what} at byte {offset:,} repeats the one at byte "
                                       f"{first:,}: read once")
         return True
+
+    def repeated_messages(self, offset: int, count: int, first: int) -> None:
+        """Note that `count` messages of the chunk at `offset` repeat those of the chunk at
+        `first` (or raise in strict mode).
+
+        Raises
+        ------
+        IngestError
+            In strict mode: ``"<file>: chunk at byte N: ... repeat ..."``.
+        """
+        what = (f"chunk at byte {offset:,}: {count:,} message(s) repeat those of the chunk at "
+                f"byte {first:,} (same connection, time and bytes)")
+        if self.strict:
+            raise IngestError(f"{self.label}: {what}")
+        note = f"{what}: read once"
+        if note not in self.defects.notes:
+            self.defects.notes.append(note)
+
+
+RawMessage = tuple[int, int, bytes]  # (log time ns, connection or channel id, data)
+
+
+def _time(m: RawMessage) -> int:
+    return m[0]
+
+
+class RepeatedMessages:
+    """Drops the messages of a chunk that repeat one of an earlier chunk, noting them once.
+
+    A repeat has the same connection, log time and bytes as a message of another chunk (a
+    chunk written again in whole or in part). Two such messages inside one chunk are kept: a
+    publisher may send the same bytes twice within one tick of a simulated clock.
+
+    The chunks come in the order of their start times, each with its messages in time order;
+    only the messages that a later chunk can still repeat (those at or after the next chunk's
+    start) are remembered, so chunks that do not overlap in time cost next to nothing.
+
+    Parameters
+    ----------
+    damage : DamageLog
+        Where the repeats are noted (or refused, in strict mode).
+    """
+
+    def __init__(self, damage: DamageLog) -> None:
+        self.damage = damage
+        self._seen: dict[RawMessage, int] = {}  # message -> offset of the chunk it came in
+        self._oldest = self._newest = 0
+
+    def take(self, offset: int, msgs: list[RawMessage], start_ns: int,
+             later_start_ns: int | None) -> list[RawMessage]:
+        """Return `msgs` (the chunk at `offset`, from `start_ns` on) without the repeats.
+
+        `later_start_ns` is the start time of the next chunk (None for the last one): the
+        messages from it on are remembered for the chunks to come.
+        """
+        seen = self._seen
+        if seen and self._oldest < start_ns:  # what no chunk from here on can repeat
+            self._seen = seen = {m: at for m, at in seen.items() if m[0] >= start_ns}
+            self._oldest = min((m[0] for m in seen), default=0)
+        if seen and msgs:
+            k = bisect_right(msgs, self._newest, key=_time)
+            kept = [m for m in msgs[:k] if seen.get(m, offset) == offset]
+            if len(kept) < k:
+                first = next(seen[m] for m in msgs[:k] if seen.get(m, offset) != offset)
+                self.damage.repeated_messages(offset, k - len(kept), first)
+                msgs = kept + msgs[k:]
+        if later_start_ns is not None and msgs:
+            k = bisect_left(msgs, later_start_ns, key=_time)
+            if k < len(msgs):
+                if not seen:
+                    self._oldest, self._newest = msgs[k][0], msgs[-1][0]
+                for m in msgs[k:]:
+                    seen.setdefault(m, offset)
+                self._oldest = min(self._oldest, msgs[k][0])
+                self._newest = max(self._newest, msgs[-1][0])
+        return msgs
 
 
 def place(exc: IngestError, label: str) -> str:

@@ -21,6 +21,7 @@ high-rate types, rosbags' ROS 1 deserialiser with the bag's definitions for the 
 from __future__ import annotations
 
 import struct
+from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import partial
@@ -29,7 +30,7 @@ from typing import BinaryIO
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest.damage import DamageLog, place
+from aigtool.ingest.damage import DamageLog, RepeatedMessages, place
 from aigtool.ingest.log import (
     Run,
     decompress_chunk,
@@ -39,7 +40,16 @@ from aigtool.ingest.log import (
 )
 from aigtool.ingest.ros.names import normalize_msgtype
 from aigtool.ingest.ros.reader import RosConnection, RosLogReader
-from aigtool.ingest.rosbag1_records import MSG_HEADER_LEN, MessageRecord, message_layout
+from aigtool.ingest.rosbag1_records import (
+    MSG_HEADER_LEN,
+    MessageRecord,
+    field_op,
+    field_time,
+    field_u32,
+    field_u64,
+    message_layout,
+    parse_fields,
+)
 
 ROSBAG_MAGIC = b"#ROSBAG V2.0\n"
 ROSRECORD_MAGIC = b"#ROSRECORD V1.2"
@@ -63,67 +73,6 @@ def refuse_v12(path: Path) -> IngestError:
                        "NEW.bag True`)")
 
 
-def parse_fields(buf: bytes, start: int, end: int, label: str, where: int) -> dict[str, bytes]:
-    """Return the ``name=value`` fields of a record header in ``buf[start:end]``.
-
-    Parameters
-    ----------
-    buf : bytes
-        Holds the header.
-    start, end : int
-        The header bytes (after its 4-byte length).
-    label : str
-        How errors name the file.
-    where : int
-        File offset of the record, for error messages.
-    """
-    fields: dict[str, bytes] = {}
-    pos = start
-    while pos < end:
-        if pos + 4 > end:
-            raise IngestError(f"{label}: {fmt_offset(where)}: record header field length cut "
-                              "off")
-        (n,) = _U32.unpack_from(buf, pos)
-        pos += 4
-        if pos + n > end:
-            raise IngestError(f"{label}: {fmt_offset(where)}: record header field of {n:,} "
-                              f"bytes overruns the header ({end - pos:,} left)")
-        item = buf[pos:pos + n]
-        pos += n
-        eq = item.find(b"=")
-        if eq < 0:
-            raise IngestError(f"{label}: {fmt_offset(where)}: record header field without "
-                              f"'=': {item[:40]!r}")
-        fields[item[:eq].decode("latin-1")] = item[eq + 1:]
-    return fields
-
-
-def _get(fields: dict[str, bytes], name: str, size: int, label: str, where: int) -> bytes:
-    v = fields.get(name)
-    if v is None or len(v) != size:
-        found = "missing" if v is None else f"{len(v)} bytes"
-        raise IngestError(f"{label}: {fmt_offset(where)}: record header field {name!r}: "
-                          f"expected {size} bytes, found {found}")
-    return v
-
-
-def _u32(fields: dict[str, bytes], name: str, label: str, where: int) -> int:
-    return int(_U32.unpack(_get(fields, name, 4, label, where))[0])
-
-
-def _u64(fields: dict[str, bytes], name: str, label: str, where: int) -> int:
-    return int(struct.unpack("<Q", _get(fields, name, 8, label, where))[0])
-
-
-def _time(fields: dict[str, bytes], name: str, label: str, where: int) -> int:
-    sec, nsec = _TIME.unpack(_get(fields, name, 8, label, where))
-    return sec * _NS + nsec
-
-
-def _op(fields: dict[str, bytes], label: str, where: int) -> int:
-    return _get(fields, "op", 1, label, where)[0]
-
-
 @dataclass(frozen=True)
 class _Record:
     op: int
@@ -141,6 +90,11 @@ class _Chunk:
     counts: dict[int, int]
 
 
+def _alike(c: _Chunk) -> tuple[int, int, tuple[tuple[int, int], ...]]:
+    """Return what two copies of one chunk share in the index: time range and counts."""
+    return c.start_ns, c.end_ns, tuple(sorted(c.counts.items()))
+
+
 def _read_record(f: BinaryIO, pos: int, size: int, label: str, *,
                  index_data_fix: bool = False) -> _Record:
     """Read the record at file offset `pos` (header, then data)."""
@@ -154,11 +108,11 @@ def _read_record(f: BinaryIO, pos: int, size: int, label: str, *,
                           f"the end of the file ({size:,} bytes; truncated or corrupt?)")
     hbuf = f.read(hlen + 4)
     fields = parse_fields(hbuf, 0, hlen, label, pos)
-    op = _op(fields, label, pos)
+    op = field_op(fields, label, pos)
     (dlen,) = _U32.unpack_from(hbuf, hlen)
     if index_data_fix and op == OP_INDEX_DATA:
         # Some writers store a wrong data_len here; the entries are 12 bytes each.
-        dlen = 12 * _u32(fields, "count", label, pos)
+        dlen = 12 * field_u32(fields, "count", label, pos)
     if pos + 8 + hlen + dlen > size:
         raise IngestError(f"{label}: {fmt_offset(pos)}: record (op {op}) data of {dlen:,} bytes "
                           f"runs past the end of the file ({size:,} bytes; truncated?)")
@@ -202,9 +156,9 @@ class Rosbag1Log(RosLogReader):
         if hdr.op != OP_BAG_HEADER:
             raise IngestError(f"{self.label}: {fmt_offset(13)}: expected the bag header record "
                               f"(op 3), found op {hdr.op}")
-        index_pos = _u64(hdr.fields, "index_pos", self.label, 13)
-        conn_count = _u32(hdr.fields, "conn_count", self.label, 13)
-        chunk_count = _u32(hdr.fields, "chunk_count", self.label, 13)
+        index_pos = field_u64(hdr.fields, "index_pos", self.label, 13)
+        conn_count = field_u32(hdr.fields, "conn_count", self.label, 13)
+        chunk_count = field_u32(hdr.fields, "chunk_count", self.label, 13)
         if hdr.fields.get("encryptor"):
             raise IngestError(f"{self.label}: encrypted bag ({hdr.fields['encryptor']!r}) is not "
                               "supported")
@@ -248,6 +202,25 @@ class Rosbag1Log(RosLogReader):
             pos = rec.end
         for ch in self._chunks:
             self.compressions.add(self._chunk_header(f, ch.pos))
+        self._drop_repeated_chunks(f)
+
+    def _drop_repeated_chunks(self, f: BinaryIO) -> None:
+        """Read once a chunk the index lists twice, or whose bytes repeat another chunk's (only
+        chunks of the same time range and counts can: just those are read to compare)."""
+        unique = sorted({c.pos: c for c in self._chunks}.values(), key=lambda c: c.pos)
+        if len(unique) < len(self._chunks):
+            self.note(f"{len(self._chunks) - len(unique)} chunk info record(s) repeat another: "
+                      "read once")
+        twins = Counter(_alike(c) for c in unique)
+        self._chunks = [c for c in unique
+                        if twins[_alike(c)] == 1 or not self._repeats_a_chunk(f, c.pos)]
+
+    def _repeats_a_chunk(self, f: BinaryIO, pos: int) -> bool:
+        try:
+            data = _read_record(f, pos, self.size, self.label).data
+        except IngestError:  # reported when the chunk is read
+            return False
+        return self.damage.repeated(data, pos, "chunk")
 
     def _summarise_open(self) -> None:
         self._chunks.sort(key=lambda c: (c.start_ns, c.pos))
@@ -273,7 +246,7 @@ class Rosbag1Log(RosLogReader):
         self._finish_open(detail, start_ns, end_ns, sum(counts.values()))
 
     def _add_connection(self, rec: _Record) -> None:
-        cid = _u32(rec.fields, "conn", self.label, rec.offset)
+        cid = field_u32(rec.fields, "conn", self.label, rec.offset)
         topic_b = rec.fields.get("topic")
         if topic_b is None:
             raise IngestError(f"{self.label}: {fmt_offset(rec.offset)}: connection record "
@@ -286,15 +259,15 @@ class Rosbag1Log(RosLogReader):
             inner.get("md5sum", b"").decode("latin-1")))
 
     def _chunk_info(self, rec: _Record) -> _Chunk:
-        ver = _u32(rec.fields, "ver", self.label, rec.offset)
+        ver = field_u32(rec.fields, "ver", self.label, rec.offset)
         if ver != 1:
             raise IngestError(f"{self.label}: {fmt_offset(rec.offset)}: chunk info version {ver} "
                               "is not supported (expected 1)")
-        chunk_pos = _u64(rec.fields, "chunk_pos", self.label, rec.offset)
+        chunk_pos = field_u64(rec.fields, "chunk_pos", self.label, rec.offset)
         if chunk_pos >= self.size:
             raise IngestError(f"{self.label}: {fmt_offset(rec.offset)}: chunk_pos {chunk_pos:,} "
                               f"lies past the end of the file")
-        count = _u32(rec.fields, "count", self.label, rec.offset)
+        count = field_u32(rec.fields, "count", self.label, rec.offset)
         if len(rec.data) < 8 * count:
             raise IngestError(f"{self.label}: {fmt_offset(rec.offset)}: chunk info holds "
                               f"{len(rec.data)} bytes for {count} connections")
@@ -302,8 +275,8 @@ class Rosbag1Log(RosLogReader):
         for i in range(count):
             cid, n = _TIME.unpack_from(rec.data, 8 * i)
             counts[cid] = counts.get(cid, 0) + n
-        start = _time(rec.fields, "start_time", self.label, rec.offset)
-        end = _time(rec.fields, "end_time", self.label, rec.offset)
+        start = field_time(rec.fields, "start_time", self.label, rec.offset)
+        end = field_time(rec.fields, "end_time", self.label, rec.offset)
         return _Chunk(chunk_pos, start, end, counts)
 
     def _scan_unindexed(self, f: BinaryIO, pos: int) -> None:
@@ -320,7 +293,7 @@ class Rosbag1Log(RosLogReader):
                 break
             if rec.op == OP_CONNECTION:
                 self._add_connection(rec)
-            elif rec.op == OP_CHUNK:
+            elif rec.op == OP_CHUNK and not self.damage.repeated(rec.data, pos, "chunk"):
                 try:
                     msgs = self._chunk_messages(f, pos)
                 except IngestError as exc:  # one bad chunk: skip it, report it, go on
@@ -343,9 +316,10 @@ class Rosbag1Log(RosLogReader):
             raise IngestError(f"{self.label}: {fmt_offset(pos)}: chunk record header runs past "
                               f"the end of the file (truncated?)")
         fields = parse_fields(f.read(hlen), 0, hlen, self.label, pos)
-        if _op(fields, self.label, pos) != OP_CHUNK:
-            raise IngestError(f"{self.label}: {fmt_offset(pos)}: chunk info points at op "
-                              f"{_op(fields, self.label, pos)}, expected a chunk record (op 5)")
+        op = field_op(fields, self.label, pos)
+        if op != OP_CHUNK:
+            raise IngestError(f"{self.label}: {fmt_offset(pos)}: chunk info points at op {op}, "
+                              "expected a chunk record (op 5)")
         return fields.get("compression", b"").decode("latin-1")
 
     # ------------------------------------------------------------ messages
@@ -356,7 +330,7 @@ class Rosbag1Log(RosLogReader):
             raise IngestError(f"{self.label}: {fmt_offset(pos)}: chunk info points at op "
                               f"{rec.op}, expected a chunk record (op 5)")
         compression = rec.fields.get("compression", b"").decode("latin-1")
-        size = _u32(rec.fields, "size", self.label, pos)
+        size = field_u32(rec.fields, "size", self.label, pos)
         self.compressions.add(compression)
         buf = decompress_chunk(self.label, pos, compression, rec.data, size, raw="none",
                                codecs=("bz2", "lz4"))
@@ -440,6 +414,10 @@ class Rosbag1Log(RosLogReader):
                                span=(ch.start_ns, ch.end_ns))
             return []
 
+    def _unrepeated_chunk(self, f: BinaryIO, ch: _Chunk, repeats: RepeatedMessages,
+                          later_start_ns: int | None) -> list[RawMessage]:
+        return repeats.take(ch.pos, self._checked_chunk(f, ch), ch.start_ns, later_start_ns)
+
     def _checked_chunk_messages(self, f: BinaryIO, ch: _Chunk) -> list[RawMessage]:
         msgs = self._chunk_messages(f, ch.pos)
         if len(msgs) != sum(ch.counts.values()):
@@ -469,9 +447,13 @@ class Rosbag1Log(RosLogReader):
             f = open(self.path, "rb")  # noqa: SIM115 - closed in the finally below
         except OSError as exc:
             raise IngestError(f"{self.path}: cannot read: {exc.strerror}") from None
+        repeats = RepeatedMessages(self.damage)
+        chunks = self._chunks
         try:
-            runs = (Run(c.start_ns, c.end_ns, partial(self._checked_chunk, f, c))
-                    for c in self._chunks)
+            runs = (Run(c.start_ns, c.end_ns, partial(self._unrepeated_chunk, f, c, repeats,
+                                                      chunks[i + 1].start_ns
+                                                      if i + 1 < len(chunks) else None))
+                    for i, c in enumerate(chunks))
             yield from merge_run_blocks(runs, _log_time)
         finally:
             f.close()

@@ -1,15 +1,21 @@
-"""The message records of a ROS 1 chunk, unpacked fast: a header layout learnt once per chunk.
+"""The records of a ROS 1 bag: header fields, and message records unpacked fast.
 
-Message records of one writer share one header layout (op, conn, time in a fixed order, 38
-bytes); :func:`message_layout` finds it in the first one and :class:`MessageRecord` then tests
-and unpacks each record with one ``struct.Struct`` (used by aigtool/ingest/rosbag1.py).
+:func:`parse_fields` and the ``field_*`` accessors read a record header's ``name=value``
+fields, with errors that name the record's byte. Message records of one writer share one header
+layout (op, conn, time in a fixed order, 38 bytes); :func:`message_layout` finds it in the
+first one and :class:`MessageRecord` then tests and unpacks each record with one
+``struct.Struct`` (used by aigtool/ingest/rosbag1.py).
 """
 
 from __future__ import annotations
 
 import struct
 
+from aigtool.errors import IngestError
+from aigtool.ingest.log import fmt_offset
+
 _U32 = struct.Struct("<I")
+_TIME = struct.Struct("<II")
 NS = 1_000_000_000
 
 MSG_HEADER_LEN = 38  # op=<1>, conn=<4>, time=<8>: three fields with their lengths
@@ -64,3 +70,69 @@ def message_layout(buf: bytes, start: int, end: int) -> tuple[int, int, int] | N
         return found[b"op"], found[b"conn"], found[b"time"]
     except KeyError:
         return None
+
+
+def parse_fields(buf: bytes, start: int, end: int, label: str, where: int) -> dict[str, bytes]:
+    """Return the ``name=value`` fields of a record header in ``buf[start:end]``.
+
+    Parameters
+    ----------
+    buf : bytes
+        Holds the header.
+    start, end : int
+        The header bytes (after its 4-byte length).
+    label : str
+        How errors name the file.
+    where : int
+        File offset of the record, for error messages.
+    """
+    fields: dict[str, bytes] = {}
+    pos = start
+    while pos < end:
+        if pos + 4 > end:
+            raise IngestError(f"{label}: {fmt_offset(where)}: record header field length cut "
+                              "off")
+        (n,) = _U32.unpack_from(buf, pos)
+        pos += 4
+        if pos + n > end:
+            raise IngestError(f"{label}: {fmt_offset(where)}: record header field of {n:,} "
+                              f"bytes overruns the header ({end - pos:,} left)")
+        item = buf[pos:pos + n]
+        pos += n
+        eq = item.find(b"=")
+        if eq < 0:
+            raise IngestError(f"{label}: {fmt_offset(where)}: record header field without "
+                              f"'=': {item[:40]!r}")
+        fields[item[:eq].decode("latin-1")] = item[eq + 1:]
+    return fields
+
+
+def field_bytes(fields: dict[str, bytes], name: str, size: int, label: str, where: int) -> bytes:
+    """Return the value of header field `name`, which must be `size` bytes long."""
+    v = fields.get(name)
+    if v is None or len(v) != size:
+        found = "missing" if v is None else f"{len(v)} bytes"
+        raise IngestError(f"{label}: {fmt_offset(where)}: record header field {name!r}: "
+                          f"expected {size} bytes, found {found}")
+    return v
+
+
+def field_u32(fields: dict[str, bytes], name: str, label: str, where: int) -> int:
+    """Return header field `name` as a little-endian uint32."""
+    return int(_U32.unpack(field_bytes(fields, name, 4, label, where))[0])
+
+
+def field_u64(fields: dict[str, bytes], name: str, label: str, where: int) -> int:
+    """Return header field `name` as a little-endian uint64."""
+    return int(struct.unpack("<Q", field_bytes(fields, name, 8, label, where))[0])
+
+
+def field_time(fields: dict[str, bytes], name: str, label: str, where: int) -> int:
+    """Return header field `name`, a ROS time (sec, nsec), in ns."""
+    sec, nsec = _TIME.unpack(field_bytes(fields, name, 8, label, where))
+    return sec * NS + nsec
+
+
+def field_op(fields: dict[str, bytes], label: str, where: int) -> int:
+    """Return the record's op code."""
+    return field_bytes(fields, "op", 1, label, where)[0]
