@@ -228,8 +228,11 @@ class PoseState:
             all_xy = np.concatenate([self._hist_xy, poses[:, :2, 3]])
             motion = motion_status(speed_mps(all_t, all_xy)[len(self._hist_t):],
                                    self.max_speed_mps)
-            keep = all_t >= all_t[-1] - SPEED_HISTORY_NS
-            self._hist_t, self._hist_xy = all_t[keep], all_xy[keep]
+            # Kept: the samples of the last SPEED_HISTORY_NS and the one before them, which a
+            # sample after a gap in the data measures its speed from (as in one segment).
+            first = max(int(np.searchsorted(all_t, all_t[-1] - SPEED_HISTORY_NS,
+                                            side="right")) - 1, 0)
+            self._hist_t, self._hist_xy = all_t[first:], all_xy[first:]
             self._traj_t.append(pose_t.copy())
             self._traj_p.append(poses[:, :3, 3].copy())
         else:
