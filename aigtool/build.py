@@ -111,6 +111,8 @@ class LogData:
     format: str
     defects: Any
     counts: OrderCounts = field(default_factory=OrderCounts)
+    account: dict[str, Any] = field(default_factory=dict)
+    """Messages, records and why they differ (:func:`aigtool.ingest.account.record_account`)."""
 
 
 def read_log(log_path: Path, cfg: Config) -> LogData:
@@ -121,6 +123,7 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
     IngestError
         The log cannot be read.
     """
+    from aigtool.ingest.account import record_account
     from aigtool.ingest.detect import open_log
 
     # Hundreds of thousands of records that all stay alive and form no reference cycle: while
@@ -136,6 +139,7 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
             log_format = reader.format
             defects = reader.defects
             window = reader.reorder_window_ns
+            account = record_account(reader, records)
         # One robot clock (a serial capture): a restart of it starts a new segment.
         restart = CLOCK_RESTART_NS if log_format == "serial" else None
         counts = OrderCounts()
@@ -144,7 +148,7 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
     finally:
         if gc_was_enabled:
             gc.enable()
-    return LogData(ordered, late, log_format, defects, counts)
+    return LogData(ordered, late, log_format, defects, counts, account)
 
 
 def run_pipeline(ordered: Sequence[Record], cfg: Config, rules: RuleSet, *,
@@ -273,7 +277,7 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
         ctx = export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log.format,
                            defects=log.defects, late=log.late,
                            prov=provenance(log_path, cfg, rules), force=force, t0=t0,
-                           pictures=pictures, order_counts=log.counts)
+                           pictures=pictures, order_counts=log.counts, account=log.account)
     finally:
         pictures.close()
     return BuildOutcome(out_dir, ctx.summary, ctx.timing())
@@ -309,11 +313,13 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
                  prov: dict[str, str], force: bool, t0: float,
                  extra: dict[str, Any] | None = None,
                  pictures: MapPictures | None = None,
-                 order_counts: OrderCounts | None = None) -> ExportContext:
+                 order_counts: OrderCounts | None = None,
+                 account: dict[str, Any] | None = None) -> ExportContext:
     """Return the context the exports were written from, after doing :func:`write_build`'s work.
 
     The same as :func:`write_build`, for a caller that wants more than the summary: the
     context's :meth:`~aigtool.report.exports.ExportContext.timing` is ``timing.json``.
+    `account` (:attr:`LogData.account`) goes into summary.json's ``log`` section.
     """
     from aigtool.report import files as outfiles
     from aigtool.report.decisions import decision_counts
@@ -333,6 +339,7 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     counts = order_counts or OrderCounts()
     summary["log"]["clock_restarts"] = counts.restarts
     summary["log"]["stamps_refused"] = counts.stamps_refused
+    summary["log"].update(account or {})
     summary["footholds"] = decision_counts(recorder.decisions)
     if extra:
         summary.update(extra)
@@ -381,7 +388,7 @@ def _summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any, late
                 "format": log_format, "duration_s": round(duration_s, 3),
                 "records": pipe.records_seen, "late_records_dropped": late,
                 "bytes_skipped": defects.bytes_skipped, "crc_errors": defects.crc_errors,
-                "time_backwards": defects.time_backwards},
+                "time_backwards": defects.time_backwards, "notes": list(defects.notes)},
         "pose_source": pipe.pose_source,
         "sensors": pipe.summary()["sensors"],
         "map": {

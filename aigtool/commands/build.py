@@ -27,9 +27,12 @@ def show_progress(quiet: bool) -> bool:
 def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None) -> str:
     """Return the short table printed at the end of a build (`timing`: ``timing.json``)."""
     log, m = summary["log"], summary["map"]
+    messages = f"{log['messages']} messages, " if "messages" in log else ""
     lines = [f"log        {log['path']} ({log['format']}, {log['duration_s']:.1f} s, "
-             f"{log['records']} records)",
-             f"pose       {summary['pose_source']}"]
+             f"{messages}{log['records']} records)"]
+    if log.get("records_note"):
+        lines.append(f"records    {log['records_note']}")
+    lines.append(f"pose       {summary['pose_source']}")
     lines += order_lines(log)
     lines.append("sensor     readings      used   out-of-range   no-pose   cells-updated")
     for name, s in summary["sensors"].items():
@@ -47,7 +50,8 @@ def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None)
 
 
 def order_lines(log: dict[str, Any]) -> list[str]:
-    """Return the lines saying which records were dropped, and why (docs/pipeline.md)."""
+    """Return the lines saying which records were dropped, and why (docs/pipeline.md), and the
+    reader's defect notes (docs/formats.md, "Damaged logs")."""
     out = []
     late = log.get("late_records_dropped", 0)
     if late:
@@ -61,6 +65,8 @@ def order_lines(log: dict[str, Any]) -> list[str]:
     if refused:
         out.append(f"defects    {refused} records refused: time stamp beyond +-2**62 ns "
                    "(no clock gives it)")
+    # What the reader skipped or noticed: damage (offset, bytes, time range lost), repeats.
+    out += [f"defects    {note}" for note in log.get("notes", ())]
     return out
 
 

@@ -13,5 +13,6 @@ ros/                          ROS messages <-> records (shared by the ROS format
 serial/, serialcap.py         LAURON serial protocol;  capture reader and writer
 writers.py                    ``write_log``: any format
 describe.py                   what a log holds (`aigtool info`)
+account.py                    how a log's messages became records (build's counts)
 ============================  ======================================================
 """

@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from aigtool.config import Config
@@ -22,6 +23,7 @@ from aigtool.ingest.log import strict_reading
 from aigtool.ingest.ros.reader import RosConnection
 from aigtool.ingest.rosbag1 import Rosbag1Log
 from aigtool.ingest.writers import write_log
+from aigtool.report.files import load_map
 from aigtool.sim.simulate import settings_from_config, simulate
 
 REPO = Path(__file__).resolve().parents[2]
@@ -176,7 +178,10 @@ def test_a_bag_with_a_repeated_chunk_builds_once(
     b = json.loads((tmp_path / "twice" / "summary.json").read_text())
     assert b["log"]["records"] == a["log"]["records"]
     assert b["sensors"] == a["sensors"]
-    assert (tmp_path / "twice" / "map.aig").stat().st_size > 0
+    layers_a, _ = load_map(tmp_path / "clean" / "map.aig")
+    layers_b, _ = load_map(tmp_path / "twice" / "map.aig")
+    assert layers_a.keys() == layers_b.keys()
+    assert all(np.array_equal(layers_a[k], layers_b[k]) for k in layers_a), "the same map"
     note = f"chunk at byte {at[2]:,} repeats the one at byte {at[1]:,}: read once"
     assert note in b["log"]["notes"]
     assert note in r.stdout
