@@ -213,7 +213,8 @@ def map_layers(pipe: Pipeline, provenance: dict[str, str]) -> tuple[dict[str, An
 def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, force: bool,
               progress: Callable[[int, int], None] | None = None,
               t_start: float | None = None, model: str = "aig",
-              remember: bool = True) -> BuildOutcome:
+              remember: bool = True,
+              stage: Callable[[str], None] | None = None) -> BuildOutcome:
     """Return the outcome of building the AIG of `log_path` into `out_dir`.
 
     Parameters
@@ -228,6 +229,9 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
         Replace an existing `out_dir` (only once the new one is complete).
     progress : callable, optional
         Called as ``progress(done, total)`` in records while the pipeline runs.
+    stage : callable, optional
+        Called as ``stage(name)`` when a stage starts: reading the log, mapping, writing the
+        outputs (the command's progress display, aigtool/commands/progress.py).
     t_start : float, optional
         ``time.perf_counter()`` at process start, so that ``real_time_factor`` covers the whole
         command (imports included); defaults to the start of this call.
@@ -254,7 +258,7 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
         # Before any work: --force must never replace a directory that holds the log.
         check_replaceable(out_dir, directory=True)
         outcome = _run_build(log_path, out_dir, cfg, rules, force=force, progress=progress,
-                             t0=t0, model=model)
+                             t0=t0, model=model, stage=stage or no_stage)
     if remember:
         remember_latest(out_dir)
     return outcome
@@ -262,7 +266,7 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
 
 def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, force: bool,
                progress: Callable[[int, int], None] | None, t0: float,
-               model: str = "aig") -> BuildOutcome:
+               model: str = "aig", stage: Callable[[str], None]) -> BuildOutcome:
     from aigtool.grid.models import check_model, make_baseline
     from aigtool.report.provenance import provenance
 
@@ -270,10 +274,13 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
 
     pictures = MapPictures()
     try:
+        stage("reading the log")
         log = read_log(log_path, cfg)
         recorder = DecisionRecorder(cfg.footholds)
+        stage("mapping")
         pipe = run_pipeline(log.ordered, cfg, rules, on_liftoff=recorder, progress=progress,
                             cell_model=cell_model)
+        stage("writing the outputs")
         ctx = export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log.format,
                            defects=log.defects, late=log.late,
                            prov=provenance(log_path, cfg, rules), force=force, t0=t0,
@@ -281,6 +288,10 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
     finally:
         pictures.close()
     return BuildOutcome(out_dir, ctx.summary, ctx.timing())
+
+
+def no_stage(name: str) -> None:
+    """Announce nothing: the `stage` of a caller without a progress display."""
 
 
 def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, log_path: Path,

@@ -12,6 +12,7 @@ and measures each map again (docs/models.md).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from aigtool.build import read_log, run_pipeline, write_build
+from aigtool.build import no_stage, read_log, run_pipeline, write_build
 from aigtool.config import Config
 from aigtool.errors import AigtoolError
 from aigtool.footholds import DecisionRecorder
@@ -94,12 +95,15 @@ def _make_model(name: str, gains: Any) -> Any:
 def compare_models(log_path: Path, survey: Survey, out_dir: Path, cfg: Config, rules: RuleSet,
                    *, models: str, truth_path: Path | None, force: bool, passes: int = 8,
                    target_mae_m: float = 0.01, target_coverage: float = 0.8,
-                   corridor_m: float = 0.35) -> dict[str, Any]:
+                   corridor_m: float = 0.35, stage: Callable[[str], None] | None = None,
+                   progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Return the comparison report of every model of `models` (a comma list) on `log_path`.
 
     Writes into `out_dir`, atomically (on an error nothing is left): ``<model>/`` (the build
     of each model), compare.json, compare.csv, compare.png (elevation and credibility side by
-    side), curve.csv and curve.png (the measurements-needed curve).
+    side), curve.csv and curve.png (the measurements-needed curve). `stage` is called as
+    ``stage(name)`` when a stage starts and `progress` as ``progress(done, total)`` in records
+    while a model maps (the command's progress display).
 
     Raises
     ------
@@ -121,14 +125,18 @@ def compare_models(log_path: Path, survey: Survey, out_dir: Path, cfg: Config, r
     runs: list[ModelRun] = []
     with protected_inputs(log_path, cfg.rules or None, survey.path, truth_path), \
             atomic_output_dir(out_dir, force) as tmp:
+        announce = stage if stage is not None else no_stage
+        announce("reading the log")
         log = read_log(log_path, cfg)  # the one decoding of the log
         prov = provenance(log_path, cfg, rules)
         ops: list[tuple[tuple[int, int, int], Batches]] = []
         for i, name in enumerate(names):
             rec = _Recording(_make_model(name, gains), record=i == 0)
             recorder = DecisionRecorder(cfg.footholds)
+            announce(f"mapping with {name}")
             t0 = time.perf_counter()
-            pipe = run_pipeline(log.ordered, cfg, rules, on_liftoff=recorder, cell_model=rec)
+            pipe = run_pipeline(log.ordered, cfg, rules, on_liftoff=recorder, cell_model=rec,
+                                progress=progress)
             pipeline_s = time.perf_counter() - t0
             write_build(tmp / name, pipe, recorder, log_path=log_path, log_format=log.format,
                         defects=log.defects, late=log.late, prov=prov, force=False, t0=t0)
@@ -138,6 +146,7 @@ def compare_models(log_path: Path, survey: Survey, out_dir: Path, cfg: Config, r
             if i == 0:
                 ops = rec.ops
             runs.append(ModelRun(name, rec.params(), result, pipeline_s, rec.seconds))
+        announce("the measurements-needed curves")
         for run in runs:
             _outliers(run, ops)
             run.curve = [curve_point(ops, cfg.grid, _make_model(run.name, gains), k, run.result,
@@ -148,6 +157,7 @@ def compare_models(log_path: Path, survey: Survey, out_dir: Path, cfg: Config, r
                  and p["coverage"] >= target_coverage), None)
         report = compare_report(runs, log_path=log_path, survey=survey, target_mae_m=target_mae_m,
                                 target_coverage=target_coverage, passes=passes)
+        announce("writing the outputs")
         _write_outputs(tmp, report, runs, cfg)
     return report
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import sys
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -302,8 +301,3 @@ def _merge_compares(run: _Run, rows: list[dict[str, Any]]) -> None:
         else:
             doc = run.compares.get(job.key, {"error": "not run"})
             row.update({f"compare.{k}": v for k, v in doc.items() if k != "key"})
-
-
-def stderr_is_terminal() -> bool:
-    """Return whether stderr is a terminal (a progress bar, else one line per job)."""
-    return sys.stderr.isatty()

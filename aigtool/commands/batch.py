@@ -8,30 +8,9 @@ from typing import Any
 
 import click
 
+from aigtool.commands.options import quiet_option, verbose_option
+from aigtool.commands.progress import Progress
 from aigtool.errors import AigtoolError, OutputError
-
-
-class _Bar:
-    """One status line on a terminal: a bar with done / failed / running."""
-
-    WIDTH = 30
-
-    def __init__(self) -> None:
-        self.shown = False
-
-    def tick(self, c: dict[str, int]) -> None:
-        total = max(c["total"], 1)
-        n = (c["done"] + c["failed"]) * self.WIDTH // total
-        bar = "#" * n + "-" * (self.WIDTH - n)
-        sys.stderr.write(f"\r[{bar}] {c['done'] + c['failed']}/{c['total']}  done "
-                         f"{c['done']}  failed {c['failed']}  running {c['running']} ")
-        sys.stderr.flush()
-        self.shown = True
-
-    def close(self) -> None:
-        if self.shown:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
 
 
 def _line(event: str, job: Any, row: dict[str, Any]) -> None:
@@ -70,8 +49,10 @@ def _check_out_dir(out_dir: Path, resume: bool, force: bool) -> None:
 @click.option("--resume", is_flag=True,
               help="Skip the jobs whose outputs exist in DIR and verify.")
 @click.option("--force", is_flag=True, help="Run every job again in an existing DIR.")
+@quiet_option(also="line per job")
+@verbose_option
 def command(plan_path: Path, out_dir: Path, scheduler: str | None, workers: int, retries: int,
-            resume: bool, force: bool) -> None:
+            resume: bool, force: bool, quiet: bool, verbose: bool) -> None:
     """Run the jobs of PLAN.toml on Dask: one build (and metrics, compare) per job.
 
     A job is one (log, config, rules, model) of the plan; its build directory is named by the
@@ -94,28 +75,31 @@ def command(plan_path: Path, out_dir: Path, scheduler: str | None, workers: int,
     from aigtool.report.files import protected_inputs
 
     plan = load_plan(plan_path)
-    with protected_inputs(plan_path, *plan.input_paths()):
+    with protected_inputs(plan_path, *plan.input_paths()), \
+            Progress("batch", quiet=quiet, verbose=verbose) as shown:
         try:
             _check_out_dir(out_dir, resume, force)
         except OutputError as exc:
             raise _Exit2(str(exc)) from None
+        shown.stage("starting the cluster")
         with engine.dask_client(scheduler, workers) as client:
             out_dir.mkdir(parents=True, exist_ok=True)
             n = engine.check_workers(client, plan, out_dir.resolve())
             engine.write_inputs(plan, out_dir.resolve())
-            click.echo(f"batch: {len(plan.jobs)} jobs on {n} workers", err=True)
-            tty = engine.stderr_is_terminal()
-            bar = _Bar() if tty else None
-            try:
-                outcome = engine.run_batch(plan, out_dir.resolve(), client, retries=retries,
-                                           resume=resume and not force,
-                                           report=None if tty else _line,
-                                           tick=bar.tick if bar is not None else None)
-            finally:
-                if bar is not None:
-                    bar.close()
-    df = results_frame(outcome.rows, plan)
-    paths = write_results(out_dir, df, plan, outcome.counts)
+            shown.stage(f"{len(plan.jobs)} jobs on {n} workers")
+
+            def tick(c: dict[str, int]) -> None:
+                shown.update(c["done"] + c["failed"], c["total"],
+                             f"{c['done'] + c['failed']}/{c['total']}  done {c['done']}  "
+                             f"failed {c['failed']}  running {c['running']}")
+
+            outcome = engine.run_batch(plan, out_dir.resolve(), client, retries=retries,
+                                       resume=resume and not force,
+                                       report=None if shown.terminal or quiet else _line,
+                                       tick=tick if shown.terminal else None)
+        shown.stage("writing the results")
+        df = results_frame(outcome.rows, plan)
+        paths = write_results(out_dir, df, plan, outcome.counts)
     what = ", ".join(f"{v} {k}" for k, v in outcome.counts.items())
     click.echo(f"batch: {len(plan.jobs)} jobs: {what}")
     click.echo("wrote " + ", ".join(str(p) for p in paths))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -16,12 +15,9 @@ from aigtool.commands.options import (
     quiet_option,
     resolve_config,
     rules_option,
+    verbose_option,
 )
-
-
-def show_progress(quiet: bool) -> bool:
-    """Return whether to draw a progress bar: not with --quiet, and only on a terminal."""
-    return not quiet and sys.stderr.isatty()
+from aigtool.commands.progress import Progress
 
 
 def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None) -> str:
@@ -86,8 +82,9 @@ def order_lines(log: dict[str, Any]) -> list[str]:
 @rules_option
 @force_option
 @quiet_option
+@verbose_option
 def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_path: Path | None,
-            force: bool, quiet: bool, model: str, strict: bool) -> None:
+            force: bool, quiet: bool, verbose: bool, model: str, strict: bool) -> None:
     """Rebuild the advanced inference grid from LOG and export its maps.
 
     LOG is an MCAP file, a ROS 2 bag folder, a ROS 1 bag or a raw serial capture (recognised
@@ -114,18 +111,10 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
     target = out_dir if out_dir is not None else default_out_dir(log)
     if not quiet and grid_kernels_cold():
         click.echo("aigtool: compiling the grid kernels (once)", err=True)
-    with strict_reading(strict):
-        if show_progress(quiet):
-            with click.progressbar(length=1, label="mapping", file=sys.stderr) as bar:
-                def progress(done: int, total: int) -> None:
-                    bar.length = total
-                    bar.update(done - bar.pos)
-                outcome = run_build(log, target, cfg, rules, force=force, progress=progress,
-                                    t_start=t_start, model=model)
-        else:
-            outcome = run_build(log, target, cfg, rules, force=force, t_start=t_start,
-                                model=model)
+    with strict_reading(strict), Progress("build", quiet=quiet, verbose=verbose,
+                                          t0=t_start) as shown:
+        outcome = run_build(log, target, cfg, rules, force=force, progress=shown.update,
+                            stage=shown.stage, t_start=t_start, model=model)
     if not quiet:
         click.echo(summary_table(outcome.summary, outcome.timing))
-    if not quiet:
         click.echo(f"wrote {outcome.out_dir}")

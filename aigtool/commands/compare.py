@@ -10,9 +10,12 @@ from aigtool.commands.options import (
     config_option,
     force_option,
     protects,
+    quiet_option,
     resolve_config,
     rules_option,
+    verbose_option,
 )
+from aigtool.commands.progress import Progress
 from aigtool.errors import AigtoolError
 
 _PATH = click.Path(dir_okay=False, path_type=Path)
@@ -36,9 +39,11 @@ _PATH = click.Path(dir_okay=False, path_type=Path)
 @config_option
 @rules_option
 @force_option
+@quiet_option(also="line naming the directory written (the table is printed)")
+@verbose_option
 def command(log: Path, survey_path: Path, truth_path: Path | None, models: str, passes: int,
             out_dir: Path, as_json: bool, config_path: Path | None, rules_path: Path | None,
-            force: bool) -> None:
+            force: bool, quiet: bool, verbose: bool) -> None:
     """Build the map of LOG with every model in --models and measure each against --survey.
 
     The log is decoded once; every model gets the same batches. Per model: elevation MAE,
@@ -64,9 +69,12 @@ def command(log: Path, survey_path: Path, truth_path: Path | None, models: str, 
     cfg = resolve_config(config_path, rules_path)
     if out_dir.exists() and not force:
         raise AigtoolError(f"{out_dir} exists; use --force to overwrite")
-    survey = read_survey(survey_path, sample_spacing_m=cfg.grid.resolution_xy_m / 2.0)
-    report = compare_models(log, survey, out_dir, cfg, load_rules(cfg.rules or None),
-                            models=models, truth_path=truth_path, force=force, passes=passes)
+    with Progress("compare", quiet=quiet, verbose=verbose) as shown:
+        shown.stage("reading the survey")
+        survey = read_survey(survey_path, sample_spacing_m=cfg.grid.resolution_xy_m / 2.0)
+        report = compare_models(log, survey, out_dir, cfg, load_rules(cfg.rules or None),
+                                models=models, truth_path=truth_path, force=force,
+                                passes=passes, stage=shown.stage, progress=shown.update)
     click.echo(to_json(report) if as_json else format_table(report))
-    if not as_json:
+    if not as_json and not quiet:
         click.echo(f"wrote {out_dir}")

@@ -7,7 +7,6 @@ RViz (:mod:`aigtool.report.gridmap_msg`). docs/exports.md describes both.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,9 @@ from aigtool.commands.options import (
     quiet_option,
     resolve_config,
     rules_option,
+    verbose_option,
 )
+from aigtool.commands.progress import Progress
 from aigtool.errors import AigtoolError
 
 FORMATS = ("foxglove", "grid_map")
@@ -69,32 +70,17 @@ def resolve_target(fmt: str, build: Path, output: Path | None, force: bool) -> T
     return Target(path, kind)
 
 
-def _progress_bar(quiet: bool) -> Any:
-    from aigtool.commands.build import show_progress
-
-    if not show_progress(quiet):
-        return None
-    return click.progressbar(length=1, label="replaying", file=sys.stderr)
-
-
-def _replay(view: Any, cfg: Any, rules: Any, every_s: float, quiet: bool) -> Any:
+def _replay(view: Any, cfg: Any, rules: Any, every_s: float, shown: Progress) -> Any:
     """Return the replay of the build's log, or None (with a note) when it is not faithful."""
     from aigtool.replay import replay_log, replay_problem
 
     problem = replay_problem(view, cfg, rules)
     if problem is not None:
-        if not quiet:
-            click.echo(f"note: {view.path}: not replayed: {problem}; exporting the final map "
-                       f"without snapshots, path or transforms", err=True)
+        shown.say(f"note: {view.path}: not replayed: {problem}; exporting the final map "
+                  f"without snapshots, path or transforms")
         return None
-    bar = _progress_bar(quiet)
-    if bar is None:
-        return replay_log(view.log_path, cfg, rules, every_s=every_s)
-    with bar:
-        def progress(done: int, total: int) -> None:
-            bar.length = total
-            bar.update(done - bar.pos)
-        return replay_log(view.log_path, cfg, rules, every_s=every_s, progress=progress)
+    shown.stage("replaying the log")
+    return replay_log(view.log_path, cfg, rules, every_s=every_s, progress=shown.update)
 
 
 def _end_time(view: Any, replay: Any) -> int:
@@ -180,10 +166,11 @@ def _grid_map(view: Any, replay: Any, cfg: Any, target: Target, force: bool) -> 
 @config_option
 @rules_option
 @force_option
-@quiet_option
+@quiet_option(also="summary line")
+@verbose_option
 def command(build: Path, fmt_text: str, output: Path | None, with_log: bool, every_s: float,
             survey_path: Path | None, truth_path: Path | None, config_path: Path | None,
-            rules_path: Path | None, force: bool, quiet: bool) -> None:
+            rules_path: Path | None, force: bool, quiet: bool, verbose: bool) -> None:
     """Export the map of BUILD for Foxglove or for RViz (grid_map).
 
     The snapshots, the robot path and its transforms come from replaying the build's log with
@@ -202,16 +189,22 @@ def command(build: Path, fmt_text: str, output: Path | None, with_log: bool, eve
     target = resolve_target(fmt, bdir, output, force)
     cfg = resolve_config(config_path, rules_path)
     rules = load_rules(cfg.rules or None)
-    view = read_build(bdir)
-    outcomes = _outcomes(bdir, cfg, survey_path, truth_path) if fmt == "foxglove" else None
-    wants_replay = fmt == "foxglove" or every_s > 0
-    replay = _replay(view, cfg, rules, every_s, quiet) if wants_replay else None
-    if fmt == "foxglove":
-        from aigtool.report.files import write_bytes_atomic
+    with Progress("export", quiet=quiet, verbose=verbose) as shown:
+        shown.stage("reading the build")
+        view = read_build(bdir)
+        if fmt == "foxglove" and survey_path is not None:
+            shown.stage("measuring against the survey")
+        outcomes = _outcomes(bdir, cfg, survey_path, truth_path) if fmt == "foxglove" else None
+        wants_replay = fmt == "foxglove" or every_s > 0
+        replay = _replay(view, cfg, rules, every_s, shown) if wants_replay else None
+        shown.stage(f"writing {target.path.name}")
+        if fmt == "foxglove":
+            from aigtool.report.files import write_bytes_atomic
 
-        write_bytes_atomic(target.path, _foxglove(view, replay, cfg, outcomes, with_log), force)
-    else:
-        _grid_map(view, replay, cfg, target, force)
+            write_bytes_atomic(target.path, _foxglove(view, replay, cfg, outcomes, with_log),
+                               force)
+        else:
+            _grid_map(view, replay, cfg, target, force)
     n_snap = len(replay.snapshots) if replay is not None else 0
     if not quiet:
         click.echo(f"{fmt}: final map, {n_snap} snapshot(s), {len(view.decisions)} decision(s)"

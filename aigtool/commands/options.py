@@ -49,9 +49,21 @@ def force_option(fn: F) -> F:
     return click.option("--force", is_flag=True, help="Overwrite existing outputs.")(fn)
 
 
-def quiet_option(fn: F) -> F:
-    """Add `--quiet` (no progress display)."""
-    return click.option("--quiet", "-q", is_flag=True, help="No progress bar or summary table.")(fn)
+def quiet_option(fn: F | None = None, *, also: str = "summary table") -> Any:
+    """Add `--quiet` (no progress display, nor the `also` it names; aigtool/commands/progress.py).
+
+    Used bare (``@quiet_option``) or with what else it silences (``@quiet_option(also=...)``).
+    """
+    def add(f: F) -> F:
+        return click.option("--quiet", "-q", is_flag=True,
+                            help=f"No progress bar or stage lines, no {also}.")(f)
+    return add if fn is None else add(fn)
+
+
+def verbose_option(fn: F) -> F:
+    """Add `-v` / `--verbose` (the time of each stage on stderr; aigtool/commands/progress.py)."""
+    return click.option("-v", "--verbose", is_flag=True,
+                        help="Print the time of each stage, and the total, on stderr.")(fn)
 
 
 def resolve_config(config_path: Path | None, rules_path: Path | None = None) -> Config:

@@ -8,7 +8,15 @@ from typing import Any
 
 import click
 
-from aigtool.commands.options import config_option, force_option, protects, resolve_config
+from aigtool.commands.options import (
+    config_option,
+    force_option,
+    protects,
+    quiet_option,
+    resolve_config,
+    verbose_option,
+)
+from aigtool.commands.progress import Progress
 
 
 @dataclass
@@ -43,8 +51,11 @@ def _metrics(bdir: Path, cfg: Any, survey: Path, truth: Path | None) -> tuple[_M
               default=None, help="With --survey: the simulator's truth.csv (as for metrics).")
 @config_option
 @force_option
+@quiet_option(also="line naming the file written")
+@verbose_option
 def command(build: Path, output: Path | None, survey_path: Path | None,
-            truth_path: Path | None, config_path: Path | None, force: bool) -> None:
+            truth_path: Path | None, config_path: Path | None, force: bool, quiet: bool,
+            verbose: bool) -> None:
     """Write BUILD as one HTML page: the log, the maps, the footholds, metrics, provenance.
 
     The page is self-contained (no network, every picture inline), so it can be mailed.
@@ -61,12 +72,17 @@ def command(build: Path, output: Path | None, survey_path: Path | None,
     if truth_path is not None and survey_path is None:
         raise AigtoolError("--truth goes with --survey")
     cfg = resolve_config(config_path)
-    view = read_build(bdir)
-    pngs = {n: (bdir / n).read_bytes() for n in ("elevation.png", "credibility.png")
-            if (bdir / n).is_file()}
-    metrics = outcomes = None
-    if survey_path is not None:
-        metrics, outcomes = _metrics(bdir, cfg, survey_path, truth_path)
-    page = report_html(view, pngs, metrics=metrics, outcomes=outcomes)
-    write_bytes_atomic(target, page.encode("utf-8"), force)
-    click.echo(f"wrote {target}")
+    with Progress("report", quiet=quiet, verbose=verbose) as shown:
+        shown.stage("reading the build")
+        view = read_build(bdir)
+        pngs = {n: (bdir / n).read_bytes() for n in ("elevation.png", "credibility.png")
+                if (bdir / n).is_file()}
+        metrics = outcomes = None
+        if survey_path is not None:
+            shown.stage("measuring against the survey")
+            metrics, outcomes = _metrics(bdir, cfg, survey_path, truth_path)
+        shown.stage(f"writing {target.name}")
+        page = report_html(view, pngs, metrics=metrics, outcomes=outcomes)
+        write_bytes_atomic(target, page.encode("utf-8"), force)
+    if not quiet:
+        click.echo(f"wrote {target}")

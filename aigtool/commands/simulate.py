@@ -7,7 +7,14 @@ from typing import TYPE_CHECKING
 
 import click
 
-from aigtool.commands.options import config_option, force_option, protects, quiet_option
+from aigtool.commands.options import (
+    config_option,
+    force_option,
+    protects,
+    quiet_option,
+    verbose_option,
+)
+from aigtool.commands.progress import Progress
 from aigtool.config import load_config
 from aigtool.sim.outputs import FORMATS
 from aigtool.sim.terrain import TERRAIN_NAMES
@@ -91,7 +98,8 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
               "--force). Required unless --serial; with --serial it receives the survey, "
               "truth.csv and sim.json of the run.")
 @force_option
-@quiet_option
+@quiet_option(also="summary lines")
+@verbose_option
 @config_option
 def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[str, ...],
             outlier_fraction: float | None, odometry_error_pct: float | None, gait: str | None,
@@ -99,7 +107,7 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
             survey_spacing_m: float | None, no_survey_csv: bool, serial: bool,
             time_factor: float, link: Path | None, no_drop: bool, exit_at_end: bool,
             timing_path: Path | None, closed_loop: bool, policy: str, output: Path | None,
-            force: bool, quiet: bool,
+            force: bool, quiet: bool, verbose: bool,
             config_path: Path | None) -> None:
     """Simulate LAURON III walking a known terrain and write its logs, survey and truth.
 
@@ -131,7 +139,7 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
 
         run_closed(settings, cfg, closed_loop=closed_loop, serial=serial, policy=policy,
                    formats=formats, output=output, force=force,
-                   write_survey_csv=not no_survey_csv, quiet=quiet)
+                   write_survey_csv=not no_survey_csv, quiet=quiet, verbose=verbose)
         return
     if serial:
         _serve(settings, cfg, output, force, no_survey_csv, time_factor, link, exit_at_end,
@@ -149,9 +157,12 @@ def command(terrain: str, duration_s: float | None, seed: int, formats: tuple[st
         raise click.UsageError("--no-drop needs --serial")
     if output is None:
         raise click.UsageError("Missing option '-o' / '--output' (required unless --serial).")
-    sim = simulate(settings, cfg)
-    meta = write_outputs(sim, output, formats, cfg=cfg, force=force,
-                         write_survey_csv=not no_survey_csv)
+    with Progress("simulate", quiet=quiet, verbose=verbose) as shown:
+        shown.stage("simulating the walk")
+        sim = simulate(settings, cfg)
+        shown.stage("writing the logs")
+        meta = write_outputs(sim, output, formats, cfg=cfg, force=force,
+                             write_survey_csv=not no_survey_csv)
     if not quiet:
         st = meta["stats"]
         click.echo(f"{output}: {', '.join(meta['files'])}")

@@ -15,7 +15,7 @@ if TYPE_CHECKING:
 
 def run_closed(settings: SimSettings, cfg: Config, *, closed_loop: bool, serial: bool,
                policy: str, formats: Sequence[str], output: Path | None, force: bool,
-               write_survey_csv: bool, quiet: bool) -> None:
+               write_survey_csv: bool, quiet: bool, verbose: bool = False) -> None:
     """Run the closed loop of every policy in `policy` and write them into `output`."""
     from aigtool.sim.policies import parse_policies
 
@@ -37,10 +37,17 @@ def run_closed(settings: SimSettings, cfg: Config, *, closed_loop: bool, serial:
     # Refuse an existing output before the work, not after it.
     if output.exists() and not force and (not output.is_dir() or any(output.iterdir())):
         raise OutputError(f"{output} exists; use --force to overwrite")
+    from aigtool.commands.progress import Progress
+
     rules = load_rules(cfg.rules or None)
-    results = [run_closed_loop(settings, cfg, rules, p) for p in policies]
-    stats = write_closed_loop(results, output, formats, cfg=cfg, force=force,
-                              write_survey_csv=write_survey_csv)
+    with Progress("simulate", quiet=quiet, verbose=verbose) as shown:
+        results = []
+        for p in policies:
+            shown.stage(f"the closed loop of {p.name}")
+            results.append(run_closed_loop(settings, cfg, rules, p))
+        shown.stage("writing the outputs")
+        stats = write_closed_loop(results, output, formats, cfg=cfg, force=force,
+                                  write_survey_csv=write_survey_csv)
     if not quiet:
         for name, st in stats.items():
             click.echo(f"{name}: {st['steps']} steps: {st['expected']} as expected, "
