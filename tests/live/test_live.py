@@ -210,20 +210,32 @@ def test_sigterm_stops_cleanly_mid_walk_and_the_capture_is_flushed(tmp_path: Pat
     assert (tmp_path / "b" / "map.aig").read_bytes() == (live.out / "map.aig").read_bytes()
 
 
+def unplug(robot: Robot, link: Path) -> None:
+    """Pull the robot's adapter out: its link goes, as udev removes /dev/serial/by-id/...,
+    then the device.
+
+    The link goes first: the machine's next pseudo-terminal, of any process, takes the freed
+    /dev/pts number, and a link left behind would lead a reconnecting session to it.
+    """
+    link.unlink()
+    robot.proc.kill()
+    robot.proc.wait()
+
+
 def test_the_port_pulled_away_mid_run_gives_up_after_reconnect_and_saves_all(
         tmp_path: Path) -> None:
-    robot = Robot(tmp_path, duration_s=60.0, speed=2.0)
-    live = Live(tmp_path, robot.port, "--reconnect", "1.5", "--snapshot-every", "0")
+    link = tmp_path / "lauron"
+    robot = Robot(tmp_path, "--link", str(link), duration_s=60.0, speed=2.0)
+    live = Live(tmp_path, str(link), "--reconnect", "1.5", "--snapshot-every", "0")
     wait_for(lambda: (live.out / "capture.serial").exists()
              and (live.out / "capture.serial").stat().st_size > 30_000, 60, "data")
-    robot.proc.kill()  # unplugged: the device disappears
-    robot.proc.wait()
+    unplug(robot, link)
     rc = live.proc.wait(timeout=60)
     err = live.log()
     assert rc == 1, err
     assert "port lost" in err and "retrying for 1.5 s" in err
     last = err.strip().splitlines()[-1]
-    assert last.startswith("Error: ") and robot.port in last and "saved in" in last
+    assert last.startswith("Error: ") and str(link) in last and "saved in" in last
     assert "Traceback" not in err
     s = live.summary()
     assert s["live"]["ended"] == "port lost"
@@ -237,8 +249,7 @@ def test_a_restarted_robot_behind_the_same_link_is_found_again(tmp_path: Path) -
     live = Live(tmp_path, str(link), "--reconnect", "20", "--snapshot-every", "0")
     cap = live.out / "capture.serial"
     wait_for(lambda: cap.exists() and cap.stat().st_size > 20_000, 60, "data")
-    first.proc.kill()
-    first.proc.wait()
+    unplug(first, link)
     wait_for(lambda: "port lost" in live.log(), 20, "the lost-port message")
     size_before = cap.stat().st_size
     second = Robot(tmp_path, "--link", str(link), duration_s=60.0, speed=2.0, name="r2")
@@ -247,7 +258,7 @@ def test_a_restarted_robot_behind_the_same_link_is_found_again(tmp_path: Path) -
     assert live.stop() == 0, live.log()
     second.stop()
     s = live.summary()
-    assert s["live"]["reconnects"] == 1
+    assert s["live"]["reconnects"] == 1, live.log()
     # The second robot's clock starts again from its beginning: a new segment, nothing dropped,
     # in the session and in the rebuild alike (docs/pipeline.md "Record order").
     assert s["log"]["clock_restarts"] == 1, s["log"]
