@@ -2,7 +2,8 @@
 
 :class:`LiveSession` holds everything one session keeps (the port, the decoder, the record
 order, the pipeline, the decisions, the latency statistics) and runs as open / step / finish;
-:func:`run_live` drives it until SIGINT/SIGTERM or a lost port.
+:meth:`LiveSession.run` drives it until SIGINT/SIGTERM or a lost port (:func:`run_live` in
+one call).
 """
 
 from __future__ import annotations
@@ -116,8 +117,8 @@ class LiveSession:
     capture and the timing log; :meth:`step` reads what has arrived, applies it and keeps the
     silence watch, the snapshots and the status line; :meth:`close` gives the port, the capture
     and the signal handlers back (it runs even when a step raises); :meth:`finish` applies the
-    records still held and writes the final outputs the way ``build`` does. :func:`run_live`
-    drives it.
+    records still held and writes the final outputs the way ``build`` does. :meth:`run` does
+    all of it.
 
     Parameters
     ----------
@@ -170,6 +171,23 @@ class LiveSession:
         """Return the serial line (from :meth:`open` on; closed by :meth:`close`)."""
         assert self._line is not None, "the session was never opened"
         return self._line
+
+    def run(self) -> LiveResult:
+        """Return the result of the session, run until SIGINT/SIGTERM or a lost port.
+
+        :meth:`open` (whose errors it raises), :meth:`step` until it says stop,
+        :meth:`finish`; the port, the capture and the signal handlers are given back whatever
+        happens.
+        """
+        self.open()
+        try:
+            while self.step():
+                pass
+            self.close()
+            return self.finish()
+        finally:
+            self.close()
+            self.restore_signals()
 
     # ------------------------------------------------------------ open
 
@@ -442,41 +460,12 @@ class LiveSession:
             "ended": "port lost" if line.lost else "stopped"}}
 
 
-def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, *,
-             emit: Callable[[str], None], say: Callable[[str], None],
-             status: Callable[[str], None] | None = None,
-             t_start: float | None = None) -> LiveResult:
-    """Run a live session until SIGINT/SIGTERM or a lost port; write the final outputs.
+def run_live(opts: LiveOptions, cfg: Config, rules: RuleSet, **hooks: Any) -> LiveResult:
+    """Return the result of a live session run to its end: ``LiveSession(...).run()``.
 
-    Parameters
-    ----------
-    opts : LiveOptions
-    cfg, rules
-        Configuration and fuzzy rules, as for ``build``.
-    emit : callable
-        Receives each decision as a one-line JSON string (stdout).
-    say : callable
-        Receives one-line messages (port lost, silent line, snapshots failing).
-    status : callable, optional
-        Receives the status line every half second (only when stderr is a terminal).
-
-    Raises
-    ------
-    PortError
-        The port cannot be opened.
-    OutputError
-        The output directory or the capture exists (without ``force``) or cannot be written.
+    `hooks` are the keyword parameters of :class:`LiveSession` (emit, say, status, t_start).
     """
-    session = LiveSession(opts, cfg, rules, emit=emit, say=say, status=status, t_start=t_start)
-    session.open()
-    try:
-        while session.step():
-            pass
-        session.close()
-        return session.finish()
-    finally:
-        session.close()
-        session.restore_signals()
+    return LiveSession(opts, cfg, rules, **hooks).run()
 
 
 def _percentiles(values: np.ndarray) -> dict[str, float | int | None]:

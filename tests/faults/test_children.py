@@ -7,12 +7,13 @@ whatever the machine's speed), with no file appearing in the output afterwards.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -57,6 +58,40 @@ def gone(pid: int) -> bool:
     return st is None or st[0] in ("Z", "X")
 
 
+def children_seen(proc: subprocess.Popen, what: str) -> list[int]:
+    """Return the children of `proc` as soon as it has any (polled); it must not end first."""
+    kids: list[int] = []
+
+    def seen() -> bool:
+        kids[:] = children_of(proc.pid)
+        return bool(kids) or proc.poll() is not None
+
+    wait_for(seen, 120, what)
+    assert kids, f"the process ended before {what} was seen"
+    return kids
+
+
+def wait_gone(kids: list[int], what: str) -> None:
+    """Wait (polled, 10 s at most each) until every pid of `kids` is gone."""
+    for k in kids:
+        wait_for(lambda k=k: gone(k), 10, f"{what} {k} to die with its parent")
+
+
+@contextlib.contextmanager
+def virtual_robot(cwd: Path) -> Iterator[str]:
+    """Return the port of a virtual robot walking for 60 s at 4x (stopped on leaving)."""
+    robot = subprocess.Popen([*AIGTOOL, "simulate", "--serial", "--terrain", "parcours",
+                              "--duration", "60", "--speed", "4"],
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                             env=ENV, cwd=cwd)
+    try:
+        assert robot.stdout is not None
+        yield robot.stdout.readline().strip()
+    finally:
+        robot.send_signal(signal.SIGINT)
+        robot.wait(timeout=30)
+
+
 def listing(d: Path) -> dict[str, float]:
     return {p.name: p.stat().st_mtime_ns for p in d.iterdir() if not p.name.startswith(".")} \
         if d.is_dir() else {}
@@ -68,18 +103,10 @@ def test_the_png_worker_of_build_dies_with_the_build(tmp_path: Path, sig: int) -
     proc = subprocess.Popen([*AIGTOOL, "build", str(log), "-o", str(tmp_path / "o")],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=ENV,
                             cwd=tmp_path)
-    kids: list[int] = []
-
-    def worker_started() -> bool:
-        kids[:] = children_of(proc.pid)
-        return bool(kids) or proc.poll() is not None
-
-    wait_for(worker_started, 120, "the PNG worker")
-    assert kids, "the build ended before its worker was seen"
+    kids = children_seen(proc, "the PNG worker")
     proc.send_signal(sig)
     proc.wait(timeout=60)
-    for k in kids:
-        wait_for(lambda k=k: gone(k), 10, f"the worker {k} to die with the build")
+    wait_gone(kids, "the PNG worker")
     # nothing holds the caller's stdout any more: reading it ends
     assert proc.stdout is not None
     proc.stdout.read()
@@ -89,50 +116,27 @@ def test_the_png_worker_of_build_dies_with_the_build(tmp_path: Path, sig: int) -
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_the_snapshot_child_of_live_dies_with_live_and_writes_nothing(tmp_path: Path,
                                                                      sig: int) -> None:
-    robot = subprocess.Popen([*AIGTOOL, "simulate", "--serial", "--terrain", "parcours",
-                              "--duration", "60", "--speed", "4"],
-                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                             env=ENV, cwd=tmp_path)
-    try:
-        assert robot.stdout is not None
-        port = robot.stdout.readline().strip()
+    with virtual_robot(tmp_path) as port:
         out = tmp_path / "out"
         live = subprocess.Popen([*AIGTOOL, "live", "--port", port, "-o", str(out),
                                  "--snapshot-every", "0.2"],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV,
                                 cwd=tmp_path)
-        kids: list[int] = []
-
-        def snapshot_child() -> bool:
-            kids[:] = children_of(live.pid)
-            return bool(kids) or live.poll() is not None
-
-        wait_for(snapshot_child, 120, "a snapshot child")
-        assert kids, "live ended before a snapshot child was seen"
+        kids = children_seen(live, "a snapshot child")
         live.send_signal(sig)
         if sig == signal.SIGTERM:
             live.send_signal(sig)  # a second SIGTERM: live must still not leave the child
         live.wait(timeout=120)
         before = listing(out)
-        for k in kids:
-            wait_for(lambda k=k: gone(k), 10, f"the snapshot child {k} to die with live")
+        wait_gone(kids, "the snapshot child")
         if sig == signal.SIGKILL:
             time.sleep(0.5)  # a surviving writer would rename its files in meanwhile
             assert listing(out) == before
-    finally:
-        robot.send_signal(signal.SIGINT)
-        robot.wait(timeout=30)
 
 
 @pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs pseudo-terminals")
 def test_a_second_sigterm_to_live_still_writes_the_final_outputs(tmp_path: Path) -> None:
-    robot = subprocess.Popen([*AIGTOOL, "simulate", "--serial", "--terrain", "parcours",
-                              "--duration", "60", "--speed", "4"],
-                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                             env=ENV, cwd=tmp_path)
-    try:
-        assert robot.stdout is not None
-        port = robot.stdout.readline().strip()
+    with virtual_robot(tmp_path) as port:
         out = tmp_path / "out"
         err = tmp_path / "live.err"
         live = subprocess.Popen([*AIGTOOL, "live", "--port", port, "-o", str(out),
@@ -151,6 +155,3 @@ def test_a_second_sigterm_to_live_still_writes_the_final_outputs(tmp_path: Path)
         assert live.returncode == 0, err.read_text()
         for name in ("summary.json", "map.aig", "decisions.csv", "elevation.png"):
             assert (out / name).is_file(), (name, err.read_text())
-    finally:
-        robot.send_signal(signal.SIGINT)
-        robot.wait(timeout=30)
