@@ -112,7 +112,7 @@ class LogData:
     defects: Any
     counts: OrderCounts = field(default_factory=OrderCounts)
     account: dict[str, Any] = field(default_factory=dict)
-    """Messages, records and why they differ (:func:`aigtool.ingest.account.record_account`)."""
+    """The message count and why the records differ from it (ingest/account.py)."""
 
 
 def read_log(log_path: Path, cfg: Config) -> LogData:
