@@ -105,7 +105,9 @@ def _split(msgs: list[Message], n: int) -> list[list[Message]]:
     return [msgs[i:i + size] for i in range(0, len(msgs), size)]
 
 
-def _read(path: Path) -> tuple[list[Message], Rosbag1Log]:
+def _read(path: Path, data: bytes) -> tuple[list[Message], Rosbag1Log]:
+    """Return the messages of the bag `data` written at `path`, and its reader."""
+    path.write_bytes(data)
     log = Rosbag1Log(path, Config())
     return list(log._raw()), log
 
@@ -118,8 +120,7 @@ def test_a_chunk_written_twice_is_read_once_and_reported(
     chunks = _split(msgs, 6)
     data, at = assemble_bag(chunks[:3] + [chunks[2]] + chunks[3:], conns, indexed=indexed)
     p = tmp_path / "twice.bag"
-    p.write_bytes(data)
-    got, log = _read(p)
+    got, log = _read(p, data)
     assert got == msgs
     assert log.message_count == len(msgs), "the repeat is not counted either"
     assert f"chunk at byte {at[3]:,} repeats the one at byte {at[2]:,}: read once" in \
@@ -138,8 +139,7 @@ def test_messages_a_chunk_repeats_from_the_one_before_are_read_once(
     chunks[2] = chunks[1][-25:] + chunks[2]
     data, at = assemble_bag(chunks, conns, indexed=indexed)
     p = tmp_path / "retry.bag"
-    p.write_bytes(data)
-    got, log = _read(p)
+    got, log = _read(p, data)
     assert got == msgs
     assert (f"chunk at byte {at[2]:,}: 25 message(s) repeat those of the chunk at byte "
             f"{at[1]:,} (same connection, time and bytes): read once") in log.defects.notes, \
@@ -155,9 +155,7 @@ def test_the_same_bytes_twice_within_one_chunk_are_kept(
     chunks = _split(msgs, 3)
     chunks[1] = chunks[1][:10] + [chunks[1][9]] + chunks[1][10:]
     data, _ = assemble_bag(chunks, conns)
-    p = tmp_path / "same.bag"
-    p.write_bytes(data)
-    got, log = _read(p)
+    got, log = _read(tmp_path / "same.bag", data)
     assert len(got) == len(msgs) + 1
     assert not any("repeat" in n for n in log.defects.notes), log.defects.notes
 
