@@ -145,8 +145,16 @@ def test_compare_survey_not_overlapping_one_line(short_walk: Path, tmp_path: Pat
                          short_walk / "truth.csv", "--models", "logodds", "--passes", "1",
                          "-o", tmp_path / "c")
     assert code == 1 and out == ""
-    assert len(err.strip().splitlines()) == 1 and "does not overlap" in err
+    # one error line; the lines before it are the progress display's stages (stderr is no
+    # terminal here), which -q silences
+    lines = err.strip().splitlines()
+    assert [x for x in lines if not x.startswith("compare: ")] == lines[-1:]
+    assert lines[-1].startswith("Error: ") and "does not overlap" in lines[-1]
     assert not (tmp_path / "c").exists()
+    code, _, err = cli("compare", short_walk / "parcours.mcap", "--survey", far, "--truth",
+                       short_walk / "truth.csv", "--models", "logodds", "--passes", "1",
+                       "-o", tmp_path / "c", "-q")
+    assert code == 1 and len(err.strip().splitlines()) == 1 and "does not overlap" in err
 
 
 @pytest.mark.parametrize("name", ["aig", "vfh"])
