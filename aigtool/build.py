@@ -113,6 +113,8 @@ class LogData:
     format: str
     defects: Any
     counts: OrderCounts = field(default_factory=OrderCounts)
+    account: dict[str, Any] = field(default_factory=dict)
+    """The message count and why the records differ from it (ingest/account.py)."""
 
 
 def read_log(log_path: Path, cfg: Config) -> LogData:
@@ -123,6 +125,7 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
     IngestError
         The log cannot be read.
     """
+    from aigtool.ingest.account import record_account
     from aigtool.ingest.detect import open_log
 
     # Hundreds of thousands of records that all stay alive and form no reference cycle: while
@@ -138,6 +141,7 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
             log_format = reader.format
             defects = reader.defects
             window = reader.reorder_window_ns
+            account = record_account(reader, records)
         # One robot clock (a serial capture): a restart of it starts a new segment.
         restart = CLOCK_RESTART_NS if log_format == "serial" else None
         counts = OrderCounts()
@@ -146,7 +150,7 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
     finally:
         if gc_was_enabled:
             gc.enable()
-    return LogData(ordered, late, log_format, defects, counts)
+    return LogData(ordered, late, log_format, defects, counts, account)
 
 
 def run_pipeline(ordered: Sequence[Record], cfg: Config, rules: RuleSet, *,
@@ -229,7 +233,8 @@ def map_layers(pipe: Pipeline, provenance: dict[str, str]
 def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, force: bool,
               progress: Callable[[int, int], None] | None = None,
               t_start: float | None = None, model: str = "aig",
-              remember: bool = True) -> BuildOutcome:
+              remember: bool = True,
+              stage: Callable[[str], None] | None = None) -> BuildOutcome:
     """Return the outcome of building the AIG of `log_path` into `out_dir`.
 
     Parameters
@@ -244,6 +249,9 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
         Replace an existing `out_dir` (only once the new one is complete).
     progress : callable, optional
         Called as ``progress(done, total)`` in records while the pipeline runs.
+    stage : callable, optional
+        Called as ``stage(name)`` when a stage starts: reading the log, mapping, writing the
+        outputs (the command's progress display, aigtool/commands/progress.py).
     t_start : float, optional
         ``time.perf_counter()`` at process start, so that ``real_time_factor`` covers the whole
         command (imports included); defaults to the start of this call.
@@ -270,7 +278,7 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
         # Before any work: --force must never replace a directory that holds the log.
         check_replaceable(out_dir, directory=True)
         outcome = _run_build(log_path, out_dir, cfg, rules, force=force, progress=progress,
-                             t0=t0, model=model)
+                             t0=t0, model=model, stage=stage or no_stage)
     if remember:
         remember_latest(out_dir)
     return outcome
@@ -278,7 +286,7 @@ def run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, for
 
 def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, force: bool,
                progress: Callable[[int, int], None] | None, t0: float,
-               model: str = "aig") -> BuildOutcome:
+               model: str = "aig", stage: Callable[[str], None]) -> BuildOutcome:
     from aigtool.grid.budget import check_window_memory
     from aigtool.grid.models import check_model, make_baseline
     from aigtool.report.provenance import provenance
@@ -288,17 +296,24 @@ def _run_build(log_path: Path, out_dir: Path, cfg: Config, rules: RuleSet, *, fo
 
     pictures = MapPictures()
     try:
+        stage("reading the log")
         log = read_log(log_path, cfg)
         recorder = DecisionRecorder(cfg.footholds)
+        stage("mapping")
         pipe = run_pipeline(log.ordered, cfg, rules, on_liftoff=recorder, progress=progress,
                             cell_model=cell_model, log_path=log_path)
+        stage("writing the outputs")
         ctx = export_build(out_dir, pipe, recorder, log_path=log_path, log_format=log.format,
                            defects=log.defects, late=log.late,
                            prov=provenance(log_path, cfg, rules), force=force, t0=t0,
-                           pictures=pictures, order_counts=log.counts)
+                           pictures=pictures, order_counts=log.counts, account=log.account)
     finally:
         pictures.close()
     return BuildOutcome(out_dir, ctx.summary, ctx.timing())
+
+
+def no_stage(name: str) -> None:
+    """Announce nothing: the `stage` of a caller without a progress display."""
 
 
 def write_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *, log_path: Path,
@@ -331,11 +346,13 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
                  prov: dict[str, str], force: bool, t0: float,
                  extra: dict[str, Any] | None = None,
                  pictures: MapPictures | None = None,
-                 order_counts: OrderCounts | None = None) -> ExportContext:
+                 order_counts: OrderCounts | None = None,
+                 account: dict[str, Any] | None = None) -> ExportContext:
     """Return the context the exports were written from, after doing :func:`write_build`'s work.
 
     The same as :func:`write_build`, for a caller that wants more than the summary: the
     context's :meth:`~aigtool.report.exports.ExportContext.timing` is ``timing.json``.
+    `account` (:attr:`LogData.account`) goes into summary.json's ``log`` section.
     """
     from aigtool.report import files as outfiles
     from aigtool.report.decisions import decision_counts
@@ -355,6 +372,7 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     counts = order_counts or OrderCounts()
     summary["log"]["clock_restarts"] = counts.restarts
     summary["log"]["stamps_refused"] = counts.stamps_refused
+    summary["log"].update(account or {})
     summary["footholds"] = decision_counts(recorder.decisions)
     if extra:
         summary.update(extra)
@@ -410,7 +428,7 @@ def _summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any, late
                 "format": log_format, "duration_s": round(duration_s, 3),
                 "records": pipe.records_seen, "late_records_dropped": late,
                 "bytes_skipped": defects.bytes_skipped, "crc_errors": defects.crc_errors,
-                "time_backwards": defects.time_backwards},
+                "time_backwards": defects.time_backwards, "notes": list(defects.notes)},
         "pose_source": pipe.pose_source,
         **_pose_summary(pipe),
         "sensors": pipe.summary()["sensors"],

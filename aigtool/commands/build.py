@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -16,20 +15,20 @@ from aigtool.commands.options import (
     quiet_option,
     resolve_config,
     rules_option,
+    verbose_option,
 )
-
-
-def show_progress(quiet: bool) -> bool:
-    """Return whether to draw a progress bar: not with --quiet, and only on a terminal."""
-    return not quiet and sys.stderr.isatty()
+from aigtool.commands.progress import Progress
 
 
 def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None) -> str:
     """Return the short table printed at the end of a build (`timing`: ``timing.json``)."""
     log, m = summary["log"], summary["map"]
+    messages = f"{log['messages']} messages, " if "messages" in log else ""
     lines = [f"log        {log['path']} ({log['format']}, {log['duration_s']:.1f} s, "
-             f"{log['records']} records)",
-             f"pose       {summary['pose_source']}" + _chain(summary)]
+             f"{messages}{log['records']} records)"]
+    if log.get("records_note"):
+        lines.append(f"records    {log['records_note']}")
+    lines.append(f"pose       {summary['pose_source']}" + _chain(summary))
     lines += order_lines(log)
     lines.append("sensor     readings      used   out-of-range   no-pose   cells-updated")
     for name, s in summary["sensors"].items():
@@ -59,7 +58,8 @@ def _chain(summary: dict[str, Any]) -> str:
 
 
 def order_lines(log: dict[str, Any]) -> list[str]:
-    """Return the lines saying which records were dropped, and why (docs/pipeline.md)."""
+    """Return the lines saying which records were dropped, and why (docs/pipeline.md), and the
+    reader's defect notes (docs/formats.md, "Damaged logs")."""
     out = []
     late = log.get("late_records_dropped", 0)
     if late:
@@ -73,6 +73,8 @@ def order_lines(log: dict[str, Any]) -> list[str]:
     if refused:
         out.append(f"defects    {refused} records refused: time stamp beyond +-2**62 ns "
                    "(no clock gives it)")
+    # What the reader skipped or noticed: damage (offset, bytes, time range lost), repeats.
+    out += [f"defects    {note}" for note in log.get("notes", ())]
     return out
 
 
@@ -92,8 +94,9 @@ def order_lines(log: dict[str, Any]) -> list[str]:
 @rules_option
 @force_option
 @quiet_option
+@verbose_option
 def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_path: Path | None,
-            force: bool, quiet: bool, model: str, strict: bool) -> None:
+            force: bool, quiet: bool, verbose: bool, model: str, strict: bool) -> None:
     """Rebuild the advanced inference grid from LOG and export its maps.
 
     LOG is an MCAP file, a ROS 2 bag folder, a ROS 1 bag or a raw serial capture (recognised
@@ -120,18 +123,10 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
     target = out_dir if out_dir is not None else default_out_dir(log)
     if not quiet and grid_kernels_cold():
         click.echo("aigtool: compiling the grid kernels (once)", err=True)
-    with strict_reading(strict):
-        if show_progress(quiet):
-            with click.progressbar(length=1, label="mapping", file=sys.stderr) as bar:
-                def progress(done: int, total: int) -> None:
-                    bar.length = total
-                    bar.update(done - bar.pos)
-                outcome = run_build(log, target, cfg, rules, force=force, progress=progress,
-                                    t_start=t_start, model=model)
-        else:
-            outcome = run_build(log, target, cfg, rules, force=force, t_start=t_start,
-                                model=model)
+    with strict_reading(strict), Progress("build", quiet=quiet, verbose=verbose,
+                                          t0=t_start) as shown:
+        outcome = run_build(log, target, cfg, rules, force=force, progress=shown.update,
+                            stage=shown.stage, t_start=t_start, model=model)
     if not quiet:
         click.echo(summary_table(outcome.summary, outcome.timing))
-    if not quiet:
         click.echo(f"wrote {outcome.out_dir}")
