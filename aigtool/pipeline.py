@@ -30,6 +30,7 @@ from aigtool.grid.fuzzy import (
 from aigtool.grid.globalmap import GlobalMap
 from aigtool.grid.integrate import Integrator, integrate_batches
 from aigtool.ingest.records import Record, ScanRequest, Transform
+from aigtool.jit import start_numba
 from aigtool.robot import RobotModel
 from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
 from aigtool.robot.tf import TfTree
@@ -72,6 +73,7 @@ class Pipeline:
     def __init__(self, cfg: Config, rules: RuleSet, *, pose_source: str = "legs",
                  on_liftoff: Callable[[Pipeline, LiftOff], None] | None = None,
                  gains: GainTable | None = None, cell_model: Any = None) -> None:
+        start_numba()  # the kernels' first call without scipy.linalg (aigtool/jit.py)
         self.pose_state = PoseState(pose_source, cfg.pose, cfg.robot.max_speed_mps)
         self.cfg = cfg
         self.rules = rules

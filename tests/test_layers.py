@@ -18,7 +18,7 @@ LAYERS: list[set[str]] = [
     {"pipeline", "build", "chunk", "closedloop", "compare", "replay", "api"},
     {"footholds", "robot", "sim"},
     {"report", "ingest"},
-    {"grid", "config", "errors", "rules", "sensors", "diskcache", "__init__"},
+    {"grid", "config", "errors", "rules", "sensors", "diskcache", "jit", "__init__"},
 ]
 # Libraries that touch files, the terminal or the GUI stack: not in the numeric core.
 IO_LIBRARIES = {"click", "matplotlib", "open3d", "pandas", "rosbags", "mcap", "mcap_ros2",
