@@ -348,7 +348,7 @@ class BatchDecoder:
         out: list[Record | None] = [None] * len(datas)
         sizes = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
         taken = 0
-        for size in np.unique(sizes).tolist():
+        for size in sorted(set(sizes.tolist())):  # np.unique would import numpy.ma
             idx = np.flatnonzero(sizes == size)
             if len(idx) < BATCH_MIN:
                 continue

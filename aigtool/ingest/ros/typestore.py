@@ -246,8 +246,6 @@ class TypeResolver:
         return hit
 
     def _resolve(self, msgtype: str, definition: str, fmt: str, digest: str) -> Resolved:
-        from rosbags.typesys import get_types_from_idl, get_types_from_msg
-
         v = self.ros_version
         if v == 1 and digest and _standard_md5(msgtype) == digest:
             return Resolved(True, "log", factory=partial(builtin_store, 1))
@@ -258,6 +256,9 @@ class TypeResolver:
                     return Resolved(True, "log", factory=factory)
         builtin = builtin_store(v)
         if definition.strip():
+            # rosbags' parsers only for a definition that is not a standard one (~0.03 s import)
+            from rosbags.typesys import get_types_from_idl, get_types_from_msg
+
             try:
                 if fmt == "ros2idl" or definition.lstrip().startswith("=" * 80 + "\nIDL:"):
                     types = get_types_from_idl(definition)

@@ -1,0 +1,69 @@
+"""Benchmark: whole-process time of the light commands (`--version`, `--help`, `info`).
+
+Each command runs as a fresh process through the ``aigtool`` console script of this Python
+(not a pyenv shim, which adds its own ~0.1 s), as a user runs it; wall time and CPU time (user
++ system) per run, the machine's load beside them. The package is byte-compiled first
+(``compileall``), as an installed package is.
+
+Usage::
+
+    python bench/startup.py [--repeats 3]
+
+Targets (docs/performance.md, "Start-up"): ``aigtool --version`` at most 0.25 s, ``aigtool
+info`` on a sample log at most 0.6 s, whole process; neither ``--version`` nor ``--help``
+imports numpy (tests/test_startup.py checks that part).
+"""
+
+from __future__ import annotations
+
+import argparse
+import compileall
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from common import REPO
+
+SAMPLES = ("parcours/parcours.mcap", "parcours/parcours_ros2", "parcours/parcours.bag",
+           "parcours/parcours.serial")
+
+
+def run(cmd: list[str]) -> tuple[float, float]:
+    """Return the wall and CPU time (user + system, children included) of one process."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, cwd=REPO)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+def main() -> None:
+    """Print wall and CPU time of each light command, per run, with the load average."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    compileall.compile_dir(str(REPO / "aigtool"), quiet=1)
+    script = Path(sys.executable).with_name("aigtool")
+    base = [str(script)] if script.exists() else [sys.executable, "-m", "aigtool"]
+    if shutil.which("aigtool") is None:
+        print("note: no aigtool on PATH; running", " ".join(base))
+    cases = [("python -c pass", [sys.executable, "-c", "pass"]),
+             ("aigtool --version", [*base, "--version"]),
+             ("aigtool --help", [*base, "--help"])]
+    cases += [(f"aigtool info {s}", [*base, "info", str(REPO / "sample_logs" / s)])
+              for s in SAMPLES]
+    print("| command | run | wall | CPU | load |\n|---|---|---|---|---|")
+    for label, cmd in cases:
+        for i in range(args.repeats):
+            wall, cpu = run(cmd)
+            print(f"| `{label}` | {i + 1} | {wall:.3f} s | {cpu:.3f} s | "
+                  f"{os.getloadavg()[0]:.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
