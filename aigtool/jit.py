@@ -19,10 +19,12 @@ from __future__ import annotations
 import importlib.machinery
 import importlib.util
 import sys
+import threading
 from pathlib import Path
 
 _TABLES = ("cython_blas", "cython_lapack")
 _started = False
+_lock = threading.Lock()  # two pipelines made at once in two threads load the tables once
 
 
 def start_numba() -> None:
@@ -32,9 +34,13 @@ def start_numba() -> None:
     files are not where they are expected (then numba imports them as it always did).
     """
     global _started
-    if _started:
-        return
-    _started = True
+    with _lock:
+        if not _started:
+            _load_tables()
+            _started = True
+
+
+def _load_tables() -> None:
     if "scipy.linalg" in sys.modules:
         return
     try:
