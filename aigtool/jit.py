@@ -7,11 +7,11 @@ odometry's SVD) fetches its LAPACK functions from ``scipy.linalg.cython_lapack``
 runs. Python imports a package before its submodule, so each of these imports the whole of
 ``scipy.linalg`` (its ``__init__`` pulls in most of scipy's linear algebra and sparse tools):
 0.3 s on a quiet machine, about 1 s on a loaded one, of every build (docs/performance.md,
-"Start-up"). The two extension modules themselves load in about 0.03 s and need nothing of
-``scipy.linalg``: :func:`start_numba` loads them under their own names, so numba's imports find
-them and the package is never imported. Numba then uses the very same modules and function
-pointers as before, so compiled code and results are unchanged; a later ``import scipy.linalg``
-(the metrics do one) works as usual.
+"Whole-process targets"). The two extension modules themselves load in about 0.03 s and need
+nothing of ``scipy.linalg``: :func:`start_numba` loads them under their own names, so numba's
+imports find them and the package is never imported. Numba then uses the very same modules and
+function pointers as before, so compiled code and results are unchanged; a later ``import
+scipy.linalg`` (the metrics do one) works as usual.
 """
 
 from __future__ import annotations

@@ -9,9 +9,9 @@ Usage::
 
     python bench/startup.py [--repeats 3]
 
-Targets (docs/performance.md, "Start-up"): ``aigtool --version`` at most 0.25 s, ``aigtool
-info`` on a sample log at most 0.6 s, whole process; neither ``--version`` nor ``--help``
-imports numpy (tests/test_startup.py checks that part).
+Targets (docs/performance.md, "Whole-process targets"): ``aigtool --version`` at most 0.25 s,
+``aigtool info`` on a sample log at most 0.6 s, whole process; neither ``--version`` nor
+``--help`` imports numpy (tests/test_startup.py checks that part).
 """
 
 from __future__ import annotations

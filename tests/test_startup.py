@@ -1,7 +1,7 @@
 """Start-up: the light commands import no numpy; numba's first call imports no scipy.linalg.
 
 Only which modules a process loads is checked here, never how long it takes (the figures are in
-docs/performance.md, "Start-up").
+docs/performance.md, "Whole-process targets").
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _modules_after(code: str) -> set[str]:
-    """Return the top modules loaded by a fresh interpreter after running `code`."""
+    """Return the names of the modules loaded by a fresh interpreter after running `code`."""
     probe = (f"{code}\nimport sys\nprint(' '.join(sorted(sys.modules)))")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                          cwd=REPO, check=True, env={"PYTHONPATH": str(REPO)})
