@@ -31,6 +31,7 @@ from aigtool.grid.fuzzy import (
 from aigtool.grid.globalmap import GlobalMap
 from aigtool.grid.integrate import Integrator, integrate_batches
 from aigtool.ingest.records import Record, ScanRequest, Transform
+from aigtool.jit import start_numba
 from aigtool.robot import RobotModel
 from aigtool.robot.contact import ContactDetector
 from aigtool.robot.framepose import ChainPose, PosePlan, new_buffer
@@ -93,6 +94,7 @@ class Pipeline:
                  tf_buffer: TfBuffer | None = None, dry: bool = False) -> None:
         check_window_memory(cfg.grid)  # before any work: a window the machine cannot hold
         self.dry = dry
+        start_numba()  # the kernels' first call without scipy.linalg (aigtool/jit.py)
         self.pose_state = PoseState(pose_source, cfg.pose, cfg.robot.max_speed_mps)
         self.cfg = cfg
         self.rules = rules
