@@ -17,8 +17,13 @@ from aigtool.commands.options import config_option, resolve_config
               help="Refuse a damaged log whole (cut, bad chunk CRC or compression, repeated "
                    "chunks) instead of reading it up to the damage and reporting what was lost "
                    "(docs/formats.md).")
+@click.option("--no-predict", is_flag=True,
+              help="Leave out what the build will do (the TF tree, the pose chain, the readings "
+                   "used), which costs a dry run of the pipeline: only what the log holds, in "
+                   "about half the time.")
 @config_option
-def command(log: Path, as_json: bool, config_path: Path | None, strict: bool) -> None:
+def command(log: Path, as_json: bool, config_path: Path | None, strict: bool,
+            no_predict: bool) -> None:
     """Show what LOG holds: format, duration, topics with counts and rates, defects.
 
     LOG is an MCAP file, a ROS 2 bag (folder or .db3), a ROS 1 bag or a serial capture; the
@@ -38,6 +43,7 @@ def command(log: Path, as_json: bool, config_path: Path | None, strict: bool) ->
     \b
       aigtool info sample_logs/parcours/parcours.mcap
       aigtool info sample_logs/parcours/parcours_ros2 --json
+      aigtool info sample_logs/parcours/parcours.bag --no-predict
     """
     from aigtool.chunk.predict import predict_build, prediction_text
     from aigtool.ingest.describe import describe_log, report_json, report_text
@@ -46,9 +52,10 @@ def command(log: Path, as_json: bool, config_path: Path | None, strict: bool) ->
     cfg = resolve_config(config_path)
     with strict_reading(strict):
         report = describe_log(log, cfg=cfg)
-        prediction = predict_build(log, cfg)
+        prediction = None if no_predict else predict_build(log, cfg)
     if as_json:
-        click.echo(json.dumps({**report_json(report), "pose": prediction}, indent=2,
-                              allow_nan=False))
+        extra = {} if prediction is None else {"pose": prediction}
+        click.echo(json.dumps({**report_json(report), **extra}, indent=2, allow_nan=False))
     else:
-        click.echo(report_text(report, prediction_text(prediction)), nl=False)
+        text = "" if prediction is None else prediction_text(prediction)
+        click.echo(report_text(report, text), nl=False)

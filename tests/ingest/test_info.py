@@ -180,3 +180,13 @@ def test_config_changes_topic_use(tmp_path: Path, mcap_log: Path) -> None:
     data = json.loads(run(str(mcap_log), "--json", "--config", str(cfg)))
     topics = {t["name"]: t["use"] for t in data["topics"]}
     assert topics["/laser/range"] == "Range ir (by radiation_type INFRARED)"
+
+
+def test_no_predict_leaves_out_the_build_prediction(mcap_log: Path) -> None:
+    full, bare = run(str(mcap_log)), run(str(mcap_log), "--no-predict")
+    assert "the build will use" in full and "TF tree" in full
+    assert "the build will use" not in bare and "TF tree" not in bare
+    assert bare.splitlines()[:8] == full.splitlines()[:8]
+    assert bare.splitlines()[-1] == "defects: none"
+    assert "pose" in json.loads(run(str(mcap_log), "--json"))
+    assert "pose" not in json.loads(run(str(mcap_log), "--json", "--no-predict"))
