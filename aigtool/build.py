@@ -209,6 +209,9 @@ def map_layers(pipe: Pipeline, provenance: dict[str, str]
                ) -> tuple[Mapping[str, Any], dict[str, Any]]:
     """Return the layers and meta of ``map.aig``: base map, global map and provenance.
 
+    The global layers hold the window's surface too, not only what scrolled out
+    (docs/storage.md, "The global map at the end of a build").
+
     A baseline model's map also records ``model`` (name and parameters; docs/models.md); a
     map without it is the AIG's. The base map's layers are unrolled when read
     (:meth:`~aigtool.grid.basemap.BaseMap.layer_views`): use the mapping before the pipeline
@@ -218,7 +221,8 @@ def map_layers(pipe: Pipeline, provenance: dict[str, str]
                             "provenance": provenance}
     if pipe.cell_model is not None and pipe.cell_model.name != "aig":
         meta["model"] = {"name": pipe.cell_model.name, "params": pipe.cell_model.params()}
-    lg, mg = pipe.global_map.to_layers()
+    whole = pipe.global_map if pipe.base_map is None else pipe.base_map.global_with_window()
+    lg, mg = whole.to_layers()
     if pipe.base_map is None:
         layers: Mapping[str, Any] = lg
     else:

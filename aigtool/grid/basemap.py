@@ -306,10 +306,12 @@ class BaseMap:
             self._z_anchor = anchor
         return MoveReport((dx, dy, dz), tuple(left), projected)
 
-    def _project(self, gx0: int, gy0: int, bx: int, by: int) -> int:
-        """Project columns of the window (Alg. 1, whole span) into the global map."""
+    def _project(self, gx0: int, gy0: int, bx: int, by: int,
+                 target: GlobalMap | None = None) -> int:
+        """Project columns of the window (Alg. 1, whole span) into the global map (or `target`)."""
         col = column_elevation(self, gx0, gy0, bx, by)
-        return self.global_map.merge(gx0, gy0, col.elevation_m, col.credibility, col.t_ns)
+        into = self.global_map if target is None else target
+        return into.merge(gx0, gy0, col.elevation_m, col.credibility, col.t_ns)
 
     def _clear(self, where: Any) -> None:
         if len(where) == 2:  # whole columns
@@ -325,6 +327,19 @@ class BaseMap:
         """
         ox, oy, _ = self.origin_index
         return self._project(ox, oy, self.shape[0], self.shape[1])
+
+    def global_with_window(self) -> GlobalMap:
+        """Return a copy of the global map with the whole window projected into it.
+
+        What ``map.aig``'s global layers hold at the end of a build or a live snapshot: the
+        columns that scrolled out and the window's surface as it is now (docs/storage.md,
+        "The global map at the end of a build"). The map itself, and so everything the
+        pipeline does after, is unchanged.
+        """
+        into = self.global_map.copy()
+        ox, oy, _ = self.origin_index
+        self._project(ox, oy, self.shape[0], self.shape[1], into)
+        return into
 
     # ------------------------------------------------------------ map file
 

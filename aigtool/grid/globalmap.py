@@ -97,6 +97,13 @@ class GlobalMap:
         self.tile_cells = tc
         self._tiles: dict[tuple[int, int], _Tile] = {}
 
+    def copy(self) -> GlobalMap:
+        """Return an independent copy of the map (its tiles copied)."""
+        out = GlobalMap(self.resolution_m, self.tile_cells)
+        out._tiles = {k: _Tile(t.elevation_m.copy(), t.credibility.copy(), t.t_ns.copy())
+                      for k, t in self._tiles.items()}
+        return out
+
     # ------------------------------------------------------------ queries
 
     @property

@@ -224,3 +224,21 @@ def test_same_batches_give_byte_identical_maps(integrator: Any, small_grid: Any)
         g_layers, g_meta = bmap.global_map.to_layers()
         blobs.append(encode_map({**layers, **g_layers}, {**meta, **g_meta}))
     assert blobs[0] == blobs[1]
+
+
+def test_global_with_window_holds_the_window_and_leaves_the_map_alone(small_grid: Any) -> None:
+    bmap = BaseMap(small_grid())
+    ox, oy, oz = bmap.origin_index
+    surface_column(bmap, ox, oy + 3, oz + 12, 0.7, 42)  # leaves the window on the move
+    bmap.move_to((0.05, 0.05, 0.0))
+    surface_column(bmap, ox + 9, oy + 9, oz + 5, 0.8, 50)  # still in the window at the end
+    before = bmap.global_map.to_layers()
+    whole = bmap.global_with_window()
+    r = whole.raster(ox, oy, 12, 12)
+    assert r.elevation_m[0, 3] == pytest.approx((oz + 12.5) * 0.01)  # what scrolled out
+    assert r.elevation_m[9, 9] == pytest.approx((oz + 5.5) * 0.01) and r.t_ns[9, 9] == 50
+    assert np.isfinite(r.elevation_m).sum() == 2
+    after = bmap.global_map.to_layers()  # the pipeline's own global map is unchanged
+    assert before[1] == after[1]
+    assert all(np.array_equal(before[0][k], after[0][k], equal_nan=True) for k in before[0])
+    assert not np.isfinite(bmap.global_map.raster(ox + 9, oy + 9, 1, 1).elevation_m).any()
