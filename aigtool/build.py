@@ -341,7 +341,8 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
         base_map=pipe.base_map, raster=raster, decisions=recorder.decisions,
         foot_map_cells=foot_map_cells(cfg.footholds.map_size_m, cfg.footholds.cell_m),
         log_duration_s=duration_s, t0=t0,
-        draw_pictures=pictures.result if pictures is not None else lambda: draw_pictures(jobs))
+        draw_pictures=pictures.result if pictures is not None else lambda: draw_pictures(jobs),
+        trajectory=pipe.trajectory)
     with outfiles.atomic_output_dir(out_dir, force) as tmp:
         write_exports(ctx, tmp)
     return ctx

@@ -26,7 +26,8 @@ SAMPLES = REPO / "sample_logs"
 FORMAT_FILES = {"mcap": "parcours.mcap", "ros2": "parcours_ros2", "ros1": "parcours.bag",
                 "serial": "parcours.serial"}
 OUTPUTS = ("map.aig", "elevation.png", "credibility.png", "map.ply", "elevation.ply",
-           "summary.json", "decisions.csv", "footholds.aig", "timing.json", "pyramid.aig")
+           "summary.json", "decisions.csv", "footholds.aig", "timing.json", "pyramid.aig",
+           "path.csv")
 
 
 @pytest.fixture(scope="module")

@@ -40,6 +40,11 @@ def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None)
     cm = m["credibility_mean"]
     lines.append(f"map        {m['cells_defined']} cells defined, {m['cells_classified']} "
                  f"classified, mean credibility {cm if cm is None else f'{cm:.3f}'}")
+    from aigtool.report.decisions import no_decisions_reason
+
+    why = no_decisions_reason(summary)
+    if why is not None:
+        lines.append(f"footholds  {why}")
     if timing:
         lines.append(f"time       {timing['wall_time_s']:.2f} s wall, "
                      f"{timing['real_time_factor']}x real time")

@@ -146,8 +146,13 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
         rows, decisions = _replay(bdir, cfg, step, quiet)
     else:
         rows = read_decisions_csv(bdir.decisions_path)
+    from aigtool.report.decisions import no_decisions_reason
+
+    why = None if rows else no_decisions_reason(bdir.summary_if_any())
     if plot is not None:
         match = [r for r in rows if r["index"] == plot]
+        if not match and why is not None:
+            raise DecisionsError(f"{bdir.path}: {why}")
         if not match:
             raise DecisionsError(f"{bdir.path}: no decision {plot} (there are {len(rows)}, "
                                  f"0..{len(rows) - 1})")
@@ -171,6 +176,12 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
         click.echo(f"wrote {target}")
         return
     shown = [r for r in rows if r["leg"] in legs]
+    if why is not None and fmt == "table" and output is None:
+        # A table without rows would be a bare header: say why there are none, once.
+        click.echo(why)
+        return
+    if why is not None:
+        click.echo(f"{bdir.path}: {why}", err=True)
     if fmt == "csv":
         text = decisions_csv(shown)
     elif fmt == "json":

@@ -18,8 +18,8 @@ from typing import Any
 from aigtool.errors import BuildDirError
 
 __all__ = ["CREDIBILITY_PNG", "DECISIONS_CSV", "ELEVATION_PLY", "ELEVATION_PNG", "FOOTHOLDS_AIG",
-           "LATEST_FILE", "MAP_AIG", "MAP_PLY", "PYRAMID_AIG", "SUMMARY_JSON", "TIMING_JSON",
-           "BuildDir", "ReplayInputs"]
+           "LATEST_FILE", "MAP_AIG", "MAP_PLY", "PATH_CSV", "PYRAMID_AIG", "SUMMARY_JSON",
+           "TIMING_JSON", "BuildDir", "ReplayInputs"]
 
 MAP_AIG = "map.aig"
 ELEVATION_PNG = "elevation.png"
@@ -29,6 +29,7 @@ ELEVATION_PLY = "elevation.ply"
 DECISIONS_CSV = "decisions.csv"
 FOOTHOLDS_AIG = "footholds.aig"
 PYRAMID_AIG = "pyramid.aig"
+PATH_CSV = "path.csv"
 SUMMARY_JSON = "summary.json"
 TIMING_JSON = "timing.json"
 
@@ -161,6 +162,11 @@ class BuildDir:
         return self.file(FOOTHOLDS_AIG)
 
     @property
+    def path_csv(self) -> Path:
+        """Return the path of ``path.csv`` (the body path; builds before it have none)."""
+        return self.file(PATH_CSV)
+
+    @property
     def summary_path(self) -> Path:
         """Return the path of ``summary.json``."""
         return self.file(SUMMARY_JSON)
@@ -199,6 +205,14 @@ class BuildDir:
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise BuildDirError(f"{path}: expected JSON with \"log\".\"path\": {exc}") from None
         return dict(obj)
+
+    def summary_if_any(self) -> dict[str, Any] | None:
+        """Return ``summary.json`` as a dict, None when it is absent or unreadable."""
+        try:
+            summary = json.loads(self.summary_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        return summary if isinstance(summary, dict) else None
 
     def pose_source(self) -> str | None:
         """Return the build's pose source (``summary.json``), None when it cannot be read."""

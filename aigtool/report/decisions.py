@@ -37,9 +37,10 @@ from aigtool.report.files import load_map, write_bytes_atomic
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.footholds import Decision
 
-__all__ = ["COLUMNS", "DecisionsError", "decision_counts", "decision_json_line", "decision_rows",
-           "decisions_csv", "decisions_json", "decisions_table", "footholds_layers",
-           "load_foot_maps", "read_decisions_csv", "write_decision_png"]
+__all__ = ["COLUMNS", "NO_LEGS", "NO_LIFTOFF", "DecisionsError", "decision_counts",
+           "decision_json_line", "decision_rows", "decisions_csv", "decisions_json",
+           "decisions_table", "footholds_layers", "load_foot_maps", "no_decisions_reason",
+           "read_decisions_csv", "write_decision_png"]
 
 COLUMNS = ("index", "t_ns", "leg", "lift_x", "lift_y", "lift_z", "nominal_x", "nominal_y",
            "nominal_z", "chosen_x", "chosen_y", "chosen_z", "height_m", "cred_L", "scan_request",
@@ -128,6 +129,34 @@ def decisions_table(rows: Sequence[Row]) -> str:
                      f"{r['cred_L']:6.3f} {'yes' if r['scan_request'] else 'no':<4} "
                      f"{r['n_defined']:>3}/{r['n_cells']}")
     return "\n".join(lines) + "\n"
+
+
+NO_LEGS = "no legs in this log: no foothold decisions"
+"""What a build of a log without legs (no foot force readings) says about its footholds."""
+NO_LIFTOFF = "no lift-off in this log: no foothold decisions"
+"""What a build of a legged log in which no leg lifted says about its footholds."""
+
+
+def no_decisions_reason(summary: Mapping[str, Any] | None) -> str | None:
+    """Return why a build has no foothold decisions (:data:`NO_LEGS`, :data:`NO_LIFTOFF`).
+
+    None when the build has decisions or its ``summary.json`` (`summary`) cannot tell.
+
+    Examples
+    --------
+    >>> no_decisions_reason({"footholds": {"decisions": 0}, "liftoffs": 0,
+    ...                      "sensors": {"foot": {"readings": 0}}})
+    'no legs in this log: no foothold decisions'
+    """
+    if not isinstance(summary, Mapping):
+        return None
+    footholds = summary.get("footholds")
+    if not isinstance(footholds, Mapping) or footholds.get("decisions") != 0:
+        return None
+    sensors = summary.get("sensors")
+    foot = sensors.get("foot") if isinstance(sensors, Mapping) else None
+    readings = foot.get("readings", 0) if isinstance(foot, Mapping) else 0
+    return NO_LIFTOFF if readings or summary.get("liftoffs") else NO_LEGS
 
 
 def decision_counts(decisions: Sequence[Decision]) -> dict[str, Any]:

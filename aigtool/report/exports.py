@@ -65,6 +65,9 @@ class ExportContext:
     draw_pictures : callable
         Returns (file name, PNG bytes) of the map pictures; called once, by the first
         :meth:`png`.
+    trajectory : (ndarray, ndarray), optional
+        The body path: times (N,) int64 ns and positions (N, 3) in the world frame
+        (``path.csv``); empty when not given.
     """
 
     cfg: Config
@@ -79,6 +82,7 @@ class ExportContext:
     log_duration_s: float
     t0: float
     draw_pictures: Callable[[], list[tuple[str, bytes]]]
+    trajectory: tuple[Any, Any] | None = None
     _pngs: dict[str, bytes] | None = field(default=None, repr=False)
     _timing: dict[str, Any] | None = field(default=None, repr=False)
 
@@ -145,7 +149,7 @@ def _write_voxels(ctx: ExportContext, path: Path) -> None:
     idx = np.argwhere(sel)
     res = np.asarray(bmap.resolution_m)
     centers = (idx + np.asarray(bmap.origin_index) + 0.5) * res
-    write_voxels_ply(path, centers, occ[sel], cred[sel])
+    write_voxels_ply(path, centers, occ[sel], cred[sel], frame=ctx.cfg.pose.world_frame)
 
 
 def _write_elevation_mesh(ctx: ExportContext, path: Path) -> None:
@@ -154,7 +158,8 @@ def _write_elevation_mesh(ctx: ExportContext, path: Path) -> None:
     r = ctx.raster
     res_xy = r.resolution_m
     write_elevation_mesh_ply(path, r.elevation_m, r.credibility,
-                             origin_xy_m=(r.gx0 * res_xy, r.gy0 * res_xy), resolution_m=res_xy)
+                             origin_xy_m=(r.gx0 * res_xy, r.gy0 * res_xy), resolution_m=res_xy,
+                             cred_min=ctx.cfg.grid.cred_min, frame=ctx.cfg.pose.world_frame)
 
 
 def _write_decisions_csv(ctx: ExportContext, path: Path) -> None:
@@ -191,7 +196,7 @@ def pyramid_layers(ctx: ExportContext) -> tuple[dict[str, Any], dict[str, Any]]:
         geometry.append({"gx0": int(lv.gx0), "gy0": int(lv.gy0),
                          "resolution_m": float(lv.resolution_m)})
     meta = {"aigtool": {"kind": "pyramid"}, "provenance": ctx.provenance,
-            "pyramid": {"levels": geometry, "frame": "odom"}}
+            "pyramid": {"levels": geometry, "frame": ctx.cfg.pose.world_frame}}
     return layers, meta
 
 
@@ -200,6 +205,33 @@ def _write_pyramid(ctx: ExportContext, path: Path) -> None:
 
     layers, meta = pyramid_layers(ctx)
     save_map(path, layers, meta, force=False)
+
+
+def path_csv(t_ns: Any, xyz_m: Any) -> str:
+    """Return the text of ``path.csv``: a header ``t_ns,x,y,z`` and one row per body pose.
+
+    Positions in metres with 6 decimals (a micrometre), world frame; the rows in time order.
+    ``aigtool metrics`` reads it as the build's own path (docs/metrics.md).
+
+    Examples
+    --------
+    >>> print(path_csv(np.array([5]), np.array([[1.0, 2.0, 0.25]])), end="")
+    t_ns,x,y,z
+    5,1.000000,2.000000,0.250000
+    """
+    t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+    p = np.asarray(xyz_m, dtype=np.float64).reshape(-1, 3)
+    lines = ["t_ns,x,y,z"]
+    lines += [f"{int(ti)},{x:.6f},{y:.6f},{z:.6f}"
+              for ti, (x, y, z) in zip(t.tolist(), p.tolist(), strict=True)]
+    return "\n".join(lines) + "\n"
+
+
+def _write_path(ctx: ExportContext, path: Path) -> None:
+    from aigtool.report.files import write_bytes_atomic
+
+    t, p = ctx.trajectory if ctx.trajectory is not None else (np.zeros(0), np.zeros((0, 3)))
+    write_bytes_atomic(path, path_csv(t, p).encode(), False)
 
 
 def _write_png(ctx: ExportContext, path: Path) -> None:
@@ -234,6 +266,8 @@ EXPORTS: list[Export] = [
            "`footholds.md`", _write_decisions_csv),
     Export(names.FOOTHOLDS_AIG, "the foot map of every decision; see `footholds.md`",
            _write_foot_maps),
+    Export(names.PATH_CSV, "the body path: `t_ns,x,y,z` per pose, world frame (the path "
+           "`aigtool metrics` uses without `--truth`); see `metrics.md`", _write_path),
     # The pictures come after the map files: a build's worker draws them meanwhile.
     Export(names.PYRAMID_AIG, "the 2D map and its coarser levels, 2 x 2 cells merged per "
            "level (paper III-B); see `map-format.md`", _write_pyramid),

@@ -1,8 +1,9 @@
 """PLY exports: the 3D base map as a point cloud, the 2D elevation map as a surface mesh.
 
-Both files are binary little-endian PLY in the world frame ``odom`` (metres, z up), with vertex
-positions as ``double`` and per-vertex ``float`` properties, and deterministic bytes (no time
-stamps or host names).
+Both files are binary little-endian PLY in the build's world frame (``pose.world_frame``,
+``odom`` by default; metres, z up), named in the header's comment, with vertex positions as
+``double`` and per-vertex ``float`` properties, and deterministic bytes (no time stamps or host
+names).
 
 - :func:`write_voxels_ply` writes, with numpy, the point cloud open3d's tensor API would write
   (``double`` x, y, z, then ``float occupancy`` and ``float credibility``); importing open3d
@@ -10,7 +11,10 @@ stamps or host names).
 - :func:`write_elevation_mesh_ply` writes the PLY by hand with numpy, because open3d cannot:
   ``o3d.t.io.write_triangle_mesh`` (open3d 0.20) silently drops custom vertex attributes and
   keeps only positions, normals, colours and texture coordinates. The file is standard PLY that
-  open3d, MeshLab and CloudCompare read (a test reads it back with open3d).
+  open3d, MeshLab and CloudCompare read (a test reads it back with open3d). The mesh tells the
+  three states of a cell apart: a cell never seen has no vertex; a cell seen but not yet
+  credible (``cred < cred_min``) has ``classified`` 0 and the colour :data:`NOT_CREDIBLE_RGB`;
+  a classified cell has ``classified`` 1 and a grey by its credibility (docs/pipeline.md).
 
 """
 
@@ -31,8 +35,11 @@ from aigtool.report.maparrays import check_map2d
 _GREY_AT_CRED0 = 230.0
 _GREY_AT_CRED1 = 30.0
 
+NOT_CREDIBLE_RGB = (230, 159, 0)
+"""Colour of a mesh vertex seen but not yet credible (orange, outside the grey ramp)."""
+
 _VERTEX_DTYPE = np.dtype([("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("credibility", "<f4"),
-                          ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+                          ("classified", "u1"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
 _FACE_DTYPE = np.dtype([("n", "u1"), ("v0", "<i4"), ("v1", "<i4"), ("v2", "<i4")])
 
 
@@ -50,6 +57,12 @@ def _check_voxels(centers_m: npt.ArrayLike, occupancy: npt.ArrayLike,
     if not np.all(np.isfinite(centers)):
         raise ValueError("centers_m must be finite")
     return centers, occ, cred
+
+
+def _frame_word(frame: str) -> str:
+    # A PLY comment is one line of words: a frame id with blanks would end it or split it.
+    word = "_".join(str(frame).split())
+    return word or "odom"
 
 
 def _header(comment: str, n_vertices: int, vertex_props: list[tuple[str, str]],
@@ -70,7 +83,7 @@ _VOXEL_PROPS = [("double", "x"), ("double", "y"), ("double", "z"), ("float", "oc
 
 
 def voxels_ply_bytes(centers_m: npt.ArrayLike, occupancy: npt.ArrayLike,
-                     credibility: npt.ArrayLike) -> bytes:
+                     credibility: npt.ArrayLike, *, frame: str = "odom") -> bytes:
     """Return the binary PLY of base-map cells with their occupancy and credibility.
 
     The layout is the one open3d's tensor API writes for a point cloud with ``occupancy`` and
@@ -81,14 +94,14 @@ def voxels_ply_bytes(centers_m: npt.ArrayLike, occupancy: npt.ArrayLike,
     records = np.empty(centers.shape[0], dtype=_VOXEL_DTYPE)
     records["x"], records["y"], records["z"] = centers[:, 0], centers[:, 1], centers[:, 2]
     records["occupancy"], records["credibility"] = occ, cred
-    comment = ("aigtool base-map cells: cell centres in odom (m), occupancy and credibility "
-               "in [0, 1]" if len(records) else "aigtool base-map cells (none)")
+    comment = (f"aigtool base-map cells: cell centres in {_frame_word(frame)} (m), occupancy and "
+               "credibility in [0, 1]" if len(records) else "aigtool base-map cells (none)")
     return _header(comment, len(records), _VOXEL_PROPS) + records.tobytes()
 
 
 def write_voxels_ply(path: str | os.PathLike[str], centers_m: npt.ArrayLike,
                      occupancy: npt.ArrayLike, credibility: npt.ArrayLike, *,
-                     force: bool = False) -> Path:
+                     frame: str = "odom", force: bool = False) -> Path:
     """Return `path` after writing base-map cells as a PLY point cloud with their occ and cred.
 
     Written with numpy rather than open3d: importing open3d costs a build about two seconds
@@ -99,11 +112,13 @@ def write_voxels_ply(path: str | os.PathLike[str], centers_m: npt.ArrayLike,
     path : path
         The PLY file to write (atomically, see :func:`aigtool.report.files.write_bytes_atomic`).
     centers_m : array_like, shape (N, 3), float
-        Cell centres in metres, world frame ``odom``; written as ``double x, y, z``.
+        Cell centres in metres, world frame `frame`; written as ``double x, y, z``.
     occupancy : array_like, shape (N,), float
         Occupancy in [0, 1] of each cell; written as vertex property ``float occupancy``.
     credibility : array_like, shape (N,), float
         Credibility in [0, 1] of each cell; written as vertex property ``float credibility``.
+    frame : str
+        The world frame's name, for the header's comment.
     force : bool
         Replace an existing file.
 
@@ -114,7 +129,8 @@ def write_voxels_ply(path: str | os.PathLike[str], centers_m: npt.ArrayLike,
     OutputError
         The file exists without `force`, or cannot be written.
     """
-    return write_bytes_atomic(path, voxels_ply_bytes(centers_m, occupancy, credibility), force)
+    return write_bytes_atomic(path, voxels_ply_bytes(centers_m, occupancy, credibility,
+                                                     frame=frame), force)
 
 
 def elevation_mesh_arrays(elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
@@ -125,7 +141,7 @@ def elevation_mesh_arrays(elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
     Parameters
     ----------
     elevation_m : array_like, shape (nx, ny), float
-        Elevation in metres (world frame ``odom``) of each cell, indexed ``[ix, iy]``; NaN =
+        Elevation in metres (world frame) of each cell, indexed ``[ix, iy]``; NaN =
         undefined.
     cred : array_like, shape (nx, ny), float
         Credibility in [0, 1] of each cell.
@@ -167,35 +183,46 @@ def elevation_mesh_arrays(elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
 
 
 def elevation_mesh_ply_bytes(elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
-                             origin_xy_m: Any, resolution_m: float) -> bytes:
+                             origin_xy_m: Any, resolution_m: float, cred_min: float = 0.0,
+                             frame: str = "odom") -> bytes:
     """Return the binary PLY bytes of the elevation mesh (see :func:`write_elevation_mesh_ply`)."""
+    if not (0.0 <= cred_min <= 1.0):
+        raise ValueError(f"cred_min must be in [0, 1], got {cred_min!r}")
     vertices, vcred, triangles = elevation_mesh_arrays(
         elevation_m, cred, origin_xy_m=origin_xy_m, resolution_m=resolution_m)
     records = np.empty(vertices.shape[0], dtype=_VERTEX_DTYPE)
     records["x"], records["y"], records["z"] = vertices.T
     records["credibility"] = vcred
+    classified = vcred.astype(np.float64) >= cred_min  # NaN credibility: not credible
+    records["classified"] = classified
     grey_f = _GREY_AT_CRED0 + (_GREY_AT_CRED1 - _GREY_AT_CRED0) * np.clip(
         np.nan_to_num(vcred.astype(np.float64), nan=0.0), 0.0, 1.0)
     grey = np.rint(grey_f).astype(np.uint8)
-    records["red"] = records["green"] = records["blue"] = grey
+    for k, channel in enumerate(("red", "green", "blue")):
+        records[channel] = np.where(classified, grey, np.uint8(NOT_CREDIBLE_RGB[k]))
     faces = np.empty(triangles.shape[0], dtype=_FACE_DTYPE)
     faces["n"] = 3
     faces["v0"], faces["v1"], faces["v2"] = triangles.T
     props = [("double", "x"), ("double", "y"), ("double", "z"), ("float", "credibility"),
-             ("uchar", "red"), ("uchar", "green"), ("uchar", "blue")]
-    header = _header("aigtool elevation mesh, world frame odom, metres; vertex per defined cell "
-                     "centre, credibility in [0, 1], grey darker = more credible",
+             ("uchar", "classified"), ("uchar", "red"), ("uchar", "green"), ("uchar", "blue")]
+    header = _header(f"aigtool elevation mesh, world frame {_frame_word(frame)}, metres; vertex "
+                     f"per seen cell centre (never seen: no vertex), credibility in [0, 1], "
+                     f"classified 1 where credibility >= {cred_min:g} (grey, darker = more "
+                     f"credible), 0 where seen but not yet credible (orange)",
                      records.shape[0], props, faces.shape[0])
     return header + records.tobytes() + faces.tobytes()
 
 
 def write_elevation_mesh_ply(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
                              cred: npt.ArrayLike, *, origin_xy_m: Any, resolution_m: float,
+                             cred_min: float = 0.0, frame: str = "odom",
                              force: bool = False) -> Path:
     """Return `path` after writing the 2D elevation map as a PLY surface mesh.
 
-    A vertex per defined cell centre carrying ``float credibility`` and a grey colour (darker =
-    more credible), two triangles per 2 x 2 block of defined cells; see
+    A vertex per defined cell centre carrying ``float credibility``, ``uchar classified``
+    (``credibility >= cred_min``) and a colour: grey for a classified cell (darker = more
+    credible), :data:`NOT_CREDIBLE_RGB` for one seen but not yet credible; two triangles per
+    2 x 2 block of defined cells; see
     :func:`elevation_mesh_arrays` for the exact vertex and triangle order. Binary little-endian,
     written with numpy (open3d cannot write custom vertex properties of a mesh).
 
@@ -204,13 +231,18 @@ def write_elevation_mesh_ply(path: str | os.PathLike[str], elevation_m: npt.Arra
     path : path
         The PLY file to write (atomically).
     elevation_m : array_like, shape (nx, ny), float
-        Elevation in metres (world frame ``odom``) indexed ``[ix, iy]``; NaN = undefined.
+        Elevation in metres (world frame `frame`) indexed ``[ix, iy]``; NaN = undefined.
     cred : array_like, shape (nx, ny), float
         Credibility in [0, 1] of each cell.
     origin_xy_m : (float, float)
         World x, y in metres of the minimum corner of cell ``[0, 0]``.
     resolution_m : float
         Cell side in metres.
+    cred_min : float
+        The classification threshold (the build's ``grid.cred_min``); 0 calls every seen cell
+        classified.
+    frame : str
+        The world frame's name, for the header's comment.
     force : bool
         Replace an existing file.
 
@@ -222,5 +254,5 @@ def write_elevation_mesh_ply(path: str | os.PathLike[str], elevation_m: npt.Arra
         The file exists without `force`, or cannot be written.
     """
     data = elevation_mesh_ply_bytes(elevation_m, cred, origin_xy_m=origin_xy_m,
-                                    resolution_m=resolution_m)
+                                    resolution_m=resolution_m, cred_min=cred_min, frame=frame)
     return write_bytes_atomic(path, data, force)

@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -13,11 +14,13 @@ import numpy.typing as npt
 from aigtool.config import Config
 from aigtool.errors import MetricsError
 from aigtool.report.builddir import BuildDir
+from aigtool.report.decisions import no_decisions_reason
 from aigtool.report.metrics.footholds import classify_footholds, foothold_metrics
 from aigtool.report.metrics.inputs import (
     BuildMap,
     Decisions,
     MapGrid,
+    StartPose,
     TruthFeet,
     foot_frame,
     load_build_map,
@@ -32,6 +35,7 @@ from aigtool.report.metrics.sections import (
     DEFAULT_EDGE_M,
     DEFAULT_OBSTACLE_M,
     DEFAULT_TOLERANCE_M,
+    Alignment,
     BuildSection,
     FootholdReport,
     MapFrameFigures,
@@ -40,6 +44,15 @@ from aigtool.report.metrics.sections import (
     ParametersSection,
     SurveySection,
     UpStepFigures,
+)
+from aigtool.report.metrics.truth import (
+    ALIGN_MODES,
+    Rigid,
+    Trajectory,
+    align_first,
+    align_fit,
+    read_build_path,
+    read_trajectory,
 )
 from aigtool.report.survey import Survey, rasterise_survey
 
@@ -69,6 +82,7 @@ class _Placed:
     path_source: str | None
     feet: TruthFeet | None
     frame: str
+    alignment: Alignment | None = None
 
 
 def _union(boxes: Sequence[tuple[int, int, int, int]]) -> tuple[int, int, int, int]:
@@ -85,27 +99,92 @@ def _points_box(xy: F64, res: float, margin_m: float) -> tuple[int, int, int, in
     return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
 
 
-def _place(survey: Survey, dec: Decisions | None, truth_path: Path | None, align: bool,
-           pose_source: str | None, notes: list[str]) -> _Placed:
+def _start_rigid(start: StartPose) -> Rigid:
+    """Return :meth:`StartPose.to_odom` as a rigid transform."""
+    rot = Rigid.from_yaw(-start.yaw_rad, np.zeros(3))
+    t = -rot.apply(np.array([[start.x_m, start.y_m, start.ground_z_m]]))[0]
+    t[2] = -start.ground_z_m
+    return Rigid(rot.rotation, t)
+
+
+def _moved(xy: F64 | None, res: float) -> bool:
+    """Return whether a path leaves its first cell (a sensor that never moved has no path)."""
+    return xy is not None and len(xy) > 0 and float(np.ptp(xy, axis=0).max()) >= res
+
+
+def _alignment(mode: str, rigid: Rigid, resid: float | None, n: int | None) -> Alignment:
+    return Alignment(mode=mode, yaw_rad=rigid.yaw_rad,
+                     translation_m=[float(v) for v in rigid.translation_m],
+                     rotation=[[float(v) for v in row] for row in rigid.rotation],
+                     residual_rms_m=resid, poses=n)
+
+
+def _align(traj: Trajectory, mode: str, build_path: tuple[Any, F64] | None,
+           start: StartPose | None, world: str) -> tuple[Rigid, str, Alignment]:
+    """Return the transform from the truth's frame into the map's, the report's words on it."""
+    bt, bp = build_path if build_path is not None else (None, None)
+    if mode == "none":
+        rigid = Rigid.identity()
+        return rigid, f"truth taken as given, in the map's frame {world}", \
+            _alignment(mode, rigid, None, None)
+    if mode == "first":
+        if start is not None:
+            # The simulator's truth: the feet standing at the start give the ground's height.
+            rigid = _start_rigid(start)
+            return rigid, (
+                f"truth moved into the map's frame {world} by its first pose ({world} starts "
+                f"at the body): start x {start.x_m:.3f} m, y {start.y_m:.3f} m, yaw "
+                f"{start.yaw_rad:.4f} rad, ground z {start.ground_z_m:.3f} m"), \
+                _alignment(mode, rigid, None, None)
+        rigid = align_first(traj, bt, bp)
+        return rigid, (f"truth moved into the map's frame {world} by its first pose onto the "
+                       f"build's start: {rigid.describe()}"), _alignment(mode, rigid, None, None)
+    rigid, resid, n = align_fit(traj, bt, bp)
+    return rigid, (f"truth fitted onto the build's path in {world} (least squares, rigid about the "
+                   f"vertical, {n} poses): {rigid.describe()}, residual RMS {resid:.3f} m"), \
+        _alignment(mode, rigid, resid, n)
+
+
+def _place(survey: Survey, dec: Decisions | None, truth_path: Path | None, align: str,
+           bdir: BuildDir, res: float, survey_tf: Rigid | None, world: str,
+           notes: list[str]) -> _Placed:
     """Return the survey, the path and the feet in the map's frame (see compute_metrics)."""
-    survey_pts = survey.points_m
-    frame = "survey taken as given, in the map's odom frame"
+    survey_pts = survey.points_m if survey_tf is None else survey_tf.apply(survey.points_m)
+    lead = "" if survey_tf is None else \
+        f"survey moved by --survey-transform ({survey_tf.describe()}); "
+    pose_source = bdir.pose_source()
+    mode = ("first" if pose_source == "legs" else "none") if align == "auto" else align
+    build_path = read_build_path(bdir.path_csv)
     if truth_path is not None:
-        path_xy, start = read_truth(truth_path)
-        feet = read_truth_feet(truth_path)
-        if align and pose_source == "legs":
-            survey_pts = start.to_odom(survey_pts)
-            path_xy = start.to_odom(path_xy)
-            feet = None if feet is None else feet.to_odom(start)
-            frame = (f"survey and path moved into the log's odom frame (leg odometry starts at "
-                     f"the body): start x {start.x_m:.3f} m, y {start.y_m:.3f} m, yaw "
-                     f"{start.yaw_rad:.4f} rad, ground z {start.ground_z_m:.3f} m from the truth")
-        return _Placed(survey_pts, path_xy, str(truth_path), feet, frame)
+        traj = read_trajectory(truth_path)
+        feet, start = None, None
+        if traj.kind == "simulator":
+            feet = read_truth_feet(truth_path)
+            start = read_truth(truth_path)[1]
+        rigid, words, alignment = _align(traj, mode, build_path, start, world)
+        path_xy = rigid.apply(traj.xyz_m)[:, :2]
+        survey_pts = rigid.apply(survey_pts)
+        if feet is not None:
+            feet = TruthFeet(feet.t_ns, feet.leg, rigid.apply(feet.xyz_m))
+        source = f"{truth_path} ({traj.kind}, {len(traj)} poses)"
+        return _Placed(survey_pts, path_xy, source, feet, lead + words + "; the survey with it",
+                       alignment)
+    if align in ("first", "fit"):
+        raise MetricsError(f"--align {align} needs --truth (a trajectory to align)")
+    frame = lead + f"survey taken as given, in the map's frame {world}"
+    if build_path is not None and len(build_path[1]):
+        xy = build_path[1][:, :2]
+        if _moved(xy, res):
+            return _Placed(survey_pts, xy, f"the build's own path ({bdir.path_csv.name})", None,
+                           frame)
+        notes.append("the build's path does not leave its first cell (a sensor that never "
+                     "moved): no corridor, no coverage")
+        return _Placed(survey_pts, None, None, None, frame)
     if dec is not None and len(path_from_decisions(dec)):
         return _Placed(survey_pts, path_from_decisions(dec),
                        "estimated from the decisions (mean of the latest nominal footholds)",
                        None, frame)
-    notes.append("no robot path (give --truth, or build with decisions): no coverage")
+    notes.append("no robot path (give --truth, or a build with path.csv): no coverage")
     return _Placed(survey_pts, None, None, None, frame)
 
 
@@ -150,8 +229,9 @@ def _footholds(dec: Decisions | None, placed: _Placed, survey_z: F64, grid: MapG
     if placed.feet is not None and np.isfinite(dec.lift_m).all(axis=1).any():
         ff = foot_frame(dec, placed.feet)
     elif truth_given:
-        notes.append("footholds judged in the map frame: the decisions carry no lift_* "
-                     "(an older build) or the truth no touch-downs")
+        why = ("the truth lists no foot touch-downs" if placed.feet is None else
+               "the decisions carry no lift_* (a build from before they were recorded)")
+        notes.append(f"footholds judged in the map frame: {why}")
     report = foothold_metrics(dec, survey_z, grid.gx0, grid.gy0, res, tolerance_m=tolerance_m,
                               edge_m=edge_m, frame=ff)
     outcomes, _ = classify_footholds(dec, survey_z, grid.gx0, grid.gy0, res, tolerance_m,
@@ -175,7 +255,8 @@ def compute_metrics(build: BuildDir | Path, survey: Survey, cfg: Config, *,
                     corridor_m: float = DEFAULT_CORRIDOR_M,
                     obstacle_m: float = DEFAULT_OBSTACLE_M, edge_m: float = DEFAULT_EDGE_M,
                     truth_path: Path | None = None,
-                    decisions_path: Path | None = None, align: bool = True) -> MetricsResult:
+                    decisions_path: Path | None = None, align: bool | str = "auto",
+                    survey_transform: Rigid | None = None) -> MetricsResult:
     """Return every metric of `build` against `survey`.
 
     Parameters
@@ -189,11 +270,17 @@ def compute_metrics(build: BuildDir | Path, survey: Survey, cfg: Config, *,
     tolerance_m, corridor_m, obstacle_m, edge_m : float
         See docs/metrics.md.
     truth_path : Path, optional
-        A ``truth.csv`` whose body rows give the path for coverage; otherwise the path is
-        estimated from the decisions (:func:`path_from_decisions`). When the build's pose came
-        from leg odometry (``summary.json`` ``pose_source`` "legs"), its ``odom`` frame starts
-        at the body, so with `align` the survey and the path are moved into it by the start
-        pose of the truth (:class:`StartPose`).
+        A truth trajectory (the simulator's ``truth.csv``, a plain CSV or TUM file;
+        :func:`~aigtool.report.metrics.truth.read_trajectory`) whose poses give the path for
+        coverage; otherwise the build's own ``path.csv``, else the path estimated from the
+        decisions (:func:`path_from_decisions`).
+    align : str
+        How the truth's frame is put onto the map's, the survey with it: ``first`` (the first
+        pose onto the build's start), ``fit`` (least squares over the whole path), ``none``, or
+        ``auto`` (``first`` for a leg-odometry build, whose world frame starts at the body,
+        else ``none``). True means ``auto``, False ``none``.
+    survey_transform : Rigid, optional
+        Moves the survey into the truth's frame (without a truth: into the map's) first.
     decisions_path : Path, optional
         Default the build's ``decisions.csv``; a missing default file means no foothold
         metrics, a missing given one is an error.
@@ -208,6 +295,10 @@ def compute_metrics(build: BuildDir | Path, survey: Survey, cfg: Config, *,
                     ("obstacle_m", obstacle_m), ("edge_m", edge_m)):
         if not (math.isfinite(v) and v >= 0):
             raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+    if isinstance(align, bool):
+        align = "auto" if align else "none"
+    if align not in ALIGN_MODES:
+        raise ValueError(f"align must be one of {', '.join(ALIGN_MODES)}, got {align!r}")
     bdir = build if isinstance(build, BuildDir) else BuildDir(build)
     bmap = load_build_map(bdir, cfg)
     notes: list[str] = []
@@ -217,8 +308,14 @@ def compute_metrics(build: BuildDir | Path, survey: Survey, cfg: Config, *,
         dec = read_decisions(dpath)
     else:
         notes.append(f"{dpath}: no decisions file, so no foothold metrics")
+    if decisions_path is None and (dec is None or not len(dec)):
+        why = no_decisions_reason(bdir.summary_if_any())
+        if why is not None:
+            notes.append(why)
+            dec = None
     pose_source = bdir.pose_source()
-    placed = _place(survey, dec, truth_path, align, pose_source, notes)
+    placed = _place(survey, dec, truth_path, align, bdir, bmap.resolution_m, survey_transform,
+                    cfg.pose.world_frame, notes)
     grid = _grid(bmap, placed.path_xy_m, dec, corridor_m)
     res = bmap.resolution_m
     survey_z = rasterise_survey(placed.survey_m, res, grid.gx0, grid.gy0,
@@ -241,6 +338,7 @@ def compute_metrics(build: BuildDir | Path, survey: Survey, cfg: Config, *,
         parameters=ParametersSection(tolerance_m=tolerance_m, corridor_m=corridor_m,
                                      obstacle_m=obstacle_m, edge_m=edge_m,
                                      path=placed.path_source, frame=placed.frame,
-                                     pose_source=pose_source),
+                                     pose_source=pose_source, align=align,
+                                     alignment=placed.alignment),
         notes=notes)
     return MetricsResult(report, grid, survey_z, placed.path_xy_m, dec, outcomes)

@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import NotRequired, TypedDict
 
 __all__ = ["DEFAULT_CORRIDOR_M", "DEFAULT_EDGE_M", "DEFAULT_OBSTACLE_M", "DEFAULT_TOLERANCE_M",
-           "OUTCOMES", "BuildSection", "CellCounts", "CredibilityBin", "EdgeDistance",
+           "OUTCOMES", "Alignment", "BuildSection", "CellCounts", "CredibilityBin", "EdgeDistance",
            "FootholdReport", "MapFrameFigures", "MapReport", "MetricsReport", "NoFootholds",
            "OutcomeGroup",
            "ParametersSection", "SurveySection", "UpStepFigures"]
@@ -188,6 +188,19 @@ class ParametersSection(TypedDict):
     path: str | None
     frame: str
     pose_source: str | None
+    align: str
+    alignment: Alignment | None
+
+
+class Alignment(TypedDict):
+    """The rigid transform that moved the truth and the survey into the map's frame."""
+
+    mode: str
+    yaw_rad: float
+    translation_m: list[float]
+    rotation: list[list[float]]
+    residual_rms_m: float | None
+    poses: int | None
 
 
 class MetricsReport(MapReport):
