@@ -35,7 +35,8 @@ def picture_jobs(raster: Any, trajectory_m: Any, cfg: Config, what: str) -> list
     return [(f"{kind}.png", kind,
              {"elevation_m": raster.elevation_m, "cred": raster.credibility,
               "origin_xy_m": origin, "resolution_m": res, "cred_min": cfg.grid.cred_min,
-              "path_xy_m": path_xy, "title": f"{kind}: {what}"})
+              "path_xy_m": path_xy, "title": f"{kind}: {what}",
+              "frame": cfg.pose.world_frame})
             for kind in ("elevation", "credibility")]
 
 

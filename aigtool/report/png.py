@@ -4,12 +4,15 @@ Conventions shared by every writer here:
 
 - Map arrays are indexed ``[ix, iy]`` (x first, like the grid), cell ``[ix, iy]`` covering world
   x in ``[x0 + ix * res, x0 + (ix + 1) * res)`` and y likewise, where ``(x0, y0) = origin_xy_m``
-  is the minimum corner of cell ``[0, 0]`` in the world frame ``odom``. ``imshow`` wants
+  is the minimum corner of cell ``[0, 0]`` in the world frame (``pose.world_frame``, named on the
+  axes; ``odom`` by default). ``imshow`` wants
   ``[row, column] = [iy, ix]``, so the writers transpose and draw with ``origin="lower"``: x to
   the right, y up, as seen from above.
 - A cell never seen (NaN elevation) is white; one seen but not credible (``cred < cred_min``) is
-  grey (:data:`NOT_CREDIBLE_COLOR`); the legend names both. The view is cropped to the seen cells
-  plus :data:`CROP_MARGIN_M`.
+  grey (:data:`NOT_CREDIBLE_COLOR`); a classified cell takes the colour scale. The legend names
+  all three. The view is cropped to the seen cells and the robot's path plus
+  :data:`CROP_MARGIN_M`. A path that never leaves its first cell (a sensor that never moved) is
+  no path: neither drawn nor in the legend.
 - Darker means higher (elevation, Fig. 4) and more credible (credibility, Fig. 3); neither
   colormap reaches white or that grey, so both stay reserved.
 - The bytes are deterministic: fixed figure size and dpi, matplotlib's default style (a user's
@@ -158,16 +161,73 @@ def default_style() -> Any:
     return matplotlib.style.context("default")
 
 
-def _crop(seen: np.ndarray, x0: float, y0: float, res: float
-          ) -> tuple[float, float, float, float]:
-    """Return (x_lo, x_hi, y_lo, y_hi): the seen cells plus CROP_MARGIN_M, inside the map."""
+def moving_path(path_xy_m: npt.ArrayLike | None, resolution_m: float) -> np.ndarray | None:
+    """Return the path (M, 2) if it leaves its first cell, else None (a sensor that never moved).
+
+    Examples
+    --------
+    >>> moving_path(np.array([[0.0, 0.0], [0.01, 0.0]]), 0.05) is None
+    True
+    >>> moving_path(np.array([[0.0, 0.0], [0.3, 0.0]]), 0.05).shape
+    (2, 2)
+    """
+    if path_xy_m is None:
+        return None
+    path = np.asarray(path_xy_m, dtype=np.float64)
+    path = path[np.isfinite(path).all(axis=1)] if path.ndim == 2 else path
+    if path.ndim != 2 or not len(path) or float(np.ptp(path, axis=0).max()) < resolution_m:
+        return None
+    return path
+
+
+def crop_box(seen: np.ndarray, x0: float, y0: float, res: float,
+             path_xy_m: np.ndarray | None = None) -> tuple[float, float, float, float]:
+    """Return (x_lo, x_hi, y_lo, y_hi): the seen cells plus CROP_MARGIN_M, inside the map.
+
+    A path (M, 2) widens the box to hold it, with the same margin, beyond the map if need be.
+    """
     nx, ny = seen.shape
     if not seen.any():
-        return x0, x0 + max(nx, 1) * res, y0, y0 + max(ny, 1) * res
-    ix, iy = np.nonzero(seen)
-    m = CROP_MARGIN_M
-    return (max(x0, x0 + ix.min() * res - m), min(x0 + nx * res, x0 + (ix.max() + 1) * res + m),
-            max(y0, y0 + iy.min() * res - m), min(y0 + ny * res, y0 + (iy.max() + 1) * res + m))
+        box = (x0, x0 + max(nx, 1) * res, y0, y0 + max(ny, 1) * res)
+    else:
+        ix, iy = np.nonzero(seen)
+        m = CROP_MARGIN_M
+        box = (max(x0, x0 + ix.min() * res - m),
+               min(x0 + nx * res, x0 + (ix.max() + 1) * res + m),
+               max(y0, y0 + iy.min() * res - m),
+               min(y0 + ny * res, y0 + (iy.max() + 1) * res + m))
+    if path_xy_m is None or not len(path_xy_m):
+        return box
+    lo, hi = path_xy_m.min(axis=0) - CROP_MARGIN_M, path_xy_m.max(axis=0) + CROP_MARGIN_M
+    return (min(box[0], float(lo[0])), max(box[1], float(hi[0])), min(box[2], float(lo[1])),
+            max(box[3], float(hi[1])))
+
+
+def axis_labels(ax: Axes, frame: str) -> None:
+    """Label the axes x and y in metres, in the world frame `frame`."""
+    ax.set_xlabel(f"x [m] ({frame})")
+    ax.set_ylabel(f"y [m] ({frame})")
+
+
+def scale_bar(ax: Axes, span_m: float) -> None:
+    """Add a scale bar of a round length, about a fifth of `span_m`, at the lower right."""
+    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+
+    length = _nice_length(span_m)
+    ax.add_artist(AnchoredSizeBar(ax.transData, length, _length_label(length),
+                                  loc="lower right", pad=0.4, borderpad=0.5, sep=3,
+                                  frameon=True, size_vertical=0))
+
+
+def class_handles(cred_min: float, classified_color: Any) -> list[Any]:
+    """Return the legend entries of the three cell states: never seen, seen, classified."""
+    from matplotlib.patches import Patch
+
+    return [Patch(facecolor=UNCLASSIFIED_COLOR, edgecolor="#888888", label="never seen"),
+            Patch(facecolor=NOT_CREDIBLE_COLOR, edgecolor="#888888",
+                  label=f"seen, credibility < {cred_min:g}"),
+            Patch(facecolor=classified_color, edgecolor="#888888",
+                  label="classified (colour bar)")]
 
 
 def _draw_not_credible(ax: Axes, weak: np.ndarray, extent: tuple[float, ...]) -> None:
@@ -179,14 +239,10 @@ def _draw_not_credible(ax: Axes, weak: np.ndarray, extent: tuple[float, ...]) ->
               interpolation="nearest", aspect="equal")
 
 
-def _legend(fig: Figure, ax: Axes, cred_min: float) -> None:
-    """Add the legend (never seen, seen but not credible, the path) below the map."""
-    from matplotlib.patches import Patch
-
+def _legend(fig: Figure, ax: Axes, cred_min: float, classified_color: Any) -> None:
+    """Add the legend (never seen, seen but not credible, classified, the path) below the map."""
     handles, _ = ax.get_legend_handles_labels()
-    handles = [Patch(facecolor=UNCLASSIFIED_COLOR, edgecolor="#888888", label="never seen"),
-               Patch(facecolor=NOT_CREDIBLE_COLOR, edgecolor="#888888",
-                     label=f"seen, credibility < {cred_min:g}"), *handles]
+    handles = [*class_handles(cred_min, classified_color), *handles]
     # Below the map, so that it hides none of it (constrained layout makes room).
     fig.legend(handles=handles, loc="outside lower center", ncol=len(handles),
                fontsize="small", frameon=False)
@@ -194,16 +250,17 @@ def _legend(fig: Figure, ax: Axes, cred_min: float) -> None:
 
 def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
                 origin_xy_m: Any, resolution_m: float, cred_min: float,
-                path_xy_m: npt.ArrayLike | None, title: str) -> tuple[Figure, Axes]:
+                path_xy_m: npt.ArrayLike | None, title: str,
+                frame: str = "odom") -> tuple[Figure, Axes]:
     """Return the figure and map axes of an elevation or credibility picture (not saved)."""
     import matplotlib as mpl
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import ListedColormap, Normalize
     from matplotlib.figure import Figure
-    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
     elev, cr, (x0, y0), path = _check_map(elevation_m, cred, origin_xy_m, resolution_m,
                                           cred_min, path_xy_m)
+    path = moving_path(path, resolution_m)
     nx, ny = elev.shape
     mask = unclassified_mask(elev, cr, cred_min)
     if kind == "elevation":
@@ -226,7 +283,7 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
 
     x1, y1 = x0 + nx * resolution_m, y0 + ny * resolution_m
     weak = np.isfinite(elev) & mask  # seen, but not credible
-    lo_x, hi_x, lo_y, hi_y = _crop(np.isfinite(elev), x0, y0, resolution_m)
+    lo_x, hi_x, lo_y, hi_y = crop_box(np.isfinite(elev), x0, y0, resolution_m, path)
     # The figure's height follows the cropped map's shape (a long walk is a flat strip), within
     # a range that keeps the colour bar and the legend legible.
     height = min(FIGSIZE_IN[1], max(MIN_HEIGHT_IN,
@@ -250,15 +307,11 @@ def _map_figure(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *,
             ax.text(0.5, 0.5, "no cells", transform=ax.transAxes, ha="center", va="center")
         if path is not None and len(path):
             ax.plot(path[:, 0], path[:, 1], color=PATH_COLOR, linewidth=1.2, label="robot path")
-        _legend(fig, ax, cred_min)
+        _legend(fig, ax, cred_min, cmap(0.6))
         ax.set_xlim(lo_x, hi_x)
         ax.set_ylim(lo_y, hi_y)
-        length = _nice_length(hi_x - lo_x)
-        ax.add_artist(AnchoredSizeBar(ax.transData, length, _length_label(length),
-                                      loc="lower right", pad=0.4, borderpad=0.5, sep=3,
-                                      frameon=True, size_vertical=0))
-        ax.set_xlabel("x [m] (odom)")
-        ax.set_ylabel("y [m] (odom)")
+        scale_bar(ax, hi_x - lo_x)
+        axis_labels(ax, frame)
         ax.set_title(title)
         # An inset in axes coordinates keeps the colour bar exactly as tall as the map after the
         # equal aspect has shrunk it, and constrained layout makes room for it.
@@ -291,20 +344,20 @@ def preload() -> None:
 
 def map_png(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *, origin_xy_m: Any,
             resolution_m: float, cred_min: float, path_xy_m: npt.ArrayLike | None = None,
-            title: str = "") -> bytes:
+            title: str = "", frame: str = "odom") -> bytes:
     """Return the bytes of the ``elevation`` or ``credibility`` PNG (see the writers below)."""
     if kind not in ("elevation", "credibility"):
         raise ValueError(f"kind must be elevation or credibility, got {kind!r}")
     fig, _ = _map_figure(kind, elevation_m, cred, origin_xy_m=origin_xy_m,
                          resolution_m=resolution_m, cred_min=cred_min, path_xy_m=path_xy_m,
-                         title=title)
+                         title=title, frame=frame)
     return png_bytes(fig)
 
 
 def write_elevation_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
                         cred: npt.ArrayLike, *, origin_xy_m: Any, resolution_m: float,
                         cred_min: float, path_xy_m: npt.ArrayLike | None = None,
-                        title: str = "", force: bool = False) -> Path:
+                        title: str = "", frame: str = "odom", force: bool = False) -> Path:
     """Return `path` after writing the elevation map as a PNG (darker = higher, Fig. 4).
 
     Parameters
@@ -312,7 +365,7 @@ def write_elevation_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike
     path : path
         The PNG file to write (atomically, see :func:`aigtool.report.files.write_bytes_atomic`).
     elevation_m : array_like, shape (nx, ny), float
-        Elevation of each cell in metres (world frame ``odom``, z up), indexed ``[ix, iy]``;
+        Elevation of each cell in metres (world frame `frame`, z up), indexed ``[ix, iy]``;
         NaN = undefined.
     cred : array_like, shape (nx, ny), float
         Credibility in [0, 1] of each cell.
@@ -323,9 +376,12 @@ def write_elevation_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike
     cred_min : float
         Cells with a lower credibility are drawn grey, cells never seen (NaN elevation) white.
     path_xy_m : array_like, shape (M, 2), optional
-        The robot's path, world x, y in metres, drawn as a line.
+        The robot's path, world x, y in metres, drawn as a line (not when it stays in one
+        cell: a sensor that never moved).
     title : str
         Figure title.
+    frame : str
+        The world frame's name, on the axes (``pose.world_frame``).
     force : bool
         Replace an existing file.
 
@@ -338,14 +394,14 @@ def write_elevation_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike
     """
     data = map_png("elevation", elevation_m, cred, origin_xy_m=origin_xy_m,
                    resolution_m=resolution_m, cred_min=cred_min, path_xy_m=path_xy_m,
-                   title=title)
+                   title=title, frame=frame)
     return write_bytes_atomic(path, data, force)
 
 
 def write_credibility_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
                           cred: npt.ArrayLike, *, origin_xy_m: Any, resolution_m: float,
                           cred_min: float, path_xy_m: npt.ArrayLike | None = None,
-                          title: str = "", force: bool = False) -> Path:
+                          title: str = "", frame: str = "odom", force: bool = False) -> Path:
     """Return `path` after writing the credibility map as a PNG (darker = more credible, Fig. 3).
 
     Takes the same arguments as :func:`write_elevation_png`; the colour scale is credibility
@@ -360,5 +416,5 @@ def write_credibility_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLi
     """
     data = map_png("credibility", elevation_m, cred, origin_xy_m=origin_xy_m,
                    resolution_m=resolution_m, cred_min=cred_min, path_xy_m=path_xy_m,
-                   title=title)
+                   title=title, frame=frame)
     return write_bytes_atomic(path, data, force)

@@ -152,8 +152,9 @@ def test_bytes_are_deterministic_and_carry_no_metadata(tmp_path: Path) -> None:
     # No tEXt/iTXt/zTXt (Software, ...) and no tIME chunk.
     assert set(png_chunks(a)) <= {b"IHDR", b"pHYs", b"IDAT", b"IEND"}
     width, height = struct.unpack(">II", a[16:24])
-    assert (width, height) == (round(png.FIGSIZE_IN[0] * png.DPI),
-                               round(png.FIGSIZE_IN[1] * png.DPI))
+    # the width is fixed; the height follows the cropped map (here widened by the path)
+    assert width == round(png.FIGSIZE_IN[0] * png.DPI)
+    assert round(png.MIN_HEIGHT_IN * png.DPI) <= height <= round(png.FIGSIZE_IN[1] * png.DPI)
 
 
 def test_a_users_matplotlibrc_does_not_change_the_bytes(tmp_path: Path) -> None:
@@ -231,3 +232,20 @@ def test_one_outlier_cell_does_not_stretch_the_elevation_colours() -> None:
     lo, hi, extend = png.elevation_colour_range(np.linspace(0.0, 0.1, 5))
     assert (lo, hi, extend) == (pytest.approx(0.001), pytest.approx(0.099), "both")
     assert png.elevation_colour_range(np.r_[np.zeros(200), 0.08])[:2] == (0.0, 0.08)
+
+
+def test_axes_name_the_world_frame_and_a_still_sensor_has_no_path(tmp_path: Path) -> None:
+    elev, cred = make_map()
+    fig, ax = png._map_figure("elevation", elev, cred, origin_xy_m=ORIGIN, resolution_m=RES_M,
+                              cred_min=CRED_MIN, title="", frame="unit_base",
+                              path_xy_m=[[3.0, 0.0], [3.0 + RES_M / 3, 0.0]])
+    assert ax.get_xlabel() == "x [m] (unit_base)" and ax.get_ylabel() == "y [m] (unit_base)"
+    assert not ax.lines  # a path within one cell is no path
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert labels == ["never seen", f"seen, credibility < {CRED_MIN:g}",
+                      "classified (colour bar)"]
+    fig, ax = png._map_figure("elevation", elev, cred, origin_xy_m=ORIGIN, resolution_m=RES_M,
+                              cred_min=CRED_MIN, title="", path_xy_m=[[1.0, 0.0], [3.0, 0.0]])
+    assert [t.get_text() for t in fig.legends[0].get_texts()][-1] == "robot path"
+    # the view holds the whole path, beyond the map (which starts at x = 2)
+    assert ax.get_xlim()[0] == pytest.approx(1.0 - png.CROP_MARGIN_M)
