@@ -63,7 +63,8 @@ def command(a: Path, b: Path, tol_height_m: float | None, tol_cred: float | None
     from aigtool.report.diff import diff_files, format_summary, write_diff_png
 
     try:
-        tolerances = load_config(config_path).diff
+        cfg = load_config(config_path)
+        tolerances = cfg.diff
     except AigtoolError as exc:
         raise DiffError(str(exc)) from None
 
@@ -85,7 +86,7 @@ def command(a: Path, b: Path, tol_height_m: float | None, tol_cred: float | None
                             exact=exact, provenance=provenance, any_model=any_model)
         click.echo(format_summary(result))
         if png_path is not None:
-            write_diff_png(png_path, result, force=force)
+            write_diff_png(png_path, result, frame=cfg.pose.world_frame, force=force)
             click.echo(f"wrote {png_path}")
     except AigtoolError as exc:
         raise DiffError(str(exc)) from None

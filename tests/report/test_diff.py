@@ -282,3 +282,33 @@ def test_map_raster_matches_combined_raster(name: str) -> None:
     assert got.credibility.tobytes() == want.credibility.tobytes()
     assert np.array_equal(got.t_ns, want.t_ns)
     assert np.isfinite(got.elevation_m).sum() > 500
+
+
+def test_picture_marks_cells_classified_in_one_map_and_names_the_logs(
+        tmp_path: Path, small_map: Callable[..., Maps]) -> None:
+    import json
+
+    from aigtool.report.diff.picture import diff_title
+
+    a = small_map()
+    b = clone(a)
+    for gx, gy in ((-6, -6), (-5, -6), (-6, -5)):
+        k, i, j = global_cell(b[0], gx, gy)
+        b[0]["global/credibility"][k, i, j] = 0.1  # seen by both, below cred_min in B only
+    d = compare_maps(*a, *b)
+    m2 = d.map2d
+    assert m2 is not None and m2.cred_min_ab == (0.25, 0.25)
+    change = (m2.classified_a != m2.classified_b) & (m2.kind >= 1) & (m2.kind <= 3)
+    assert int(change.sum()) == 3
+    assert diff_title(d).startswith("aigtool diff: different\nA ")
+    # beside a build's summary.json, the title names the log and its duration
+    for name, log in (("a", "left.mcap"), ("b", "right.bag")):
+        (tmp_path / name).mkdir()
+        save_map(tmp_path / name / "map.aig", *(a if name == "a" else b), force=False)
+        (tmp_path / name / "summary.json").write_text(
+            json.dumps({"log": {"path": f"logs/{log}", "duration_s": 12.4}}))
+    d = diff_files(tmp_path / "a", tmp_path / "b")
+    title = diff_title(d)
+    assert "A left.mcap, 12 s | B right.bag, 12 s, mapped " in title, title
+    out = write_diff_png(tmp_path / "d.png", d, frame="unit_base")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -81,7 +81,26 @@ def compare_2d(la: Mapping[str, np.ndarray], ma: Mapping[str, Any], na: str,
         max_height_at_m=max_h_at, max_height_ab_m=max_h_ab,
         max_cred=max_c if max_c is not None else float(dc.max(initial=0.0)),
         max_cred_at_m=max_c_at, max_cred_ab=max_c_ab, first_mismatch_at_m=first,
-        dh_m=dh, kind=kind)
+        dh_m=dh, kind=kind, **_classified(ma, mb, da, db, ca, cb))
+
+
+def _cred_min(meta: Mapping[str, Any]) -> float | None:
+    """Return the ``cred_min`` a map was built with (meta ``base.grid.cred_min``), or None."""
+    try:
+        value = float(meta["base"]["grid"]["cred_min"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return value if 0.0 <= value <= 1.0 else None
+
+
+def _classified(ma: Mapping[str, Any], mb: Mapping[str, Any], da: np.ndarray, db: np.ndarray,
+                ca: np.ndarray, cb: np.ndarray) -> dict[str, Any]:
+    """Return the classified masks of both maps (for the picture), when both know cred_min."""
+    ta, tb = _cred_min(ma), _cred_min(mb)
+    if ta is None or tb is None:
+        return {}
+    return {"classified_a": da & (ca >= ta), "classified_b": db & (cb >= tb),
+            "cred_min_ab": (ta, tb)}
 
 
 def _sample(arr: np.ndarray, origin: tuple[int, ...], box_origin: tuple[int, ...],

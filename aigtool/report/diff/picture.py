@@ -16,8 +16,11 @@ __all__ = ["RING_MAX_CELLS", "write_diff_png"]
 
 
 _KIND_COLORS = {0: "#ffffff", 1: "#d9d9d9", 3: "#ff7f0e", 4: "#000000", 5: "#e377c2"}
-_KIND_LABELS = {1: "equal", 3: "credibility only", 4: "defined in A only",
-                5: "defined in B only"}
+_KIND_LABELS = {0: "never seen (A nor B)", 1: "equal", 3: "credibility only",
+                4: "defined in A only", 5: "defined in B only"}
+_CLASS_MARK = "#6a3d9a"
+"""Mark (+) on the cells both maps saw that are classified in one only (credible in one, seen
+but not yet credible in the other)."""
 
 
 RING_MAX_CELLS = 500
@@ -32,12 +35,31 @@ def _ring_cells(ax: Any, mask: np.ndarray, gx0: int, gy0: int, rx: float, ry: fl
                edgecolors="black", linewidths=0.8)
 
 
-def _draw_2d(fig: Any, ax: Any, d: MapDiff) -> None:
+def _class_change(ax: Any, d: MapDiff) -> None:
+    """Mark the cells both maps saw that are classified in one only (labelled for the legend)."""
+    m2 = d.map2d
+    assert m2 is not None
+    if m2.cred_min_ab is None or m2.classified_a.shape != m2.kind.shape:
+        return
+    # Of the cells both maps saw (a cell seen by one only has its own colour already).
+    change = (m2.classified_a != m2.classified_b) & (m2.kind >= 1) & (m2.kind <= 3)
+    ta, tb = m2.cred_min_ab
+    limit = f"{ta:g}" if ta == tb else f"{ta:g} / {tb:g}"
+    label = f"seen by both, classified (cred >= {limit}) in one only: {int(change.sum())}"
+    i, j = np.nonzero(change)  # C order: deterministic
+    res = m2.resolution_m
+    ax.scatter((m2.gx0 + i + 0.5) * res, (m2.gy0 + j + 0.5) * res, s=14, marker="+",
+               color=_CLASS_MARK, linewidths=0.9, label=label)
+
+
+def _draw_2d(fig: Any, ax: Any, d: MapDiff, frame: str) -> None:
     """Draw the 2D panel: cells by kind, B - A height where beyond tolerance."""
     import matplotlib as mpl
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize, to_rgba
     from matplotlib.patches import Patch
+
+    from aigtool.report.png import axis_labels, crop_box, scale_bar
 
     m2 = d.map2d
     assert m2 is not None
@@ -61,27 +83,36 @@ def _draw_2d(fig: Any, ax: Any, d: MapDiff) -> None:
     else:
         ax.set_aspect("equal")
     _ring_cells(ax, m2.kind >= 2, m2.gx0, m2.gy0, res, res)
+    if m2.kind.size:
+        _class_change(ax, d)
     if m2.max_height_at_m is not None:
         ax.plot([m2.max_height_at_m[0]], [m2.max_height_at_m[1]], marker="x",
                 color="black", markersize=9, linestyle="none",
                 label=f"largest |B-A| {fmt_mm(m2.max_height_m)}")
-    ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
+    lo_x, hi_x, lo_y, hi_y = crop_box(m2.kind != 0, x0, y0, res)
+    ax.set_xlim(lo_x, hi_x)
+    ax.set_ylim(lo_y, hi_y)
+    scale_bar(ax, hi_x - lo_x)
     handles = [Patch(facecolor=_KIND_COLORS[i], edgecolor="0.5", label=lab)
                for i, lab in _KIND_LABELS.items()]
-    handles += ax.get_legend_handles_labels()[0]
-    ax.legend(handles=handles, loc="upper right", fontsize="small")
+    handles.append(Patch(facecolor=cmap(0.85), edgecolor="0.5", label="height differs "
+                         "(colour bar)"))
+    handles += ax.get_legend_handles_labels()[0]  # the marks and the largest difference
+    # Below the maps, so that it hides none of them (constrained layout makes room).
+    fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize="small",
+               frameon=False)
     ax.set_title(f"2D map: {m2.n_differ} of {m2.n_compared} cells differ")
-    ax.set_xlabel("x [m] (odom)")
-    ax.set_ylabel("y [m] (odom)")
+    axis_labels(ax, frame)
     cax = ax.inset_axes((1.03, 0.0, 0.04, 1.0))
     fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=cax).set_label("height B - A [m]")
 
 
-def _draw_3d(fig: Any, ax: Any, d: MapDiff) -> None:
+def _draw_3d(fig: Any, ax: Any, d: MapDiff, frame: str) -> None:
     """Draw the 3D panel: differing base-map cells per column."""
     import matplotlib as mpl
     from matplotlib.colors import Normalize
+
+    from aigtool.report.png import axis_labels, crop_box, scale_bar
 
     m3 = d.map3d
     assert m3 is not None
@@ -96,21 +127,73 @@ def _draw_3d(fig: Any, ax: Any, d: MapDiff) -> None:
                       norm=Normalize(vmin=0.5, vmax=max(top, 1) + 0.5))
     _ring_cells(ax, counts > 0, m3.gx0, m3.gy0, rx, ry)
     ax.set_title(f"3D base map: {fmt_cells(m3.n_differ)} differ")
-    ax.set_xlabel("x [m] (odom)")
-    ax.set_ylabel("y [m] (odom)")
+    if (counts > 0).any():
+        # Cropped to the columns that differ, plus the margin.
+        lo_x, hi_x, lo_y, hi_y = crop_box(counts > 0, x0, y0, rx)
+        ax.set_xlim(lo_x, hi_x)
+        ax.set_ylim(lo_y, hi_y)
+    scale_bar(ax, ax.get_xlim()[1] - ax.get_xlim()[0])
+    axis_labels(ax, frame)
     cax = ax.inset_axes((1.03, 0.0, 0.04, 1.0))
     fig.colorbar(image, cax=cax).set_label("differing cells per column")
 
 
-def write_diff_png(path: str | os.PathLike[str], d: MapDiff, *, force: bool = False) -> Path:
+def _source_words(name: str) -> str:
+    """Return a map's log name and duration (its build's ``summary.json``), else its file."""
+    import json
+
+    summary = Path(name).parent / "summary.json"
+    try:
+        log = json.loads(summary.read_text(encoding="utf-8"))["log"]
+        return f"{Path(str(log['path'])).name}, {float(log['duration_s']):.0f} s"
+    except (OSError, ValueError, KeyError, TypeError):
+        return Path(name).name
+
+
+def _extent_words(d: MapDiff) -> str:
+    m2 = d.map2d
+    if m2 is None or not (m2.kind != 0).any():
+        return ""
+    ix, iy = np.nonzero(m2.kind != 0)
+    res = m2.resolution_m
+    return (f", mapped {(ix.max() - ix.min() + 1) * res:.2f} x "
+            f"{(iy.max() - iy.min() + 1) * res:.2f} m")
+
+
+def _height_in(d: MapDiff) -> float:
+    """Return the figure's height: it follows the cropped 2D map's shape (a walk is a strip)."""
+    from aigtool.report.png import MIN_HEIGHT_IN, crop_box
+
+    m2 = d.map2d
+    if m2 is None or not m2.kind.size:
+        return 6.0
+    res = m2.resolution_m
+    lo_x, hi_x, lo_y, hi_y = crop_box(m2.kind != 0, m2.gx0 * res, m2.gy0 * res, res)
+    return min(6.0, max(MIN_HEIGHT_IN + 0.6, 5.0 * (hi_y - lo_y) / (hi_x - lo_x) + 2.4))
+
+
+def diff_title(d: MapDiff) -> str:
+    """Return the picture's title: the verdict, both maps' logs and durations, the extent."""
+    verdict = "equal" if d.equal else "different"
+    return (f"aigtool diff: {verdict}\nA {_source_words(d.a_name)} | B "
+            f"{_source_words(d.b_name)}{_extent_words(d)}")
+
+
+def write_diff_png(path: str | os.PathLike[str], d: MapDiff, *, frame: str = "odom",
+                   force: bool = False) -> Path:
     """Return `path` after writing a picture of where the maps differ (PNG, deterministic).
 
     Left: the 2D map, cells coloured by B - A height where it is beyond tolerance (diverging
     scale, red = B higher), grey where equal, orange where only the credibility differs, black /
     pink where defined in A / B only, white where undefined in both; a cross marks the largest
     height difference, and up to :data:`RING_MAX_CELLS` differing cells are circled. Right (when
-    the base maps were compared): differing 3D cells per column.
-    Axes in world metres (frame ``odom``), x right, y up.
+    the base maps were compared): differing 3D cells per column. Cells both maps saw that are
+    classified in one only (credible in one, not yet in the other; each map's own
+    ``cred_min``) are marked with a +. The 2D
+    panel is cropped to the cells seen in either map plus a margin; both panels carry a scale
+    bar and a colour bar. The title names both maps' logs and durations (from the builds'
+    ``summary.json`` where there is one) and the extent. Axes in world metres (frame `frame`,
+    ``pose.world_frame``), x right, y up.
 
     Raises
     ------
@@ -125,14 +208,15 @@ def write_diff_png(path: str | os.PathLike[str], d: MapDiff, *, force: bool = Fa
     panels = [draw for draw, part in ((_draw_2d, d.map2d), (_draw_3d, d.map3d))
               if part is not None]
     with default_style():
-        fig = Figure(figsize=(6.5 * max(len(panels), 1), 6.0), dpi=DPI, layout="constrained")
+        fig = Figure(figsize=(6.5 * max(len(panels), 1), _height_in(d)), dpi=DPI,
+                     layout="constrained")
         FigureCanvasAgg(fig)
         axes = fig.subplots(1, max(len(panels), 1), squeeze=False)[0]
         for ax, draw in zip(axes, panels, strict=False):
-            draw(fig, ax, d)
+            draw(fig, ax, d, frame)
         if not panels:
             axes[0].set_axis_off()
             axes[0].text(0.5, 0.5, "nothing compared (geometry differs)", ha="center",
                          va="center", transform=axes[0].transAxes)
-        fig.suptitle(f"aigtool diff: {'equal' if d.equal else 'different'}")
+        fig.suptitle(diff_title(d))
     return write_bytes_atomic(path, png_bytes(fig), force)

@@ -98,6 +98,11 @@ class Diff2D:
     kind : ndarray, shape (bx, by), uint8
         0 undefined in both, 1 equal, 2 height differs, 3 credibility (or time) differs only,
         4 defined in A only, 5 defined in B only.
+    classified_a, classified_b : ndarray, shape (bx, by), bool
+        Where each map's cell is classified (defined, ``cred >= cred_min`` of that map's
+        build); empty when not computed.
+    cred_min_ab : (float, float) or None
+        Each map's ``cred_min`` (meta ``base.grid.cred_min``; None when a map lacks it).
     """
 
     gx0: int
@@ -119,6 +124,11 @@ class Diff2D:
     first_mismatch_at_m: tuple[float, float] | None
     dh_m: npt.NDArray[np.float64] = field(repr=False)
     kind: npt.NDArray[np.uint8] = field(repr=False)
+    classified_a: npt.NDArray[np.bool_] = field(repr=False,
+                                                default_factory=lambda: np.zeros((0, 0), bool))
+    classified_b: npt.NDArray[np.bool_] = field(repr=False,
+                                                default_factory=lambda: np.zeros((0, 0), bool))
+    cred_min_ab: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
