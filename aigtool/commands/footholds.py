@@ -79,6 +79,16 @@ def _replay(build: BuildDir, cfg: Any, step: tuple[float, float] | None,
     return decision_rows(recorder.decisions), recorder.decisions
 
 
+def _log_words(build: BuildDir) -> str:
+    """Return the build's log name and duration (``summary.json``), or nothing."""
+    summary = build.summary_if_any() or {}
+    try:
+        log = summary["log"]
+        return f"{Path(str(log['path'])).name}, {float(log['duration_s']):.0f} s"
+    except (KeyError, TypeError, ValueError):
+        return ""
+
+
 @click.command("footholds")
 @protects('build', 'config_path')
 @click.option("--leg", "leg_text", default="all", show_default=True,
@@ -172,7 +182,9 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
         write_decision_png(target, elev, cred, origin_xy_m=origin, cell_m=cell_m,
                            nominal_xy_m=(r["nominal_x"], r["nominal_y"]), chosen_xy_m=chosen,
                            title=f"decision {plot}: {r['leg']} at {r['t_ns'] * 1e-9:.3f} s, "
-                                 f"cred(L) {r['cred_L']:.3f}", force=force)
+                                 f"cred(L) {r['cred_L']:.3f}",
+                           cred_min=cfg.footholds.cred_min, frame=cfg.pose.world_frame,
+                           subtitle=_log_words(bdir), force=force)
         click.echo(f"wrote {target}")
         return
     shown = [r for r in rows if r["leg"] in legs]

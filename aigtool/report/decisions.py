@@ -32,7 +32,7 @@ import numpy.typing as npt
 
 from aigtool.config import LEG_NAMES, FootholdConfig
 from aigtool.errors import DecisionsError
-from aigtool.report.files import load_map, write_bytes_atomic
+from aigtool.report.files import load_map
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.footholds import Decision
@@ -289,83 +289,8 @@ def load_foot_maps(path: str | os.PathLike[str]) -> tuple[dict[str, npt.NDArray[
     return {k2: v for k2, v in layers.items() if k2.startswith("footmap/")}, float(fm["cell_m"])
 
 
-def write_decision_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
-                       credibility: npt.ArrayLike, *, origin_xy_m: Any, cell_m: float,
-                       nominal_xy_m: Any, chosen_xy_m: Any | None, title: str = "",
-                       force: bool = False) -> Path:
-    """Return `path` after drawing one decision's foot map as a PNG: heights and credibilities.
+def write_decision_png(*args: Any, **kwargs: Any) -> Path:
+    """Return the path written by :func:`aigtool.report.footplot.write_decision_png`."""
+    from aigtool.report.footplot import write_decision_png as write
 
-    Two panels side by side (x right, y up, as seen from above): the foot map's heights
-    (darker = higher, undefined cells white) and its credibilities (darker = more credible),
-    each with the nominal position P_v (cross) and the chosen cell (square outline) marked.
-
-    Parameters
-    ----------
-    path : path
-        The PNG to write (atomically).
-    elevation_m, credibility : array_like, shape (n, n)
-        The foot map, indexed [x, y]; NaN height = undefined.
-    origin_xy_m : (float, float)
-        World x, y (metres) of the minimum corner of cell [0, 0].
-    cell_m : float
-        Cell side, metres.
-    nominal_xy_m : (float, float)
-        P_v, world x, y.
-    chosen_xy_m : (float, float) or None
-        Centre of the chosen cell; None for "no foothold".
-    title : str
-        Figure title.
-    force : bool
-        Replace an existing file.
-    """
-    import matplotlib as mpl
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.colors import ListedColormap, Normalize
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Rectangle
-
-    from aigtool.report.png import (
-        CREDIBILITY_CMAP,
-        CREDIBILITY_CMAP_RANGE,
-        ELEVATION_CMAP,
-        default_style,
-        png_bytes,
-    )
-
-    elev = np.asarray(elevation_m, dtype=np.float64)
-    cred = np.asarray(credibility, dtype=np.float64)
-    if elev.ndim != 2 or cred.shape != elev.shape:
-        raise ValueError(f"elevation_m and credibility must share one 2D shape, got "
-                         f"{elev.shape} and {cred.shape}")
-    x0, y0 = float(origin_xy_m[0]), float(origin_xy_m[1])
-    nx, ny = elev.shape
-    extent = (x0, x0 + nx * cell_m, y0, y0 + ny * cell_m)
-    defined = np.isfinite(elev)
-    lo, hi = (float(elev[defined].min()), float(elev[defined].max())) if defined.any() \
-        else (0.0, 1.0)
-    if hi - lo < 1e-9:
-        lo, hi = lo - 0.01, hi + 0.01
-    cmaps = [mpl.colormaps[ELEVATION_CMAP].with_extremes(bad="white"),
-             ListedColormap(mpl.colormaps[CREDIBILITY_CMAP](np.linspace(*CREDIBILITY_CMAP_RANGE,
-                                                                         256)))]
-    with default_style():
-        fig = Figure(figsize=(10.0, 4.6), dpi=100, layout="constrained")
-        FigureCanvasAgg(fig)
-        axes = fig.subplots(1, 2)
-        panels = ((np.ma.masked_array(elev.T, mask=~defined.T), Normalize(lo, hi),
-                   "height [m]"), (cred.T, Normalize(0.0, 1.0), "credibility"))
-        for ax, (values, norm, label), cmap in zip(axes, panels, cmaps, strict=True):
-            im = ax.imshow(values, cmap=cmap, norm=norm, origin="lower", extent=extent,
-                           interpolation="nearest", aspect="equal")
-            fig.colorbar(im, ax=ax, label=label, shrink=0.9)
-            ax.plot([nominal_xy_m[0]], [nominal_xy_m[1]], marker="x", color="#d62728",
-                    markersize=10, mew=2, linestyle="none", label="nominal P_v")
-            if chosen_xy_m is not None:
-                ax.add_patch(Rectangle((chosen_xy_m[0] - cell_m / 2, chosen_xy_m[1] - cell_m / 2),
-                                       cell_m, cell_m, fill=False, edgecolor="#ff7f0e",
-                                       linewidth=2.5, label="chosen P_p"))
-            ax.set_xlabel("x [m] (odom)")
-            ax.set_ylabel("y [m] (odom)")
-            ax.legend(loc="upper right", fontsize="small")
-        fig.suptitle(title)
-    return write_bytes_atomic(path, png_bytes(fig), force)
+    return write(*args, **kwargs)

@@ -223,3 +223,24 @@ def test_importing_the_module_does_not_import_open3d() -> None:
     code = "import sys, aigtool.report.ply; print('open3d' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_mesh_tells_classified_from_seen_and_names_the_frame(tmp_path: Path) -> None:
+    from aigtool.report.ply import NOT_CREDIBLE_RGB
+
+    elev, cred = mesh_sample()
+    path = write_elevation_mesh_ply(tmp_path / "m.ply", elev, cred, origin_xy_m=ORIGIN,
+                                    resolution_m=RES_M, cred_min=0.5, frame="unit base")
+    header, elements = read_ply(path)
+    assert any("world frame unit_base" in line and "credibility >= 0.5" in line
+               for line in header)
+    v = elements["vertex"]
+    classified = v["credibility"] >= 0.5
+    np.testing.assert_array_equal(v["classified"], classified.astype(np.uint8))
+    weak = ~classified
+    assert weak.any() and classified.any()
+    assert (v["red"][weak] == NOT_CREDIBLE_RGB[0]).all()
+    assert (v["blue"][weak] == NOT_CREDIBLE_RGB[2]).all()
+    assert np.array_equal(v["red"][classified], v["blue"][classified])  # grey
+    voxels = write_voxels_ply(tmp_path / "v.ply", *voxel_sample(), frame="map")
+    assert b"cell centres in map (m)" in voxels.read_bytes()
