@@ -23,6 +23,9 @@ from aigtool.report.files import write_bytes_atomic
 
 __all__ = ["write_decision_png"]
 
+NOMINAL_COLOR = "#d62728"
+CHOSEN_COLOR = "#ff7f0e"
+
 
 def _crop(seen: np.ndarray, x0: float, y0: float, cell_m: float,
           points: list[tuple[float, float]]) -> tuple[float, float, float, float]:
@@ -39,6 +42,53 @@ def _crop(seen: np.ndarray, x0: float, y0: float, cell_m: float,
         return full
     return (max(full[0], min(xs) - cell_m), min(full[1], max(xs) + cell_m),
             max(full[2], min(ys) - cell_m), min(full[3], max(ys) + cell_m))
+
+
+def _panel(fig: Any, ax: Any, values: np.ndarray, norm: Any, label: str, cmap: Any,
+           classified: np.ndarray, weak: np.ndarray, extent: tuple[float, ...],
+           cred_min: float) -> None:
+    """Draw one panel's cells (classified in colour, not credible grey) and its colour bar."""
+    from matplotlib.colors import ListedColormap
+
+    from aigtool.report.png import NOT_CREDIBLE_COLOR
+
+    im = ax.imshow(np.ma.masked_array(values.T, mask=~classified.T), cmap=cmap, norm=norm,
+                   origin="lower", extent=extent, interpolation="nearest", aspect="equal")
+    if weak.any():
+        ax.imshow(np.ma.masked_array(np.zeros(weak.T.shape), mask=~weak.T),
+                  cmap=ListedColormap([NOT_CREDIBLE_COLOR]), origin="lower", extent=extent,
+                  interpolation="nearest", aspect="equal")
+    bar = fig.colorbar(im, ax=ax, label=label, shrink=0.9)
+    if label == "credibility":
+        # Below this line cells are not credible: grey in the map.
+        bar.ax.axhline(cred_min, color="black", linewidth=1.0)
+
+
+def _marks(ax: Any, marks: list[tuple[float, float]], chosen: bool, cell_m: float) -> None:
+    """Draw P_v (a cross) and, when there is one, the chosen cell P_p (a square)."""
+    from matplotlib.patches import Rectangle
+
+    ax.plot([marks[0][0]], [marks[0][1]], marker="x", color=NOMINAL_COLOR, markersize=10,
+            mew=2, linestyle="none")
+    if chosen:
+        ax.add_patch(Rectangle((marks[1][0] - cell_m / 2, marks[1][1] - cell_m / 2), cell_m,
+                               cell_m, fill=False, edgecolor=CHOSEN_COLOR, linewidth=2.5))
+
+
+def _legend(fig: Any, cred_min: float, classified_color: Any, chosen: bool) -> None:
+    """Add the legend under the panels: the three cell states and the two marks."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    from aigtool.report.png import class_handles
+
+    handles = [*class_handles(cred_min, classified_color),
+               Line2D([], [], marker="x", color=NOMINAL_COLOR, mew=2, linestyle="none",
+                      label="nominal P_v"),
+               Patch(facecolor="none", edgecolor=CHOSEN_COLOR if chosen else "none",
+                     linewidth=2.5, label="chosen P_p" if chosen else "no foothold chosen")]
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles),
+               fontsize="small", frameon=False)
 
 
 def write_decision_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
@@ -84,17 +134,13 @@ def write_decision_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import ListedColormap, Normalize
     from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch, Rectangle
 
     from aigtool.report.png import (
         CREDIBILITY_CMAP,
         CREDIBILITY_CMAP_RANGE,
         ELEVATION_CMAP,
-        NOT_CREDIBLE_COLOR,
         UNCLASSIFIED_COLOR,
         axis_labels,
-        class_handles,
         default_style,
         png_bytes,
         scale_bar,
@@ -134,38 +180,13 @@ def write_decision_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
         panels = ((elev, Normalize(lo, hi), "height [m]"),
                   (cred, Normalize(0.0, 1.0), "credibility"))
         for ax, (values, norm, label), cmap in zip(axes, panels, cmaps, strict=True):
-            im = ax.imshow(np.ma.masked_array(values.T, mask=~classified.T), cmap=cmap,
-                           norm=norm, origin="lower", extent=extent, interpolation="nearest",
-                           aspect="equal")
-            if weak.any():
-                ax.imshow(np.ma.masked_array(np.zeros(weak.T.shape), mask=~weak.T),
-                          cmap=ListedColormap([NOT_CREDIBLE_COLOR]), origin="lower",
-                          extent=extent, interpolation="nearest", aspect="equal")
-            bar = fig.colorbar(im, ax=ax, label=label, shrink=0.9)
-            if label == "credibility":
-                # Below this line cells are not credible: grey in the map.
-                bar.ax.axhline(cred_min, color="black", linewidth=1.0)
-            ax.plot([marks[0][0]], [marks[0][1]], marker="x", color="#d62728", markersize=10,
-                    mew=2, linestyle="none")
-            if chosen_xy_m is not None:
-                ax.add_patch(Rectangle((marks[1][0] - cell_m / 2, marks[1][1] - cell_m / 2),
-                                       cell_m, cell_m, fill=False, edgecolor="#ff7f0e",
-                                       linewidth=2.5))
+            _panel(fig, ax, values, norm, label, cmap, classified, weak, extent, cred_min)
+            _marks(ax, marks, chosen_xy_m is not None, cell_m)
             ax.set_xlim(box[0], box[1])
             ax.set_ylim(box[2], box[3])
             scale_bar(ax, box[1] - box[0])
             axis_labels(ax, frame)
-        handles = [*class_handles(cred_min, cmaps[0](0.6)),
-                   Line2D([], [], marker="x", color="#d62728", mew=2, linestyle="none",
-                          label="nominal P_v")]
-        if chosen_xy_m is not None:
-            handles.append(Patch(facecolor="none", edgecolor="#ff7f0e", linewidth=2.5,
-                                 label="chosen P_p"))
-        else:
-            handles.append(Patch(facecolor="none", edgecolor="none",
-                                 label="no foothold chosen"))
-        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles),
-                   fontsize="small", frameon=False)
+        _legend(fig, cred_min, cmaps[0](0.6), chosen_xy_m is not None)
         fig.suptitle("\n".join(t for t in (title, ", ".join(w for w in (subtitle, words) if w))
                                if t))
     return write_bytes_atomic(path, png_bytes(fig), force)
