@@ -89,6 +89,38 @@ def _log_words(build: BuildDir) -> str:
         return ""
 
 
+def _plot(bdir: BuildDir, cfg: Any, rows: list[dict[str, Any]], decisions: list[Any],
+          plot: int, output: Path, why: str | None, force: bool) -> None:
+    """Draw decision `plot`'s foot map to `output` (``--plot N -o FILE``)."""
+    from aigtool.report.decisions import load_foot_maps, write_decision_png
+
+    match = [r for r in rows if r["index"] == plot]
+    if not match and why is not None:
+        raise DecisionsError(f"{bdir.path}: {why}")
+    if not match:
+        raise DecisionsError(f"{bdir.path}: no decision {plot} (there are {len(rows)}, "
+                             f"0..{len(rows) - 1})")
+    r = match[0]
+    if decisions:
+        fm = decisions[plot].foot_map
+        elev, cred, origin, cell_m = fm.elevation_m, fm.credibility, fm.origin_xy_m, fm.cell_m
+    else:
+        layers, cell_m = load_foot_maps(bdir.footholds_path)
+        if plot >= layers["footmap/elevation_m"].shape[0]:
+            raise DecisionsError(f"{bdir.footholds_path}: no foot map {plot}")
+        elev = layers["footmap/elevation_m"][plot]
+        cred = layers["footmap/credibility"][plot]
+        origin = layers["footmap/origin_xy_m"][plot]
+    chosen = None if r["foothold"] == "none" else (r["chosen_x"], r["chosen_y"])
+    write_decision_png(output, elev, cred, origin_xy_m=origin, cell_m=cell_m,
+                       nominal_xy_m=(r["nominal_x"], r["nominal_y"]), chosen_xy_m=chosen,
+                       title=f"decision {plot}: {r['leg']} at {r['t_ns'] * 1e-9:.3f} s, "
+                             f"cred(L) {r['cred_L']:.3f}",
+                       cred_min=cfg.footholds.cred_min, frame=cfg.pose.world_frame,
+                       subtitle=_log_words(bdir), force=force)
+    click.echo(f"wrote {output}")
+
+
 @click.command("footholds")
 @protects('build', 'config_path')
 @click.option("--leg", "leg_text", default="all", show_default=True,
@@ -132,9 +164,8 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
         decisions_csv,
         decisions_json,
         decisions_table,
-        load_foot_maps,
+        no_decisions_reason,
         read_decisions_csv,
-        write_decision_png,
     )
     from aigtool.report.files import write_bytes_atomic
 
@@ -156,36 +187,9 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
         rows, decisions = _replay(bdir, cfg, step, quiet)
     else:
         rows = read_decisions_csv(bdir.decisions_path)
-    from aigtool.report.decisions import no_decisions_reason
-
     why = None if rows else no_decisions_reason(bdir.summary_if_any())
-    if plot is not None:
-        match = [r for r in rows if r["index"] == plot]
-        if not match and why is not None:
-            raise DecisionsError(f"{bdir.path}: {why}")
-        if not match:
-            raise DecisionsError(f"{bdir.path}: no decision {plot} (there are {len(rows)}, "
-                                 f"0..{len(rows) - 1})")
-        r = match[0]
-        if decisions:
-            fm = decisions[plot].foot_map
-            elev, cred, origin, cell_m = fm.elevation_m, fm.credibility, fm.origin_xy_m, fm.cell_m
-        else:
-            layers, cell_m = load_foot_maps(bdir.footholds_path)
-            if plot >= layers["footmap/elevation_m"].shape[0]:
-                raise DecisionsError(f"{bdir.footholds_path}: no foot map {plot}")
-            elev = layers["footmap/elevation_m"][plot]
-            cred = layers["footmap/credibility"][plot]
-            origin = layers["footmap/origin_xy_m"][plot]
-        chosen = None if r["foothold"] == "none" else (r["chosen_x"], r["chosen_y"])
-        target = output
-        write_decision_png(target, elev, cred, origin_xy_m=origin, cell_m=cell_m,
-                           nominal_xy_m=(r["nominal_x"], r["nominal_y"]), chosen_xy_m=chosen,
-                           title=f"decision {plot}: {r['leg']} at {r['t_ns'] * 1e-9:.3f} s, "
-                                 f"cred(L) {r['cred_L']:.3f}",
-                           cred_min=cfg.footholds.cred_min, frame=cfg.pose.world_frame,
-                           subtitle=_log_words(bdir), force=force)
-        click.echo(f"wrote {target}")
+    if plot is not None and output is not None:  # --plot without -o was refused above
+        _plot(bdir, cfg, rows, decisions, plot, output, why, force)
         return
     shown = [r for r in rows if r["leg"] in legs]
     if why is not None and fmt == "table" and output is None:

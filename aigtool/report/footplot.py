@@ -44,6 +44,34 @@ def _crop(seen: np.ndarray, x0: float, y0: float, cell_m: float,
             max(full[2], min(ys) - cell_m), min(full[3], max(ys) + cell_m))
 
 
+def _height_range(elev: np.ndarray, classified: np.ndarray,
+                  seen: np.ndarray) -> tuple[float, float]:
+    """Return the height colour range: the classified cells' (the seen ones' if none)."""
+    shown = elev[classified] if classified.any() else elev[seen]
+    lo, hi = (float(shown.min()), float(shown.max())) if shown.size else (0.0, 1.0)
+    if hi - lo < 1e-9:
+        lo, hi = lo - 0.01, hi + 0.01
+    return lo, hi
+
+
+def _colour_maps() -> list[Any]:
+    """Return the height and credibility colour maps (never seen: white)."""
+    import matplotlib as mpl
+    from matplotlib.colors import ListedColormap
+
+    from aigtool.report.png import (
+        CREDIBILITY_CMAP,
+        CREDIBILITY_CMAP_RANGE,
+        ELEVATION_CMAP,
+        UNCLASSIFIED_COLOR,
+    )
+
+    credibility = ListedColormap(mpl.colormaps[CREDIBILITY_CMAP](
+        np.linspace(*CREDIBILITY_CMAP_RANGE, 256)))
+    return [mpl.colormaps[ELEVATION_CMAP].with_extremes(bad=UNCLASSIFIED_COLOR),
+            credibility.with_extremes(bad=UNCLASSIFIED_COLOR)]
+
+
 def _panel(fig: Any, ax: Any, values: np.ndarray, norm: Any, label: str, cmap: Any,
            classified: np.ndarray, weak: np.ndarray, extent: tuple[float, ...],
            cred_min: float) -> None:
@@ -130,21 +158,11 @@ def write_decision_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
     OutputError
         The file exists without `force`, or cannot be written.
     """
-    import matplotlib as mpl
     from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.colors import ListedColormap, Normalize
+    from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
 
-    from aigtool.report.png import (
-        CREDIBILITY_CMAP,
-        CREDIBILITY_CMAP_RANGE,
-        ELEVATION_CMAP,
-        UNCLASSIFIED_COLOR,
-        axis_labels,
-        default_style,
-        png_bytes,
-        scale_bar,
-    )
+    from aigtool.report.png import axis_labels, default_style, png_bytes, scale_bar
 
     elev = np.asarray(elevation_m, dtype=np.float64)
     cred = np.asarray(credibility, dtype=np.float64)
@@ -159,14 +177,8 @@ def write_decision_png(path: str | os.PathLike[str], elevation_m: npt.ArrayLike,
     seen = np.isfinite(elev)
     weak = seen & ~(cred >= cred_min)
     classified = seen & ~weak
-    shown = elev[classified] if classified.any() else elev[seen]
-    lo, hi = (float(shown.min()), float(shown.max())) if shown.size else (0.0, 1.0)
-    if hi - lo < 1e-9:
-        lo, hi = lo - 0.01, hi + 0.01
-    cmaps = [mpl.colormaps[ELEVATION_CMAP].with_extremes(bad=UNCLASSIFIED_COLOR),
-             ListedColormap(mpl.colormaps[CREDIBILITY_CMAP](np.linspace(*CREDIBILITY_CMAP_RANGE,
-                                                                         256)))
-             .with_extremes(bad=UNCLASSIFIED_COLOR)]
+    lo, hi = _height_range(elev, classified, seen)
+    cmaps = _colour_maps()
     marks = [(float(nominal_xy_m[0]), float(nominal_xy_m[1]))]
     if chosen_xy_m is not None:
         marks.append((float(chosen_xy_m[0]), float(chosen_xy_m[1])))

@@ -275,10 +275,8 @@ def compute_metrics(build: BuildDir | Path, survey: Survey, cfg: Config, *,
         coverage; otherwise the build's own ``path.csv``, else the path estimated from the
         decisions (:func:`path_from_decisions`).
     align : str
-        How the truth's frame is put onto the map's, the survey with it: ``first`` (the first
-        pose onto the build's start), ``fit`` (least squares over the whole path), ``none``, or
-        ``auto`` (``first`` for a leg-odometry build, whose world frame starts at the body,
-        else ``none``). True means ``auto``, False ``none``.
+        ``first``, ``fit``, ``none`` or ``auto`` (docs/metrics.md, "Ground truth"); True means
+        ``auto``, False ``none``.
     survey_transform : Rigid, optional
         Moves the survey into the truth's frame (without a truth: into the map's) first.
     decisions_path : Path, optional
