@@ -91,8 +91,8 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
 
     LOG is an MCAP file, a ROS 2 bag folder, a ROS 1 bag or a raw serial capture (recognised
     from its content). Writes map.aig, elevation.png, credibility.png, map.ply, elevation.ply,
-    decisions.csv, footholds.aig, pyramid.aig, summary.json and timing.json into the output
-    directory, which is remembered as the latest build.
+    decisions.csv, footholds.aig, pyramid.aig, path.csv (the body path), summary.json and
+    timing.json into the output directory, which is remembered as the latest build.
 
     Examples:
 

@@ -133,7 +133,15 @@ def write_metrics_png(path: Path, result: MetricsResult, *, force: bool = False)
     from matplotlib.figure import Figure
 
     from aigtool.report.files import write_bytes_atomic
-    from aigtool.report.png import DPI, FIGSIZE_IN, PATH_COLOR, default_style, png_bytes
+    from aigtool.report.png import (
+        DPI,
+        FIGSIZE_IN,
+        PATH_COLOR,
+        axis_labels,
+        default_style,
+        moving_path,
+        png_bytes,
+    )
 
     g = result.grid
     err = g.elevation_m - result.survey_z_m
@@ -152,9 +160,10 @@ def write_metrics_png(path: Path, result: MetricsResult, *, force: bool = False)
         mappable = ax.imshow(image, cmap=cmap, norm=Normalize(-ERROR_RANGE_M, ERROR_RANGE_M),
                              origin="lower", extent=(x0, x1, y0, y1), interpolation="nearest",
                              aspect="equal")
-        if result.path_xy_m is not None and len(result.path_xy_m):
-            ax.plot(result.path_xy_m[:, 0], result.path_xy_m[:, 1], color=PATH_COLOR,
-                    linewidth=0.8, label="robot path")
+        walked = moving_path(result.path_xy_m, g.resolution_m)
+        if walked is not None:
+            ax.plot(walked[:, 0], walked[:, 1], color=PATH_COLOR, linewidth=0.8,
+                    label="robot path")
         if result.decisions is not None and result.outcomes is not None:
             dec = result.decisions
             for name in OUTCOMES:
@@ -170,8 +179,7 @@ def write_metrics_png(path: Path, result: MetricsResult, *, force: bool = False)
             ax.legend(loc="upper right", fontsize="x-small")
         ax.set_xlim(x0, x1 if nx else x0 + g.resolution_m)
         ax.set_ylim(y0, y1 if ny else y0 + g.resolution_m)
-        ax.set_xlabel("x [m] (odom)")
-        ax.set_ylabel("y [m] (odom)")
+        axis_labels(ax, result.world_frame)
         mae = result.report.get("elevation_mae_m")
         ax.set_title("map - survey" + ("" if mae is None else f", MAE {mae * 100:.2f} cm"))
         cax = ax.inset_axes((1.03, 0.0, 0.04, 1.0))

@@ -71,6 +71,7 @@ class MetricsResult:
     path_xy_m: F64 | None
     decisions: Decisions | None
     outcomes: npt.NDArray[np.str_] | None
+    world_frame: str = "odom"
 
 
 @dataclass
@@ -293,8 +294,7 @@ def compute_metrics(build: BuildDir | Path, survey: Survey, cfg: Config, *,
                     ("obstacle_m", obstacle_m), ("edge_m", edge_m)):
         if not (math.isfinite(v) and v >= 0):
             raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-    if isinstance(align, bool):
-        align = "auto" if align else "none"
+    align = ("auto" if align else "none") if isinstance(align, bool) else align
     if align not in ALIGN_MODES:
         raise ValueError(f"align must be one of {', '.join(ALIGN_MODES)}, got {align!r}")
     bdir = build if isinstance(build, BuildDir) else BuildDir(build)
@@ -339,4 +339,5 @@ def compute_metrics(build: BuildDir | Path, survey: Survey, cfg: Config, *,
                                      pose_source=pose_source, align=align,
                                      alignment=placed.alignment),
         notes=notes)
-    return MetricsResult(report, grid, survey_z, placed.path_xy_m, dec, outcomes)
+    return MetricsResult(report, grid, survey_z, placed.path_xy_m, dec, outcomes,
+                         cfg.pose.world_frame)
