@@ -12,7 +12,14 @@ import re
 from dataclasses import dataclass
 
 from aigtool.config import LEG_NAMES, Config
-from aigtool.ingest.ros.names import MAPPED_TYPES, MULTI_ECHO, RANGE, WRENCH_STAMPED, norm_topic
+from aigtool.ingest.ros.names import (
+    MAPPED_TYPES,
+    MULTI_ECHO,
+    POSE_TYPES,
+    RANGE,
+    WRENCH_STAMPED,
+    norm_topic,
+)
 from aigtool.sensors import SENSORS, kinds_of
 
 #: radiation_type values as sensor_msgs/Range names them.
@@ -55,11 +62,14 @@ class TopicRole:
         The sensor kind of a Range topic named by its topic key (None: from radiation_type).
     static : bool
         TF on ``topics.tf_static``.
+    last_echo : bool
+        A MultiEchoLaserScan gives the last echo of each beam (``sensors.scanner.echo``).
     """
 
     leg: str | None = None
     sensor: str | None = None
     static: bool = False
+    last_echo: bool = False
 
 
 def foot_topic_regex(cfg: Config) -> re.Pattern[str]:
@@ -104,7 +114,12 @@ def classify(topic: str, msgtype: str, cfg: Config) -> Usage:
     if kind == "Transform":
         return Usage(kind, "(static)" if t == norm_topic(cfg.topics.tf_static) else "")
     if msgtype == MULTI_ECHO:
-        return Usage(kind, "(first echo)")
+        return Usage(kind, f"({cfg.sensors.scanner.echo} echo)")
+    if msgtype in POSE_TYPES:
+        if t != norm_topic(cfg.topics.pose):
+            return Usage("", reason=f"{msgtype.rsplit('/', 1)[-1]} on a topic other than "
+                                    f"topics.pose ({cfg.topics.pose})")
+        return Usage(kind, "(the body's pose)")
     return Usage(kind)
 
 
@@ -118,7 +133,8 @@ def topic_role(topic: str, msgtype: str, cfg: Config) -> TopicRole:
         leg = m.group("leg") if m and m.group("leg") else None
     elif msgtype == RANGE:
         sensor = range_kind_by_topic(t, cfg)
-    return TopicRole(leg, sensor, t == norm_topic(cfg.topics.tf_static))
+    return TopicRole(leg, sensor, t == norm_topic(cfg.topics.tf_static),
+                     cfg.sensors.scanner.echo == "last")
 
 
 def leg_from_frame(frame: str) -> str | None:
