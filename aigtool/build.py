@@ -30,7 +30,7 @@ from aigtool.ingest.order import CLOCK_RESTART_NS, REORDER_WINDOW_NS, OrderCount
 from aigtool.ingest.records import Record
 from aigtool.pipeline import LiftOff, Pipeline
 from aigtool.report.builddir import BuildDir
-from aigtool.report.pictures import MapPictures, PictureJob, draw_pictures, picture_jobs
+from aigtool.report.pictures import MapPictures, PictureJob, draw_pictures, titled_picture_jobs
 from aigtool.robot.framepose import PoseError, PosePlan, plan_pose
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -440,16 +440,8 @@ def _pose_summary(pipe: Pipeline) -> dict[str, Any]:
 
 
 def _picture_jobs(pipe: Pipeline, raster: Any, cfg: Config, log_path: Path) -> list[PictureJob]:
-    _, traj = pipe.trajectory
     duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
-    seen = np.isfinite(raster.elevation_m)
-    extent = ""
-    if seen.any():
-        ix, iy = np.nonzero(seen)
-        res = raster.resolution_m
-        extent = (f", mapped {(ix.max() - ix.min() + 1) * res:.2f} x "
-                  f"{(iy.max() - iy.min() + 1) * res:.2f} m")
-    return picture_jobs(raster, traj, cfg, f"{log_path.name}, {duration_s:.0f} s{extent}")
+    return titled_picture_jobs(raster, pipe.trajectory[1], cfg, log_path.name, duration_s)
 
 
 # ---------------------------------------------------------------- the Python API

@@ -17,7 +17,7 @@ from typing import Any
 from aigtool.config import Config
 from aigtool.report.children import bind_to_parent
 
-__all__ = ["MapPictures", "PictureJob", "draw_pictures", "picture_jobs"]
+__all__ = ["MapPictures", "PictureJob", "draw_pictures", "picture_jobs", "titled_picture_jobs"]
 
 PictureJob = tuple[str, str, dict[str, Any]]
 """One PNG map to draw: file name, kind (elevation, credibility), the rest of the arguments."""
@@ -38,6 +38,21 @@ def picture_jobs(raster: Any, trajectory_m: Any, cfg: Config, what: str) -> list
               "path_xy_m": path_xy, "title": f"{kind}: {what}",
               "frame": cfg.pose.world_frame})
             for kind in ("elevation", "credibility")]
+
+
+def titled_picture_jobs(raster: Any, trajectory_m: Any, cfg: Config, log_name: str,
+                        duration_s: float) -> list[PictureJob]:
+    """Return :func:`picture_jobs` titled with the log's name, its duration and the extent."""
+    import numpy as np
+
+    seen = np.isfinite(raster.elevation_m)
+    extent = ""
+    if seen.any():
+        ix, iy = np.nonzero(seen)
+        res = raster.resolution_m
+        extent = (f", mapped {(ix.max() - ix.min() + 1) * res:.2f} x "
+                  f"{(iy.max() - iy.min() + 1) * res:.2f} m")
+    return picture_jobs(raster, trajectory_m, cfg, f"{log_name}, {duration_s:.0f} s{extent}")
 
 
 def draw_pictures(jobs: Sequence[PictureJob]) -> list[tuple[str, bytes]]:
