@@ -46,6 +46,11 @@ def summary_table(summary: dict[str, Any], timing: dict[str, Any] | None = None)
     cm = m["credibility_mean"]
     lines.append(f"map        {m['cells_defined']} cells defined, {m['cells_classified']} "
                  f"classified, mean credibility {cm if cm is None else f'{cm:.3f}'}")
+    from aigtool.report.decisions import no_decisions_reason
+
+    why = no_decisions_reason(summary)
+    if why is not None:
+        lines.append(f"footholds  {why}")
     if timing:
         lines.append(f"time       {timing['wall_time_s']:.2f} s wall, "
                      f"{timing['real_time_factor']}x real time")
@@ -101,8 +106,8 @@ def command(log: Path, out_dir: Path | None, config_path: Path | None, rules_pat
 
     LOG is an MCAP file, a ROS 2 bag folder, a ROS 1 bag or a raw serial capture (recognised
     from its content). Writes map.aig, elevation.png, credibility.png, map.ply, elevation.ply,
-    decisions.csv, footholds.aig, pyramid.aig, summary.json and timing.json into the output
-    directory, which is remembered as the latest build.
+    decisions.csv, footholds.aig, pyramid.aig, path.csv (the body path), summary.json and
+    timing.json into the output directory, which is remembered as the latest build.
 
     Examples:
 

@@ -79,6 +79,48 @@ def _replay(build: BuildDir, cfg: Any, step: tuple[float, float] | None,
     return decision_rows(recorder.decisions), recorder.decisions
 
 
+def _log_words(build: BuildDir) -> str:
+    """Return the build's log name and duration (``summary.json``), or nothing."""
+    summary = build.summary_if_any() or {}
+    try:
+        log = summary["log"]
+        return f"{Path(str(log['path'])).name}, {float(log['duration_s']):.0f} s"
+    except (KeyError, TypeError, ValueError):
+        return ""
+
+
+def _plot(bdir: BuildDir, cfg: Any, rows: list[dict[str, Any]], decisions: list[Any],
+          plot: int, output: Path, why: str | None, force: bool) -> None:
+    """Draw decision `plot`'s foot map to `output` (``--plot N -o FILE``)."""
+    from aigtool.report.decisions import load_foot_maps, write_decision_png
+
+    match = [r for r in rows if r["index"] == plot]
+    if not match and why is not None:
+        raise DecisionsError(f"{bdir.path}: {why}")
+    if not match:
+        raise DecisionsError(f"{bdir.path}: no decision {plot} (there are {len(rows)}, "
+                             f"0..{len(rows) - 1})")
+    r = match[0]
+    if decisions:
+        fm = decisions[plot].foot_map
+        elev, cred, origin, cell_m = fm.elevation_m, fm.credibility, fm.origin_xy_m, fm.cell_m
+    else:
+        layers, cell_m = load_foot_maps(bdir.footholds_path)
+        if plot >= layers["footmap/elevation_m"].shape[0]:
+            raise DecisionsError(f"{bdir.footholds_path}: no foot map {plot}")
+        elev = layers["footmap/elevation_m"][plot]
+        cred = layers["footmap/credibility"][plot]
+        origin = layers["footmap/origin_xy_m"][plot]
+    chosen = None if r["foothold"] == "none" else (r["chosen_x"], r["chosen_y"])
+    write_decision_png(output, elev, cred, origin_xy_m=origin, cell_m=cell_m,
+                       nominal_xy_m=(r["nominal_x"], r["nominal_y"]), chosen_xy_m=chosen,
+                       title=f"decision {plot}: {r['leg']} at {r['t_ns'] * 1e-9:.3f} s, "
+                             f"cred(L) {r['cred_L']:.3f}",
+                       cred_min=cfg.footholds.cred_min, frame=cfg.pose.world_frame,
+                       subtitle=_log_words(bdir), force=force)
+    click.echo(f"wrote {output}")
+
+
 @click.command("footholds")
 @protects('build', 'config_path')
 @click.option("--leg", "leg_text", default="all", show_default=True,
@@ -122,9 +164,8 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
         decisions_csv,
         decisions_json,
         decisions_table,
-        load_foot_maps,
+        no_decisions_reason,
         read_decisions_csv,
-        write_decision_png,
     )
     from aigtool.report.files import write_bytes_atomic
 
@@ -146,31 +187,17 @@ def command(leg_text: str, build: Path | None, fmt: str, plot: int | None, outpu
         rows, decisions = _replay(bdir, cfg, step, quiet)
     else:
         rows = read_decisions_csv(bdir.decisions_path)
-    if plot is not None:
-        match = [r for r in rows if r["index"] == plot]
-        if not match:
-            raise DecisionsError(f"{bdir.path}: no decision {plot} (there are {len(rows)}, "
-                                 f"0..{len(rows) - 1})")
-        r = match[0]
-        if decisions:
-            fm = decisions[plot].foot_map
-            elev, cred, origin, cell_m = fm.elevation_m, fm.credibility, fm.origin_xy_m, fm.cell_m
-        else:
-            layers, cell_m = load_foot_maps(bdir.footholds_path)
-            if plot >= layers["footmap/elevation_m"].shape[0]:
-                raise DecisionsError(f"{bdir.footholds_path}: no foot map {plot}")
-            elev = layers["footmap/elevation_m"][plot]
-            cred = layers["footmap/credibility"][plot]
-            origin = layers["footmap/origin_xy_m"][plot]
-        chosen = None if r["foothold"] == "none" else (r["chosen_x"], r["chosen_y"])
-        target = output
-        write_decision_png(target, elev, cred, origin_xy_m=origin, cell_m=cell_m,
-                           nominal_xy_m=(r["nominal_x"], r["nominal_y"]), chosen_xy_m=chosen,
-                           title=f"decision {plot}: {r['leg']} at {r['t_ns'] * 1e-9:.3f} s, "
-                                 f"cred(L) {r['cred_L']:.3f}", force=force)
-        click.echo(f"wrote {target}")
+    why = None if rows else no_decisions_reason(bdir.summary_if_any())
+    if plot is not None and output is not None:  # --plot without -o was refused above
+        _plot(bdir, cfg, rows, decisions, plot, output, why, force)
         return
     shown = [r for r in rows if r["leg"] in legs]
+    if why is not None and fmt == "table" and output is None:
+        # A table without rows would be a bare header: say why there are none, once.
+        click.echo(why)
+        return
+    if why is not None:
+        click.echo(f"{bdir.path}: {why}", err=True)
     if fmt == "csv":
         text = decisions_csv(shown)
     elif fmt == "json":
