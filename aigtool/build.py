@@ -18,9 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from aigtool import __version__
+from aigtool.buildsummary import build_summary, no_usable_sensor
 from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.footholds import DecisionRecorder, foot_map_cells
@@ -365,14 +364,14 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     cfg = pipe.cfg
     used = {k: v.used for k, v in pipe.counts.items()}
     if pipe.base_map is None or not any(used.values()):
-        raise IngestError(_no_usable_sensor(log_path, pipe, log_format, defects))
+        raise IngestError(no_usable_sensor(log_path, pipe, log_format, defects))
     raster = combined_raster(pipe.global_map, pipe.base_map)
     jobs = _picture_jobs(pipe, raster, cfg, log_path)
     if pictures is not None:
         pictures.draw(jobs)
     layers, meta = map_layers(pipe, prov)
     duration_s = ((pipe.last_t_ns or 0) - (pipe.first_t_ns or 0)) * 1e-9
-    summary = _summary(pipe, log_path, log_format, defects, late, raster, prov, duration_s)
+    summary = build_summary(pipe, log_path, log_format, defects, late, raster, prov, duration_s)
     counts = order_counts or OrderCounts()
     summary["log"]["clock_restarts"] = counts.restarts
     summary["log"]["stamps_refused"] = counts.stamps_refused
@@ -390,75 +389,6 @@ def export_build(out_dir: Path, pipe: Pipeline, recorder: DecisionRecorder, *,
     with outfiles.atomic_output_dir(out_dir, force) as tmp:
         write_exports(ctx, tmp)
     return ctx
-
-
-def _no_usable_sensor(log_path: Path, pipe: Pipeline, log_format: str = "",
-                      defects: Any = None) -> str:
-    seen = {k: v for k, v in pipe.counts.items() if v.readings}
-    if not seen:
-        why = ""
-        if log_format == "serial" and defects is not None:
-            # Say what the bytes were: a stream of nothing but garbage or of another protocol
-            # version decodes to no frame at all.
-            parts = [f"{defects.frames_decoded} frames decoded", f"{defects.bytes_skipped} bytes "
-                     f"skipped", f"{defects.crc_errors} CRC errors", *defects.notes]
-            why = f" ({', '.join(parts)})"
-        return (f"{log_path}: no usable sensor: no laser or IR range, scan, point cloud or foot "
-                f"force in {pipe.records_seen} records{why}")
-    why = "; ".join(f"{k}: {v.readings} readings, {v.dropped_out_of_range} out of range, "
-                    f"{v.dropped_no_pose} without pose, {v.dropped_no_geometry} without a "
-                    f"sensor mount" for k, v in seen.items())
-    drops = [f"{k}: {v.dropped_tf_gap} in a TF gap, {v.dropped_tf_extrapolation} outside TF's "
-             f"time span" for k, v in seen.items()
-             if v.dropped_tf_gap or v.dropped_tf_extrapolation]
-    if drops:
-        why += "; " + "; ".join(drops)
-    if pipe.unmounted_frames and pipe.chain is not None:
-        why += "; " + "; ".join(pipe.chain.why_not(f) for f in sorted(pipe.unmounted_frames))
-    elif pipe.unmounted_frames:
-        frames = ", ".join(sorted(pipe.unmounted_frames))
-        why += (f"; frame(s) {frames} not connected to {pipe.cfg.pose.body_frame} by /tf or "
-                f"/tf_static (`aigtool info {log_path}` suggests a [pose] config)")
-    return f"{log_path}: no usable sensor: nothing could be mapped ({why})"
-
-
-def _summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any, late: int,
-             raster: Any, prov: dict[str, str], duration_s: float) -> dict[str, Any]:
-    cred = np.asarray(raster.credibility, dtype=np.float64)
-    defined = np.isfinite(raster.elevation_m)
-    classified = defined & (cred >= pipe.cfg.grid.cred_min)
-    cd = cred[defined]
-    return {
-        "log": {"path": str(log_path), "absolute_path": str(log_path.absolute()),
-                "format": log_format, "duration_s": round(duration_s, 3),
-                "records": pipe.records_seen, "late_records_dropped": late,
-                "bytes_skipped": defects.bytes_skipped, "crc_errors": defects.crc_errors,
-                "time_backwards": defects.time_backwards, "notes": list(defects.notes)},
-        "pose_source": pipe.pose_source,
-        **_pose_summary(pipe),
-        "sensors": pipe.summary()["sensors"],
-        "map": {
-            "cells_defined": int(defined.sum()),
-            "cells_classified": int(classified.sum()),
-            "cells_unclassified": int((defined & ~classified).sum()),
-            "credibility_mean": round(float(cd.mean()), 6) if cd.size else None,
-            "credibility_median": round(float(np.median(cd)), 6) if cd.size else None,
-            "credibility_p10": round(float(np.percentile(cd, 10)), 6) if cd.size else None,
-            "credibility_p90": round(float(np.percentile(cd, 90)), 6) if cd.size else None,
-            "resolution_m": raster.resolution_m,
-            "extent_cells": list(raster.elevation_m.shape),
-        },
-        "liftoffs": len(pipe.liftoffs),
-        "provenance": prov,
-    }
-
-
-def _pose_summary(pipe: Pipeline) -> dict[str, Any]:
-    """Return the ``pose`` section of summary.json for the tf and odometry sources (else none)."""
-    plan = pipe.pose_plan
-    if plan is None or plan.source == "legs":
-        return {}
-    return {"pose": {"why": plan.why, "chain": plan.chain}}
 
 
 def _picture_jobs(pipe: Pipeline, raster: Any, cfg: Config, log_path: Path) -> list[PictureJob]:
