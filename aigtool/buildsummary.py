@@ -61,6 +61,7 @@ def build_summary(pipe: Pipeline, log_path: Path, log_format: str, defects: Any,
                 "bytes_skipped": defects.bytes_skipped, "crc_errors": defects.crc_errors,
                 "time_backwards": defects.time_backwards, "notes": list(defects.notes)},
         "pose_source": pipe.pose_source,
+        "world_frame": pipe.cfg.pose.world_frame,
         **pose_summary(pipe),
         "sensors": pipe.summary()["sensors"],
         "map": {

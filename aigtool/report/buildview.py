@@ -127,6 +127,12 @@ class BuildView:
         return {str(k): str(v) for k, v in prov.items()}
 
     @property
+    def world_frame(self) -> str:
+        """Return the name of the build's world frame (``pose.world_frame``; "odom" for builds
+        whose summary predates it)."""
+        return str(self.summary.get("world_frame", "odom"))
+
+    @property
     def log_path(self) -> Path:
         """Return the build's log as ``summary.json`` names it (it may no longer exist)."""
         return Path(self.summary["log"]["path"])

@@ -124,8 +124,8 @@ def classification_png(view: BuildView, outcomes: Sequence[str] | None = None) -
             margin = 0.25
             ax.set_xlim(x0 + ix.min() * res - margin, x0 + (ix.max() + 1) * res + margin)
             ax.set_ylim(y0 + iy.min() * res - margin, y0 + (iy.max() + 1) * res + margin)
-        ax.set_xlabel("x [m] (odom)")
-        ax.set_ylabel("y [m] (odom)")
+        ax.set_xlabel(f"x [m] ({view.world_frame})")
+        ax.set_ylabel(f"y [m] ({view.world_frame})")
         ax.set_title(f"classification (cred_min {view.cred_min:g})")
         return _png(fig)
 

@@ -112,3 +112,23 @@ def test_bad_input(case: str, walk_build: tuple[Path, Path], tmp_path: Path) -> 
     code, _, err = run("report", target, "-o", str(out))
     assert code == 1 and len(err.strip().splitlines()) == 1 and err.startswith("Error: ")
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_the_classification_picture_names_the_builds_world_frame(
+        walk_build: tuple[Path, Path], monkeypatch: pytest.MonkeyPatch) -> None:
+    import json
+
+    import matplotlib.axes
+
+    from aigtool.report.buildview import read_build
+    from aigtool.report.html import classification_png
+
+    view = read_build(walk_build[0])
+    assert json.loads((walk_build[0] / "summary.json").read_text())["world_frame"] == "odom"
+    view.summary["world_frame"] = "site_map"
+    labels: list[str] = []
+    real = matplotlib.axes.Axes.set_xlabel
+    monkeypatch.setattr(matplotlib.axes.Axes, "set_xlabel",
+                        lambda ax, text, *a, **k: labels.append(text) or real(ax, text, *a, **k))
+    assert classification_png(view).startswith(b"\x89PNG")
+    assert labels == ["x [m] (site_map)"]
