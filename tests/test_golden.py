@@ -7,14 +7,12 @@ the diff of the build output is then the change under review); the tests then sk
 
 from __future__ import annotations
 
-import contextlib
-import io
 import shutil
 from pathlib import Path
 
 import pytest
+from cli_capture import run_cli
 
-from aigtool.cli import main
 from aigtool.report.diff import diff_files
 from aigtool.report.files import load_map
 
@@ -24,16 +22,6 @@ SAMPLES = {"parcours": REPO / "sample_logs" / "parcours" / "parcours.mcap",
            "outdoor": REPO / "sample_logs" / "outdoor" / "outdoor.mcap"}
 
 
-def run_cli(*args: str) -> tuple[int, str, str]:
-    """Return (exit code, stdout, stderr) of `aigtool ARGS` as a user's shell would see them."""
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = int(main(list(args)) or 0)
-        except SystemExit as exc:
-            code = int(exc.code or 0)
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")

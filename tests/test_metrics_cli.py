@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 from pathlib import Path
 
 import pytest
+from cli_capture import run_cli
 
 from aigtool.build import run_build
 from aigtool.config import Config
@@ -30,17 +29,7 @@ def sim_build(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return out, build
 
 
-def run(*args: str) -> tuple[int, str, str]:
-    from aigtool.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(list(args))
-        except SystemExit as exc:
-            code = int(exc.code or 0)
-    return code, out.getvalue(), err.getvalue()
+run = run_cli
 
 
 def test_json_has_the_promised_keys(sim_build: tuple[Path, Path]) -> None:

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_capture import run_cli
 
 from aigtool.config import Config
 from aigtool.ingest.records import LaserScan, Record, Transform
@@ -35,17 +34,7 @@ def laser_records(moving: bool, duration_s: float = 3.0) -> list[Record]:
     return out
 
 
-def run(*args: str) -> tuple[int, str, str]:
-    from aigtool.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = int(main(list(args)) or 0)
-        except SystemExit as exc:
-            code = int(exc.code or 0)
-    return code, out.getvalue(), err.getvalue()
+run = run_cli
 
 
 @pytest.fixture(scope="module")

@@ -7,17 +7,15 @@ height cell, and the counts must say what was dropped and why (docs/frames.md).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import io
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_capture import run_cli
 
 from aigtool.build import read_log, run_pipeline
-from aigtool.cli import main
 from aigtool.config import load_config
 from aigtool.grid.globalmap import combined_raster
 from aigtool.ingest.writers import write_log
@@ -47,15 +45,6 @@ def write_scene(scene: Scene, tmp: Path, fmt: str) -> tuple[Path, Path]:
     return log, cfg_path
 
 
-def run_cli(*args: str) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = int(main(list(args)) or 0)
-        except SystemExit as exc:
-            code = int(exc.code or 0)
-    return code, out.getvalue(), err.getvalue()
 
 
 def check_map(pipe, margin_m: float = 0.1) -> None:
