@@ -211,9 +211,12 @@ def test_a_worker_killed_mid_job_is_retried_by_the_scheduler(scenes: Path, clust
 # ---------------------------------------------------------------- bad input, before any job
 
 def _error_line(capsys: pytest.CaptureFixture[str]) -> str:
+    # Off a terminal, batch names each stage it starts ("batch: STAGE", docs/pipeline.md): the
+    # error is the one line after them.
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
-    assert len(err) == 1, err
-    return err[0]
+    assert err and all(ln.startswith("batch: ") for ln in err[:-1]), err
+    assert not err[-1].startswith("batch: "), err
+    return err[-1]
 
 
 def test_an_unknown_plan_key_is_one_line_and_exit_2(scenes: Path, tmp_path: Path,

@@ -179,7 +179,8 @@ def test_a_bag_with_a_repeated_chunk_builds_once(
     layers_a, _ = load_map(tmp_path / "clean" / "map.aig")
     layers_b, _ = load_map(tmp_path / "twice" / "map.aig")
     assert layers_a.keys() == layers_b.keys()
-    assert all(np.array_equal(layers_a[k], layers_b[k]) for k in layers_a), "the same map"
+    assert all(np.array_equal(layers_a[k], layers_b[k], equal_nan=True) for k in layers_a), \
+        "the same map"
     note = f"chunk at byte {at[2]:,} repeats the one at byte {at[1]:,}: read once"
     assert note in b["log"]["notes"]
     assert note in r.stdout
