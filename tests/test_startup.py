@@ -36,9 +36,7 @@ def test_import_of_the_cli_loads_no_numpy() -> None:
 
 
 def test_version_and_help_load_no_numpy() -> None:
-    # `simulate --help` lists the terrains and formats of aigtool.sim, which imports numpy.
-    for args in (["--version"], ["--help"], *([c, "--help"] for c in COMMANDS if
-                                            c != "simulate")):
+    for args in (["--version"], ["--help"], *([c, "--help"] for c in COMMANDS)):
         loaded = _modules_after(_cli(args))
         assert "click" in loaded, args
         assert "numpy" not in loaded, args

@@ -16,8 +16,7 @@ from aigtool.commands.options import (
 )
 from aigtool.commands.progress import Progress
 from aigtool.config import load_config
-from aigtool.sim.outputs import FORMATS
-from aigtool.sim.terrain import TERRAIN_NAMES
+from aigtool.sim.names import FORMATS, TERRAIN_NAMES
 
 if TYPE_CHECKING:
     from aigtool.config import Config

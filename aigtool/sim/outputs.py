@@ -21,13 +21,12 @@ from aigtool import __version__
 from aigtool.config import Config
 from aigtool.errors import OutputError
 from aigtool.report.files import atomic_output_dir
+from aigtool.sim.names import FORMATS
 from aigtool.sim.simulate import Simulation
 
 __all__ = ["FORMATS", "log_file_name", "ply_bytes", "survey_csv", "truth_csv",
            "write_outputs"]
 
-FORMATS: tuple[str, ...] = ("mcap", "ros2", "ros1", "serial")
-"""Log formats `aigtool simulate --format` writes."""
 
 
 def log_file_name(terrain: str, fmt: str) -> str:

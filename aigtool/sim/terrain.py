@@ -23,6 +23,8 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from aigtool.sim.names import TERRAIN_NAMES
+
 F64 = NDArray[np.float64]
 
 __all__ = ["TERRAIN_NAMES", "Box", "Cylinder", "Ellipsoid", "Plane", "SineGround", "Terrain",
@@ -486,7 +488,6 @@ _FACTORIES: dict[str, Callable[[], Terrain]] = {
     "parcours": _parcours, "outdoor": _outdoor, "flat": _flat, "slope": _slope,
     "stairs": _stairs, "blocks": _blocks,
 }
-TERRAIN_NAMES: tuple[str, ...] = tuple(_FACTORIES)
 
 
 def make_terrain(name: str) -> Terrain:
