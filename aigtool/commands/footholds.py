@@ -92,7 +92,7 @@ def _log_words(build: BuildDir) -> str:
 def _plot(bdir: BuildDir, cfg: Any, rows: list[dict[str, Any]], decisions: list[Any],
           plot: int, output: Path, why: str | None, force: bool) -> None:
     """Draw decision `plot`'s foot map to `output` (``--plot N -o FILE``)."""
-    from aigtool.report.decisions import load_foot_maps, write_decision_png
+    from aigtool.report.decisions import foot_maps_settings, load_foot_maps, write_decision_png
 
     match = [r for r in rows if r["index"] == plot]
     if not match and why is not None:
@@ -112,11 +112,18 @@ def _plot(bdir: BuildDir, cfg: Any, rows: list[dict[str, Any]], decisions: list[
         cred = layers["footmap/credibility"][plot]
         origin = layers["footmap/origin_xy_m"][plot]
     chosen = None if r["foothold"] == "none" else (r["chosen_x"], r["chosen_y"])
+    # A replay decides with `cfg`; the build's own foot maps were made with the settings
+    # footholds.aig records, and drawn in the world frame its summary names.
+    summary = bdir.summary_if_any() or {}
+    cred_min = cfg.footholds.cred_min
+    if not decisions:
+        cred_min = float(foot_maps_settings(bdir.footholds_path).get("cred_min", cred_min))
     write_decision_png(output, elev, cred, origin_xy_m=origin, cell_m=cell_m,
                        nominal_xy_m=(r["nominal_x"], r["nominal_y"]), chosen_xy_m=chosen,
                        title=f"decision {plot}: {r['leg']} at {r['t_ns'] * 1e-9:.3f} s, "
                              f"cred(L) {r['cred_L']:.3f}",
-                       cred_min=cfg.footholds.cred_min, frame=cfg.pose.world_frame,
+                       cred_min=cred_min,
+                       frame=str(summary.get("world_frame", cfg.pose.world_frame)),
                        subtitle=_log_words(bdir), force=force)
     click.echo(f"wrote {output}")
 

@@ -39,8 +39,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["COLUMNS", "NO_LEGS", "NO_LIFTOFF", "DecisionsError", "decision_counts",
            "decision_json_line", "decision_rows", "decisions_csv", "decisions_json",
-           "decisions_table", "footholds_layers", "load_foot_maps", "no_decisions_reason",
-           "read_decisions_csv", "write_decision_png"]
+           "decisions_table", "foot_maps_settings", "footholds_layers", "load_foot_maps",
+           "no_decisions_reason", "read_decisions_csv", "write_decision_png"]
 
 COLUMNS = ("index", "t_ns", "leg", "lift_x", "lift_y", "lift_z", "nominal_x", "nominal_y",
            "nominal_z", "chosen_x", "chosen_y", "chosen_z", "height_m", "cred_L", "scan_request",
@@ -287,6 +287,20 @@ def load_foot_maps(path: str | os.PathLike[str]) -> tuple[dict[str, npt.NDArray[
             layers["footmap/origin_xy_m"].shape != (k, 2):
         raise DecisionsError(f"{path}: footmap layers disagree in shape")
     return {k2: v for k2, v in layers.items() if k2.startswith("footmap/")}, float(fm["cell_m"])
+
+
+def foot_maps_settings(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Return the ``[footholds]`` settings a ``footholds.aig`` was made with (empty if absent).
+
+    Raises
+    ------
+    MapFileError
+        The file is not a readable map file.
+    """
+    _, meta = load_map(path)
+    fm = meta.get("footmap")
+    settings = fm.get("footholds") if isinstance(fm, Mapping) else None
+    return dict(settings) if isinstance(settings, Mapping) else {}
 
 
 def write_decision_png(*args: Any, **kwargs: Any) -> Path:

@@ -111,3 +111,28 @@ def test_overrides_recompute(parcours_build: tuple[Path, Path]) -> None:
 def test_help(arg: str) -> None:
     code, out, _ = run(arg)
     assert code == 0 and "--plot" in out and "--step" in out
+
+
+def test_plot_takes_the_builds_threshold_and_frame(parcours_build: tuple[Path, Path],
+                                                   tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    import shutil
+
+    import aigtool.report.decisions as decisions
+
+    build = tmp_path / "b"
+    shutil.copytree(parcours_build[0], build)
+    from aigtool.report.files import load_map, save_map
+
+    summary = json.loads((build / "summary.json").read_text())
+    assert summary["world_frame"] == "odom"
+    summary["world_frame"] = "site"
+    (build / "summary.json").write_text(json.dumps(summary))
+    layers, meta = load_map(build / "footholds.aig")  # foot maps made with another threshold
+    meta["footmap"]["footholds"]["cred_min"] = 0.9
+    save_map(build / "footholds.aig", layers, meta, force=True)
+    seen: dict[str, object] = {}
+    monkeypatch.setattr(decisions, "write_decision_png", lambda *a, **k: seen.update(k))
+    code, _, err = run("--build", str(build), "--plot", "5", "-o", str(tmp_path / "p.png"))
+    assert code == 0, err
+    assert seen["cred_min"] == 0.9 and seen["frame"] == "site"
