@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import base64
-import contextlib
-import io
 import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from cli_capture import run_cli
 
-from aigtool.cli import main
 from aigtool.report.buildview import read_build
 from aigtool.report.foxglove import GRID_FIELDS, TOPICS
 
@@ -20,15 +18,7 @@ SCHEMAS = {TOPICS["map"]: "foxglove.Grid", TOPICS["footholds"]: "foxglove.SceneU
            TOPICS["path"]: "foxglove.SceneUpdate", TOPICS["tf"]: "foxglove.FrameTransforms"}
 
 
-def run(*args: str) -> tuple[int, str, str]:
-    err, out = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
-        try:
-            main(list(args))
-        except SystemExit as exc:
-            code = int(exc.code or 0)
-    return code, out.getvalue(), err.getvalue()
+run = run_cli
 
 
 def read_mcap(path: Path) -> tuple[Any, list[tuple[Any, Any, Any]]]:

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from cli_capture import run_cli
 
 from aigtool.report.buildview import Map2D, read_build
 from aigtool.report.gridmap_msg import (
@@ -17,21 +18,7 @@ from aigtool.report.gridmap_msg import (
     typestore,
 )
 
-
-def run(*args: str) -> tuple[int, str, str]:
-    import contextlib
-    import io
-
-    from aigtool.cli import main
-
-    err, out = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
-        try:
-            main(list(args))
-        except SystemExit as exc:
-            code = int(exc.code or 0)
-    return code, out.getvalue(), err.getvalue()
+run = run_cli
 
 
 def decode_with_aigtool(schema_text: str, data: bytes) -> Any:

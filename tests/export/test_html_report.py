@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
-import io
 import re
 import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
-
-from aigtool.cli import main
+from cli_capture import run_cli
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 needs_chromium = pytest.mark.skipif(
@@ -27,15 +24,7 @@ PROBE = ("<script>window.addEventListener('load',function(){var a=Array.prototyp
          "+i.alt);});console.log('probe done');});</script>")
 
 
-def run(*args: str) -> tuple[int, str, str]:
-    err, out = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
-        try:
-            main(list(args))
-        except SystemExit as exc:
-            code = int(exc.code or 0)
-    return code, out.getvalue(), err.getvalue()
+run = run_cli
 
 
 @pytest.fixture(scope="module")
