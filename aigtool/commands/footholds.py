@@ -79,9 +79,8 @@ def _replay(build: BuildDir, cfg: Any, step: tuple[float, float] | None,
     return decision_rows(recorder.decisions), recorder.decisions
 
 
-def _log_words(build: BuildDir) -> str:
-    """Return the build's log name and duration (``summary.json``), or nothing."""
-    summary = build.summary_if_any() or {}
+def _log_words(summary: dict[str, Any]) -> str:
+    """Return the build's log name and duration (from its ``summary.json``), or nothing."""
     try:
         log = summary["log"]
         return f"{Path(str(log['path'])).name}, {float(log['duration_s']):.0f} s"
@@ -92,7 +91,7 @@ def _log_words(build: BuildDir) -> str:
 def _plot(bdir: BuildDir, cfg: Any, rows: list[dict[str, Any]], decisions: list[Any],
           plot: int, output: Path, why: str | None, force: bool) -> None:
     """Draw decision `plot`'s foot map to `output` (``--plot N -o FILE``)."""
-    from aigtool.report.decisions import foot_maps_settings, load_foot_maps, write_decision_png
+    from aigtool.report.decisions import load_foot_maps_and_settings, write_decision_png
 
     match = [r for r in rows if r["index"] == plot]
     if not match and why is not None:
@@ -101,30 +100,29 @@ def _plot(bdir: BuildDir, cfg: Any, rows: list[dict[str, Any]], decisions: list[
         raise DecisionsError(f"{bdir.path}: no decision {plot} (there are {len(rows)}, "
                              f"0..{len(rows) - 1})")
     r = match[0]
+    # A replay decides with `cfg`; the build's own foot maps were made with the settings
+    # footholds.aig records, and are drawn in the world frame its summary names.
+    cred_min = cfg.footholds.cred_min
     if decisions:
         fm = decisions[plot].foot_map
         elev, cred, origin, cell_m = fm.elevation_m, fm.credibility, fm.origin_xy_m, fm.cell_m
     else:
-        layers, cell_m = load_foot_maps(bdir.footholds_path)
+        layers, cell_m, settings = load_foot_maps_and_settings(bdir.footholds_path)
+        cred_min = float(settings.get("cred_min", cred_min))
         if plot >= layers["footmap/elevation_m"].shape[0]:
             raise DecisionsError(f"{bdir.footholds_path}: no foot map {plot}")
         elev = layers["footmap/elevation_m"][plot]
         cred = layers["footmap/credibility"][plot]
         origin = layers["footmap/origin_xy_m"][plot]
     chosen = None if r["foothold"] == "none" else (r["chosen_x"], r["chosen_y"])
-    # A replay decides with `cfg`; the build's own foot maps were made with the settings
-    # footholds.aig records, and drawn in the world frame its summary names.
     summary = bdir.summary_if_any() or {}
-    cred_min = cfg.footholds.cred_min
-    if not decisions:
-        cred_min = float(foot_maps_settings(bdir.footholds_path).get("cred_min", cred_min))
     write_decision_png(output, elev, cred, origin_xy_m=origin, cell_m=cell_m,
                        nominal_xy_m=(r["nominal_x"], r["nominal_y"]), chosen_xy_m=chosen,
                        title=f"decision {plot}: {r['leg']} at {r['t_ns'] * 1e-9:.3f} s, "
                              f"cred(L) {r['cred_L']:.3f}",
                        cred_min=cred_min,
                        frame=str(summary.get("world_frame", cfg.pose.world_frame)),
-                       subtitle=_log_words(bdir), force=force)
+                       subtitle=_log_words(summary), force=force)
     click.echo(f"wrote {output}")
 
 

@@ -39,7 +39,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["COLUMNS", "NO_LEGS", "NO_LIFTOFF", "DecisionsError", "decision_counts",
            "decision_json_line", "decision_rows", "decisions_csv", "decisions_json",
-           "decisions_table", "foot_maps_settings", "footholds_layers", "load_foot_maps",
+           "decisions_table", "footholds_layers", "load_foot_maps", "load_foot_maps_and_settings",
            "no_decisions_reason", "read_decisions_csv", "write_decision_png"]
 
 COLUMNS = ("index", "t_ns", "leg", "lift_x", "lift_y", "lift_z", "nominal_x", "nominal_y",
@@ -274,6 +274,20 @@ def load_foot_maps(path: str | os.PathLike[str]) -> tuple[dict[str, npt.NDArray[
     DecisionsError
         A layer or the cell size is missing or has the wrong shape.
     """
+    layers, cell_m, _ = load_foot_maps_and_settings(path)
+    return layers, cell_m
+
+
+def load_foot_maps_and_settings(path: str | os.PathLike[str]
+                                ) -> tuple[dict[str, npt.NDArray[Any]], float, dict[str, Any]]:
+    """Return :func:`load_foot_maps`' layers and cell size, and the ``[footholds]`` settings
+    the file was made with (empty if it records none), from one read of the file.
+
+    Raises
+    ------
+    MapFileError, DecisionsError
+        As :func:`load_foot_maps`.
+    """
     layers, meta = load_map(path)
     fm = meta.get("footmap")
     if not isinstance(fm, Mapping) or "cell_m" not in fm:
@@ -286,21 +300,9 @@ def load_foot_maps(path: str | os.PathLike[str]) -> tuple[dict[str, npt.NDArray[
     if layers["footmap/credibility"].shape != layers["footmap/elevation_m"].shape or \
             layers["footmap/origin_xy_m"].shape != (k, 2):
         raise DecisionsError(f"{path}: footmap layers disagree in shape")
-    return {k2: v for k2, v in layers.items() if k2.startswith("footmap/")}, float(fm["cell_m"])
-
-
-def foot_maps_settings(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Return the ``[footholds]`` settings a ``footholds.aig`` was made with (empty if absent).
-
-    Raises
-    ------
-    MapFileError
-        The file is not a readable map file.
-    """
-    _, meta = load_map(path)
-    fm = meta.get("footmap")
-    settings = fm.get("footholds") if isinstance(fm, Mapping) else None
-    return dict(settings) if isinstance(settings, Mapping) else {}
+    settings = fm.get("footholds")
+    return ({k2: v for k2, v in layers.items() if k2.startswith("footmap/")}, float(fm["cell_m"]),
+            dict(settings) if isinstance(settings, Mapping) else {})
 
 
 def write_decision_png(*args: Any, **kwargs: Any) -> Path:
