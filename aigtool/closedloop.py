@@ -44,7 +44,8 @@ EDGE_M = 0.03
 APEX_BELOW_BODY_M = 0.08
 """A swinging foot stays at least this far below the body origin (the leg's fold)."""
 WORKSPACE_M = 0.10
-"""A foothold farther than this from the gait's own touch-down point is out of the leg's reach."""
+"""With ``footholds.workspace_m = 0``: a foothold farther than this from the workspace's centre
+is out of the leg's reach."""
 OUTCOME_COLUMNS = ("index", "policy", "leg", "kind", "t_liftoff_ns", "t_touchdown_ns",
                    "planned_x", "planned_y", "planned_z", "true_x", "true_y", "true_z", "dz_m",
                    "outcome", "request", "scans", "scan_s", "decision",
@@ -102,12 +103,12 @@ def _cell_height(fm: Any, xy: np.ndarray) -> float:
     return float(fm.elevation_m[ij[0], ij[1]])
 
 
-def _reachable_cell(fm: Any, nominal: np.ndarray, gait_td: np.ndarray,
+def _reachable_cell(fm: Any, nominal: np.ndarray, centre: np.ndarray, radius: float,
                     in_reach: Any, k_l: str, tries: int = 8) -> np.ndarray | None:
     """Return the cell of eq. 5 among the cells of L within the leg's reach, or None."""
     centres = fm.centres_xy_m
-    elev = np.where(np.hypot(centres[..., 0] - gait_td[0], centres[..., 1] - gait_td[1])
-                    <= WORKSPACE_M, fm.elevation_m, np.nan)
+    elev = np.where(np.hypot(centres[..., 0] - centre[0], centres[..., 1] - centre[1])
+                    <= radius, fm.elevation_m, np.nan)
     dist = np.hypot(centres[..., 0] - nominal[0], centres[..., 1] - nominal[1])
     for _ in range(tries):
         cell = choose(elev, fm.credibility, dist, k_l).cell
@@ -147,22 +148,26 @@ def _carry_out(walk: ClosedLoopWalk, cfg: Config, policy: Policy, leg: str, t_ns
         fm = d.foot_map
         alg2 = policy.decision == "alg2" and d.chosen_cell is not None
         target = d.chosen_m if alg2 else np.array([nominal[0], nominal[1], lift_bel[2]])
-        # The walking controller's workspace: a foothold too far from the gait's own
-        # touch-down point (in the robot's belief), or one the leg cannot stand on until its
-        # next lift-off, cannot be reached; the controller takes the best cell of L (eq. 5)
+        # The walking controller's workspace: a foothold farther than footholds.workspace_m
+        # from the workspace's centre (the leg's nominal foot position at lift-off plus
+        # footholds.workspace_ahead of the step, in the robot's belief: the decision's own
+        # workspace_xy_m, docs/footholds.md), or one the leg cannot stand on until its next
+        # lift-off, cannot be reached; the controller takes the best cell of L (eq. 5)
         # among those it can reach, or else the gait's own point.
         i = LEG_NAMES.index(leg)
         offset = true_lift - lift_bel
         gait_td = walk.plan.td_xyz_m[i][walk.legs[i].steps + 1] - offset
+        centre = d.workspace_xy_m if np.isfinite(d.workspace_xy_m).all() else gait_td[:2]
+        radius = cfg.footholds.workspace_m or WORKSPACE_M
 
         def in_reach(p: np.ndarray) -> bool:
-            return (float(np.hypot(*(p[:2] - gait_td[:2]))) <= WORKSPACE_M
+            return (float(np.hypot(*(p[:2] - centre[:2]))) <= radius
                     and walk.reachable(leg, p + offset))
 
         if not in_reach(target):
             walk.out_of_workspace += 1
-            best = (_reachable_cell(fm, nominal, gait_td, in_reach, policy.k_l or cfg.footholds.k_l)
-                    if alg2 else None)
+            best = (_reachable_cell(fm, nominal, centre, radius, in_reach,
+                                    policy.k_l or cfg.footholds.k_l) if alg2 else None)
             if best is not None:
                 target, source = best, "reach"
             else:

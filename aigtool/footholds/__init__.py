@@ -3,7 +3,8 @@
 A pure layer: numpy only, no file or terminal I/O. :class:`DecisionRecorder` is the
 ``on_liftoff`` callback of :class:`aigtool.pipeline.Pipeline`: at every lift-off it builds the
 foot map L around P_v from the map as it stands at that moment and records the decision. It
-reads only the attributes ``base_map`` and ``global_map`` of the pipeline and ``t_ns``, ``leg``,
+reads only the attributes ``base_map``, ``global_map`` and ``model`` (the robot's nominal feet)
+of the pipeline and ``t_ns``, ``leg``,
 ``foot_world_m`` and ``body_pose`` of the event, so this package does not import the pipeline
 (the layers run downward only).
 """
@@ -12,9 +13,10 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import numpy.typing as npt
 
-from aigtool.config import FootholdConfig
+from aigtool.config import LEG_NAMES, FootholdConfig
 from aigtool.footholds.decide import (
     K_L_CHOICES,
     Choice,
@@ -29,7 +31,8 @@ from aigtool.footholds.steps import StepPlanner, Steps, detect_steps, nominal_po
 
 __all__ = ["K_L_CHOICES", "Choice", "Decision", "DecisionRecorder", "FootMap", "StepPlanner",
            "Steps", "cell_centres_xy_m", "choose", "decide", "detect_steps", "distance_weights",
-           "foot_map", "foot_map_cells", "map_credibility", "nominal_position"]
+           "foot_map", "foot_map_cells", "map_credibility", "nominal_position",
+           "workspace_centre"]
 
 
 class DecisionRecorder:
@@ -64,9 +67,28 @@ class DecisionRecorder:
         c = self.cfg
         step = self.planner.step(event.leg, event.body_pose)
         p_v = nominal_position(event.foot_world_m, step)
+        ws = workspace_centre(getattr(pipeline, "model", None), event.leg, event.body_pose,
+                              step, c.workspace_ahead)
         fmap = foot_map(pipeline.base_map, pipeline.global_map, p_v[:2], float(p_v[2]),
                         map_size_m=c.map_size_m, cell_m=c.cell_m, reach_up_m=c.reach_up_m,
                         reach_down_m=c.reach_down_m)
         self.decisions.append(decide(fmap, p_v, cred_min=c.cred_min, k_l=c.k_l,
                                      index=len(self.decisions), t_ns=event.t_ns, leg=event.leg,
-                                     step_xy_m=step))
+                                     step_xy_m=step, workspace_xy_m=ws,
+                                     workspace_m=c.workspace_m))
+
+
+def workspace_centre(model: Any, leg: str, body_pose: npt.ArrayLike, step_xy_m: npt.ArrayLike,
+                     ahead: float) -> np.ndarray | None:
+    """Return the centre (x, y) of the leg's workspace at lift-off; None without a robot model.
+
+    The leg's nominal foot position (``model.nominal_feet_m``, base_link) carried into the world
+    by the body pose at lift-off, plus `ahead` times the step vector: where the walking
+    controller sets the foot down when nothing is decided (docs/footholds.md, "Workspace").
+    """
+    feet = getattr(model, "nominal_feet_m", None)
+    if feet is None or leg not in LEG_NAMES:
+        return None
+    pose = np.asarray(body_pose, dtype=np.float64)
+    foot = pose[:3, :3] @ np.asarray(feet[LEG_NAMES.index(leg)], dtype=np.float64) + pose[:3, 3]
+    return foot[:2] + ahead * np.asarray(step_xy_m, dtype=np.float64)[:2]

@@ -11,11 +11,14 @@ Design brief section 3 fixes the reading:
   are never chosen; when no cell is defined the decision is "none" and the nominal position is
   kept. Ties go to the cell nearest P_v, then to the lower flat index (``i * n + j``).
 - ``k_l = "edge"`` (the default; beyond the paper, docs/footholds.md): the score of a cell at a
-  step edge (a defined neighbour more than 3 cm higher or lower) is multiplied by 0.25.
+  step edge (a defined neighbour more than 3 cm higher or lower) is multiplied by 0.25, and
+  the foothold is chosen among the cells within the leg's workspace (a disc of
+  ``footholds.workspace_m`` around the leg's nominal touch-down point) when one is defined there.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,9 +36,13 @@ K_L_CHOICES = ("paper", "edge")
 EDGE_JUMP_M = 0.03
 """A cell of L whose height differs from a defined neighbour's by more than this is at an edge."""
 EDGE_FACTOR = 0.25
+EDGE_RULE = "range"
 """With ``k_l = "edge"`` the score of a cell at an edge is multiplied by this."""
 
 
+AIM_SHIFT = 0.3
+"""With ``k_l = "edge"`` the aim moves this share of a cell away from each side of the chosen
+cell that has a neighbour at an edge (:func:`aim_offset`)."""
 MIN_DEFINED_SHARE = 0.25
 """cred(L) is 0 (a scan request) when fewer than this share of the cells of L is defined."""
 
@@ -83,13 +90,39 @@ def edge_factors(elevation_m: npt.ArrayLike) -> F64:
     pad = np.pad(e, 1, constant_values=np.nan)
     n, m = e.shape
     jump = np.zeros(e.shape, dtype=np.bool_)
+    hi = np.where(np.isfinite(e), e, -np.inf)
+    lo = np.where(np.isfinite(e), e, np.inf)
     for di in (-1, 0, 1):
         for dj in (-1, 0, 1):
             if di or dj:
                 nb = pad[1 + di:1 + di + n, 1 + dj:1 + dj + m]
                 with np.errstate(invalid="ignore"):
                     jump |= np.abs(nb - e) > EDGE_JUMP_M
+                hi = np.fmax(hi, nb)
+                lo = np.fmin(lo, nb)
+    if EDGE_RULE == "range":
+        jump |= np.isfinite(e) & (hi - lo > EDGE_JUMP_M)
     return np.where(jump, EDGE_FACTOR, 1.0)
+
+
+def aim_offset(elevation_m: npt.ArrayLike, cell: tuple[int, int], cell_m: float) -> F64:
+    """Return the (dx, dy) from the centre of `cell` to the point aimed at (metres).
+
+    Per axis, :data:`AIM_SHIFT` of a cell away from the side whose neighbours (of the eight)
+    lie more than :data:`EDGE_JUMP_M` higher or lower, none when both sides have them or
+    neither: the point of the cell farther from a step edge. Beyond the paper
+    (docs/footholds.md).
+    """
+    e = np.asarray(elevation_m, dtype=np.float64)
+    i, j = cell
+    n, m = e.shape
+    push = np.zeros(2)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            a, b = i + di, j + dj
+            if (di or dj) and 0 <= a < n and 0 <= b < m and abs(e[a, b] - e[i, j]) > EDGE_JUMP_M:
+                push -= (di, dj)
+    return np.sign(push) * AIM_SHIFT * float(cell_m)
 
 
 def distance_weights(distance_m: npt.ArrayLike, k_l: str = "paper") -> F64:
@@ -124,7 +157,7 @@ class Choice:
 
 
 def choose(elevation_m: npt.ArrayLike, credibility: npt.ArrayLike, distance_m: npt.ArrayLike,
-           k_l: str = "paper") -> Choice:
+           k_l: str = "paper", within: npt.ArrayLike | None = None) -> Choice:
     """Return the cell of eq. 5 (with eq. 6) among the defined cells of a foot map.
 
     Parameters
@@ -137,6 +170,10 @@ def choose(elevation_m: npt.ArrayLike, credibility: npt.ArrayLike, distance_m: n
         Distance of each cell centre to P_v (metres, xy).
     k_l : {"paper", "edge"}
         The distance weighting (:func:`distance_weights`).
+    within : array_like of bool, shape (n, m), optional
+        The cells the leg can reach: the choice is made among the defined ones of them, or,
+        when none of them is defined, among all defined cells. The edge margin still sees
+        every cell of L.
     """
     elev = np.asarray(elevation_m, dtype=np.float64)
     cred = np.asarray(credibility, dtype=np.float64)
@@ -148,6 +185,10 @@ def choose(elevation_m: npt.ArrayLike, credibility: npt.ArrayLike, distance_m: n
     weight = distance_weights(dist, k_l)
     if k_l == "edge":
         weight = weight * edge_factors(elev)
+    if within is not None:
+        reach = defined & np.asarray(within, dtype=np.bool_)
+        if reach.any():
+            defined = reach
     score = np.where(defined, np.nan_to_num(cred, nan=0.0) * weight, -np.inf)
     if not defined.any():
         return Choice(None, score)
@@ -187,6 +228,8 @@ class Decision:
         L as it stood at lift-off.
     step_xy_m : ndarray, shape (2,)
         The step vector used (world x, y, metres).
+    workspace_xy_m : ndarray, shape (2,)
+        Centre of the leg's workspace (world x, y); NaN when unknown.
     """
 
     index: int
@@ -201,6 +244,7 @@ class Decision:
     chosen_cell: tuple[int, int] | None
     foot_map: FootMap
     step_xy_m: F64
+    workspace_xy_m: F64 = dataclasses.field(default_factory=lambda: np.full(2, np.nan))
 
     @property
     def foothold(self) -> str:
@@ -220,7 +264,8 @@ class Decision:
 
 def decide(fmap: FootMap, nominal_m: npt.ArrayLike, *, cred_min: float, k_l: str = "paper",
            index: int = 0, t_ns: int = 0, leg: str = "",
-           step_xy_m: npt.ArrayLike = (0.0, 0.0)) -> Decision:
+           step_xy_m: npt.ArrayLike = (0.0, 0.0),
+           workspace_xy_m: npt.ArrayLike | None = None, workspace_m: float = 0.0) -> Decision:
     """Return the decision of Alg. 2 for foot map `fmap` around the nominal position.
 
     Parameters
@@ -235,6 +280,10 @@ def decide(fmap: FootMap, nominal_m: npt.ArrayLike, *, cred_min: float, k_l: str
         Distance weighting of eq. 5.
     index, t_ns, leg, step_xy_m
         Carried into the decision unchanged.
+    workspace_xy_m : (float, float), optional
+        Centre of the leg's workspace (world x, y), carried into the decision; with
+        ``k_l = "edge"`` and ``workspace_m > 0`` the choice is made within ``workspace_m`` of it
+        (:func:`choose`, `within`).
     """
     p_v = np.asarray(nominal_m, dtype=np.float64)
     if p_v.shape != (3,):
@@ -242,14 +291,22 @@ def decide(fmap: FootMap, nominal_m: npt.ArrayLike, *, cred_min: float, k_l: str
     centres = fmap.centres_xy_m
     dist = np.hypot(centres[..., 0] - p_v[0], centres[..., 1] - p_v[1])
     cred_l = map_credibility(fmap.credibility, fmap.defined)
-    choice = choose(fmap.elevation_m, fmap.credibility, dist, k_l)
+    ws = (np.full(2, np.nan) if workspace_xy_m is None
+          else np.asarray(workspace_xy_m, dtype=np.float64).reshape(2).copy())
+    within = None
+    if k_l == "edge" and workspace_m > 0.0 and np.isfinite(ws).all():
+        within = np.hypot(centres[..., 0] - ws[0], centres[..., 1] - ws[1]) <= workspace_m
+    choice = choose(fmap.elevation_m, fmap.credibility, dist, k_l, within)
     if choice.cell is None:
         chosen = np.full(3, np.nan)
     else:
         i, j = choice.cell
         chosen = np.array([centres[i, j, 0], centres[i, j, 1], fmap.elevation_m[i, j]])
+        if k_l == "edge":
+            chosen[:2] += aim_offset(fmap.elevation_m, (i, j), fmap.cell_m)
     return Decision(index=int(index), t_ns=int(t_ns), leg=str(leg), nominal_m=p_v.copy(),
                     chosen_m=chosen, cred_l=cred_l, scan_request=bool(cred_l <= cred_min),
                     n_defined=int(fmap.defined.sum()), n_cells=int(fmap.elevation_m.size),
                     chosen_cell=choice.cell, foot_map=fmap,
-                    step_xy_m=np.asarray(step_xy_m, dtype=np.float64).copy())
+                    step_xy_m=np.asarray(step_xy_m, dtype=np.float64).copy(),
+                    workspace_xy_m=ws)

@@ -126,3 +126,75 @@ def test_edge_margin_avoids_cells_at_a_step_edge() -> None:
     # an undefined neighbour is no edge
     elev[0, 0] = np.nan
     assert edge_factors(elev)[0, 1] == 1.0
+
+
+def test_edge_choice_stays_within_the_leg_s_workspace() -> None:
+    # 7 x 7 cells of 5 cm centred on (0, 0): cell [i, j] has its centre at (0.05 (i - 3), ...).
+    elev = np.zeros((7, 7))
+    cred = np.full((7, 7), 0.3)
+    cred[6, 3] = 1.0  # the most credible cell, 15 cm from P_v's cell (3, 3)
+    p_v = (0.0, 0.0, 0.0)
+    assert decide(_map(elev, cred), p_v, cred_min=0.25, k_l="edge").chosen_cell == (6, 3)
+    # a workspace of 10 cm around the centre of cell (2, 3) leaves it out: the best within
+    d = decide(_map(elev, cred), p_v, cred_min=0.25, k_l="edge",
+               workspace_xy_m=(-0.05, 0.0), workspace_m=0.10)
+    assert d.chosen_cell == (3, 3)
+    np.testing.assert_allclose(d.workspace_xy_m, [-0.05, 0.0])
+    # eq. 5 as published does not know the workspace
+    d = decide(_map(elev, cred), p_v, cred_min=0.25, k_l="paper",
+               workspace_xy_m=(-0.05, 0.0), workspace_m=0.10)
+    assert d.chosen_cell == (6, 3)
+    # no defined cell within it: the choice among all the defined cells
+    elev[:5] = np.nan
+    d = decide(_map(elev, cred), p_v, cred_min=0.25, k_l="edge",
+               workspace_xy_m=(-0.05, 0.0), workspace_m=0.10)
+    assert d.chosen_cell == (6, 3)
+
+
+def test_the_workspace_centre_is_the_nominal_foot_advanced_by_a_share_of_the_step() -> None:
+    from types import SimpleNamespace
+
+    from aigtool.footholds import workspace_centre
+
+    feet = np.zeros((6, 3))
+    feet[0] = (0.2, 0.3, -0.1)  # LF
+    yaw = math.pi / 2
+    pose = np.eye(4)
+    pose[:2, :2] = [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]
+    pose[:3, 3] = (1.0, 2.0, 0.5)
+    c = workspace_centre(SimpleNamespace(nominal_feet_m=feet), "LF", pose, (0.0, 0.12), 0.75)
+    np.testing.assert_allclose(c, [1.0 - 0.3, 2.0 + 0.2 + 0.09])
+    assert workspace_centre(None, "LF", pose, (0.0, 0.12), 0.75) is None
+
+
+def test_a_cell_inside_a_gradual_rise_is_at_an_edge() -> None:
+    from aigtool.footholds.decide import EDGE_FACTOR, edge_factors
+
+    # 2 cm from cell to cell: no neighbour jumps by more than 3 cm, but the middle column
+    # lies between heights 4 cm apart (a blurred step edge)
+    elev = np.tile([0.0, 0.02, 0.04], (3, 1))
+    f = edge_factors(elev)
+    np.testing.assert_array_equal(f[:, 1], EDGE_FACTOR)
+    np.testing.assert_array_equal(f[:, [0, 2]], 1.0)
+
+
+def test_the_aim_moves_away_from_the_edge_within_the_chosen_cell() -> None:
+    from aigtool.footholds.decide import AIM_SHIFT, aim_offset
+
+    elev = np.zeros((3, 3))
+    elev[2, :] = 0.10  # a step up along the last row
+    np.testing.assert_allclose(aim_offset(elev, (1, 1), 0.05), [-AIM_SHIFT * 0.05, 0.0])
+    np.testing.assert_array_equal(aim_offset(elev, (0, 1), 0.05), [0.0, 0.0])
+    elev[0, :] = 0.10  # and along the first: both sides, no move
+    np.testing.assert_array_equal(aim_offset(elev, (1, 1), 0.05), [0.0, 0.0])
+    # decide aims there with the edge margin, at the centre with eq. 5 as published
+    elev = np.zeros((3, 3))
+    elev[2, :] = 0.10
+    cred = np.full((3, 3), 0.1)
+    cred[1, 1] = 1.0
+    fm = FootMap(elev, cred, np.array([-0.075, -0.075]), 0.05, (-1.0, 1.0))
+    d = decide(fm, (0, 0, 0), cred_min=0.25, k_l="edge")
+    assert d.chosen_cell == (1, 1)
+    np.testing.assert_allclose(d.chosen_m, [-AIM_SHIFT * 0.05, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(decide(fm, (0, 0, 0), cred_min=0.25, k_l="paper").chosen_m,
+                               [0.0, 0.0, 0.0], atol=1e-12)
