@@ -277,12 +277,10 @@ class FootholdConfig:
     k_l: str = _f("edge", "distance weighting of eq. 5: 'paper' uses eq. 6 as published; 'edge' "
                   "(default) also keeps off step edges (docs/footholds.md)",
                   choices=("paper", "edge"))
-    workspace_m: float = _f(0.10, "radius of the leg's workspace in xy: with k_l = 'edge' the "
-                            "foothold is chosen among the cells of L within it (docs/footholds.md)",
-                            0.0, 1.0)
-    workspace_ahead: float = _f(0.75, "centre of the workspace: the leg's nominal foot position "
-                                "in the body at lift-off plus this share of the step vector "
-                                "(0.75: a tripod gait's touch-down point)", 0.0, 2.0)
+    workspace_m: float = _f(0.10, "radius of the leg's workspace: with k_l = 'edge' the foothold "
+                            "is chosen within it (docs/footholds.md)", 0.0, 1.0)
+    workspace_ahead: float = _f(0.75, "workspace centre: the leg's nominal foot at lift-off plus "
+                                "this share of the step (0.75: a tripod touch-down)", 0.0, 2.0)
 
 
 @dataclass

@@ -11,9 +11,10 @@ Design brief section 3 fixes the reading:
   are never chosen; when no cell is defined the decision is "none" and the nominal position is
   kept. Ties go to the cell nearest P_v, then to the lower flat index (``i * n + j``).
 - ``k_l = "edge"`` (the default; beyond the paper, docs/footholds.md): the score of a cell at a
-  step edge (a defined neighbour more than 3 cm higher or lower) is multiplied by 0.25, and
-  the foothold is chosen among the cells within the leg's workspace (a disc of
-  ``footholds.workspace_m`` around the leg's nominal touch-down point) when one is defined there.
+  step edge (a defined neighbour more than 3 cm higher or lower, or neighbours spanning more
+  than 3 cm) is multiplied by 0.25; the foothold is chosen among the cells within the leg's
+  workspace (a disc of ``footholds.workspace_m`` around the leg's nominal touch-down point)
+  when one is defined there; and the aim moves within the chosen cell away from an edge.
 """
 
 from __future__ import annotations
@@ -26,8 +27,9 @@ import numpy.typing as npt
 
 from aigtool.footholds.footmap import FootMap
 
-__all__ = ["EDGE_FACTOR", "EDGE_JUMP_M", "K_L_CHOICES", "MIN_DEFINED_SHARE", "Choice",
-           "Decision", "choose", "decide", "distance_weights", "edge_factors", "map_credibility"]
+__all__ = ["AIM_SHIFT", "EDGE_FACTOR", "EDGE_JUMP_M", "EDGE_RULE", "K_L_CHOICES",
+           "MIN_DEFINED_SHARE", "Choice", "Decision", "aim_offset", "choose", "decide",
+           "distance_weights", "edge_factors", "map_credibility"]
 
 F64 = npt.NDArray[np.float64]
 K_L_CHOICES = ("paper", "edge")
@@ -37,6 +39,8 @@ EDGE_JUMP_M = 0.03
 """A cell of L whose height differs from a defined neighbour's by more than this is at an edge."""
 EDGE_FACTOR = 0.25
 EDGE_RULE = "range"
+""""range": a cell whose defined neighbours and itself span more than :data:`EDGE_JUMP_M` is at
+an edge too (a blurred edge); "jump": only a neighbour that differs by more than it."""
 """With ``k_l = "edge"`` the score of a cell at an edge is multiplied by this."""
 
 
@@ -83,8 +87,10 @@ def edge_factors(elevation_m: npt.ArrayLike) -> F64:
     """Return the edge margin of every cell: :data:`EDGE_FACTOR` at an edge, else 1.
 
     A defined cell is at an edge when one of its eight neighbours in L is defined and lies
-    more than :data:`EDGE_JUMP_M` higher or lower: a foot set down there may land on the other
-    level (its position is known to a few centimetres). Beyond the paper (docs/footholds.md).
+    more than :data:`EDGE_JUMP_M` higher or lower, or (:data:`EDGE_RULE` "range") when its
+    defined neighbours and itself span more than that: a foot set down there may land on the
+    other level (its position is known to a few centimetres). Beyond the paper
+    (docs/footholds.md).
     """
     e = np.asarray(elevation_m, dtype=np.float64)
     pad = np.pad(e, 1, constant_values=np.nan)
