@@ -38,10 +38,10 @@ K_L_CHOICES = ("paper", "edge")
 EDGE_JUMP_M = 0.03
 """A cell of L whose height differs from a defined neighbour's by more than this is at an edge."""
 EDGE_FACTOR = 0.25
+"""With ``k_l = "edge"`` the score of a cell at an edge is multiplied by this."""
 EDGE_RULE = "range"
 """"range": a cell whose defined neighbours and itself span more than :data:`EDGE_JUMP_M` is at
 an edge too (a blurred edge); "jump": only a neighbour that differs by more than it."""
-"""With ``k_l = "edge"`` the score of a cell at an edge is multiplied by this."""
 
 
 AIM_SHIFT = 0.3
