@@ -80,15 +80,16 @@ def edge_factors(elevation_m: npt.ArrayLike) -> F64:
     level (its position is known to a few centimetres). Beyond the paper (docs/footholds.md).
     """
     e = np.asarray(elevation_m, dtype=np.float64)
-    pad = np.pad(e, 1, constant_values=np.nan)
     n, m = e.shape
-    jump = np.zeros(e.shape, dtype=np.bool_)
-    for di in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            if di or dj:
-                nb = pad[1 + di:1 + di + n, 1 + dj:1 + dj + m]
-                with np.errstate(invalid="ignore"):
-                    jump |= np.abs(nb - e) > EDGE_JUMP_M
+    # The eight neighbours as one strided view of the NaN-padded map (the centre's own
+    # difference is 0 or NaN, never a jump): a few numpy calls instead of forty, since this
+    # runs before every step.
+    pad = np.full((n + 2, m + 2), np.nan)
+    pad[1:-1, 1:-1] = e
+    s0, s1 = pad.strides
+    around = np.ndarray((3, 3, n, m), np.float64, pad, 0, (s0, s1, s0, s1))
+    with np.errstate(invalid="ignore"):
+        jump = (np.abs(around - e) > EDGE_JUMP_M).any(axis=(0, 1))
     return np.where(jump, EDGE_FACTOR, 1.0)
 
 
@@ -148,15 +149,31 @@ def choose(elevation_m: npt.ArrayLike, credibility: npt.ArrayLike, distance_m: n
     weight = distance_weights(dist, k_l)
     if k_l == "edge":
         weight = weight * edge_factors(elev)
-    score = np.where(defined, np.nan_to_num(cred, nan=0.0) * weight, -np.inf)
+    if not np.isfinite(cred).all():
+        cred = np.nan_to_num(cred, nan=0.0)
+    score = np.where(defined, cred * weight, -np.inf)
     if not defined.any():
         return Choice(None, score)
-    flat_index = np.arange(elev.size)
+    return Choice(divmod(_best_cell(score.ravel(), dist.ravel()), elev.shape[1]), score)
+
+
+def _best_cell(score: F64, dist: F64) -> int:
+    """Return the flat index of the highest score, ties to the nearest, then to the lower index.
+
+    The order of ``np.lexsort((index, dist, -score))[0]``, found by comparisons alone (a
+    tenth of the sort's cost on a foot map); where a NaN takes part (lexsort puts them last,
+    comparisons find nothing) by the sort itself.
+    """
+    top = np.flatnonzero(score == score.max())
+    if top.size == 1:
+        return int(top[0])
+    if top.size:
+        d = dist[top]
+        nearest = np.flatnonzero(d == d.min())
+        if nearest.size:
+            return int(top[nearest[0]])
     # lexsort: last key first -- highest score, then nearest, then lower index.
-    order = np.lexsort((flat_index, dist.ravel(), -score.ravel()))
-    best = int(order[0])
-    i, j = divmod(best, elev.shape[1])
-    return Choice((i, j), score)
+    return int(np.lexsort((np.arange(score.size), dist, -score))[0])
 
 
 @dataclass(frozen=True)
