@@ -13,6 +13,8 @@ loop would see.
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_left
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, replace
 from typing import Any
@@ -50,6 +52,9 @@ from aigtool.sensors import SENSORS, qualities
 F64 = NDArray[np.float64]
 
 SENSOR_NAMES: dict[int, str] = {s.kind: s.name for s in SENSORS}
+SMALL_TABLE = 32
+"""Up to this many batches or positions a feed's bookkeeping runs in Python, not numpy (the
+same integers; a live session feeds a few frames at a time, docs/live.md)."""
 
 
 
@@ -267,20 +272,16 @@ class Pipeline:
         # lift-off, which reads the map -- go to the grid in one compiled call; every update
         # keeps its place in the record order. A position can only move the window when the
         # body has entered another cell, so only those positions are looked at one by one.
-        res = np.asarray(self.cfg.grid.resolution_xy_m, dtype=np.float64)
-        res3 = np.array([res, res, self.cfg.grid.resolution_z_m])
-        cells = np.floor(positions / res3).astype(np.int64) if len(positions) else \
-            np.zeros((0, 3), dtype=np.int64)
-        prev = np.concatenate([self._last_cell[None], cells[:-1]]) if len(cells) else cells
-        changed = np.nonzero((cells != prev).any(axis=1))[0]
-        if len(cells):
-            self._last_cell = cells[-1].copy()
-        barriers = sorted([(int(pose_seq[k]), 0, int(k)) for k in changed.tolist()]
+        changed = self._cell_changes(positions)
+        barriers = sorted([(int(pose_seq[k]), 0, k) for k in changed]
                           + [(seq, 1, i) for i, (seq, _) in enumerate(liftoffs)])
         b_seq = table["seq"]
+        # a feed of a few frames: bisect a list rather than call numpy per barrier
+        b_list = b_seq.tolist() if len(b_seq) <= SMALL_TABLE else None
         done = 0
         for seq, what, index in barriers:
-            upto = int(np.searchsorted(b_seq, seq, side="left"))
+            upto = bisect_left(b_list, seq) if b_list is not None else \
+                int(np.searchsorted(b_seq, seq, side="left"))
             self._flush(table, done, upto)
             done = upto
             if what == 0:
@@ -297,6 +298,38 @@ class Pipeline:
                 if self.on_liftoff is not None:
                     self.on_liftoff(self, event)
         self._flush(table, done, len(b_seq))
+
+    def _cell_changes(self, positions: F64) -> list[int]:
+        """Return the indices of the body positions in another grid cell than the one before.
+
+        A few positions (a feed of a few frames, docs/live.md) are floored one by one in
+        Python, with the same float64 division as the vectorised path (same cells, bit for
+        bit); many, or any that is not finite, with numpy.
+        """
+        g = self.cfg.grid
+        if len(positions) <= SMALL_TABLE:
+            rows = positions.tolist()
+            if all(math.isfinite(v) for row in rows for v in row):
+                r3 = (float(g.resolution_xy_m), float(g.resolution_xy_m), float(g.resolution_z_m))
+                prev = tuple(self._last_cell.tolist())
+                changed = []
+                for k, row in enumerate(rows):
+                    cell = (math.floor(row[0] / r3[0]), math.floor(row[1] / r3[1]),
+                            math.floor(row[2] / r3[2]))
+                    if cell != prev:
+                        changed.append(k)
+                    prev = cell
+                if rows:
+                    self._last_cell = np.array(prev, dtype=np.int64)
+                return changed
+        res = np.asarray(g.resolution_xy_m, dtype=np.float64)
+        res3 = np.array([res, res, g.resolution_z_m])
+        cells = np.floor(positions / res3).astype(np.int64) if len(positions) else \
+            np.zeros((0, 3), dtype=np.int64)
+        prev_cells = np.concatenate([self._last_cell[None], cells[:-1]]) if len(cells) else cells
+        if len(cells):
+            self._last_cell = cells[-1].copy()
+        return np.nonzero((cells != prev_cells).any(axis=1))[0].tolist()
 
     def _count(self, table: dict[str, Any]) -> None:
         """Count the readings the batches give the grid, as :meth:`_flush` does (a dry run)."""
@@ -321,6 +354,20 @@ class Pipeline:
             origins_m=table["origins"], ends_m=table["ends"], soles_m=table["sole"][sl],
             foot_height_m=table["height"][sl], kinds=kinds, t_ns=table["t"][sl],
             motion=table["motion"][sl])
+        if hi - lo <= SMALL_TABLE:
+            # a feed of a few frames: the same integer sums, without numpy calls per sensor
+            counts_of = self.counts
+            for kind, foot, a, b, (hits, free, clipped) in zip(
+                    kinds.tolist(), is_foot.tolist(), start.tolist(), stop.tolist(),
+                    stats.tolist(), strict=True):
+                name = SENSOR_NAMES.get(kind)
+                if name is None:
+                    continue
+                counts = counts_of[name]
+                counts.used += 1 if foot else b - a
+                counts.clipped_by_window += clipped
+                counts.cells_updated += hits + free
+            return
         used = np.where(is_foot, 1, stop - start)
         for kind, name in SENSOR_NAMES.items():
             sel = kinds == kind

@@ -1,15 +1,20 @@
-"""Profile `aigtool live`'s pipeline feeds in one process, frame by frame, without a pty.
+"""`aigtool live`'s host loop in one process, on a virtual clock: the CPU cost of each feed.
 
-The simulated walk's serial bytes go through the live session's own decoder and order rule
-in small pieces (as a serial driver hands them over), and every batch of records that the
-order rule releases is fed to the pipeline with the footholds stage attached, exactly as
-:class:`aigtool.live.session.LiveSession` does. Each feed is timed twice, wall
-(``perf_counter``) and CPU of this thread (``thread_time``): the CPU time is the figure that
-carries over from a loaded machine to a quiet one. The lift-off feeds (the ones that make
-decisions) are reported apart, with the time to each leg's decision from the feed's start.
+The virtual robot's frames (``aigtool simulate --serial``'s, without scan requests) arrive at
+their robot time divided by the speed. The host loop is the live session's own code
+(:meth:`LiveSession._take` and :meth:`LiveSession._apply`: decoder, order rule, pipeline,
+footholds stage, the JSON line): whenever it is free it takes every frame that has arrived,
+and the CPU time of this thread that the turn costs (``thread_time``) moves the virtual clock
+on. A decision's latency is the virtual time from its foot frame's arrival to its JSON line.
+CPU time is what carries over from this shared machine to a quiet one: the figures are those
+of a quiet machine whose single loop gets a whole core, without the pty's own delay (about
+0.05 ms) and without the snapshots' forks.
 
-    python bench/live_feed.py                       # 30 s of the parcours walk
-    python bench/live_feed.py --profile 25          # and cProfile's top 25 of the lift-off feeds
+Checked on the way: the session's decisions and final map equal a rebuild's (the records of
+the same frames in one feed), bit for bit.
+
+    python bench/live_feed.py                       # 30 s of the parcours walk at 10x
+    python bench/live_feed.py --speed 1 --profile 25
 """
 
 from __future__ import annotations
@@ -20,93 +25,193 @@ import gc
 import os
 import pstats
 import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+if not os.environ.get("PYTHONPATH"):  # PYTHONPATH=<another checkout> measures that one
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from aigtool.config import Config  # noqa: E402
 from aigtool.footholds import DecisionRecorder  # noqa: E402
 from aigtool.ingest.order import CLOCK_RESTART_NS, RecordOrder  # noqa: E402
-from aigtool.ingest.serial import StreamDecoder, decode_bytes  # noqa: E402
-from aigtool.live.session import SERIAL_REORDER_WINDOW_NS, warm_up  # noqa: E402
+from aigtool.ingest.serial import FrameType, decode_bytes  # noqa: E402
+from aigtool.live.session import (  # noqa: E402
+    SERIAL_REORDER_WINDOW_NS,
+    LiveOptions,
+    LiveSession,
+    warm_up,
+)
 from aigtool.pipeline import Pipeline  # noqa: E402
 from aigtool.rules import load_rules  # noqa: E402
-from aigtool.sim.simulate import settings_from_config, simulate  # noqa: E402
+from aigtool.sim.simulate import settings_from_config  # noqa: E402
+from aigtool.sim.stream import VirtualRobot  # noqa: E402
 
 
-def chunks_of(data: bytes, piece: int) -> list[bytes]:
-    """Return `data` cut into pieces of `piece` bytes (the last one shorter)."""
-    return [data[i:i + piece] for i in range(0, len(data), piece)]
+class _Line:
+    """The serial line of an emulated session: scan requests are counted, not sent."""
+
+    def __init__(self) -> None:
+        self.sent = 0
+
+    def send(self, frame: bytes) -> bool:
+        self.sent += 1
+        return True
 
 
-def run(duration_s: float, piece: int, profile: int) -> dict[str, object]:
-    """Return the per-feed timings of one walk fed as the live session feeds it."""
+STAGES = (
+    ("aigtool.live.session", "LiveSession", "_take", "live: decode and order"),
+    ("aigtool.pipeline", "Pipeline", "_feed_segment", "pipeline: one segment, all of it"),
+    ("aigtool.chunk.columns", "Splitter", "split", "chunk: split into columns"),
+    ("aigtool.chunk.columns", "FootColumns", "detect", "chunk/robot: foot contacts"),
+    ("aigtool.chunk.columns", "JointColumns", "samples", "chunk/robot: legs' kinematics"),
+    ("aigtool.robot.posestate", "PoseState", "leg_poses", "robot: leg odometry and IMU"),
+    ("aigtool.robot.posestate", "PoseState", "advance", "robot: motion status, path"),
+    ("aigtool.chunk.measure", "Measurements", "head_ranges", "chunk/robot: head rays"),
+    ("aigtool.chunk.measure", "Measurements", "foot_contacts", "chunk: foot batches, lift-offs"),
+    ("aigtool.chunk.batches", "Batches", "table", "chunk: batch table"),
+    ("aigtool.pipeline", "Pipeline", "_run", "pipeline: barriers, grid, decisions"),
+    ("aigtool.pipeline", None, "integrate_batches", "grid: integrate batches"),
+    ("aigtool.live.session", "LiveSession", "_on_liftoff", "live: decisions with their lines"),
+    ("aigtool.footholds", None, "foot_map", "footholds: foot map L"),
+    ("aigtool.footholds", None, "decide", "footholds: eq. 4-6"),
+    ("aigtool.live.session", None, "decision_rows", "report: decision row"),
+    ("aigtool.live.session", None, "decision_json_line", "report: JSON line"),
+)
+
+
+class _Stages:
+    """CPU-time timers around the stages of :data:`STAGES`, summed per turn of the loop."""
+
+    def __init__(self) -> None:
+        import importlib
+
+        self.turn: dict[str, int] = {}
+        self.sums: dict[bool, dict[str, list[int]]] = {False: {}, True: {}}
+        self.turns = {False: 0, True: 0}
+        for module, owner_name, attr, label in STAGES:
+            mod = importlib.import_module(module)
+            owner = getattr(mod, owner_name) if owner_name else mod
+            setattr(owner, attr, self._timed(getattr(owner, attr), label))
+
+    def _timed(self, fn: Any, label: str) -> Any:
+        turn = self.turn
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t = time.thread_time_ns()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                turn[label] = turn.get(label, 0) + time.thread_time_ns() - t
+        return timed
+
+    def end_turn(self, decided: bool) -> None:
+        self.turns[decided] += 1
+        for label, ns in self.turn.items():
+            self.sums[decided].setdefault(label, []).append(ns)
+        self.turn.clear()
+
+    def print(self) -> None:
+        for decided in (False, True):
+            n = self.turns[decided]
+            print(f"stages, turns {'with' if decided else 'without'} decisions ({n}): "
+                  "mean CPU per turn (median where the stage runs)")
+            for _, _, _, label in STAGES:
+                v = self.sums[decided].get(label)
+                if v:
+                    print(f"  {label:38s} {sum(v) / max(n, 1) / 1e3:8.1f} us "
+                          f"({np.median(v) / 1e3:.1f} us in {len(v)} turns)")
+
+
+def _session(cfg: Config, rules: Any, emitted: list[int]) -> LiveSession:
+    """Return a live session ready to take bytes, without a port (scan requests counted)."""
+    with tempfile.TemporaryDirectory(prefix="aigtool-live-feed-") as tmp:
+        session = LiveSession(LiveOptions(port="<emulated>", out_dir=Path(tmp)), cfg, rules,
+                              emit=lambda _line: emitted.append(time.thread_time_ns()),
+                              say=lambda _msg: None)
+    session.pipe = Pipeline(cfg, rules, pose_source="legs", on_liftoff=session._on_liftoff)
+    session._line = _Line()  # type: ignore[assignment]
+    return session
+
+
+def run(frames: list[tuple[int, int, bytes]], speed: float | None,
+        prof: cProfile.Profile | None = None,
+        stages: _Stages | None = None) -> dict[str, Any]:
+    """Return the turns and decisions of one emulated session (see the module docstring).
+
+    `speed` None: one frame per turn (fixed turns, comparable between runs); else the
+    virtual clock at `speed` x real time.
+    """
     cfg = Config()
     rules = load_rules(None)
-    warm_up(rules)
-    sim = simulate(settings_from_config(cfg, "parcours", duration_s=duration_s), cfg)
-    data = sim.serial_bytes
-    recorder = DecisionRecorder(cfg.footholds)
-    dec_stamps: list[int] = []
-
-    def on_liftoff(pipe: Pipeline, event: object) -> None:
-        recorder(pipe, event)
-        dec_stamps.append(time.perf_counter_ns())
-
-    pipe = Pipeline(cfg, rules, pose_source="legs", on_liftoff=on_liftoff)
-    decoder = StreamDecoder("<bench>")
-    order = RecordOrder(SERIAL_REORDER_WINDOW_NS, CLOCK_RESTART_NS)
-    prof = cProfile.Profile() if profile else None
-    feeds: list[tuple[int, int, int, int]] = []  # records, wall ns, cpu ns, decisions
-    per_leg_ns: list[int] = []
+    t0 = frames[0][0]
+    arrival = np.array([(t - t0) / (speed or 1.0) for t, _, _ in frames])  # virtual ns
+    feet_arrival = {t: a for (t, ftype, _), a in zip(frames, arrival.tolist(), strict=True)
+                    if ftype == FrameType.FEET}
+    emitted: list[int] = []
+    session = _session(cfg, rules, emitted)
+    turns: list[tuple[int, int, int]] = []  # frames, CPU ns, decisions
+    to_decision: list[int] = []  # CPU ns from the turn's start to each decision's line
+    latency_ns: list[float] = []
     gc.collect()
     gc.freeze()
-    for part in chunks_of(data, piece):
-        for rec in decoder.feed(part):
-            order.push(rec)
-        recs = [r for r, _ in order.ready()]
-        if not recs:
-            continue
-        n_dec = len(dec_stamps)
+    now, i, n = 0.0, 0, len(frames)
+    while i < n:
+        now = max(now, float(arrival[i]))
+        j = int(np.searchsorted(arrival, now, side="right")) if speed else i + 1
+        data = b"".join(f[2] for f in frames[i:j])
+        made = len(session.recorder.decisions)
+        del emitted[:]
         if prof is not None:
             prof.enable()
         c0 = time.thread_time_ns()
-        w0 = time.perf_counter_ns()
-        pipe.feed(recs)
-        w1 = time.perf_counter_ns()
+        session._take(data, time.monotonic_ns())
+        session._apply(session.order.ready())
         c1 = time.thread_time_ns()
         if prof is not None:
             prof.disable()
-        made = len(dec_stamps) - n_dec
-        feeds.append((len(recs), w1 - w0, c1 - c0, made))
-        per_leg_ns.extend(s - w0 for s in dec_stamps[n_dec:])
-    rest = [r for r, _ in order.drain()]
-    pipe.feed(rest)
-    # The decisions must be those of a rebuild (one feed of the whole ordered log).
+        decisions = session.recorder.decisions[made:]
+        for d, stamp in zip(decisions, emitted, strict=True):
+            to_decision.append(stamp - c0)
+            latency_ns.append(now + (stamp - c0) - feet_arrival[d.t_ns])
+        turns.append((j - i, c1 - c0, len(decisions)))
+        if stages is not None:
+            stages.end_turn(bool(decisions))
+        now += c1 - c0
+        i = j
+    session._apply(session.order.drain(), at_end=True)
+    gc.unfreeze()
+    same_decisions, same_map = _same_as_rebuild(
+        b"".join(f[2] for f in frames), cfg, rules, session.recorder, session.pipe)
+    return {"turns": np.array(turns, dtype=np.int64), "latency_ns": np.array(latency_ns),
+            "to_decision_ns": np.array(to_decision, dtype=np.int64),
+            "decisions": len(session.recorder.decisions), "same_decisions": same_decisions,
+            "same_map": same_map, "scan_requests": session._line.sent}  # type: ignore[attr-defined]
+
+
+def _same_as_rebuild(data: bytes, cfg: Config, rules: Any, recorder: DecisionRecorder,
+                     pipe: Pipeline) -> tuple[bool, bool]:
+    """Return whether the session's decisions and map equal those of one feed of `data`."""
     records, _ = decode_bytes(data)
     ref = DecisionRecorder(cfg.footholds)
     ref_pipe = Pipeline(cfg, rules, pose_source="legs", on_liftoff=ref)
-    ordered = RecordOrder(SERIAL_REORDER_WINDOW_NS, CLOCK_RESTART_NS)
+    order = RecordOrder(SERIAL_REORDER_WINDOW_NS, CLOCK_RESTART_NS)
     for rec in records:
-        ordered.push(rec)
-    ref_pipe.feed([r for r, _ in ordered.ready()] + [r for r, _ in ordered.drain()])
-    same = (len(ref.decisions) == len(recorder.decisions) and all(
+        order.push(rec)
+    ref_pipe.feed([r for r, _ in order.ready()] + [r for r, _ in order.drain()])
+    same = len(ref.decisions) == len(recorder.decisions) and all(
         a.t_ns == b.t_ns and a.leg == b.leg and a.cred_l == b.cred_l
-        and np.array_equal(a.chosen_m, b.chosen_m, equal_nan=True)
-        for a, b in zip(ref.decisions, recorder.decisions, strict=True)))
+        and a.scan_request == b.scan_request
+        and a.chosen_m.tobytes() == b.chosen_m.tobytes()
+        for a, b in zip(ref.decisions, recorder.decisions, strict=True))
     a_map, b_map = pipe.base_map, ref_pipe.base_map
-    same_map = (a_map is not None and b_map is not None and a_map.origin_index
-                == b_map.origin_index and np.array_equal(a_map.cells.view(np.uint8),
-                                                         b_map.cells.view(np.uint8)))
-    if prof is not None:
-        pstats.Stats(prof).sort_stats("cumulative").print_stats(profile)
-    arr = np.array(feeds, dtype=np.int64)
-    return {"feeds": arr, "per_leg_ns": np.array(per_leg_ns, dtype=np.int64),
-            "decisions": len(recorder.decisions), "same_decisions": same,
-            "same_map": same_map}
+    same_map = (a_map is not None and b_map is not None
+                and a_map.origin_index == b_map.origin_index
+                and a_map.cells.tobytes() == b_map.cells.tobytes())
+    return same, same_map
 
 
 def _ms(values: np.ndarray) -> str:
@@ -119,26 +224,52 @@ def _ms(values: np.ndarray) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=30.0, help="seconds of walk")
-    ap.add_argument("--piece", type=int, default=32, help="bytes per read of the decoder")
+    ap.add_argument("--speed", type=float, default=None,
+                    help="the virtual clock at this time factor (default: one frame per turn)")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="sessions; each turn's figure is its least CPU time over them")
     ap.add_argument("--profile", type=int, default=0,
-                    help="print cProfile's top N (cumulative) of every feed")
+                    help="print cProfile's top N (cumulative) of the loop's turns")
+    ap.add_argument("--stages", action="store_true",
+                    help="print the CPU time of each stage per turn (timers around them)")
     args = ap.parse_args()
-    t0 = time.perf_counter()
-    r = run(args.duration, args.piece, args.profile)
-    feeds = r["feeds"]
-    assert isinstance(feeds, np.ndarray)
-    lift = feeds[feeds[:, 3] > 0]
-    other = feeds[feeds[:, 3] == 0]
+    w0 = time.perf_counter()
+    cfg = Config()
+    warm_up(load_rules(None))
+    robot = VirtualRobot(settings_from_config(cfg, "parcours", duration_s=args.duration), cfg)
+    frames = robot.frames_next(robot.frames_total)
+    prof = cProfile.Profile() if args.profile else None
+    stages = _Stages() if args.stages else None
+    runs = [run(frames, args.speed, prof, stages) for _ in range(max(args.repeats, 1))]
+    if prof is not None:
+        pstats.Stats(prof).sort_stats("cumulative").print_stats(args.profile)
+    r = runs[0]
+    if args.speed is None:  # fixed turns: the least CPU time of each over the runs
+        turns = r["turns"].copy()
+        turns[:, 1] = np.min([x["turns"][:, 1] for x in runs], axis=0)
+        to_dec = np.min([x["to_decision_ns"] for x in runs], axis=0)
+        how = f"one frame per turn, least CPU time of {len(runs)} runs"
+    else:
+        turns, to_dec = r["turns"], r["to_decision_ns"]
+        how = f"virtual clock at {args.speed:g}x"
+    lift = turns[turns[:, 2] > 0]
+    other = turns[turns[:, 2] == 0]
+    same = all(x["same_decisions"] and x["same_map"] for x in runs)
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}; "
-          f"{len(feeds)} feeds, {int(feeds[:, 0].sum())} records, "
-          f"{r['decisions']} decisions, decisions identical to a rebuild: {r['same_decisions']}, "
-          f"map identical: {r['same_map']}"
-          f" ({time.perf_counter() - t0:.1f} s)")
-    print(f"feeds without a lift-off ({len(other)}): records p50 "
-          f"{np.median(other[:, 0]):.0f}; wall {_ms(other[:, 1])}; CPU {_ms(other[:, 2])}")
-    print(f"lift-off feeds ({len(lift)}): records p50 {np.median(lift[:, 0]):.0f}; "
-          f"wall {_ms(lift[:, 1])}; CPU {_ms(lift[:, 2])}")
-    print(f"feed start to each leg's decision (wall): {_ms(r['per_leg_ns'])}")
+          f"{args.duration:g} s of walk, {how}: {int(turns[:, 0].sum())} frames in "
+          f"{len(turns)} turns, {r['decisions']} decisions, {r['scan_requests']} scan requests;"
+          f" decisions and map identical to a rebuild: {same} "
+          f"({time.perf_counter() - w0:.1f} s)")
+    print(f"turns without a decision ({len(other)}): frames p50 {np.median(other[:, 0]):.0f}; "
+          f"CPU {_ms(other[:, 1])}")
+    print(f"turns with decisions ({len(lift)}): frames p50 {np.median(lift[:, 0]):.0f}; "
+          f"CPU {_ms(lift[:, 1])}")
+    print(f"turn start to each leg's JSON line (CPU): {_ms(to_dec)}")
+    if stages is not None:
+        stages.print()
+    if args.speed is not None:
+        print(f"decision latency per leg, foot frame's arrival to its JSON line (virtual clock):"
+              f" {_ms(r['latency_ns'])}")
 
 
 if __name__ == "__main__":
