@@ -256,17 +256,22 @@ def decide(fmap: FootMap, nominal_m: npt.ArrayLike, *, cred_min: float, k_l: str
     p_v = np.asarray(nominal_m, dtype=np.float64)
     if p_v.shape != (3,):
         raise ValueError(f"nominal_m must be (x, y, z), got shape {p_v.shape}")
-    centres = fmap.centres_xy_m
-    dist = np.hypot(centres[..., 0] - p_v[0], centres[..., 1] - p_v[1])
-    cred_l = map_credibility(fmap.credibility, fmap.defined)
+    # The cell centres as fmap.centres_xy_m gives them, x by row and y by column: the same
+    # floats, without the (n, n, 2) array (this runs before every step).
+    o = np.asarray(fmap.origin_xy_m, dtype=np.float64)
+    k = (np.arange(fmap.n, dtype=np.float64) + 0.5) * fmap.cell_m
+    cx, cy = o[0] + k, o[1] + k
+    dist = np.hypot((cx - p_v[0])[:, None], (cy - p_v[1])[None, :])
+    defined = fmap.defined
+    cred_l = map_credibility(fmap.credibility, defined)
     choice = choose(fmap.elevation_m, fmap.credibility, dist, k_l)
     if choice.cell is None:
         chosen = np.full(3, np.nan)
     else:
         i, j = choice.cell
-        chosen = np.array([centres[i, j, 0], centres[i, j, 1], fmap.elevation_m[i, j]])
+        chosen = np.array([cx[i], cy[j], fmap.elevation_m[i, j]])
     return Decision(index=int(index), t_ns=int(t_ns), leg=str(leg), nominal_m=p_v.copy(),
                     chosen_m=chosen, cred_l=cred_l, scan_request=bool(cred_l <= cred_min),
-                    n_defined=int(fmap.defined.sum()), n_cells=int(fmap.elevation_m.size),
+                    n_defined=int(defined.sum()), n_cells=int(fmap.elevation_m.size),
                     chosen_cell=choice.cell, foot_map=fmap,
                     step_xy_m=np.asarray(step_xy_m, dtype=np.float64).copy())
