@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from aigtool.chunk import Batches, LiftOff, Measurements, SegmentColumns, SensorCounts, Splitter
 from aigtool.config import LEG_NAMES, Config
+from aigtool.fastpath import FEW, detect_contacts
 from aigtool.grid.basemap import BaseMap
 from aigtool.grid.budget import check_window_memory
 from aigtool.grid.fuzzy import (
@@ -52,9 +53,6 @@ from aigtool.sensors import SENSORS, qualities
 F64 = NDArray[np.float64]
 
 SENSOR_NAMES: dict[int, str] = {s.kind: s.name for s in SENSORS}
-SMALL_TABLE = 32
-"""Up to this many batches or positions a feed's bookkeeping runs in Python, not numpy (the
-same integers; a live session feeds a few frames at a time, docs/live.md)."""
 
 
 
@@ -206,7 +204,9 @@ class Pipeline:
         self._note_time(records[0].t_ns)
         self._note_time(records[-1].t_ns)
         state = self.pose_state
-        contacts = cols.feet.detect(self._contacts)
+        feet = cols.feet
+        contacts = detect_contacts(feet, self._contacts) if len(feet.seq) <= FEW else \
+            feet.detect(self._contacts)
         legs = cols.joints.samples(self.model)
         if state.source == "legs":
             samples = state.leg_poses(legs, contacts, cols.imu.samples())
@@ -277,7 +277,7 @@ class Pipeline:
                           + [(seq, 1, i) for i, (seq, _) in enumerate(liftoffs)])
         b_seq = table["seq"]
         # a feed of a few frames: bisect a list rather than call numpy per barrier
-        b_list = b_seq.tolist() if len(b_seq) <= SMALL_TABLE else None
+        b_list = b_seq.tolist() if len(b_seq) <= FEW else None
         done = 0
         for seq, what, index in barriers:
             upto = bisect_left(b_list, seq) if b_list is not None else \
@@ -307,7 +307,7 @@ class Pipeline:
         bit); many, or any that is not finite, with numpy.
         """
         g = self.cfg.grid
-        if len(positions) <= SMALL_TABLE:
+        if len(positions) <= FEW:
             rows = positions.tolist()
             if all(math.isfinite(v) for row in rows for v in row):
                 r3 = (float(g.resolution_xy_m), float(g.resolution_xy_m), float(g.resolution_z_m))
@@ -354,7 +354,7 @@ class Pipeline:
             origins_m=table["origins"], ends_m=table["ends"], soles_m=table["sole"][sl],
             foot_height_m=table["height"][sl], kinds=kinds, t_ns=table["t"][sl],
             motion=table["motion"][sl])
-        if hi - lo <= SMALL_TABLE:
+        if hi - lo <= FEW:
             # a feed of a few frames: the same integer sums, without numpy calls per sensor
             counts_of = self.counts
             for kind, foot, a, b, (hits, free, clipped) in zip(

@@ -67,6 +67,7 @@ STAGES = (
     ("aigtool.pipeline", "Pipeline", "_feed_segment", "pipeline: one segment, all of it"),
     ("aigtool.chunk.columns", "Splitter", "split", "chunk: split into columns"),
     ("aigtool.chunk.columns", "FootColumns", "detect", "chunk/robot: foot contacts"),
+    ("aigtool.pipeline", None, "detect_contacts", "fastpath: foot contacts"),
     ("aigtool.chunk.columns", "JointColumns", "samples", "chunk/robot: legs' kinematics"),
     ("aigtool.robot.posestate", "PoseState", "leg_poses", "robot: leg odometry and IMU"),
     ("aigtool.robot.posestate", "PoseState", "advance", "robot: motion status, path"),

@@ -15,7 +15,8 @@ PKG = Path(__file__).resolve().parents[1] / "aigtool"
 LAYERS: list[set[str]] = [
     {"cli", "commands", "__main__"},
     {"live", "batch"},
-    {"pipeline", "build", "buildsummary", "chunk", "closedloop", "compare", "replay", "api"},
+    {"pipeline", "build", "buildsummary", "chunk", "closedloop", "compare", "replay", "api",
+     "fastpath"},
     {"footholds", "robot", "sim"},
     {"report", "ingest"},
     {"grid", "config", "errors", "rules", "sensors", "diskcache", "jit", "__init__"},

@@ -1,0 +1,45 @@
+"""The record-by-record paths of aigtool/fastpath.py equal the vectorised stages, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aigtool.chunk.columns import FootColumns
+from aigtool.fastpath import detect_contacts
+from aigtool.robot.contact import ContactDetector
+
+
+def _columns(rng: np.random.Generator, n: int, start: int) -> FootColumns:
+    cols = FootColumns()
+    for k in range(n):
+        cols.seq.append(start + k)
+        cols.leg.append(int(rng.integers(0, 6)))
+        # forces around both thresholds, some exactly on them, a few NaN
+        f = rng.choice([0.0, 5.0, 12.0, 15.0, 20.0, 25.0, 40.0]) + rng.normal(0, 3, 3) \
+            * rng.choice([0.0, 1.0])
+        if rng.random() < 0.02:
+            f = np.array([np.nan, 0.0, 0.0])
+        cols.force.append(np.asarray(f, dtype=np.float64).reshape(3) if np.ndim(f) else
+                          np.array([0.0, 0.0, float(f)]))
+        cols.t.append(1_000 * (start + k))
+    return cols
+
+
+@pytest.mark.parametrize("debounce,release", [(1, 1), (2, 1), (3, 2), (1, 3)])
+def test_detect_contacts_equals_the_vectorised_detector(debounce: int, release: int) -> None:
+    rng = np.random.default_rng(debounce * 10 + release)
+    for trial in range(40):
+        fast = ContactDetector(20.0, 12.0, debounce, 6, release)
+        ref = ContactDetector(20.0, 12.0, debounce, 6, release)
+        seq = 0
+        for _ in range(30):  # segments of a few readings, state carried between them
+            cols = _columns(rng, int(rng.integers(0, 9)), seq)
+            seq += len(cols.seq)
+            a = detect_contacts(cols, fast)
+            b = cols.detect(ref)
+            for x, y in ((a.seq, b.seq), (a.leg, b.leg), (a.stance, b.stance), (a.t_ns, b.t_ns)):
+                assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y), trial
+            assert np.array_equal(fast.stance, ref.stance)
+            assert np.array_equal(fast._run_on, ref._run_on)
+            assert np.array_equal(fast._run_off, ref._run_off)
