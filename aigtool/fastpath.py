@@ -13,20 +13,53 @@ integer counts. The pipeline takes them for chunks of at most :data:`FEW` record
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from aigtool.config import LEG_NAMES
+from aigtool.ingest.records import FootForce, Record
 from aigtool.robot.posestate import ContactSamples
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.chunk.columns import FootColumns
     from aigtool.robot.contact import ContactDetector
 
-__all__ = ["FEW", "detect_contacts"]
+__all__ = ["FEW", "after_last_liftoff", "detect_contacts"]
 
 FEW = 32
 """Up to this many records of a kind a stage takes its record-by-record path."""
+
+
+class _Contacts:
+    """The state of a :class:`~aigtool.robot.contact.ContactDetector` as Python lists."""
+
+    def __init__(self, detector: ContactDetector) -> None:
+        self.k_on, self.k_off = detector.samples, detector.release_samples
+        self.on_n, self.off_n = detector.contact_force_n, detector.release_force_n
+        self.stance: list[bool] = detector.stance.tolist()
+        self.run_on: list[int] = detector._run_on.tolist()  # the detector's carried runs
+        self.run_off: list[int] = detector._run_off.tolist()
+
+    def step(self, leg: int, force: Any) -> bool:
+        """Return the stance of `leg` after the force reading `force` (x, y, z newtons)."""
+        fx, fy, fz = float(force[0]), float(force[1]), float(force[2])
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        r_on = min(self.run_on[leg] + 1, self.k_on) if norm > self.on_n else 0
+        r_off = min(self.run_off[leg] + 1, self.k_off) if norm <= self.off_n else 0
+        self.run_on[leg], self.run_off[leg] = r_on, r_off
+        if r_on >= self.k_on:
+            self.stance[leg] = True
+        elif r_off >= self.k_off:
+            self.stance[leg] = False
+        return self.stance[leg]
+
+    def store(self, detector: ContactDetector) -> None:
+        """Write the state back into `detector`."""
+        detector.stance[:] = self.stance
+        detector._run_on[:] = self.run_on
+        detector._run_off[:] = self.run_off
 
 
 def detect_contacts(feet: FootColumns, detector: ContactDetector) -> ContactSamples:
@@ -39,27 +72,32 @@ def detect_contacts(feet: FootColumns, detector: ContactDetector) -> ContactSamp
     (lift-off), which is all the vectorised form carries from one segment to the next; a
     confirmed touch-down before a confirmed lift-off.
     """
-    k_on, k_off = detector.samples, detector.release_samples
-    on_n, off_n = detector.contact_force_n, detector.release_force_n
-    stance = detector.stance.tolist()
-    run_on = detector._run_on.tolist()  # the detector's carried runs
-    run_off = detector._run_off.tolist()
-    out = []
-    for leg, force in zip(feet.leg, feet.force, strict=True):
-        fx, fy, fz = float(force[0]), float(force[1]), float(force[2])
-        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-        r_on = min(run_on[leg] + 1, k_on) if norm > on_n else 0
-        r_off = min(run_off[leg] + 1, k_off) if norm <= off_n else 0
-        run_on[leg], run_off[leg] = r_on, r_off
-        if r_on >= k_on:
-            stance[leg] = True
-        elif r_off >= k_off:
-            stance[leg] = False
-        out.append(stance[leg])
-    detector.stance[:] = stance
-    detector._run_on[:] = run_on
-    detector._run_off[:] = run_off
+    state = _Contacts(detector)
+    step = state.step
+    out = [step(leg, force) for leg, force in zip(feet.leg, feet.force, strict=True)]
+    state.store(detector)
     return ContactSamples(np.asarray(feet.seq, dtype=np.int64),
                           np.asarray(feet.leg, dtype=np.int64),
                           np.asarray(out, dtype=np.bool_).reshape(-1),
                           np.asarray(feet.t, dtype=np.int64))
+
+
+def after_last_liftoff(records: Sequence[Record], detector: ContactDetector) -> int:
+    """Return the position just after the last force reading of `records` that lifts a foot off.
+
+    0 when none does. `records` are in apply order; `detector` is the pipeline's, as it stands
+    before them (it is not changed). A lift-off is a reading after which a foot in stance is
+    no longer; whether the pipeline then has the pose and soles to decide on is not looked at,
+    so the position may lie after a lift-off the footholds stage does not see.
+    """
+    state = _Contacts(detector)
+    legs = {name: i for i, name in enumerate(LEG_NAMES)}
+    end = 0
+    for pos, rec in enumerate(records):
+        if type(rec) is FootForce:
+            leg = legs.get(rec.leg)
+            if leg is not None:
+                was = state.stance[leg]
+                if not state.step(leg, rec.force_n) and was:
+                    end = pos + 1
+    return end

@@ -145,6 +145,11 @@ class Pipeline:
         """Return the latest body pose odom <- base_link (4x4), or None before the first one."""
         return self.pose_state.pose
 
+    @property
+    def contacts(self) -> ContactDetector:
+        """Return the foot contact detector as it stands (to read: feeding changes it)."""
+        return self._contacts
+
     def feed(self, records: Sequence[Record]) -> None:
         """Apply a chunk of records, already in apply order (:mod:`aigtool.ingest.order`)."""
         if not records:

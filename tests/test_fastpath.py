@@ -43,3 +43,44 @@ def test_detect_contacts_equals_the_vectorised_detector(debounce: int, release: 
             assert np.array_equal(fast.stance, ref.stance)
             assert np.array_equal(fast._run_on, ref._run_on)
             assert np.array_equal(fast._run_off, ref._run_off)
+
+
+def test_after_last_liftoff_finds_the_last_liftoff_and_leaves_the_detector() -> None:
+    from aigtool.config import LEG_NAMES
+    from aigtool.fastpath import after_last_liftoff
+    from aigtool.ingest.records import FootForce, Imu
+
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        det = ContactDetector(20.0, 12.0, 2, 6)
+        ref = ContactDetector(20.0, 12.0, 2, 6)
+        for _ in range(5):
+            recs: list[FootForce | Imu] = []
+            for k in range(int(rng.integers(0, 12))):
+                if rng.random() < 0.2:
+                    recs.append(Imu(k, "imu_link", None, np.zeros(3), np.zeros(3)))
+                else:
+                    leg = LEG_NAMES[int(rng.integers(0, 6))] if rng.random() < 0.95 else "XX"
+                    recs.append(FootForce(k, leg, np.array([0.0, 0.0, rng.choice([5.0, 30.0])])))
+            before = (det.stance.copy(), det._run_on.copy(), det._run_off.copy())
+            end = after_last_liftoff(recs, det)
+            assert all(np.array_equal(a, b) for a, b in
+                       zip(before, (det.stance, det._run_on, det._run_off), strict=True))
+            # the reference: stance after each reading from the vectorised detector
+            cols = FootColumns()
+            pos = [i for i, r in enumerate(recs)
+                   if isinstance(r, FootForce) and r.leg in LEG_NAMES]
+            for i in pos:
+                cols.seq.append(i)
+                cols.leg.append(LEG_NAMES.index(recs[i].leg))
+                cols.force.append(recs[i].force_n)
+                cols.t.append(i)
+            prev = ref.stance.copy()
+            got = cols.detect(ref)
+            expected = 0
+            for i, leg, st in zip(pos, cols.leg, got.stance.tolist(), strict=True):
+                if prev[leg] and not st:
+                    expected = i + 1
+                prev[leg] = st
+            assert end == expected, trial
+            detect_contacts(cols, det)  # carry the state on, as the pipeline does

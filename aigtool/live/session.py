@@ -26,6 +26,7 @@ import numpy as np
 from aigtool.build import grid_kernels_cold, remember_latest, write_build
 from aigtool.config import Config
 from aigtool.errors import IngestError, OutputError
+from aigtool.fastpath import after_last_liftoff
 from aigtool.footholds import DecisionRecorder
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.ingest.order import CLOCK_RESTART_NS, OrderCounts, RecordOrder
@@ -299,7 +300,15 @@ class LiveSession:
         for r, (recv, picked) in items:
             if isinstance(r, FootForce):
                 feet_arrival[r.t_ns] = (recv, picked, start)
-        self.pipe.feed(recs)
+        # The decisions first: records after the frame's last lift-off (rays of the next
+        # frames, when the loop fell behind) are a second feed, after the decisions' lines
+        # are out. Any cut of the records gives the same map and decisions (docs/pipeline.md).
+        cut = after_last_liftoff(recs, self.pipe.contacts)
+        if 0 < cut < len(recs):
+            self.pipe.feed(recs[:cut])
+            self.pipe.feed(recs[cut:])
+        else:
+            self.pipe.feed(recs)
         done = time.monotonic_ns()
         # The newest records wait for a later one (the order rule); at the end of the session
         # they are applied when it stops, which says nothing about the latency.
