@@ -96,7 +96,8 @@ class _Stages:
         for module, owner_name, attr, label in STAGES:
             mod = importlib.import_module(module)
             owner = getattr(mod, owner_name) if owner_name else mod
-            setattr(owner, attr, self._timed(getattr(owner, attr), label))
+            if hasattr(owner, attr):  # another checkout may lack a stage
+                setattr(owner, attr, self._timed(getattr(owner, attr), label))
 
     def _timed(self, fn: Any, label: str) -> Any:
         turn = self.turn
