@@ -93,21 +93,23 @@ def edge_factors(elevation_m: npt.ArrayLike) -> F64:
     (docs/footholds.md).
     """
     e = np.asarray(elevation_m, dtype=np.float64)
-    pad = np.pad(e, 1, constant_values=np.nan)
     n, m = e.shape
-    jump = np.zeros(e.shape, dtype=np.bool_)
-    hi = np.where(np.isfinite(e), e, -np.inf)
-    lo = np.where(np.isfinite(e), e, np.inf)
-    for di in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            if di or dj:
-                nb = pad[1 + di:1 + di + n, 1 + dj:1 + dj + m]
-                with np.errstate(invalid="ignore"):
-                    jump |= np.abs(nb - e) > EDGE_JUMP_M
-                hi = np.fmax(hi, nb)
-                lo = np.fmin(lo, nb)
+    # The eight neighbours and the cell itself as one strided view of the NaN-padded map
+    # (the centre's own difference is 0 or NaN, never a jump): a few numpy calls instead of
+    # forty, since this runs before every step.
+    pad = np.full((n + 2, m + 2), np.nan)
+    pad[1:-1, 1:-1] = e
+    s0, s1 = pad.strides
+    around = np.ndarray((3, 3, n, m), np.float64, pad, 0, (s0, s1, s0, s1))
+    with np.errstate(invalid="ignore"):
+        jump = (np.abs(around - e) > EDGE_JUMP_M).any(axis=(0, 1))
     if EDGE_RULE == "range":
-        jump |= np.isfinite(e) & (hi - lo > EDGE_JUMP_M)
+        # fmax/fmin skip NaN (undefined neighbours); a defined cell's own value is finite.
+        flat = around.reshape(9, n, m)
+        hi = np.fmax.reduce(flat, axis=0)
+        lo = np.fmin.reduce(flat, axis=0)
+        with np.errstate(invalid="ignore"):
+            jump |= np.isfinite(e) & (hi - lo > EDGE_JUMP_M)
     return np.where(jump, EDGE_FACTOR, 1.0)
 
 
@@ -195,15 +197,31 @@ def choose(elevation_m: npt.ArrayLike, credibility: npt.ArrayLike, distance_m: n
         reach = defined & np.asarray(within, dtype=np.bool_)
         if reach.any():
             defined = reach
-    score = np.where(defined, np.nan_to_num(cred, nan=0.0) * weight, -np.inf)
+    if not np.isfinite(cred).all():
+        cred = np.nan_to_num(cred, nan=0.0)
+    score = np.where(defined, cred * weight, -np.inf)
     if not defined.any():
         return Choice(None, score)
-    flat_index = np.arange(elev.size)
+    return Choice(divmod(_best_cell(score.ravel(), dist.ravel()), elev.shape[1]), score)
+
+
+def _best_cell(score: F64, dist: F64) -> int:
+    """Return the flat index of the highest score, ties to the nearest, then to the lower index.
+
+    The order of ``np.lexsort((index, dist, -score))[0]``, found by comparisons alone (a
+    tenth of the sort's cost on a foot map); where a NaN takes part (lexsort puts them last,
+    comparisons find nothing) by the sort itself.
+    """
+    top = np.flatnonzero(score == score.max())
+    if top.size == 1:
+        return int(top[0])
+    if top.size:
+        d = dist[top]
+        nearest = np.flatnonzero(d == d.min())
+        if nearest.size:
+            return int(top[nearest[0]])
     # lexsort: last key first -- highest score, then nearest, then lower index.
-    order = np.lexsort((flat_index, dist.ravel(), -score.ravel()))
-    best = int(order[0])
-    i, j = divmod(best, elev.shape[1])
-    return Choice((i, j), score)
+    return int(np.lexsort((np.arange(score.size), dist, -score))[0])
 
 
 @dataclass(frozen=True)
@@ -294,25 +312,30 @@ def decide(fmap: FootMap, nominal_m: npt.ArrayLike, *, cred_min: float, k_l: str
     p_v = np.asarray(nominal_m, dtype=np.float64)
     if p_v.shape != (3,):
         raise ValueError(f"nominal_m must be (x, y, z), got shape {p_v.shape}")
-    centres = fmap.centres_xy_m
-    dist = np.hypot(centres[..., 0] - p_v[0], centres[..., 1] - p_v[1])
-    cred_l = map_credibility(fmap.credibility, fmap.defined)
+    # The cell centres as fmap.centres_xy_m gives them, x by row and y by column: the same
+    # floats, without the (n, n, 2) array (this runs before every step).
+    o = np.asarray(fmap.origin_xy_m, dtype=np.float64)
+    k = (np.arange(fmap.n, dtype=np.float64) + 0.5) * fmap.cell_m
+    cx, cy = o[0] + k, o[1] + k
+    dist = np.hypot((cx - p_v[0])[:, None], (cy - p_v[1])[None, :])
+    defined = fmap.defined
+    cred_l = map_credibility(fmap.credibility, defined)
     ws = (np.full(2, np.nan) if workspace_xy_m is None
           else np.asarray(workspace_xy_m, dtype=np.float64).reshape(2).copy())
     within = None
     if k_l == "edge" and workspace_m > 0.0 and np.isfinite(ws).all():
-        within = np.hypot(centres[..., 0] - ws[0], centres[..., 1] - ws[1]) <= workspace_m
+        within = np.hypot((cx - ws[0])[:, None], (cy - ws[1])[None, :]) <= workspace_m
     choice = choose(fmap.elevation_m, fmap.credibility, dist, k_l, within)
     if choice.cell is None:
         chosen = np.full(3, np.nan)
     else:
         i, j = choice.cell
-        chosen = np.array([centres[i, j, 0], centres[i, j, 1], fmap.elevation_m[i, j]])
+        chosen = np.array([cx[i], cy[j], fmap.elevation_m[i, j]])
         if k_l == "edge":
             chosen[:2] += aim_offset(fmap.elevation_m, (i, j), fmap.cell_m)
     return Decision(index=int(index), t_ns=int(t_ns), leg=str(leg), nominal_m=p_v.copy(),
                     chosen_m=chosen, cred_l=cred_l, scan_request=bool(cred_l <= cred_min),
-                    n_defined=int(fmap.defined.sum()), n_cells=int(fmap.elevation_m.size),
+                    n_defined=int(defined.sum()), n_cells=int(fmap.elevation_m.size),
                     chosen_cell=choice.cell, foot_map=fmap,
                     step_xy_m=np.asarray(step_xy_m, dtype=np.float64).copy(),
                     workspace_xy_m=ws)
