@@ -26,6 +26,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from aigtool.robot.tiltbias import TILT_STATE_SIZE, tilt_offset_update
+
 F64 = NDArray[np.float64]
 
 COMPLEMENTARY_ALPHA_PER_S = 0.35
@@ -43,10 +45,12 @@ began: a few encoder steps at the length of a leg."""
 
 @numba.njit(cache=True)
 def _attitude_kernel(t_ns: NDArray[np.int64], gyro: F64, accel: F64, rest_rp: F64,
-                     tilt_max: float, state: F64, out_rp: F64) -> None:  # pragma: no cover
+                     plane_rp: F64, tilt_max: float, state: F64, offset: F64,
+                     out_rp: F64) -> None:  # pragma: no cover
     # state: [have, t_last_ns, roll, pitch, calibration (0 none yet, 1 collecting, 2 over),
     #         rest samples, t_rest_start_ns, gyro sum (3), accel sum (3), rest roll, pitch sums,
-    #         gyro bias (3), accel bias (3), t_rest_end_ns, accelerometer calibrated (0/1)]
+    #         gyro bias (3), accel bias (3), t_rest_end_ns, accelerometer calibrated (0/1)];
+    # offset: the walking estimate of the accelerometer's tilt offset (aigtool/robot/tiltbias.py)
     for i in range(t_ns.shape[0]):
         at_rest = not (math.isnan(rest_rp[i, 0]) or math.isnan(rest_rp[i, 1]))
         if at_rest and state[4] < 2.0:
@@ -91,6 +95,13 @@ def _attitude_kernel(t_ns: NDArray[np.int64], gyro: F64, accel: F64, rest_rp: F6
         gz = gyro[i, 2] - state[17]
         roll_a = math.atan2(ay, az)
         pitch_a = math.atan2(-ax, math.sqrt(ay * ay + az * az))
+        if state[4] == 2.0 and state[22] == 0.0:
+            # after a rest that left the accelerometer uncalibrated: the median difference to
+            # the stance feet's plane while walking is its bias's tilt
+            if not (math.isnan(plane_rp[i, 0]) or math.isnan(plane_rp[i, 1])):
+                tilt_offset_update(offset, roll_a - plane_rp[i, 0], pitch_a - plane_rp[i, 1])
+            roll_a -= offset[1]
+            pitch_a -= offset[2]
         if state[0] == 0.0:
             roll, pitch = roll_a, pitch_a
             state[0] = 1.0
@@ -137,6 +148,7 @@ class ImuAttitude:
     mount_rotation: F64 = field(default_factory=lambda: np.eye(3))
     rest_tilt_max_rad: float = 0.02
     _state: F64 = field(default_factory=lambda: np.zeros(23))
+    _tilt: F64 = field(default_factory=lambda: np.zeros(TILT_STATE_SIZE))
 
     @property
     def gyro_bias_rps(self) -> F64:
@@ -154,22 +166,32 @@ class ImuAttitude:
         done = self._state[4] == 2.0 and (self._state[21] - self._state[6]) * 1e-9 >= REST_MIN_S
         return bool(done), bool(self._state[22] == 1.0)
 
+    @property
+    def walking_tilt_offset_rad(self) -> F64:
+        """Return the roll and pitch offset of the accelerometer estimated while walking.
+
+        Zero unless a rest left the accelerometer uncalibrated and enough walking samples came
+        after it (:mod:`aigtool.robot.tiltbias`).
+        """
+        return self._tilt[1:3].copy()
+
     def update(self, t_ns: NDArray[np.int64], gyro_rps: F64, accel_mps2: F64,
-               rest_rp_rad: F64 | None = None) -> F64:
+               rest_rp_rad: F64 | None = None, plane_rp_rad: F64 | None = None) -> F64:
         """Return roll and pitch (N, 2) in radians after each of N IMU samples (frame base_link).
 
         `rest_rp_rad` (N, 2): the feet's roll and pitch where the robot stands still at the
-        start of the log, NaN elsewhere; None: no rest calibration.
+        start of the log, NaN elsewhere; None: no rest calibration. `plane_rp_rad` (N, 2): the
+        stance feet's roll and pitch on level ground (:func:`~aigtool.robot.tiltbias.
+        stance_plane_rp`) at each sample, NaN where they span no plane; None: not known.
         """
         g = np.ascontiguousarray(gyro_rps @ self.mount_rotation.T, dtype=np.float64)
         a = np.ascontiguousarray(accel_mps2 @ self.mount_rotation.T, dtype=np.float64)
-        if rest_rp_rad is None:
-            rest = np.full((len(t_ns), 2), np.nan)
-        else:
-            rest = np.ascontiguousarray(rest_rp_rad, dtype=np.float64)
+        rest, plane = (np.full((len(t_ns), 2), np.nan) if x is None
+                       else np.ascontiguousarray(x, dtype=np.float64)
+                       for x in (rest_rp_rad, plane_rp_rad))
         out = np.empty((len(t_ns), 2))
-        _attitude_kernel(np.ascontiguousarray(t_ns, dtype=np.int64), g, a, rest,
-                         float(self.rest_tilt_max_rad), self._state, out)
+        _attitude_kernel(np.ascontiguousarray(t_ns, dtype=np.int64), g, a, rest, plane,
+                         float(self.rest_tilt_max_rad), self._state, self._tilt, out)
         return out
 
 

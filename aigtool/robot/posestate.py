@@ -22,6 +22,7 @@ from aigtool.config import LEG_NAMES, PoseConfig
 from aigtool.robot.observe import motion_status, speed_mps
 from aigtool.robot.pose import ImuAttitude, LegOdometry, RestDetector
 from aigtool.robot.tf import TfTree
+from aigtool.robot.tiltbias import stance_plane_rp
 
 __all__ = ["POSE_SOURCES", "ContactSamples", "ImuSamples", "LegSamples", "PoseSamples",
            "PoseState", "SegmentPoses"]
@@ -127,6 +128,7 @@ class PoseState:
         self._motion = 0.0
         self._rp = np.full(2, np.nan)
         self._rest_rp = np.full(2, np.nan)  # the rest attitude at the latest joint sample
+        self._plane_rp = np.full(2, np.nan)  # the stance feet's attitude there
         self._attitude = ImuAttitude(rest_tilt_max_rad=pose.rest_tilt_max_rad)
         self._imu_mount_set = False
         self._odometry = LegOdometry()
@@ -205,11 +207,16 @@ class PoseState:
         # the feet's attitude where the robot stands still at the start (IMU calibration)
         rest_js = (self._rest.update(legs.feet_b, stance_js) if self.calibrate_at_rest
                    else np.full((len(legs.seq), 2), np.nan))
+        # the stance feet's attitude on level ground (the accelerometer's tilt while walking)
+        plane_js = stance_plane_rp(legs.feet_b, stance_js)
         if imu is not None:
             k = np.searchsorted(legs.seq, imu.seq, side="left") - 1
-            rest_imu = np.where((k >= 0)[:, None], rest_js[np.maximum(k, 0)]
-                                if len(rest_js) else self._rest_rp, self._rest_rp)
-            rp_imu = self._attitude.update(imu.t_ns, imu.gyro_rps, imu.accel_mps2, rest_imu)
+            rest_imu, plane_imu = (np.where((k >= 0)[:, None], js[np.maximum(k, 0)]
+                                            if len(js) else carried, carried)
+                                   for js, carried in ((rest_js, self._rest_rp),
+                                                       (plane_js, self._plane_rp)))
+            rp_imu = self._attitude.update(imu.t_ns, imu.gyro_rps, imu.accel_mps2, rest_imu,
+                                           plane_imu)
             j = np.searchsorted(imu.seq, legs.seq, side="left") - 1
             rp = np.where((j >= 0)[:, None], rp_imu[np.maximum(j, 0)], self._rp)
             self._rp = rp_imu[-1].copy()
@@ -217,6 +224,7 @@ class PoseState:
             rp = np.repeat(self._rp[None], len(legs.seq), 0)
         if len(rest_js):
             self._rest_rp = rest_js[-1].copy()
+            self._plane_rp = plane_js[-1].copy()
         poses = self._odometry.update(legs.feet_b, stance_js, rp)
         return PoseSamples(legs.seq, legs.t_ns, poses)
 
