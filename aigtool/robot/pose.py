@@ -26,7 +26,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from aigtool.robot.tiltbias import TILT_STATE_SIZE, tilt_offset_update
+from aigtool.robot.tiltbias import new_tilt_state, tilt_offset_update
+from aigtool.robot.transforms import matrix_to_rpy, rpy_to_matrix
 
 F64 = NDArray[np.float64]
 
@@ -46,11 +47,12 @@ began: a few encoder steps at the length of a leg."""
 @numba.njit(cache=True)
 def _attitude_kernel(t_ns: NDArray[np.int64], gyro: F64, accel: F64, rest_rp: F64,
                      plane_rp: F64, tilt_max: float, state: F64, offset: F64,
-                     out_rp: F64) -> None:  # pragma: no cover
+                     out_rp: F64, out_relevel: F64) -> None:  # pragma: no cover
     # state: [have, t_last_ns, roll, pitch, calibration (0 none yet, 1 collecting, 2 over),
     #         rest samples, t_rest_start_ns, gyro sum (3), accel sum (3), rest roll, pitch sums,
     #         gyro bias (3), accel bias (3), t_rest_end_ns, accelerometer calibrated (0/1)];
-    # offset: the walking estimate of the accelerometer's tilt offset (aigtool/robot/tiltbias.py)
+    # offset: the walking estimate of the accelerometer's tilt offset (aigtool/robot/tiltbias.py);
+    # out_relevel: the offset where it first acts (the attitude jumps by it there), NaN elsewhere
     for i in range(t_ns.shape[0]):
         at_rest = not (math.isnan(rest_rp[i, 0]) or math.isnan(rest_rp[i, 1]))
         if at_rest and state[4] < 2.0:
@@ -87,6 +89,10 @@ def _attitude_kernel(t_ns: NDArray[np.int64], gyro: F64, accel: F64, rest_rp: F6
                     state[22] = 1.0
                     state[2] = r0
                     state[3] = p0
+                elif g > 0.0:  # a candidate bias: walking on level ground will tell
+                    offset[4] = 0.0
+                    offset[5] = math.atan2(am[1], am[2]) - r0
+                    offset[6] = math.atan2(-am[0], math.sqrt(am[1] ** 2 + am[2] ** 2)) - p0
         ax = accel[i, 0] - state[18]
         ay = accel[i, 1] - state[19]
         az = accel[i, 2] - state[20]
@@ -98,8 +104,12 @@ def _attitude_kernel(t_ns: NDArray[np.int64], gyro: F64, accel: F64, rest_rp: F6
         if state[4] == 2.0 and state[22] == 0.0:
             # after a rest that left the accelerometer uncalibrated: the median difference to
             # the stance feet's plane while walking is its bias's tilt
-            if not (math.isnan(plane_rp[i, 0]) or math.isnan(plane_rp[i, 1])):
-                tilt_offset_update(offset, roll_a - plane_rp[i, 0], pitch_a - plane_rp[i, 1])
+            if not (math.isnan(plane_rp[i, 0]) or math.isnan(plane_rp[i, 1])) and \
+                    tilt_offset_update(offset, roll_a - plane_rp[i, 0], pitch_a - plane_rp[i, 1]):
+                # accepted: the filter restarts from the corrected attitude, the legs relevel
+                out_relevel[i, 0], out_relevel[i, 1] = offset[1], offset[2]
+                state[2] -= offset[1]
+                state[3] -= offset[2]
             roll_a -= offset[1]
             pitch_a -= offset[2]
         if state[0] == 0.0:
@@ -148,7 +158,10 @@ class ImuAttitude:
     mount_rotation: F64 = field(default_factory=lambda: np.eye(3))
     rest_tilt_max_rad: float = 0.02
     _state: F64 = field(default_factory=lambda: np.zeros(23))
-    _tilt: F64 = field(default_factory=lambda: np.zeros(TILT_STATE_SIZE))
+    _tilt: F64 = field(default_factory=new_tilt_state)
+    relevel_rad: F64 = field(default_factory=lambda: np.zeros((0, 2)))
+    """After :meth:`update`: per sample, the roll and pitch offset where the walking estimate
+    first acts (the attitude jumps by minus it there), NaN elsewhere."""
 
     @property
     def gyro_bias_rps(self) -> F64:
@@ -190,8 +203,10 @@ class ImuAttitude:
                        else np.ascontiguousarray(x, dtype=np.float64)
                        for x in (rest_rp_rad, plane_rp_rad))
         out = np.empty((len(t_ns), 2))
+        self.relevel_rad = np.full((len(t_ns), 2), np.nan)
         _attitude_kernel(np.ascontiguousarray(t_ns, dtype=np.int64), g, a, rest, plane,
-                         float(self.rest_tilt_max_rad), self._state, self._tilt, out)
+                         float(self.rest_tilt_max_rad), self._state, self._tilt, out,
+                         self.relevel_rad)
         return out
 
 
@@ -404,7 +419,10 @@ class LegOdometry:
     """Body pose in the world from stance feet held fixed (state carried between calls).
 
     The world origin is the body's start: x = y = 0, yaw 0, and z such that the lowest stance
-    foot of the first sample stands at z = 0 (the ground the robot starts on).
+    foot of the first sample stands at z = 0 (the ground the robot starts on). When the
+    attitude turns out to have been off by a known tilt (the accelerometer's offset found while
+    walking, :mod:`aigtool.robot.tiltbias`), :meth:`relevel` sets that origin and the anchored
+    feet as the corrected attitude would have.
     """
 
     n_legs: int = 6
@@ -414,8 +432,12 @@ class LegOdometry:
     anchored: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(6, dtype=np.bool_))
     yaw: F64 = field(default_factory=lambda: np.zeros(1))
     step: F64 = field(default_factory=lambda: np.zeros(3))
+    first_feet: F64 | None = None  # the soles and the attitude that set the origin
+    first_loaded: NDArray[np.bool_] | None = None
+    first_rp: F64 = field(default_factory=lambda: np.full(2, np.nan))  # NaN: set level
 
-    def update(self, feet_b_m: F64, stance: NDArray[np.bool_], rp_rad: F64) -> F64:
+    def update(self, feet_b_m: F64, stance: NDArray[np.bool_], rp_rad: F64,
+               relevel_rad: F64 | None = None) -> F64:
         """Return body poses (N, 4, 4) in the world for N joint samples.
 
         Parameters
@@ -426,6 +448,9 @@ class LegOdometry:
             Which feet are loaded (force above the contact threshold) at each sample.
         rp_rad : ndarray, shape (N, 2)
             IMU roll and pitch at each sample; NaN where there is no IMU.
+        relevel_rad : ndarray, shape (N, 2), optional
+            Where not NaN, the roll and pitch by which `rp_rad` was found too large up to this
+            sample: :meth:`relevel` runs before the sample.
         """
         feet = np.ascontiguousarray(feet_b_m, dtype=np.float64)
         st = np.ascontiguousarray(stance, dtype=np.bool_)
@@ -435,11 +460,48 @@ class LegOdometry:
             r0 = np.eye(3)
             if not np.isnan(rp[0]).any():
                 r0 = _rot_rp(float(rp[0, 0]), float(rp[0, 1]))
+                self.first_rp = rp[0].copy()
             down = feet[0] @ r0.T
             loaded = st[0] if st[0].any() else np.ones(self.n_legs, dtype=np.bool_)
+            self.first_feet, self.first_loaded = feet[0].copy(), loaded.copy()
             self.pose[:3, :3] = r0
             self.pose[:3, 3] = (0.0, 0.0, -float(down[loaded, 2].min()))
         out = np.empty((len(feet), 4, 4))
-        _leg_odometry_kernel(feet, st, rp, self.pose, self.anchors, self.anchored, self.yaw,
-                             self.step, out)
+        cuts = [] if relevel_rad is None else np.flatnonzero(~np.isnan(relevel_rad[:, 0]))
+        start = 0
+        for stop in [*cuts.tolist(), len(feet)] if len(cuts) else [len(feet)]:
+            if stop > start:
+                _leg_odometry_kernel(feet[start:stop], st[start:stop], rp[start:stop],
+                                     self.pose, self.anchors, self.anchored, self.yaw,
+                                     self.step, out[start:stop])
+            if stop < len(feet):
+                assert relevel_rad is not None
+                self.relevel(relevel_rad[stop])
+            start = stop
         return out
+
+    def relevel(self, delta_rp_rad: F64) -> None:
+        """Correct the attitude so far by minus `delta_rp_rad` (roll, pitch); return None.
+
+        The body keeps its place; its rotation and the anchored feet turn about it, and the
+        world's height moves to where the first sample's lowest foot stands under the corrected
+        attitude, as if the attitude had been right from the start.
+        """
+        if self.first_feet is None or self.first_loaded is None:
+            return
+        d = np.asarray(delta_rp_rad, dtype=np.float64)
+        dz = 0.0
+        if not np.isnan(self.first_rp).any():  # the origin came from the IMU's attitude
+            q0 = self.first_feet[self.first_loaded]
+            r_old = rpy_to_matrix([self.first_rp[0], self.first_rp[1], 0.0])
+            r_new = rpy_to_matrix([self.first_rp[0] - d[0], self.first_rp[1] - d[1], 0.0])
+            dz = float((q0 @ r_old.T)[:, 2].min() - (q0 @ r_new.T)[:, 2].min())
+        roll, pitch, yaw = matrix_to_rpy(self.pose[:3, :3])
+        rot = rpy_to_matrix([roll - d[0], pitch - d[1], yaw])
+        turn = rot @ self.pose[:3, :3].T
+        t = self.pose[:3, 3].copy()
+        sel = self.anchored
+        self.anchors[sel] = t + (self.anchors[sel] - t) @ turn.T
+        self.anchors[sel, 2] += dz
+        self.pose[:3, :3] = rot
+        self.pose[2, 3] += dz

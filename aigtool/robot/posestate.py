@@ -129,6 +129,7 @@ class PoseState:
         self._rp = np.full(2, np.nan)
         self._rest_rp = np.full(2, np.nan)  # the rest attitude at the latest joint sample
         self._plane_rp = np.full(2, np.nan)  # the stance feet's attitude there
+        self._relevel = np.full(2, np.nan)  # a relevel after the latest joint sample
         self._attitude = ImuAttitude(rest_tilt_max_rad=pose.rest_tilt_max_rad)
         self._imu_mount_set = False
         self._odometry = LegOdometry()
@@ -225,8 +226,29 @@ class PoseState:
         if len(rest_js):
             self._rest_rp = rest_js[-1].copy()
             self._plane_rp = plane_js[-1].copy()
-        poses = self._odometry.update(legs.feet_b, stance_js, rp)
+        poses = self._odometry.update(legs.feet_b, stance_js, rp, self._relevel_js(legs, imu))
         return PoseSamples(legs.seq, legs.t_ns, poses)
+
+    def _relevel_js(self, legs: LegSamples, imu: ImuSamples | None) -> F64:
+        """Return per joint sample the attitude correction found since the previous one.
+
+        The IMU sample where the walking estimate of the accelerometer's tilt first acts
+        (:attr:`ImuAttitude.relevel_rad`) relevels the leg odometry before the next joint
+        sample, which may come in a later segment (it is then carried).
+        """
+        out = np.full((len(legs.seq), 2), np.nan)
+        if imu is not None:
+            for k in np.flatnonzero(~np.isnan(self._attitude.relevel_rad[:, 0])):
+                j = int(np.searchsorted(legs.seq, imu.seq[k], side="right"))
+                if j < len(legs.seq):
+                    out[j] = self._attitude.relevel_rad[k]
+                else:
+                    self._relevel = self._attitude.relevel_rad[k].copy()
+        if len(legs.seq) and not np.isnan(self._relevel[0]):
+            if np.isnan(out[0, 0]):
+                out[0] = self._relevel
+            self._relevel = np.full(2, np.nan)
+        return out
 
     def advance(self, samples: PoseSamples) -> SegmentPoses:
         """Return the segment's poses with their motion status; extend the trajectory."""

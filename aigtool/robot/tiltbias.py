@@ -6,11 +6,13 @@ attitude the feet give on level ground; a larger difference could be a sloping s
 a large bias, so it is left alone there. A bias is fixed in the body, a slope is not: once the
 robot walks, the difference between the accelerometer's roll and pitch and those of the plane
 through the stance feet (taken as level ground) is the bias wherever the feet stand on level
-ground, and scatters where they stand on steps or slopes. Its **median** over the walk is
-therefore the tilt the bias gives, as long as the feet stand on level ground at least half the
-time (a floor with steps, treads of stairs, uneven ground that is level on average); steps up
-and down, and the feet's 3-5 mrad calibration tilt, move it little (docs/robot.md, "IMU
-biases beyond the rest calibration").
+ground, and scatters where they stand on steps, slopes or uneven ground. So the difference the
+rest found is kept as a candidate; if at least half of the first
+:data:`TILT_DECIDE_SAMPLES` walking samples agree with it (within :data:`TILT_GATE_RAD`), the
+ground the robot started on was level ground that recurs, and the candidate is the bias: from
+then on the tilt offset is the median of the agreeing samples (steps and slopes fall outside
+the gate and do not move it). Otherwise the start was sloping or uneven ground, and the
+accelerometer is left as it is (docs/robot.md, "IMU biases beyond the rest calibration").
 
 The median comes from a fixed histogram carried in a state array, so feeding the samples in
 one piece or one by one gives the same estimate, bit for bit.
@@ -30,10 +32,18 @@ TILT_BIN_RAD = 0.0005
 """Width of a histogram bin of the tilt difference: a tenth of the feet's calibration tilt."""
 TILT_BINS = 1000
 """Bins per axis: differences of +-0.25 rad (a bias of 2.4 m/s^2); larger ones count at the edge."""
-TILT_MIN_SAMPLES = 50
-"""The estimate acts once this many walking samples are in (one second at 50 Hz)."""
-TILT_STATE_SIZE = 3 + 2 * TILT_BINS
-"""The state: samples, roll offset, pitch offset, roll histogram, pitch histogram."""
+TILT_GATE_RAD = 0.010
+"""A walking sample agrees with the rest when its tilt difference lies this close to the rest's
+on both axes: the scatter of a walk on a floor is +-4 mrad (gait jolts, the tripods'
+calibration tilts)."""
+TILT_DECIDE_SAMPLES = 150
+"""The decision falls after this many walking samples (three seconds at 50 Hz)."""
+TILT_AGREE_MIN = 0.5
+"""The rest's difference is taken as the bias when at least this share of them agrees."""
+TILT_STATE_SIZE = 8 + 2 * TILT_BINS
+"""The state: walking samples, roll offset, pitch offset, agreeing samples, decision (0 none
+yet, 1 bias, -1 ground; NaN no candidate), the rest's roll and pitch difference, spare, then the
+roll and pitch histograms of the agreeing samples."""
 
 _MIN_PLANE_DET = 1e-4
 """Below this determinant of the plane fit's normal equations (m^4 for metres) the stance feet
@@ -83,18 +93,34 @@ def _median_of_bins(state: F64, first: int, count: float) -> float:  # pragma: n
 
 
 @numba.njit(inline="always")  # part of the attitude kernel: no call, no cache of its own
-def tilt_offset_update(state: F64, d_roll: float, d_pitch: float) -> None:  # pragma: no cover
+def tilt_offset_update(state: F64, d_roll: float, d_pitch: float) -> bool:  # pragma: no cover
     """Add one walking sample's tilt difference (accelerometer minus stance feet) to `state`.
 
-    Updates the roll and pitch offsets (``state[1]``, ``state[2]``) to the medians once
-    :data:`TILT_MIN_SAMPLES` are in.
+    Returns True at the sample where the rest's difference is accepted as the bias (the offset
+    starts to act there). Once accepted, the offsets (``state[1]``, ``state[2]``) are the
+    medians of the agreeing samples; a rejected or absent candidate leaves them at zero.
     """
-    for axis in range(2):
-        d = d_roll if axis == 0 else d_pitch
-        b = int(math.floor(d / TILT_BIN_RAD + 0.5 * TILT_BINS))
-        b = min(max(b, 0), TILT_BINS - 1)
-        state[3 + axis * TILT_BINS + b] += 1.0
+    if not state[4] >= 0.0:  # no candidate, or rejected
+        return False
     state[0] += 1.0
-    if state[0] >= TILT_MIN_SAMPLES:
-        state[1] = _median_of_bins(state, 3, state[0])
-        state[2] = _median_of_bins(state, 3 + TILT_BINS, state[0])
+    if abs(d_roll - state[5]) <= TILT_GATE_RAD and abs(d_pitch - state[6]) <= TILT_GATE_RAD:
+        state[3] += 1.0
+        for axis in range(2):
+            d = d_roll if axis == 0 else d_pitch
+            b = int(math.floor(d / TILT_BIN_RAD + 0.5 * TILT_BINS))
+            state[8 + axis * TILT_BINS + min(max(b, 0), TILT_BINS - 1)] += 1.0
+    accepted = False
+    if state[4] == 0.0 and state[0] >= TILT_DECIDE_SAMPLES:
+        accepted = state[3] >= TILT_AGREE_MIN * state[0]
+        state[4] = 1.0 if accepted else -1.0
+    if state[4] == 1.0:
+        state[1] = _median_of_bins(state, 8, state[3])
+        state[2] = _median_of_bins(state, 8 + TILT_BINS, state[3])
+    return accepted
+
+
+def new_tilt_state() -> F64:
+    """Return the state of the walking estimate before any rest: no candidate, no offset."""
+    state = np.zeros(TILT_STATE_SIZE)
+    state[4] = np.nan
+    return state
