@@ -10,8 +10,8 @@ rotation. A leg that touches down gets its anchor from the pose at that moment; 
 instantaneous exchange of supporting feet the body moves on by its last displacement.
 
 The IMU's biases are calibrated while the robot stands still on all feet at the start of the
-log (:class:`RestDetector`, :class:`ImuAttitude`): the ground it starts on is taken as level,
-as the world's origin is taken at its height (docs/robot.md).
+log (:class:`RestDetector`, :class:`aigtool.robot.attitude.ImuAttitude`): the ground it starts
+on is taken as level, as the world's origin is taken at its height (docs/robot.md).
 
 All kernels run over arrays of samples and carry their state between calls, so feeding a log in
 one piece or frame by frame gives the same poses.
@@ -26,188 +26,15 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from aigtool.robot.tiltbias import new_tilt_state, tilt_offset_update
+# re-exported: the attitude is part of the pose estimate (tests, aigtool/build.py's kernels)
+from aigtool.robot.attitude import ImuAttitude, _attitude_kernel  # noqa: F401
 from aigtool.robot.transforms import matrix_to_rpy, rpy_to_matrix
 
 F64 = NDArray[np.float64]
 
-COMPLEMENTARY_ALPHA_PER_S = 0.35
-"""Share of the gyro-propagated attitude kept after one second (the accelerometer pulls the
-rest towards gravity); short enough to follow slopes, long enough to ignore step jolts."""
-
-
-REST_MIN_S = 0.5
-"""A rest shorter than this calibrates nothing: too few samples to average the sensors' noise."""
-
 REST_FOOT_TOL_M = 0.002
 """At rest no sole moves farther than this (in base_link) from where it stood when the rest
 began: a few encoder steps at the length of a leg."""
-
-
-@numba.njit(cache=True)
-def _attitude_kernel(t_ns: NDArray[np.int64], gyro: F64, accel: F64, rest_rp: F64,
-                     plane_rp: F64, tilt_max: float, state: F64, offset: F64,
-                     out_rp: F64, out_relevel: F64) -> None:  # pragma: no cover
-    # state: [have, t_last_ns, roll, pitch, calibration (0 none yet, 1 collecting, 2 over),
-    #         rest samples, t_rest_start_ns, gyro sum (3), accel sum (3), rest roll, pitch sums,
-    #         gyro bias (3), accel bias (3), t_rest_end_ns, accelerometer calibrated (0/1)];
-    # offset: the walking estimate of the accelerometer's tilt offset (aigtool/robot/tiltbias.py);
-    # out_relevel: the offset where it first acts (the attitude jumps by it there), NaN elsewhere
-    for i in range(t_ns.shape[0]):
-        at_rest = not (math.isnan(rest_rp[i, 0]) or math.isnan(rest_rp[i, 1]))
-        if at_rest and state[4] < 2.0:
-            # standing still: sum the sensors (their means give the biases when the rest ends)
-            if state[4] == 0.0:
-                state[4] = 1.0
-                state[6] = t_ns[i]
-            state[5] += 1.0
-            for c in range(3):
-                state[7 + c] += gyro[i, c]
-                state[10 + c] += accel[i, c]
-            state[13] += rest_rp[i, 0]
-            state[14] += rest_rp[i, 1]
-            state[21] = t_ns[i]
-        elif state[4] == 1.0:
-            state[4] = 2.0
-            n = state[5]
-            if (state[21] - state[6]) * 1e-9 >= REST_MIN_S:
-                # the gyro reads its bias at rest, on any ground
-                for c in range(3):
-                    state[15 + c] = state[7 + c] / n
-                # gravity as the accelerometer should have seen it at the feet's attitude on
-                # level ground; a larger tilt than a bias can explain means a sloping ground
-                r0, p0 = state[13] / n, state[14] / n
-                am = np.array([state[10] / n, state[11] / n, state[12] / n])
-                g = math.sqrt(am[0] * am[0] + am[1] * am[1] + am[2] * am[2])
-                up = np.array([-math.sin(p0), math.cos(p0) * math.sin(r0),
-                               math.cos(p0) * math.cos(r0)])
-                cos_tilt = (am[0] * up[0] + am[1] * up[1] + am[2] * up[2]) / max(g, 1e-12)
-                tilt = math.acos(min(1.0, max(-1.0, cos_tilt)))
-                if g > 0.0 and tilt <= tilt_max:
-                    for c in range(3):
-                        state[18 + c] = am[c] - g * up[c]
-                    state[22] = 1.0
-                    state[2] = r0
-                    state[3] = p0
-                elif g > 0.0:  # a candidate bias: walking on level ground will tell
-                    offset[4] = 0.0
-                    offset[5] = math.atan2(am[1], am[2]) - r0
-                    offset[6] = math.atan2(-am[0], math.sqrt(am[1] ** 2 + am[2] ** 2)) - p0
-        ax = accel[i, 0] - state[18]
-        ay = accel[i, 1] - state[19]
-        az = accel[i, 2] - state[20]
-        gx = gyro[i, 0] - state[15]
-        gy = gyro[i, 1] - state[16]
-        gz = gyro[i, 2] - state[17]
-        roll_a = math.atan2(ay, az)
-        pitch_a = math.atan2(-ax, math.sqrt(ay * ay + az * az))
-        if state[4] == 2.0 and state[22] == 0.0:
-            # after a rest that left the accelerometer uncalibrated: the median difference to
-            # the stance feet's plane while walking is its bias's tilt
-            if not (math.isnan(plane_rp[i, 0]) or math.isnan(plane_rp[i, 1])) and \
-                    tilt_offset_update(offset, roll_a - plane_rp[i, 0], pitch_a - plane_rp[i, 1]):
-                # accepted: the filter restarts from the corrected attitude, the legs relevel
-                out_relevel[i, 0], out_relevel[i, 1] = offset[1], offset[2]
-                state[2] -= offset[1]
-                state[3] -= offset[2]
-            roll_a -= offset[1]
-            pitch_a -= offset[2]
-        if state[0] == 0.0:
-            roll, pitch = roll_a, pitch_a
-            state[0] = 1.0
-        else:
-            dt = (t_ns[i] - state[1]) * 1e-9
-            if dt < 0.0:
-                dt = 0.0
-            if dt > 1.0:
-                dt = 1.0
-            # body rates to Euler rates (Z-Y-X), then the complementary blend
-            r, p = state[2], state[3]
-            cp = math.cos(p)
-            if abs(cp) < 1e-6:
-                cp = 1e-6
-            droll = gx + math.sin(r) * math.tan(p) * gy + math.cos(r) * math.tan(p) * gz
-            dpitch = math.cos(r) * gy - math.sin(r) * gz
-            keep = COMPLEMENTARY_ALPHA_PER_S ** dt
-            roll = keep * (r + droll * dt) + (1.0 - keep) * roll_a
-            pitch = keep * (p + dpitch * dt) + (1.0 - keep) * pitch_a
-        state[1] = t_ns[i]
-        state[2] = roll
-        state[3] = pitch
-        out_rp[i, 0] = roll
-        out_rp[i, 1] = pitch
-
-
-@dataclass
-class ImuAttitude:
-    """Roll and pitch of the body from accelerometer and gyro (complementary filter).
-
-    `mount_rotation` rotates IMU-frame vectors into base_link (from /tf_static or identity).
-
-    Calibration at rest: while the robot stands still at the start of the log (`rest_rp` given,
-    see :class:`RestDetector`) the samples are summed. When the rest ends, if it lasted at least
-    :data:`REST_MIN_S`: the mean gyro reading is the gyro's bias; and if the mean specific
-    force is within `rest_tilt_max_rad` of gravity at the attitude the feet give on level
-    ground, the difference is the accelerometer's bias and the attitude restarts from the
-    feet's. A larger difference than an accelerometer bias can explain means the ground is not
-    level: then only the gyro is calibrated. Both biases are subtracted from every later
-    sample. Only the accelerometer bias across gravity is observable this way, which is the
-    part that tilts the attitude.
-    """
-
-    mount_rotation: F64 = field(default_factory=lambda: np.eye(3))
-    rest_tilt_max_rad: float = 0.02
-    _state: F64 = field(default_factory=lambda: np.zeros(23))
-    _tilt: F64 = field(default_factory=new_tilt_state)
-    relevel_rad: F64 = field(default_factory=lambda: np.zeros((0, 2)))
-    """After :meth:`update`: per sample, the roll and pitch offset where the walking estimate
-    first acts (the attitude jumps by minus it there), NaN elsewhere."""
-
-    @property
-    def gyro_bias_rps(self) -> F64:
-        """Return the gyro bias found at rest (zero before or without a calibration), base_link."""
-        return self._state[15:18].copy()
-
-    @property
-    def accel_bias_mps2(self) -> F64:
-        """Return the accelerometer bias found at rest (zero before or without one), base_link."""
-        return self._state[18:21].copy()
-
-    @property
-    def calibrated(self) -> tuple[bool, bool]:
-        """Return whether the gyro and the accelerometer have been calibrated at rest."""
-        done = self._state[4] == 2.0 and (self._state[21] - self._state[6]) * 1e-9 >= REST_MIN_S
-        return bool(done), bool(self._state[22] == 1.0)
-
-    @property
-    def walking_tilt_offset_rad(self) -> F64:
-        """Return the roll and pitch offset of the accelerometer estimated while walking.
-
-        Zero unless a rest left the accelerometer uncalibrated and enough walking samples came
-        after it (:mod:`aigtool.robot.tiltbias`).
-        """
-        return self._tilt[1:3].copy()
-
-    def update(self, t_ns: NDArray[np.int64], gyro_rps: F64, accel_mps2: F64,
-               rest_rp_rad: F64 | None = None, plane_rp_rad: F64 | None = None) -> F64:
-        """Return roll and pitch (N, 2) in radians after each of N IMU samples (frame base_link).
-
-        `rest_rp_rad` (N, 2): the feet's roll and pitch where the robot stands still at the
-        start of the log, NaN elsewhere; None: no rest calibration. `plane_rp_rad` (N, 2): the
-        stance feet's roll and pitch on level ground (:func:`~aigtool.robot.tiltbias.
-        stance_plane_rp`) at each sample, NaN where they span no plane; None: not known.
-        """
-        g = np.ascontiguousarray(gyro_rps @ self.mount_rotation.T, dtype=np.float64)
-        a = np.ascontiguousarray(accel_mps2 @ self.mount_rotation.T, dtype=np.float64)
-        rest, plane = (np.full((len(t_ns), 2), np.nan) if x is None
-                       else np.ascontiguousarray(x, dtype=np.float64)
-                       for x in (rest_rp_rad, plane_rp_rad))
-        out = np.empty((len(t_ns), 2))
-        self.relevel_rad = np.full((len(t_ns), 2), np.nan)
-        _attitude_kernel(np.ascontiguousarray(t_ns, dtype=np.int64), g, a, rest, plane,
-                         float(self.rest_tilt_max_rad), self._state, self._tilt, out,
-                         self.relevel_rad)
-        return out
 
 
 def feet_plane_rp(feet_b_m: F64) -> tuple[float, float]:
@@ -483,9 +310,11 @@ class LegOdometry:
     def relevel(self, delta_rp_rad: F64) -> None:
         """Correct the attitude so far by minus `delta_rp_rad` (roll, pitch); return None.
 
-        The body keeps its place; its rotation and the anchored feet turn about it, and the
-        world's height moves to where the first sample's lowest foot stands under the corrected
-        attitude, as if the attitude had been right from the start.
+        The body keeps its place; its rotation and the anchored feet turn about it. Its height
+        loses what the tilt added over the walk so far (the feet's stroke seen under a tilted
+        body: the tilt times the distance, docs/robot.md), and moves to where the first
+        sample's lowest foot stands under the corrected attitude, as if the attitude had been
+        right from the start.
         """
         if self.first_feet is None or self.first_loaded is None:
             return
@@ -497,6 +326,13 @@ class LegOdometry:
             r_new = rpy_to_matrix([self.first_rp[0] - d[0], self.first_rp[1] - d[1], 0.0])
             dz = float((q0 @ r_old.T)[:, 2].min() - (q0 @ r_new.T)[:, 2].min())
         roll, pitch, yaw = matrix_to_rpy(self.pose[:3, :3])
+        # the height the tilt added while the feet carried the body back by the walk so far
+        # (body frame): roll d0 raises it by d0 per metre to the left, pitch d1 lowers it by
+        # d1 per metre ahead
+        walk = self.pose[:2, 3]
+        ahead = math.cos(yaw) * walk[0] + math.sin(yaw) * walk[1]
+        left = -math.sin(yaw) * walk[0] + math.cos(yaw) * walk[1]
+        dz += float(d[1] * ahead - d[0] * left)
         rot = rpy_to_matrix([roll - d[0], pitch - d[1], yaw])
         turn = rot @ self.pose[:3, :3].T
         t = self.pose[:3, 3].copy()

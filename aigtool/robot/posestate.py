@@ -19,10 +19,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aigtool.config import LEG_NAMES, PoseConfig
+from aigtool.robot.attitude import ImuAttitude, stance_plane_rp
 from aigtool.robot.observe import motion_status, speed_mps
-from aigtool.robot.pose import ImuAttitude, LegOdometry, RestDetector
+from aigtool.robot.pose import LegOdometry, RestDetector
 from aigtool.robot.tf import TfTree
-from aigtool.robot.tiltbias import stance_plane_rp
 
 __all__ = ["POSE_SOURCES", "ContactSamples", "ImuSamples", "LegSamples", "PoseSamples",
            "PoseState", "SegmentPoses"]
@@ -237,6 +237,9 @@ class PoseState:
         sample, which may come in a later segment (it is then carried).
         """
         out = np.full((len(legs.seq), 2), np.nan)
+        if len(legs.seq) and not np.isnan(self._relevel[0]):  # from an earlier segment
+            out[0] = self._relevel
+            self._relevel = np.full(2, np.nan)
         if imu is not None:
             for k in np.flatnonzero(~np.isnan(self._attitude.relevel_rad[:, 0])):
                 j = int(np.searchsorted(legs.seq, imu.seq[k], side="right"))
@@ -244,10 +247,6 @@ class PoseState:
                     out[j] = self._attitude.relevel_rad[k]
                 else:
                     self._relevel = self._attitude.relevel_rad[k].copy()
-        if len(legs.seq) and not np.isnan(self._relevel[0]):
-            if np.isnan(out[0, 0]):
-                out[0] = self._relevel
-            self._relevel = np.full(2, np.nan)
         return out
 
     def advance(self, samples: PoseSamples) -> SegmentPoses:
