@@ -149,8 +149,7 @@ def _attitude_kernel(t_ns: NDArray[np.int64], gyro: F64, accel: F64, rest_rp: F6
     # state: [have, t_last_ns, roll, pitch, calibration (0 none yet, 1 collecting, 2 over),
     #         rest samples, t_rest_start_ns, gyro sum (3), accel sum (3), rest roll, pitch sums,
     #         gyro bias (3), accel bias (3), t_rest_end_ns, accelerometer calibrated (0/1)];
-    # offset: the walking estimate of the accelerometer's tilt offset (aigtool/robot/tiltbias.py);
-    # out_relevel: the offset where it first acts (the attitude jumps by it there), NaN elsewhere
+    # offset: the walking tilt estimate (above); out_relevel: the offset where it starts to act
     for i in range(t_ns.shape[0]):
         at_rest = not (math.isnan(rest_rp[i, 0]) or math.isnan(rest_rp[i, 1]))
         if at_rest and state[4] < 2.0:
@@ -200,8 +199,7 @@ def _attitude_kernel(t_ns: NDArray[np.int64], gyro: F64, accel: F64, rest_rp: F6
         roll_a = math.atan2(ay, az)
         pitch_a = math.atan2(-ax, math.sqrt(ay * ay + az * az))
         if state[4] == 2.0 and state[22] == 0.0:
-            # after a rest that left the accelerometer uncalibrated: the median difference to
-            # the stance feet's plane while walking is its bias's tilt
+            # a rest left the accelerometer uncalibrated: the walk decides (module docstring)
             if not (math.isnan(plane_rp[i, 0]) or math.isnan(plane_rp[i, 1])) and \
                     tilt_offset_update(offset, roll_a - plane_rp[i, 0], pitch_a - plane_rp[i, 1]):
                 # accepted: the filter restarts from the corrected attitude, the legs relevel
@@ -243,14 +241,14 @@ class ImuAttitude:
     `mount_rotation` rotates IMU-frame vectors into base_link (from /tf_static or identity).
 
     Calibration at rest: while the robot stands still at the start of the log (`rest_rp` given,
-    see :class:`RestDetector`) the samples are summed. When the rest ends, if it lasted at least
-    :data:`REST_MIN_S`: the mean gyro reading is the gyro's bias; and if the mean specific
-    force is within `rest_tilt_max_rad` of gravity at the attitude the feet give on level
-    ground, the difference is the accelerometer's bias and the attitude restarts from the
-    feet's. A larger difference than an accelerometer bias can explain means the ground is not
-    level: then only the gyro is calibrated. Both biases are subtracted from every later
-    sample. Only the accelerometer bias across gravity is observable this way, which is the
-    part that tilts the attitude.
+    see :class:`aigtool.robot.pose.RestDetector`) the samples are summed. When the rest ends, if
+    it lasted at least :data:`REST_MIN_S`: the mean gyro reading is the gyro's bias; and if the
+    mean specific force is within `rest_tilt_max_rad` of gravity at the attitude the feet give
+    on level ground, the difference is the accelerometer's bias and the attitude restarts from
+    the feet's. A larger difference may be a sloping start or a larger bias: only the gyro is
+    calibrated, and the walk decides (the module docstring; `plane_rp_rad` of :meth:`update`).
+    Both biases are subtracted from every later sample. Only the accelerometer bias across
+    gravity is observable this way, which is the part that tilts the attitude.
     """
 
     mount_rotation: F64 = field(default_factory=lambda: np.eye(3))
@@ -281,8 +279,8 @@ class ImuAttitude:
     def walking_tilt_offset_rad(self) -> F64:
         """Return the roll and pitch offset of the accelerometer estimated while walking.
 
-        Zero unless a rest left the accelerometer uncalibrated and enough walking samples came
-        after it (:mod:`aigtool.robot.tiltbias`).
+        Zero unless a rest left the accelerometer uncalibrated and the walk after it agreed
+        with the rest's difference (the module docstring).
         """
         return self._tilt[1:3].copy()
 
@@ -292,8 +290,8 @@ class ImuAttitude:
 
         `rest_rp_rad` (N, 2): the feet's roll and pitch where the robot stands still at the
         start of the log, NaN elsewhere; None: no rest calibration. `plane_rp_rad` (N, 2): the
-        stance feet's roll and pitch on level ground (:func:`~aigtool.robot.tiltbias.
-        stance_plane_rp`) at each sample, NaN where they span no plane; None: not known.
+        stance feet's roll and pitch on level ground (:func:`stance_plane_rp`) at each sample,
+        NaN where they span no plane; None: not known (no walking estimate).
         """
         g = np.ascontiguousarray(gyro_rps @ self.mount_rotation.T, dtype=np.float64)
         a = np.ascontiguousarray(accel_mps2 @ self.mount_rotation.T, dtype=np.float64)

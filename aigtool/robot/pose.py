@@ -248,7 +248,7 @@ class LegOdometry:
     The world origin is the body's start: x = y = 0, yaw 0, and z such that the lowest stance
     foot of the first sample stands at z = 0 (the ground the robot starts on). When the
     attitude turns out to have been off by a known tilt (the accelerometer's offset found while
-    walking, :mod:`aigtool.robot.tiltbias`), :meth:`relevel` sets that origin and the anchored
+    walking, :mod:`aigtool.robot.attitude`), :meth:`relevel` sets that origin and the anchored
     feet as the corrected attitude would have.
     """
 
