@@ -74,7 +74,7 @@ _BUILD_KERNELS = (("aigtool.grid.integrate", "_many_kernel"),
                   ("aigtool.grid.raycast", "gather_rays"), ("aigtool.grid.raycast", "gather_foot"),
                   ("aigtool.grid.raycast", "grow"), ("aigtool.grid.elevation", "_elevation_kernel"),
                   ("aigtool.grid.fuzzy.kernel", "k_gains"),
-                  ("aigtool.robot.pose", "_attitude_kernel"),
+                  ("aigtool.robot.attitude", "_attitude_kernel"),
                   ("aigtool.robot.pose", "_leg_odometry_kernel"))
 
 

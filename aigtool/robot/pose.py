@@ -26,8 +26,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-# re-exported: the attitude is part of the pose estimate (tests, aigtool/build.py's kernels)
-from aigtool.robot.attitude import ImuAttitude, _attitude_kernel  # noqa: F401
+# re-exported: the attitude is part of the pose estimate
+from aigtool.robot.attitude import ImuAttitude  # noqa: F401
 from aigtool.robot.transforms import matrix_to_rpy, rpy_to_matrix
 
 F64 = NDArray[np.float64]
