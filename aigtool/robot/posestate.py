@@ -19,8 +19,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aigtool.config import LEG_NAMES, PoseConfig
+from aigtool.robot.attitude import ImuAttitude, stance_plane_rp
 from aigtool.robot.observe import motion_status, speed_mps
-from aigtool.robot.pose import ImuAttitude, LegOdometry, RestDetector
+from aigtool.robot.pose import LegOdometry, RestDetector
 from aigtool.robot.tf import TfTree
 
 __all__ = ["POSE_SOURCES", "ContactSamples", "ImuSamples", "LegSamples", "PoseSamples",
@@ -127,6 +128,8 @@ class PoseState:
         self._motion = 0.0
         self._rp = np.full(2, np.nan)
         self._rest_rp = np.full(2, np.nan)  # the rest attitude at the latest joint sample
+        self._plane_rp = np.full(2, np.nan)  # the stance feet's attitude there
+        self._relevel = np.full(2, np.nan)  # a relevel after the latest joint sample
         self._attitude = ImuAttitude(rest_tilt_max_rad=pose.rest_tilt_max_rad)
         self._imu_mount_set = False
         self._odometry = LegOdometry()
@@ -205,11 +208,16 @@ class PoseState:
         # the feet's attitude where the robot stands still at the start (IMU calibration)
         rest_js = (self._rest.update(legs.feet_b, stance_js) if self.calibrate_at_rest
                    else np.full((len(legs.seq), 2), np.nan))
+        # the stance feet's attitude on level ground (the accelerometer's tilt while walking)
+        plane_js = stance_plane_rp(legs.feet_b, stance_js)
         if imu is not None:
             k = np.searchsorted(legs.seq, imu.seq, side="left") - 1
-            rest_imu = np.where((k >= 0)[:, None], rest_js[np.maximum(k, 0)]
-                                if len(rest_js) else self._rest_rp, self._rest_rp)
-            rp_imu = self._attitude.update(imu.t_ns, imu.gyro_rps, imu.accel_mps2, rest_imu)
+            rest_imu, plane_imu = (np.where((k >= 0)[:, None], js[np.maximum(k, 0)]
+                                            if len(js) else carried, carried)
+                                   for js, carried in ((rest_js, self._rest_rp),
+                                                       (plane_js, self._plane_rp)))
+            rp_imu = self._attitude.update(imu.t_ns, imu.gyro_rps, imu.accel_mps2, rest_imu,
+                                           plane_imu)
             j = np.searchsorted(imu.seq, legs.seq, side="left") - 1
             rp = np.where((j >= 0)[:, None], rp_imu[np.maximum(j, 0)], self._rp)
             self._rp = rp_imu[-1].copy()
@@ -217,8 +225,29 @@ class PoseState:
             rp = np.repeat(self._rp[None], len(legs.seq), 0)
         if len(rest_js):
             self._rest_rp = rest_js[-1].copy()
-        poses = self._odometry.update(legs.feet_b, stance_js, rp)
+            self._plane_rp = plane_js[-1].copy()
+        poses = self._odometry.update(legs.feet_b, stance_js, rp, self._relevel_js(legs, imu))
         return PoseSamples(legs.seq, legs.t_ns, poses)
+
+    def _relevel_js(self, legs: LegSamples, imu: ImuSamples | None) -> F64:
+        """Return per joint sample the attitude correction found since the previous one.
+
+        The IMU sample where the walking estimate of the accelerometer's tilt first acts
+        (:attr:`ImuAttitude.relevel_rad`) relevels the leg odometry before the next joint
+        sample, which may come in a later segment (it is then carried).
+        """
+        out = np.full((len(legs.seq), 2), np.nan)
+        if len(legs.seq) and not np.isnan(self._relevel[0]):  # from an earlier segment
+            out[0] = self._relevel
+            self._relevel = np.full(2, np.nan)
+        if imu is not None:
+            for k in np.flatnonzero(~np.isnan(self._attitude.relevel_rad[:, 0])):
+                j = int(np.searchsorted(legs.seq, imu.seq[k], side="right"))
+                if j < len(legs.seq):
+                    out[j] = self._attitude.relevel_rad[k]
+                else:
+                    self._relevel = self._attitude.relevel_rad[k].copy()
+        return out
 
     def advance(self, samples: PoseSamples) -> SegmentPoses:
         """Return the segment's poses with their motion status; extend the trajectory."""
