@@ -1,6 +1,6 @@
 """Eq. 4-6 and Alg. 2: the credibility of a foot map and the foothold chosen in it.
 
-Design brief section 3 fixes the reading:
+docs/footholds.md fixes the reading:
 
 - cred(L), eq. 4: ``min(mean, median)`` of the credibilities of the defined cells of L (a
   cell never measured is left out; fewer than a quarter of the cells defined gives 0).
