@@ -25,6 +25,7 @@ from aigtool.errors import IngestError
 from aigtool.footholds import DecisionRecorder, foot_map_cells
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
+from aigtool.ingest.log import LogReader
 from aigtool.ingest.order import CLOCK_RESTART_NS, REORDER_WINDOW_NS, OrderCounts, sorted_records
 from aigtool.ingest.records import Record
 from aigtool.pipeline import LiftOff, Pipeline
@@ -124,8 +125,25 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
     IngestError
         The log cannot be read.
     """
-    from aigtool.ingest.account import record_account
     from aigtool.ingest.detect import open_log
+
+    with open_log(log_path, cfg=cfg) as reader:
+        return read_records(reader)
+
+
+def read_records(reader: LogReader, times: dict[str, Any] | None = None) -> LogData:
+    """Return the records of an open log in apply order (:func:`read_log`, one pass).
+
+    `times`, if given, receives the log time of every message per topic, as
+    :meth:`~aigtool.ingest.log.LogReader.record_blocks` fills it (``aigtool info`` reads the
+    log once for both).
+
+    Raises
+    ------
+    IngestError
+        The log cannot be read.
+    """
+    from aigtool.ingest.account import record_account
 
     # Hundreds of thousands of records that all stay alive and form no reference cycle: while
     # they are made, the cyclic garbage collector would only scan them again and again (a
@@ -133,14 +151,13 @@ def read_log(log_path: Path, cfg: Config) -> LogData:
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        with open_log(log_path, cfg=cfg) as reader:
-            records: list[Record] = []
-            for block in reader.record_blocks():
-                records.extend(block)
-            log_format = reader.format
-            defects = reader.defects
-            window = reader.reorder_window_ns
-            account = record_account(reader, records)
+        records: list[Record] = []
+        for block in reader.record_blocks(times):
+            records.extend(block)
+        log_format = reader.format
+        defects = reader.defects
+        window = reader.reorder_window_ns
+        account = record_account(reader, records)
         # One robot clock (a serial capture): a restart of it starts a new segment.
         restart = CLOCK_RESTART_NS if log_format == "serial" else None
         counts = OrderCounts()

@@ -203,7 +203,12 @@ class Pipeline:
         state = self.pose_state
         contacts = cols.feet.detect(self._contacts)
         legs = cols.joints.samples(self.model)
-        if state.source == "legs":
+        if state.source == "legs" and self.dry:
+            # A dry run counts, and a count depends on whether a reading has a pose before it
+            # (a joint sample with every leg joint), never on the pose's value: no leg odometry.
+            samples = PoseSamples(legs.seq, legs.t_ns,
+                                  np.broadcast_to(np.eye(4), (len(legs.seq), 4, 4)))
+        elif state.source == "legs":
             samples = state.leg_poses(legs, contacts, cols.imu.samples())
         else:
             samples = self._chain_samples(cols.poses.samples(), records)

@@ -21,7 +21,7 @@ from aigtool.ingest.records import LaserScan, PointCloud, Range, Record
 from aigtool.robot.framepose import buffer_for
 from aigtool.robot.tfbuffer import TfBuffer
 
-__all__ = ["predict_build", "prediction_text"]
+__all__ = ["predict_build", "predict_records", "prediction_text"]
 
 
 def _tree(buf: TfBuffer) -> list[dict[str, Any]]:
@@ -118,14 +118,22 @@ def predict_build(log_path: Path, cfg: Config) -> dict[str, Any]:
     """
     from aigtool.build import read_log
 
-    out: dict[str, Any] = {"source": None, "why": "", "chain": None, "error": None,
-                           "tree": [], "frames": [], "sensors": {},
-                           "unconnected": {}, "suggestion": None}
     try:
         ordered = read_log(log_path, cfg).ordered
     except IngestError as exc:
-        out["error"] = str(exc).removeprefix(f"{log_path}: ")
-        return out
+        return {**_empty(), "error": str(exc).removeprefix(f"{log_path}: ")}
+    return predict_records(ordered, log_path, cfg)
+
+
+def _empty() -> dict[str, Any]:
+    """Return the prediction of a log with nothing in it (every key, fresh containers)."""
+    return {"source": None, "why": "", "chain": None, "error": None, "tree": [], "frames": [],
+            "sensors": {}, "unconnected": {}, "suggestion": None}
+
+
+def predict_records(ordered: Sequence[Record], log_path: Path, cfg: Config) -> dict[str, Any]:
+    """Return :func:`predict_build` of a log already read (its records in apply order)."""
+    out = _empty()
     buf = buffer_for(ordered, cfg.pose, cfg.pose.source == "odometry")
     sensors = _sensor_frames(ordered)
     out["tree"] = _tree(buf)

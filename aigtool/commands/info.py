@@ -45,17 +45,35 @@ def command(log: Path, as_json: bool, config_path: Path | None, strict: bool,
       aigtool info sample_logs/parcours/parcours_ros2 --json
       aigtool info sample_logs/parcours/parcours.bag --no-predict
     """
-    from aigtool.chunk.predict import predict_build, prediction_text
-    from aigtool.ingest.describe import describe_log, report_json, report_text
-    from aigtool.ingest.log import strict_reading
+    from aigtool.ingest.describe import describe_reader, report_json, report_text
+    from aigtool.ingest.detect import open_log
+    from aigtool.ingest.log import MessageTimes, strict_reading
 
     cfg = resolve_config(config_path)
-    with strict_reading(strict):
-        report = describe_log(log, cfg=cfg)
-        prediction = None if no_predict else predict_build(log, cfg)
+    prediction = None
+    with strict_reading(strict), open_log(log, cfg=cfg) as reader:
+        # one pass over the log: the message times, what the records give, and the records
+        # the prediction replays
+        times = MessageTimes()
+        if no_predict:
+            for _block in reader.record_blocks(times):
+                pass
+        else:
+            from aigtool.build import read_records
+
+            data = read_records(reader, times)
+        report = describe_reader(log, reader, times)
+    if not no_predict:
+        from aigtool.chunk.predict import predict_records
+
+        prediction = predict_records(data.ordered, log, cfg)
     if as_json:
         extra = {} if prediction is None else {"pose": prediction}
         click.echo(json.dumps({**report_json(report), **extra}, indent=2, allow_nan=False))
     else:
-        text = "" if prediction is None else prediction_text(prediction)
+        text = ""
+        if prediction is not None:
+            from aigtool.chunk.predict import prediction_text
+
+            text = prediction_text(prediction)
         click.echo(report_text(report, text), nl=False)

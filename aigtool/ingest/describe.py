@@ -1,15 +1,15 @@
 """What a log holds, for `aigtool info`: :func:`describe_log`, as text or JSON.
 
-Two passes over the log: the message times of every topic (counts, rates, gaps over 1 s,
-without decoding), then the records (what each used topic really gives, messages skipped and
-why, header stamps going backwards). The description is a plain data structure; the command
+One pass over the log gives both halves: the message times of every topic (counts, rates, gaps
+over 1 s), gathered while the records are decoded (:class:`~aigtool.ingest.log.MessageTimes`),
+and what the records give (what each used topic really gives, messages skipped and why, header
+stamps going backwards). The description is a plain data structure; the command
 prints it (:func:`report_text`) or dumps it as JSON (:func:`report_json`).
 """
 
 from __future__ import annotations
 
 import os
-from array import array
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from aigtool.config import Config
 from aigtool.ingest.detect import open_log
+from aigtool.ingest.log import LogReader, MessageTimes
 from aigtool.sensors import RANGE, kinds_of
 
 #: A silence longer than this (and than twice the topic's period) is reported as a gap.
@@ -167,53 +168,58 @@ def describe_log(path: str | os.PathLike[str], *, cfg: Config | None = None) -> 
     cfg = cfg if cfg is not None else Config()
     p = Path(path)
     with open_log(p, cfg=cfg) as log:
-        times: dict[str, array[int]] = {}
-        for topic, t in log.message_times():
-            a = times.get(topic)
-            if a is None:
-                a = times[topic] = array("q")
-            a.append(t)
-        first = {k: v[0] for k, v in times.items()}
-        last = {k: v[-1] for k, v in times.items()}
-        counts = {k: len(v) for k, v in times.items()}
-        gaps: list[Gap] = []
-        gap_count: dict[str, int] = {}
-        longest: dict[str, float] = {}
-        for topic, a in times.items():
-            for g in find_gaps(topic, np.frombuffer(a, dtype=np.int64)):
-                gap_count[topic] = gap_count.get(topic, 0) + 1
-                longest[topic] = max(longest.get(topic, 0.0), g.seconds)
-                if gap_count[topic] <= MAX_GAPS_LISTED:
-                    gaps.append(g)
-        for _rec in log.records():
+        times = MessageTimes()
+        for _block in log.record_blocks(times):
             pass
-        topics: list[TopicReport] = []
-        for ti in log.topics:
-            tr = TopicReport(ti.name, ti.msgtype, ti.count, ti.encoding, ti.connections,
-                             ti.definition, first.get(ti.name), last.get(ti.name), None,
-                             ti.use, ti.reason)
-            n = counts.get(ti.name, 0)
-            if n >= 2 and tr.first_ns is not None and tr.last_ns is not None \
-                    and tr.last_ns - tr.first_ns >= MIN_RATE_SPAN_NS:
-                tr.rate_hz = (n - 1) / ((tr.last_ns - tr.first_ns) / 1e9)
-            u = log.usage.get(ti.name)
-            if u is not None:
-                tr.messages_used = u.records
-                tr.skipped = dict(sorted(u.skipped.items()))
-            if tr.use and ti.count and tr.messages_used == 0 and tr.skipped:
-                # Nothing of the topic survived decoding: it is ignored, for the skip reason.
-                reason = max(tr.skipped.items(), key=lambda kv: (kv[1], kv[0]))[0]
-                tr.reason, tr.use = reason, ""
-            tr.gaps = gap_count.get(ti.name, 0)
-            tr.longest_gap_s = longest.get(ti.name, 0.0)
-            topics.append(tr)
-        d = log.defects
-        gaps.sort(key=lambda g: (g.from_ns, g.topic))
-        n_gaps = sum(gap_count.values())
-        return LogReport(str(p), log.format, log.detail, _size(p), log.start_ns, log.end_ns,
-                         log.message_count, topics, d.bytes_skipped, d.crc_errors,
-                         d.frames_decoded, d.time_backwards, gaps, n_gaps,
-                         list(d.notes))
+        return describe_reader(p, log, times)
+
+
+def describe_reader(path: Path, log: LogReader, times: MessageTimes) -> LogReport:
+    """Return the report of the log at `path`, open as `log`, its records just read.
+
+    `times` is what the record pass (:meth:`LogReader.record_blocks`) gathered: one pass over
+    the log gives the rates and gaps and what each topic's records gave.
+    """
+    arrays = times.arrays()
+    first = {k: int(v[0]) for k, v in arrays.items()}
+    last = {k: int(v[-1]) for k, v in arrays.items()}
+    counts = {k: len(v) for k, v in arrays.items()}
+    gaps: list[Gap] = []
+    gap_count: dict[str, int] = {}
+    longest: dict[str, float] = {}
+    for topic, a in arrays.items():
+        for g in find_gaps(topic, a):
+            gap_count[topic] = gap_count.get(topic, 0) + 1
+            longest[topic] = max(longest.get(topic, 0.0), g.seconds)
+            if gap_count[topic] <= MAX_GAPS_LISTED:
+                gaps.append(g)
+    topics: list[TopicReport] = []
+    for ti in log.topics:
+        tr = TopicReport(ti.name, ti.msgtype, ti.count, ti.encoding, ti.connections,
+                         ti.definition, first.get(ti.name), last.get(ti.name), None,
+                         ti.use, ti.reason)
+        n = counts.get(ti.name, 0)
+        if n >= 2 and tr.first_ns is not None and tr.last_ns is not None \
+                and tr.last_ns - tr.first_ns >= MIN_RATE_SPAN_NS:
+            tr.rate_hz = (n - 1) / ((tr.last_ns - tr.first_ns) / 1e9)
+        u = log.usage.get(ti.name)
+        if u is not None:
+            tr.messages_used = u.records
+            tr.skipped = dict(sorted(u.skipped.items()))
+        if tr.use and ti.count and tr.messages_used == 0 and tr.skipped:
+            # Nothing of the topic survived decoding: it is ignored, for the skip reason.
+            reason = max(tr.skipped.items(), key=lambda kv: (kv[1], kv[0]))[0]
+            tr.reason, tr.use = reason, ""
+        tr.gaps = gap_count.get(ti.name, 0)
+        tr.longest_gap_s = longest.get(ti.name, 0.0)
+        topics.append(tr)
+    d = log.defects
+    gaps.sort(key=lambda g: (g.from_ns, g.topic))
+    n_gaps = sum(gap_count.values())
+    return LogReport(str(path), log.format, log.detail, _size(path), log.start_ns, log.end_ns,
+                     log.message_count, topics, d.bytes_skipped, d.crc_errors,
+                     d.frames_decoded, d.time_backwards, gaps, n_gaps,
+                     list(d.notes))
 
 
 # ---------------------------------------------------------------- output

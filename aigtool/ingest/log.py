@@ -14,6 +14,7 @@ import contextvars
 import heapq
 import sys
 from abc import ABC, abstractmethod
+from array import array
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ from types import TracebackType
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
@@ -91,6 +93,42 @@ class TopicUsage:
     skipped: Counter[str] = field(default_factory=Counter)
 
 
+class MessageTimes:
+    """The log time of every message, per topic, in log order: what ``message_times`` gives.
+
+    Filled during a record pass (:meth:`LogReader.record_blocks`), a block at a time, so that
+    ``aigtool info`` reads a log once for its rates and gaps and for what its records give.
+    """
+
+    def __init__(self) -> None:
+        self._parts: dict[str, list[Any]] = {}
+
+    def add(self, topic: str, t_ns: int) -> None:
+        """Add one message of `topic` at log time `t_ns`."""
+        parts = self._parts.get(topic)
+        if parts is None:
+            parts = self._parts[topic] = []
+        if not parts or type(parts[-1]) is not array:
+            parts.append(array("q"))
+        parts[-1].append(t_ns)
+
+    def extend(self, topic: str, t_ns: NDArray[np.int64]) -> None:
+        """Add messages of `topic` at log times `t_ns` (int64, in log order)."""
+        parts = self._parts.get(topic)
+        if parts is None:
+            parts = self._parts[topic] = []
+        parts.append(t_ns)
+
+    def arrays(self) -> dict[str, NDArray[np.int64]]:
+        """Return the log times per topic, int64 arrays, topics in order of first message."""
+        out = {}
+        for topic, parts in self._parts.items():
+            arrays = [np.frombuffer(p, dtype=np.int64) if type(p) is array else p
+                      for p in parts]
+            out[topic] = arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+        return out
+
+
 # Whether a damaged container is refused whole (``--strict``) rather than read up to the damage
 # (docs/formats.md, "Damaged logs"). A context variable, so the commands set it around a whole
 # build without every layer in between passing it on.
@@ -144,6 +182,8 @@ class LogReader(ABC):
 
     format: ClassVar[str] = ""
     reorder_window_ns: ClassVar[int | None] = None
+    gathers_times: ClassVar[bool] = False
+    """Whether :meth:`_record_blocks` fills the `times` of :meth:`record_blocks` itself."""
 
     def __init__(self, path: Path, cfg: Config) -> None:
         self.path = path
@@ -152,6 +192,7 @@ class LogReader(ABC):
         self.defects = LogDefects()
         self.strict = STRICT.get()
         self.usage: dict[str, TopicUsage] = {}
+        self._times: MessageTimes | None = None  # the record pass's sink (record_blocks)
 
     def _set_summary(self, summary: LogSummary) -> None:
         """Set the summary of the log (a reader that learns it while opening the log)."""
@@ -233,10 +274,19 @@ class LogReader(ABC):
         for block in self.record_blocks():
             yield from block
 
-    def record_blocks(self) -> Iterator[list[Record]]:
-        """Return the records of :meth:`records` as an iterator over lists of them."""
+    def record_blocks(self, times: MessageTimes | None = None) -> Iterator[list[Record]]:
+        """Return the records of :meth:`records` as an iterator over lists of them.
+
+        `times`, if given, receives what :meth:`message_times` gives (the log time of every
+        message, per topic), gathered in the same pass where the reader can
+        (:attr:`gathers_times`), else by a pass of :meth:`message_times` first.
+        """
         self.defects.time_backwards = 0
         self.usage = {}
+        self._times = times
+        if times is not None and not self.gathers_times:
+            for topic, t in self.message_times():
+                times.add(topic, t)
         last_ns: dict[Any, int] = {}
         backwards = 0
         try:

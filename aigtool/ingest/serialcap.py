@@ -49,6 +49,7 @@ class SerialCapture(LogReader):
     # (docs/serial-protocol.md, "Order"): nothing is held back for reordering, which is also
     # the rule `aigtool live` applies to the same bytes as they arrive.
     reorder_window_ns = 0
+    gathers_times = True
 
     def __init__(self, path: Path, cfg: Config) -> None:
         super().__init__(path, cfg)
@@ -116,9 +117,12 @@ class SerialCapture(LogReader):
             f.close()
 
     def _records(self) -> Iterator[Record]:
+        sink = self._times
         for rec in self._scan():
             if frame_type_of(rec) is not None:
                 self.topic_usage(rec.source).records += 1
+                if sink is not None:
+                    sink.add(rec.source, rec.t_ns)
             yield rec
 
     def message_times(self) -> Iterator[tuple[str, int]]:

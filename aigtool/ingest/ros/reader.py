@@ -13,12 +13,13 @@ from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from itertools import islice
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
 
 from aigtool.config import Config
-from aigtool.ingest.log import LogReader, LogSummary, TopicInfo
+from aigtool.ingest.log import LogReader, LogSummary, MessageTimes, TopicInfo
 from aigtool.ingest.records import Record
 from aigtool.ingest.ros.classify import Usage, classify, topic_role
 from aigtool.ingest.ros.fast import BATCH_MIN, BatchDecoder, fast_decoder, little_endian_or
@@ -115,6 +116,7 @@ class RosLogReader(LogReader):
     """
 
     ros_version: int = 2
+    gathers_times = True
 
     def __init__(self, path: Any, cfg: Config) -> None:
         super().__init__(path, cfg)
@@ -205,11 +207,15 @@ class RosLogReader(LogReader):
         failures: dict[int, tuple[int, int, int, str, int]] = {}
         seen: Counter[int] = Counter()  # messages taken so far, per connection
         done = 0
+        sink = self._times
+        every_topic = {c.key: c.topic for c in self.connections}
         try:
             for msgs in self._raw_blocks():
                 n = len(msgs)
                 if n == 0:
                     continue
+                if sink is not None:
+                    _gather_times(msgs, every_topic, sink)
                 if n < BATCH_MIN:  # too few to group: as one part per message
                     parts: Any = [[i] for i in range(n)]
                     keys: Any = [m[1] for m in msgs]
@@ -302,3 +308,21 @@ def _flatten(out: list[Any]) -> list[Record]:
             append(res)
     return block
 
+
+
+def _gather_times(msgs: Sequence[tuple[int, int, bytes]], topic_of: dict[int, str],
+                  sink: MessageTimes) -> None:
+    """Add the log times of a block's messages to `sink`, per topic (what message_times gives)."""
+    n = len(msgs)
+    t = np.fromiter(map(itemgetter(0), msgs), dtype=np.int64, count=n)
+    k = np.fromiter(map(itemgetter(1), msgs), dtype=np.int64, count=n)
+    order = np.argsort(k, kind="stable")
+    cuts = np.flatnonzero(np.diff(k[order])) + 1
+    by_topic: dict[str, list[Any]] = {}
+    for part in np.split(order, cuts):
+        by_topic.setdefault(topic_of.get(int(k[part[0]]), "?"), []).append(part)
+    # topics in order of their first message in the block; a topic of several connections
+    # keeps its messages in log order
+    for topic, parts in sorted(by_topic.items(), key=lambda kv: min(int(p[0]) for p in kv[1])):
+        idx = parts[0] if len(parts) == 1 else np.sort(np.concatenate(parts))
+        sink.extend(topic, t[idx])
