@@ -9,8 +9,11 @@ this record" with a binary search. The collectors turn their lists into the arra
 
 from __future__ import annotations
 
+from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from operator import attrgetter
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -78,7 +81,7 @@ class FootColumns:
         """Return each force's magnitude |F| in newtons."""
         forces = self.force
         try:
-            f = np.array(forces, dtype=np.float64) if forces else np.zeros((0, 3))
+            f = np.array(forces, dtype=np.float64) if len(forces) else np.zeros((0, 3))
         except ValueError:  # forces of different lengths
             f = np.zeros(0)
         if f.ndim != 2 or f.shape[1] < 3:  # not all (3,) arrays: one by one
@@ -98,7 +101,7 @@ class JointColumns:
     def samples(self, model: RobotModel) -> LegSamples:
         """Return the samples with the soles in base_link (forward kinematics of `model`)."""
         n_legs = len(LEG_NAMES)
-        angles = (np.stack(self.angles).reshape(-1, n_legs, 3) if self.angles
+        angles = (np.stack(self.angles).reshape(-1, n_legs, 3) if len(self.angles)
                   else np.zeros((0, n_legs, 3)))
         feet_b = model.feet_fk(angles) if len(angles) else np.zeros((0, n_legs, 3))
         return LegSamples(_i64(self.seq), _i64(self.t), feet_b)
@@ -124,7 +127,7 @@ class ImuColumns:
 
     def samples(self) -> ImuSamples | None:
         """Return the readings as arrays, or None if there are none."""
-        if not self.seq:
+        if not len(self.seq):
             return None
         return ImuSamples(_i64(self.seq), _i64(self.t), np.stack(self.gyro),
                           np.stack(self.accel))
@@ -192,6 +195,7 @@ class Splitter:
         self.tf = tf
         self.chain = chain
         self._legs = {leg: i for i, leg in enumerate(LEG_NAMES)}
+        self._leg_code: defaultdict[str, int] = defaultdict(lambda: -1, self._legs)
         self._joint_index: dict[tuple[str, ...], tuple[I64 | None, int, int]] = {}
 
     def _joint_layout(self, names: tuple[str, ...]) -> tuple[I64 | None, int, int]:
@@ -206,27 +210,30 @@ class Splitter:
         return layout
 
     def split(self, records: Sequence[Record]) -> SegmentColumns:
-        """Return the records' columns (a non-mount Transform is taken as a body pose)."""
-        # `type(rec) is` tests, most frequent types first, and bound list appends: this loop
-        # sees every record of the log.
+        """Return the records' columns (a non-mount Transform is taken as a body pose).
+
+        A segment of :data:`COLUMN_MIN` records or more is split a record kind at a time on
+        arrays (:meth:`_split_columns`), a smaller one (a live session's few records) in one
+        loop (:meth:`_split_loop`); both give the same columns (tested).
+        """
+        if len(records) >= COLUMN_MIN:
+            return self._split_columns(records)
+        return self._split_loop(records)
+
+    def _split_loop(self, records: Sequence[Record]) -> SegmentColumns:
+        """Return the columns of :meth:`split`, one record at a time."""
+        # `type(rec) is` tests, most frequent types first, and bound list appends.
         c = SegmentColumns()
-        world, body = self.world_frame, self.body_frame
-        odometry_poses = self.pose_source == "odometry"
         legs = self._legs
-        feet, joints, head, poses = c.feet, c.joints, c.head, c.poses
+        feet, joints, head = c.feet, c.joints, c.head
         ff_seq, ff_leg, ff_force, ff_t = feet.seq.append, feet.leg.append, \
             feet.force.append, feet.t.append
         js_seq, js_t, js_angles = joints.seq.append, joints.t.append, joints.angles.append
         head_seq, head_pan, head_tilt = head.seq.append, head.pan.append, head.tilt.append
         imu_seq, imu_t, imu_gyro, imu_accel = c.imu.seq.append, c.imu.t.append, \
             c.imu.gyro.append, c.imu.accel.append
-        pose_seq, pose_t, pose_mat = poses.seq.append, poses.t.append, poses.mat.append
-        hr_seq, hr_rec = c.head_ranges.seq.append, c.head_ranges.rec.append
-        fr_seq, fr_rec = c.frame_readings.seq.append, c.frame_readings.rec.append
         layouts = self._joint_index
-        chain = self.chain
-        if chain is not None:
-            placeholder = np.eye(4)
+        other = self._other
         for seq, rec in enumerate(records):
             kind = type(rec)
             if kind is FootForce:
@@ -251,42 +258,176 @@ class Splitter:
                     head_seq(seq)
                     head_pan(float(pos[pan]))
                     head_tilt(float(pos[tilt]))
-            elif kind is Range:
-                assert isinstance(rec, Range)
-                if rec.frame_id.lstrip("/") in HEAD_FRAMES or (
-                        rec.sensor in ("laser", "ir")
-                        and (not chain.connected(rec.frame_id) if chain is not None
-                             else self.tf.lookup(body, rec.frame_id) is None)):
-                    hr_seq(seq)
-                    hr_rec(rec)
-                else:
-                    fr_seq(seq)
-                    fr_rec(rec)
             elif kind is Imu:
                 assert isinstance(rec, Imu)
                 imu_seq(seq)
                 imu_t(rec.t_ns)
                 imu_gyro(rec.angular_velocity_rps)
                 imu_accel(rec.linear_acceleration_mps2)
-            elif kind is Transform or kind is Odometry:
-                # with a chain: its moving edges' samples (evaluated later at their stamps);
-                # else a pose transform (the others split the chunk), or the body's odometry
-                mat = None
-                if chain is not None:
-                    mat = placeholder if chain.is_pose_record(rec) else None
-                elif kind is Transform:
-                    mat = pose_from_quat(rec.translation_m, rec.rotation_xyzw)  # type: ignore[union-attr]
-                elif (odometry_poses and rec.child.lstrip("/") == body  # type: ignore[union-attr]
-                        and rec.parent.lstrip("/") == world):  # type: ignore[union-attr]
-                    mat = pose_from_quat(rec.position_m, rec.orientation_xyzw)  # type: ignore[union-attr]
-                if mat is not None:
-                    pose_seq(seq)
-                    pose_t(rec.t_ns)
-                    pose_mat(mat)
-            elif kind is LaserScan or kind is PointCloud:
-                fr_seq(seq)
-                fr_rec(rec)
-            elif kind is ScanRequest:
-                assert isinstance(rec, ScanRequest)
-                c.scan_requests.append(rec)
+            else:
+                other(c, seq, rec)
         return c
+
+    def _split_columns(self, records: Sequence[Record]) -> SegmentColumns:
+        """Return the columns of :meth:`split`, a record kind at a time.
+
+        The kind of every record is found in one pass; foot forces, joint states and IMU
+        readings (most of a log) then go to their columns by index arrays, the others through
+        :meth:`_other` in record order.
+        """
+        c = SegmentColumns()
+        n = len(records)
+        code = np.fromiter(map(_KIND_CODE.__getitem__, map(type, records)), dtype=np.int8,
+                           count=n)
+        get = records.__getitem__
+        idx = np.flatnonzero(code == _FOOT)
+        if len(idx):
+            sub = list(map(get, idx.tolist()))
+            leg = np.fromiter(map(self._leg_code.__getitem__, map(_leg, sub)), dtype=np.int64,
+                              count=len(sub))
+            t = np.fromiter(map(_t_ns, sub), dtype=np.int64, count=len(sub))
+            force = list(map(_force, sub))
+            keep = leg >= 0
+            if not keep.all():
+                force = [f for f, k in zip(force, keep.tolist(), strict=True) if k]
+                idx, leg, t = idx[keep], leg[keep], t[keep]
+            c.feet = FootColumns(idx, leg, force, t)  # type: ignore[arg-type]
+        idx = np.flatnonzero(code == _JOINTS)
+        if len(idx):
+            self._split_joints(c, idx, list(map(get, idx.tolist())))
+        idx = np.flatnonzero(code == _IMU)
+        if len(idx):
+            sub = list(map(get, idx.tolist()))
+            c.imu = ImuColumns(idx, np.fromiter(map(_t_ns, sub), dtype=np.int64,  # type: ignore[arg-type]
+                                                count=len(sub)),
+                               list(map(_gyro, sub)), list(map(_accel, sub)))
+        idx = np.flatnonzero(code == _RANGE)
+        frame_ranges: list[int] = []
+        if len(idx):
+            sub = list(map(get, idx.tolist()))
+            where: dict[tuple[str, str], bool] = {}
+            on_head = np.fromiter(
+                (where[key] if key in where else where.setdefault(key, self._on_head(*key))
+                 for key in zip(map(_frame_id, sub), map(_sensor, sub))),
+                dtype=np.bool_, count=len(sub))
+            c.head_ranges = RecordColumns(idx[on_head].tolist(),
+                                          [r for r, h in zip(sub, on_head.tolist(), strict=True)
+                                           if h])
+            frame_ranges = idx[~on_head].tolist()
+        rest = np.flatnonzero(code >= _OTHER).tolist()
+        if frame_ranges:
+            rest = sorted(rest + frame_ranges)
+        other = self._other
+        for seq in rest:
+            other(c, seq, records[seq])
+        return c
+
+    def _on_head(self, frame_id: str, sensor: str) -> bool:
+        """Return whether a Range in `frame_id` of `sensor` is a head range (see :meth:`_other`)."""
+        chain = self.chain
+        return frame_id.lstrip("/") in HEAD_FRAMES or (
+            sensor in ("laser", "ir")
+            and (not chain.connected(frame_id) if chain is not None
+                 else self.tf.lookup(self.body_frame, frame_id) is None))
+
+    def _split_joints(self, c: SegmentColumns, idx: I64, sub: list[JointState]) -> None:
+        """Put the joint states `sub` (at positions `idx`) into the leg and head columns."""
+        # A decoder gives the records of a batch one names tuple: group by the tuple's
+        # identity (equal tuples in several groups have one layout, and are merged below).
+        names = list(map(_names, sub))
+        ids = np.fromiter(map(id, names), dtype=np.uint64, count=len(names))
+        order = np.argsort(ids, kind="stable")
+        legs: list[tuple[I64, Any, Any]] = []
+        heads: list[tuple[I64, Any, Any]] = []
+        for members in np.split(order, np.flatnonzero(np.diff(ids[order])) + 1):
+            leg_idx, pan, tilt = self._joint_layout(names[int(members[0])])
+            if leg_idx is None and not (pan >= 0 and tilt >= 0):
+                continue
+            members = np.sort(members)
+            rows = [sub[i] for i in members.tolist()]
+            try:
+                pos = np.array(list(map(_position, rows)))
+            except ValueError:  # positions of different lengths: one by one, as the loop does
+                pos = None
+            if pos is not None and pos.ndim != 2:
+                pos = None
+            at = idx[members]
+            if leg_idx is not None:
+                legs.append((at, np.fromiter(map(_t_ns, rows), dtype=np.int64, count=len(rows)),
+                             pos[:, leg_idx] if pos is not None
+                             else np.array([r.position_rad[leg_idx] for r in rows])))
+            if pan >= 0 and tilt >= 0:
+                heads.append((at, pos[:, pan] if pos is not None
+                              else np.array([float(r.position_rad[pan]) for r in rows]),
+                              pos[:, tilt] if pos is not None
+                              else np.array([float(r.position_rad[tilt]) for r in rows])))
+        if legs:
+            seq, t, angles = _merged(legs)
+            c.joints = JointColumns(seq, t, angles)  # type: ignore[arg-type]
+        if heads:
+            seq, pan_v, tilt_v = _merged(heads)
+            c.head = HeadColumns(seq, pan_v, tilt_v)  # type: ignore[arg-type]
+
+    def _other(self, c: SegmentColumns, seq: int, rec: Record) -> None:
+        """Put one record that is no foot force, joint state or IMU reading into `c`."""
+        kind = type(rec)
+        chain = self.chain
+        if kind is Range:
+            assert isinstance(rec, Range)
+            if self._on_head(rec.frame_id, rec.sensor):
+                c.head_ranges.seq.append(seq)
+                c.head_ranges.rec.append(rec)
+            else:
+                c.frame_readings.seq.append(seq)
+                c.frame_readings.rec.append(rec)
+        elif kind is Transform or kind is Odometry:
+            # with a chain: its moving edges' samples (evaluated later at their stamps);
+            # else a pose transform (the others split the chunk), or the body's odometry
+            mat = None
+            if chain is not None:
+                mat = _PLACEHOLDER if chain.is_pose_record(rec) else None
+            elif kind is Transform:
+                mat = pose_from_quat(rec.translation_m, rec.rotation_xyzw)  # type: ignore[union-attr]
+            elif (self.pose_source == "odometry"
+                  and rec.child.lstrip("/") == self.body_frame  # type: ignore[union-attr]
+                  and rec.parent.lstrip("/") == self.world_frame):  # type: ignore[union-attr]
+                mat = pose_from_quat(rec.position_m, rec.orientation_xyzw)  # type: ignore[union-attr]
+            if mat is not None:
+                c.poses.seq.append(seq)
+                c.poses.t.append(rec.t_ns)
+                c.poses.mat.append(mat)
+        elif kind is LaserScan or kind is PointCloud:
+            c.frame_readings.seq.append(seq)
+            c.frame_readings.rec.append(rec)
+        elif kind is ScanRequest:
+            assert isinstance(rec, ScanRequest)
+            c.scan_requests.append(rec)
+
+
+COLUMN_MIN = 64
+"""Records in a segment from which :meth:`Splitter.split` works on arrays, not record by record."""
+
+_FOOT, _JOINTS, _IMU, _RANGE, _OTHER, _UNKNOWN = 0, 1, 2, 3, 4, 5
+_KIND_CODE: defaultdict[type, int] = defaultdict(lambda: _UNKNOWN, {
+    FootForce: _FOOT, JointState: _JOINTS, Imu: _IMU, Range: _RANGE, Transform: _OTHER,
+    Odometry: _OTHER, LaserScan: _OTHER, PointCloud: _OTHER, ScanRequest: _OTHER})
+_PLACEHOLDER = np.eye(4)  # a chain's pose sample, evaluated later (never written to)
+_leg = attrgetter("leg")
+_t_ns = attrgetter("t_ns")
+_force = attrgetter("force_n")
+_gyro = attrgetter("angular_velocity_rps")
+_accel = attrgetter("linear_acceleration_mps2")
+_names = attrgetter("names")
+_frame_id = attrgetter("frame_id")
+_sensor = attrgetter("sensor")
+_position = attrgetter("position_rad")
+
+
+def _merged(parts: list[tuple[I64, Any, Any]]) -> tuple[I64, Any, Any]:
+    """Return the columns of several groups of records as one, in record order."""
+    if len(parts) == 1:
+        return parts[0]
+    seq = np.concatenate([p[0] for p in parts])
+    order = np.argsort(seq, kind="stable")
+    return (seq[order], np.concatenate([p[1] for p in parts])[order],
+            np.concatenate([p[2] for p in parts])[order])

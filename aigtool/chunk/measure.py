@@ -91,8 +91,8 @@ class Measurements:
 
     def carry_head(self, head: HeadColumns) -> None:
         """Keep the segment's latest head angles for the next segment."""
-        if head.seq:
-            self.head = (head.pan[-1], head.tilt[-1])
+        if len(head.seq):
+            self.head = (float(head.pan[-1]), float(head.tilt[-1]))
 
     def head_ranges(self, ranges: RecordColumns, head: HeadColumns, poses: SegmentPoses,
                     batches: Batches) -> None:
