@@ -1,10 +1,11 @@
 """The records of one segment split into columns: one collector per record kind.
 
-:meth:`Splitter.split` is the one loop over every record of a segment (a 10-minute walk has
-370,000 records): it appends each record's fields to the collector of its kind, with its position
-in the segment (``seq``), so every later step works on arrays and finds "the latest sample before
-this record" with a binary search. The collectors turn their lists into the arrays of
-:mod:`aigtool.robot.posestate`.
+:meth:`Splitter.split` sees every record of a segment (a 10-minute walk has 370,000 records):
+it puts each record's fields into the collector of its kind, with its position in the segment
+(``seq``), a record kind at a time on arrays (or in one loop for a few records), so every later
+step works on arrays and finds "the latest sample before
+this record" with a binary search. The collectors turn their columns (lists from the loop,
+arrays from the split a kind at a time) into the arrays of :mod:`aigtool.robot.posestate`.
 """
 
 from __future__ import annotations
@@ -308,7 +309,7 @@ class Splitter:
             where: dict[tuple[str, str], bool] = {}
             on_head = np.fromiter(
                 (where[key] if key in where else where.setdefault(key, self._on_head(*key))
-                 for key in zip(map(_frame_id, sub), map(_sensor, sub))),
+                 for key in zip(map(_frame_id, sub), map(_sensor, sub), strict=True)),
                 dtype=np.bool_, count=len(sub))
             c.head_ranges = RecordColumns(idx[on_head].tolist(),
                                           [r for r, h in zip(sub, on_head.tolist(), strict=True)

@@ -47,7 +47,8 @@ def command(log: Path, as_json: bool, config_path: Path | None, strict: bool,
     """
     from aigtool.ingest.describe import describe_reader, report_json, report_text
     from aigtool.ingest.detect import open_log
-    from aigtool.ingest.log import MessageTimes, strict_reading
+    from aigtool.ingest.log import strict_reading
+    from aigtool.ingest.msgtimes import MessageTimes
 
     cfg = resolve_config(config_path)
     prediction = None

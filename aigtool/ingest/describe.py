@@ -20,7 +20,8 @@ from numpy.typing import NDArray
 
 from aigtool.config import Config
 from aigtool.ingest.detect import open_log
-from aigtool.ingest.log import LogReader, MessageTimes
+from aigtool.ingest.log import LogReader
+from aigtool.ingest.msgtimes import MessageTimes
 from aigtool.sensors import RANGE, kinds_of
 
 #: A silence longer than this (and than twice the topic's period) is reported as a gap.

@@ -14,7 +14,6 @@ import contextvars
 import heapq
 import sys
 from abc import ABC, abstractmethod
-from array import array
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -25,10 +24,10 @@ from types import TracebackType
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
-from numpy.typing import NDArray
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
+from aigtool.ingest.msgtimes import MessageTimes
 from aigtool.ingest.records import LogDefects, Record, Transform
 
 T = TypeVar("T")
@@ -91,42 +90,6 @@ class TopicUsage:
 
     records: int = 0
     skipped: Counter[str] = field(default_factory=Counter)
-
-
-class MessageTimes:
-    """The log time of every message, per topic, in log order: what ``message_times`` gives.
-
-    Filled during a record pass (:meth:`LogReader.record_blocks`), a block at a time, so that
-    ``aigtool info`` reads a log once for its rates and gaps and for what its records give.
-    """
-
-    def __init__(self) -> None:
-        self._parts: dict[str, list[Any]] = {}
-
-    def add(self, topic: str, t_ns: int) -> None:
-        """Add one message of `topic` at log time `t_ns`."""
-        parts = self._parts.get(topic)
-        if parts is None:
-            parts = self._parts[topic] = []
-        if not parts or type(parts[-1]) is not array:
-            parts.append(array("q"))
-        parts[-1].append(t_ns)
-
-    def extend(self, topic: str, t_ns: NDArray[np.int64]) -> None:
-        """Add messages of `topic` at log times `t_ns` (int64, in log order)."""
-        parts = self._parts.get(topic)
-        if parts is None:
-            parts = self._parts[topic] = []
-        parts.append(t_ns)
-
-    def arrays(self) -> dict[str, NDArray[np.int64]]:
-        """Return the log times per topic, int64 arrays, topics in order of first message."""
-        out = {}
-        for topic, parts in self._parts.items():
-            arrays = [np.frombuffer(p, dtype=np.int64) if type(p) is array else p
-                      for p in parts]
-            out[topic] = arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
-        return out
 
 
 # Whether a damaged container is refused whole (``--strict``) rather than read up to the damage

@@ -577,12 +577,13 @@ def test_batch_decoder_takes_what_shares_the_first_layout(cdr: bool) -> None:
     conn = RosConnection(1, "/joint_states", JOINT_STATE, "cdr" if cdr else "ros1")
     dec, batch, _, _ = make_decoders(conn, Config(), TypeResolver(2 if cdr else 1))
     assert dec is not None and batch is not None
-    got, taken = batch([m[3] for m in msgs], [m[2] for m in msgs])
-    assert taken == sum(r is not None for r in got) > len(msgs) // 2
-    for (_, _, log_ns, data), rec in zip(msgs, got, strict=True):
-        if rec is not None:
-            assert_same(rec, one(dec(data, log_ns)))
-            assert isinstance(rec, JointState) and not rec.position_rad.flags.writeable
+    taken, got = batch([m[3] for m in msgs], [m[2] for m in msgs])
+    assert len(taken) == len(got) > len(msgs) // 2
+    assert len(set(taken.tolist())) == len(taken)
+    for i, rec in zip(taken.tolist(), got, strict=True):
+        _, _, log_ns, data = msgs[i]
+        assert_same(rec, one(dec(data, log_ns)))
+        assert isinstance(rec, JointState) and not rec.position_rad.flags.writeable
 
 
 def test_a_batch_left_to_the_one_by_one_decoder() -> None:
@@ -592,5 +593,5 @@ def test_a_batch_left_to_the_one_by_one_decoder() -> None:
     assert batch is not None
     datas = [_cdr_range(False).replace(b"ir_link", b"ir_lin" + bytes([65 + i % 26]))
              for i in range(40)]
-    got, taken = batch(datas, [0] * len(datas))
-    assert taken == sum(r is not None for r in got) == 2  # the two like the first (A, A)
+    taken, got = batch(datas, [0] * len(datas))
+    assert len(taken) == len(got) == 2  # the two like the first (A, A)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Callable, Sequence
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -343,11 +344,11 @@ class BatchDecoder:
         self.make = make
 
     def __call__(self, datas: Sequence[bytes], log_ns: Sequence[int]
-                 ) -> tuple[list[Record | None], int]:
-        """Return the record of each message (None: not taken) and how many were taken."""
-        out: list[Record | None] = [None] * len(datas)
+                 ) -> tuple[NDArray[np.int64], list[Record]]:
+        """Return which messages were taken (their indices) and their records, in that order."""
+        taken: list[NDArray[np.int64]] = []
+        out: list[Record] = []
         sizes = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
-        taken = 0
         for size in sorted(set(sizes.tolist())):  # np.unique would import numpy.ma
             idx = np.flatnonzero(sizes == size)
             if len(idx) < BATCH_MIN:
@@ -364,8 +365,9 @@ class BatchDecoder:
             info, at, n_bytes = head
             if at < 12 or at + n_bytes > size:
                 continue
-            rows = np.frombuffer(b"".join([datas[i] for i in idx.tolist()]),
-                                 dtype=np.uint8).reshape(len(idx), size)
+            joined = b"".join(datas if len(idx) == len(datas) else
+                              itemgetter(*idx.tolist())(datas))
+            rows = np.frombuffer(joined, dtype=np.uint8).reshape(len(idx), size)
             same = (rows[:, 12:at] == rows[0, 12:at]).all(axis=1)
             if self.cdr:
                 same &= (rows[:, :4] == rows[0, :4]).all(axis=1)
@@ -374,14 +376,15 @@ class BatchDecoder:
             stamps = np.ascontiguousarray(rows[:, 4:12]).view("<u4")
             sec = stamps[:, 0].view("<i4") if self.cdr else stamps[:, 0]
             t = sec.astype(np.int64) * NS + stamps[:, 1].astype(np.int64)
-            t = np.where(t != 0, t, np.asarray([log_ns[i] for i in idx.tolist()],
-                                               dtype=np.int64))
-            records = self.make(t.tolist(), np.ascontiguousarray(rows[:, at:at + n_bytes]),
-                                info)
-            for i, rec in zip(idx.tolist(), records, strict=True):
-                out[i] = rec
-            taken += len(records)
-        return out, taken
+            if not t.all():  # no header stamp: the log time
+                t = np.where(t != 0, t, np.asarray([log_ns[i] for i in idx.tolist()],
+                                                   dtype=np.int64))
+            out.extend(self.make(t.tolist(), np.ascontiguousarray(rows[:, at:at + n_bytes]),
+                                 info))
+            taken.append(idx)
+        if not taken:
+            return np.zeros(0, dtype=np.int64), out
+        return (taken[0] if len(taken) == 1 else np.concatenate(taken)), out
 
 
 def tf_decoder(topic: str, static: bool, cdr: bool) -> Decoder:

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from aigtool.config import Config
-from aigtool.ingest.log import LogReader, LogSummary, MessageTimes, TopicInfo
+from aigtool.ingest.log import LogReader, LogSummary, TopicInfo
+from aigtool.ingest.msgtimes import MessageTimes
 from aigtool.ingest.records import Record
 from aigtool.ingest.ros.classify import Usage, classify, topic_role
 from aigtool.ingest.ros.fast import BATCH_MIN, BatchDecoder, fast_decoder, little_endian_or
@@ -198,15 +199,11 @@ class RosLogReader(LogReader):
     def _record_blocks(self) -> Iterator[list[Record]]:
         # The raw messages are taken a block at a time; in a block the messages of each
         # connection that has a BatchDecoder go through it together, the others (and the
-        # messages it leaves) one by one. The records keep the message order.
+        # messages it leaves) one by one. The records keep the message order: each part's
+        # records come with their messages' places in the block, and one stable sort by place
+        # puts them back in order.
         decoders, batches, topic_of = self._decoders()
-        made: Counter[int] = Counter()  # messages that gave records, per connection
-        skipped: dict[int, Counter[str]] = {k: Counter() for k in decoders}
-        # per connection: (failures, index of the first on its connection, its log time, its
-        # text, its index in the log)
-        failures: dict[int, tuple[int, int, int, str, int]] = {}
-        seen: Counter[int] = Counter()  # messages taken so far, per connection
-        done = 0
+        state = _PassState(decoders, batches)
         sink = self._times
         every_topic = {c.key: c.topic for c in self.connections}
         try:
@@ -214,56 +211,28 @@ class RosLogReader(LogReader):
                 n = len(msgs)
                 if n == 0:
                     continue
+                log_all, key_all, data_all = zip(*msgs, strict=True)
                 if sink is not None:
-                    _gather_times(msgs, every_topic, sink)
+                    _gather_times(log_all, key_all, every_topic, sink)
                 if n < BATCH_MIN:  # too few to group: as one part per message
                     parts: Any = [[i] for i in range(n)]
-                    keys: Any = [m[1] for m in msgs]
                 else:
-                    keys = np.fromiter((m[1] for m in msgs), dtype=np.int64, count=n)
+                    keys = np.array(key_all, dtype=np.int64)
                     order = np.argsort(keys, kind="stable")
-                    parts = np.split(order, np.flatnonzero(np.diff(keys[order])) + 1)
-                out: list[Any] = [None] * n
-                for part in parts:
-                    key = int(keys[part[0]])
-                    dec = decoders.get(key)
-                    if dec is None:
-                        continue
-                    where = list(part) if n < BATCH_MIN else part.tolist()
-                    first = seen[key]
-                    seen[key] += len(where)
-                    batch = batches.get(key)
-                    if batch is not None and len(where) >= BATCH_MIN:
-                        got, taken = batch([msgs[i][2] for i in where],
-                                           [msgs[i][0] for i in where])
-                        made[key] += taken
-                    else:
-                        got, taken = [None] * len(where), 0
-                    if taken == len(where):
-                        for i, rec in zip(where, got, strict=True):
-                            out[i] = rec
-                        continue
-                    for j, (i, rec) in enumerate(zip(where, got, strict=True)):
-                        if rec is not None:
-                            out[i] = rec
-                            continue
-                        log_ns, _key, data = msgs[i]
-                        try:
-                            res = dec(data, log_ns)
-                        except Exception as exc:  # noqa: BLE001 - a bad message is a defect
-                            res = "undecodable"
-                            fail = failures.get(key)
-                            failures[key] = (fail[0] + 1, *fail[1:]) if fail else (
-                                1, first + j, log_ns, one_line(exc), done + i)
-                        if res.__class__ is str:
-                            skipped[key][res] += 1  # type: ignore[index]
-                            continue
-                        made[key] += 1
-                        out[i] = res
-                done += n
-                yield _flatten(out)
+                    parts = [p.tolist() for p in
+                             np.split(order, np.flatnonzero(np.diff(keys[order])) + 1)]
+                places: list[Any] = []
+                records: list[Record] = []
+                for where in parts:
+                    state.decode(key_all[where[0]], where, log_all, data_all, places, records)
+                state.done += n
+                if not places:
+                    yield []
+                    continue
+                at = np.concatenate(places) if len(places) > 1 else np.asarray(places[0])
+                yield list(map(records.__getitem__, np.argsort(at, kind="stable").tolist()))
         finally:
-            self._account(topic_of, made, skipped, failures)
+            self._account(topic_of, state.made, state.skipped, state.failures)
 
     def _decoders(self) -> tuple[dict[int, Decoder], dict[int, BatchDecoder], dict[int, str]]:
         """Return the decoder, the batch decoder and the topic of each decoded connection."""
@@ -295,27 +264,76 @@ class RosLogReader(LogReader):
                       f"message {i} at log time {log_ns} ns: {text})")
 
 
-def _flatten(out: list[Any]) -> list[Record]:
-    """Return the records of a block's decoded messages (None, a record, or a sequence)."""
-    block: list[Record] = []
-    append, extend = block.append, block.extend
-    for res in out:
-        if res is None:
-            continue
-        if res.__class__ is tuple or res.__class__ is list:
-            extend(res)
-        else:
-            append(res)
-    return block
+class _PassState:
+    """What one pass of :meth:`RosLogReader._record_blocks` counts, and its part decoder."""
+
+    def __init__(self, decoders: dict[int, Decoder], batches: dict[int, BatchDecoder]) -> None:
+        self.decoders = decoders
+        self.batches = batches
+        self.made: Counter[int] = Counter()  # messages that gave records, per connection
+        self.skipped: dict[int, Counter[str]] = {k: Counter() for k in decoders}
+        # per connection: (failures, index of the first on its connection, its log time, its
+        # text, its index in the log)
+        self.failures: dict[int, tuple[int, int, int, str, int]] = {}
+        self.seen: Counter[int] = Counter()  # messages taken so far, per connection
+        self.done = 0  # messages of the blocks before this one
+
+    def decode(self, key: int, where: list[int], log_all: Sequence[int],
+               data_all: Sequence[bytes], places: list[Any], records: list[Record]) -> None:
+        """Decode the messages at `where` (one connection's) of a block.
+
+        Their records go to `records`, each one's message place in the block to `places`
+        (one array or list per run of records).
+        """
+        dec = self.decoders.get(key)
+        if dec is None:
+            return
+        first = self.seen[key]
+        self.seen[key] += len(where)
+        batch = self.batches.get(key)
+        left: Any = range(len(where))
+        if batch is not None and len(where) >= BATCH_MIN:
+            pick = itemgetter(*where)
+            taken, got = batch(pick(data_all), pick(log_all))
+            if got:
+                self.made[key] += len(got)
+                places.append(np.asarray(where, dtype=np.int64)[taken])
+                records.extend(got)
+                if len(got) == len(where):
+                    return
+                rest = np.ones(len(where), dtype=np.bool_)
+                rest[taken] = False
+                left = np.flatnonzero(rest).tolist()
+        one_place: list[int] = []
+        for j in left:
+            i = where[j]
+            log_ns, data = log_all[i], data_all[i]
+            try:
+                res = dec(data, log_ns)
+            except Exception as exc:  # noqa: BLE001 - a bad message is a defect
+                res = "undecodable"
+                fail = self.failures.get(key)
+                self.failures[key] = (fail[0] + 1, *fail[1:]) if fail else (
+                    1, first + j, log_ns, one_line(exc), self.done + i)
+            if res.__class__ is str:
+                self.skipped[key][res] += 1  # type: ignore[index]
+                continue
+            self.made[key] += 1
+            if res.__class__ is tuple or res.__class__ is list:
+                one_place.extend([i] * len(res))  # type: ignore[arg-type]
+                records.extend(res)  # type: ignore[arg-type]
+            else:
+                one_place.append(i)
+                records.append(res)  # type: ignore[arg-type]
+        if one_place:
+            places.append(one_place)
 
 
-
-def _gather_times(msgs: Sequence[tuple[int, int, bytes]], topic_of: dict[int, str],
+def _gather_times(log_ns: Sequence[int], keys: Sequence[int], topic_of: dict[int, str],
                   sink: MessageTimes) -> None:
     """Add the log times of a block's messages to `sink`, per topic (what message_times gives)."""
-    n = len(msgs)
-    t = np.fromiter(map(itemgetter(0), msgs), dtype=np.int64, count=n)
-    k = np.fromiter(map(itemgetter(1), msgs), dtype=np.int64, count=n)
+    t = np.array(log_ns, dtype=np.int64)
+    k = np.array(keys, dtype=np.int64)
     order = np.argsort(k, kind="stable")
     cuts = np.flatnonzero(np.diff(k[order])) + 1
     by_topic: dict[str, list[Any]] = {}
