@@ -10,7 +10,8 @@ Usage::
     python bench/startup.py [--repeats 3]
 
 Targets (docs/performance.md, "Whole-process targets"): ``aigtool --version`` at most 0.25 s,
-``aigtool info`` on a sample log at most 0.6 s, whole process; neither ``--version`` nor
+``aigtool info`` on a sample log at most 0.6 s, whole process (``info --no-predict`` is timed
+too: the one pass over the log without the dry run of the pipeline); neither ``--version`` nor
 ``--help`` imports numpy (tests/test_startup.py checks that part).
 """
 
@@ -57,6 +58,10 @@ def main() -> None:
              ("aigtool --help", [*base, "--help"])]
     cases += [(f"aigtool info {s}", [*base, "info", str(REPO / "sample_logs" / s)])
               for s in SAMPLES]
+    # what the log holds alone: the one pass over the log, no dry run of the pipeline (and no
+    # numba, which the pipeline's modules import)
+    cases += [(f"aigtool info --no-predict {SAMPLES[0]}",
+               [*base, "info", "--no-predict", str(REPO / "sample_logs" / SAMPLES[0])])]
     print("| command | run | wall | CPU | load |\n|---|---|---|---|---|")
     for label, cmd in cases:
         for i in range(args.repeats):
