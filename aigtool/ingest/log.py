@@ -27,6 +27,7 @@ import numpy as np
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
+from aigtool.ingest.msgtimes import MessageTimes
 from aigtool.ingest.records import LogDefects, Record, Transform
 
 T = TypeVar("T")
@@ -144,6 +145,8 @@ class LogReader(ABC):
 
     format: ClassVar[str] = ""
     reorder_window_ns: ClassVar[int | None] = None
+    gathers_times: ClassVar[bool] = False
+    """Whether :meth:`_record_blocks` fills the `times` of :meth:`record_blocks` itself."""
 
     def __init__(self, path: Path, cfg: Config) -> None:
         self.path = path
@@ -152,6 +155,7 @@ class LogReader(ABC):
         self.defects = LogDefects()
         self.strict = STRICT.get()
         self.usage: dict[str, TopicUsage] = {}
+        self._times: MessageTimes | None = None  # the record pass's sink (record_blocks)
 
     def _set_summary(self, summary: LogSummary) -> None:
         """Set the summary of the log (a reader that learns it while opening the log)."""
@@ -233,10 +237,19 @@ class LogReader(ABC):
         for block in self.record_blocks():
             yield from block
 
-    def record_blocks(self) -> Iterator[list[Record]]:
-        """Return the records of :meth:`records` as an iterator over lists of them."""
+    def record_blocks(self, times: MessageTimes | None = None) -> Iterator[list[Record]]:
+        """Return the records of :meth:`records` as an iterator over lists of them.
+
+        `times`, if given, receives what :meth:`message_times` gives (the log time of every
+        message, per topic), gathered in the same pass where the reader can
+        (:attr:`gathers_times`), else by a pass of :meth:`message_times` first.
+        """
         self.defects.time_backwards = 0
         self.usage = {}
+        self._times = times
+        if times is not None and not self.gathers_times:
+            for topic, t in self.message_times():
+                times.add(topic, t)
         last_ns: dict[Any, int] = {}
         backwards = 0
         try:
