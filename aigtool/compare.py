@@ -313,7 +313,7 @@ def replay(ops: list[tuple[tuple[int, int, int], Batches]], grid_cfg: Any, model
         if bmap.origin_index != origin:
             bmap.move_to(_position_for(origin, bmap))
         b = batches if cap is None else _capped(batches, counts, gx0, gy0, rxy, cap)
-        model.integrate(bmap.cells, bmap.window, b)
+        model.integrate(bmap.blocks, bmap.window, b)
     return gmap, bmap
 
 

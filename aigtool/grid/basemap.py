@@ -1,16 +1,18 @@
-"""The 3D base map: a dense ring buffer of AIG cells that scrolls with the robot (paper III-B).
+"""The 3D base map: a ring of AIG cells in sparse blocks that scrolls with the robot (paper III-B).
 
 The window covers the cell indices ``[ox, ox + nx) x [oy, oy + ny) x [oz, oz + nz)``; cell ``(gx,
 gy, gz)`` lives in the storage slot ``(gx mod nx, gy mod ny, gz mod nz)``, so a scroll changes only
 the origin and clears the slots whose cells left (grid_map's circular buffer, in 3D).
 
-The cells are one structured array ``cells`` of :data:`~aigtool.grid.cells.CELL_DTYPE` records
-and shape ``(nx, ny, nz)`` in C order: the 19-byte records of one column (all heights of one x,
-y) are contiguous, and one cache line holds every field of a cell and of its z neighbours, which
-is what the update reads. The attributes ``occ``, ``cred``, ``count``, ``t_last_ns`` and
-``sensor_mask`` are field views of it. The map holds data only: measurements come in through a
+The slots are grouped into blocks of up to 8 x 8 x 8 cells, allocated the first time an update
+writes into them (:class:`~aigtool.grid.blocks.BlockStore`, ``blocks``; docs/storage.md): the
+memory grows with the cells observed, not with the window. A block holds the 19-byte
+:data:`~aigtool.grid.cells.CELL_DTYPE` records of its cells, so a cell and its six neighbours
+mostly lie within a few KB. The map holds data only: measurements come in through a
 cell-update model (:mod:`aigtool.grid.model`, e.g. :class:`aigtool.grid.integrate.Integrator`)
-that is handed ``cells`` and :attr:`BaseMap.window`.
+that is handed ``blocks`` and :attr:`BaseMap.window`. ``cells``, ``occ``, ``cred``, ``count``,
+``t_last_ns`` and ``sensor_mask`` are dense read-only copies in storage order (for inspection
+and tests; they cost the window's volume); :meth:`BaseMap.edit` writes cells directly.
 
 Scrolling (:meth:`BaseMap.move_to`): xy recentres on the robot's cell on every call; z follows
 the body with hysteresis (see the method). Columns that leave are projected (Alg. 1, whole
@@ -21,7 +23,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,7 +33,8 @@ import numpy.typing as npt
 
 from aigtool.config import GridConfig
 from aigtool.errors import MapFileError
-from aigtool.grid.cells import CELL_DTYPE, CELL_LAYERS, FRESH_CELL, T_NEVER_NS, Window
+from aigtool.grid.blocks import BlockStore
+from aigtool.grid.cells import CELL_DTYPE, CELL_LAYERS, T_NEVER_NS, Window
 from aigtool.grid.elevation import ColumnElevation, column_elevation
 from aigtool.grid.globalmap import GlobalMap
 from aigtool.grid.index import MAX_COORD_M, cell_index, storage_slices, window_origin_centered
@@ -137,19 +141,7 @@ class BaseMap:
             raise ValueError(f"global map resolution {global_map.resolution_m} m differs from "
                              f"the base map's {rxy} m")
         self.global_map = global_map
-        # One fresh column as raw bytes: filling with it is a plain byte copy, several times
-        # faster than numpy assigning a structured record cell by cell (window creation and
-        # every scroll clear whole columns).
-        self._fresh_column = np.full(nz, FRESH_CELL, dtype=CELL_DTYPE).view(np.uint8)
-        self.cells = np.empty(self.shape, dtype=CELL_DTYPE)
-        self._cell_bytes = self.cells.view(np.uint8).reshape(nxy, nxy, -1)
-        self._cell_bytes[...] = self._fresh_column
-        # Field views (strided); the record array is never reallocated, only refilled.
-        self.occ: npt.NDArray[np.float32] = self.cells["occ"]
-        self.cred: npt.NDArray[np.float32] = self.cells["cred"]
-        self.count: npt.NDArray[np.uint16] = self.cells["count"]
-        self.t_last_ns: npt.NDArray[np.int64] = self.cells["t_last_ns"]
-        self.sensor_mask: npt.NDArray[np.uint8] = self.cells["sensor_mask"]
+        self.blocks = BlockStore(self.shape)
         c = self._body_cell(center_m)
         self._z_anchor = self._nearest_anchor(c[2])
         self.origin_index: tuple[int, int, int] = (
@@ -174,8 +166,57 @@ class BaseMap:
         return self.shape[0] * self.shape[1] * self.shape[2]
 
     def cell_nbytes(self) -> int:
-        """Return the bytes of the cell records (a model's scratch comes on top of them)."""
-        return int(self.cells.nbytes)
+        """Return the resident bytes of the cells: the block table and the blocks in use.
+
+        The pool's high-water mark counts (a freed block's memory is kept for the next one);
+        the records, mark bytes and links of a block, docs/storage.md.
+        """
+        return self.blocks.nbytes()
+
+    # ------------------------------------------------------------ dense access
+
+    @property
+    def cells(self) -> npt.NDArray[Any]:
+        """Return a read-only dense copy of the records, (nx, ny, nz) in storage order."""
+        out = self.blocks.dense()
+        out.flags.writeable = False
+        return out
+
+    def _field(self, name: str) -> npt.NDArray[Any]:
+        out = self.blocks.ring_field(name)
+        out.flags.writeable = False
+        return out
+
+    occ = property(lambda self: self._field("occ"),
+                   doc="Read-only dense copy of ``occ`` (float32), storage order.")
+    cred = property(lambda self: self._field("cred"),
+                    doc="Read-only dense copy of ``cred`` (float32), storage order.")
+    count = property(lambda self: self._field("count"),
+                     doc="Read-only dense copy of ``count`` (uint16), storage order.")
+    t_last_ns = property(lambda self: self._field("t_last_ns"),
+                         doc="Read-only dense copy of ``t_last_ns`` (int64), storage order.")
+    sensor_mask = property(lambda self: self._field("sensor_mask"),
+                           doc="Read-only dense copy of ``sensor_mask`` (uint8), storage order.")
+
+    @contextmanager
+    def edit(self) -> Iterator[npt.NDArray[Any]]:
+        """Yield a writeable dense copy of the records (storage order), written back on exit.
+
+        For tests and tools that set cells by hand (it costs the window's volume twice); blocks
+        are allocated where a cell is no longer fresh and freed where all are fresh again.
+
+        Examples
+        --------
+        >>> from aigtool.config import Config
+        >>> bmap = BaseMap(Config().grid)
+        >>> with bmap.edit() as cells:
+        ...     cells["occ"][bmap.slot(0, 0, 0)] = 0.9
+        >>> round(bmap.cell(0, 0, 0)["occ"], 3), bmap.blocks.blocks_in_use
+        (0.9, 1)
+        """
+        dense = self.blocks.dense()
+        yield dense
+        self.blocks.load_dense(dense)
 
     def bounds_m(self) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
         """Return the window's extent ``((x_lo, x_hi), (y_lo, y_hi), (z_lo, z_hi))`` in metres."""
@@ -196,8 +237,8 @@ class BaseMap:
 
     def cell(self, gx: int, gy: int, gz: int) -> dict[str, Any]:
         """Return the contents of cell (gx, gy, gz) as a dict (for inspection and tests)."""
-        s = self.slot(gx, gy, gz)
-        return {name: getattr(self, name)[s].item() for name, _, _ in CELL_LAYERS}
+        rec = self.blocks.read(*self.slot(gx, gy, gz))
+        return {name: rec[name].item() for name, _, _ in CELL_LAYERS}
 
     def _body_cell(self, position_m: npt.ArrayLike) -> tuple[int, int, int]:
         p = np.asarray(position_m, dtype=np.float64)
@@ -314,10 +355,9 @@ class BaseMap:
         return into.merge(gx0, gy0, col.elevation_m, col.credibility, col.t_ns)
 
     def _clear(self, where: Any) -> None:
-        if len(where) == 2:  # whole columns
-            self._cell_bytes[where] = self._fresh_column
-        else:
-            self.cells[where] = FRESH_CELL
+        """Reset the slots ``where`` (2 or 3 plain slices) to fresh; blocks left fresh are freed."""
+        sx, sy, sz = (*where, slice(None))[:3]
+        self.blocks.clear(sx, sy, sz)
 
     def project_all(self) -> int:
         """Return the number of columns written by projecting the whole window into the global map.
@@ -352,8 +392,7 @@ class BaseMap:
         if name not in {n for n, _, _ in CELL_LAYERS}:
             raise KeyError(f"no cell layer '{name}' (expected one of "
                            f"{', '.join(n for n, _, _ in CELL_LAYERS)})")
-        shift = tuple(-(o % n) for o, n in zip(self.origin_index, self.shape, strict=True))
-        return np.roll(getattr(self, name), shift, axis=(0, 1, 2))
+        return self.blocks.ring_field(name, self.origin_index)
 
     def layer_views(self) -> Mapping[str, npt.NDArray[Any]]:
         """Return the layers of :meth:`to_layers` as a mapping that unrolls each one when read.
@@ -426,7 +465,6 @@ class BaseMap:
                                f"config (expected {bmap.shape})")
         bmap.origin_index = (origin[0], origin[1], origin[2])
         bmap._z_anchor = anchor
-        shift = tuple(o % n for o, n in zip(origin, shape, strict=True))
         for name, dtype, _ in CELL_LAYERS:
             key = BASE_LAYER_PREFIX + name
             if key not in layers:
@@ -435,7 +473,7 @@ class BaseMap:
             if arr.dtype != np.dtype(dtype) or arr.shape != shape:
                 raise MapFileError(f"{source}: layer '{key}' expected {np.dtype(dtype)} of shape "
                                    f"{shape}, found {arr.dtype} of shape {arr.shape}")
-            getattr(bmap, name)[...] = np.roll(arr, shift, axis=(0, 1, 2))
+            bmap.blocks.load_field(name, arr, bmap.origin_index)
         return bmap
 
 

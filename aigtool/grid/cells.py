@@ -16,8 +16,9 @@ field          dtype   initial       meaning
 ============== ======= ============= ====================================================
 
 A window covers the cell indices ``[ox, ox + nx) x [oy, oy + ny) x [oz, oz + nz)``; cell
-``(gx, gy, gz)`` lives in the storage slot ``(gx mod nx, gy mod ny, gz mod nz)`` of a C-ordered
-``(nx, ny, nz)`` array (docs/grid.md, "Ring buffer and scrolling").
+``(gx, gy, gz)`` lives in the storage slot ``(gx mod nx, gy mod ny, gz mod nz)`` of a ring of
+``(nx, ny, nz)`` slots, stored in blocks (:mod:`aigtool.grid.blocks`; docs/grid.md, "Ring
+buffer and scrolling").
 """
 
 from __future__ import annotations
@@ -110,24 +111,14 @@ class Window:
         return all(o <= g < o + n for g, o, n in zip((gx, gy, gz), self.origin_index,
                                                       self.shape, strict=True))
 
-    def check_cells(self, cells: npt.NDArray[Any]) -> None:
-        """Raise ValueError unless `cells` is a C-ordered :data:`CELL_DTYPE` array of this shape.
-
-        The kernels index the cells as one flat array, so a strided view would be wrong.
-        """
-        if (cells.dtype != CELL_DTYPE or cells.shape != self.shape
-                or not cells.flags.c_contiguous or not cells.flags.writeable):
-            raise ValueError(f"cells must be a writeable C-ordered {CELL_DTYPE} array of shape "
-                             f"{self.shape}, got {cells.dtype} of shape {cells.shape}")
-
 
 class CellGrid(Protocol):
     """What Alg. 1 and the 2D rasters read of a 3D grid (a :class:`~.basemap.BaseMap` is one).
 
     Attributes
     ----------
-    cells : ndarray of CELL_DTYPE, shape ``window.shape``
-        The ring buffer of cell records.
+    blocks : BlockStore
+        The ring of cell records, in blocks (:class:`~aigtool.grid.blocks.BlockStore`).
     window : Window
         Its current geometry.
     occ_min : float
@@ -135,7 +126,7 @@ class CellGrid(Protocol):
     """
 
     @property
-    def cells(self) -> npt.NDArray[Any]: ...  # pragma: no cover
+    def blocks(self) -> Any: ...  # pragma: no cover
 
     @property
     def window(self) -> Window: ...  # pragma: no cover

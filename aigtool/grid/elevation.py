@@ -60,14 +60,23 @@ def z_range_cells(z_lo_m: float, z_hi_m: float, resolution_z_m: float) -> tuple[
 
 
 @numba.njit(cache=True)
-def _elevation_kernel(cells, geom, res_z, gx0, gy0, gz_lo, gz_hi, occ_min,  # type: ignore[no-untyped-def]
-                      out_h, out_c, out_t):
-    """Fill out_h/out_c/out_t (bx, by) for the columns starting at (gx0, gy0), in place."""
+def _elevation_kernel(cells, table, bgeom, geom, res_z, gx0, gy0, gz_lo, gz_hi,  # type: ignore[no-untyped-def]
+                      occ_min, out_h, out_c, out_t):
+    """Fill out_h/out_c/out_t (bx, by) for the columns starting at (gx0, gy0), in place.
+
+    The cells are those of a :class:`~aigtool.grid.blocks.BlockStore`; a block never touched is
+    all fresh (occ ``OCC_INIT``, never measured), so it is skipped unless a fresh cell counts as
+    occupied (``occ_min <= OCC_INIT``), when it is read like any other.
+    """
     ox, oy, oz = geom[0], geom[1], geom[2]
     nx, ny, nz = geom[3], geom[4], geom[5]
+    lx, ly, lz = bgeom[0], bgeom[1], bgeom[2]
+    lbc = lx + ly + lz
+    mz = (1 << lz) - 1
     z_top = min(gz_hi, oz + nz - 1)
     z_bot = max(gz_lo, oz)
     never = np.iinfo(np.int64).min
+    fresh_counts = np.float64(np.float32(0.5)) >= occ_min
     for i in range(out_h.shape[0]):
         gx = gx0 + i
         for j in range(out_h.shape[1]):
@@ -79,10 +88,16 @@ def _elevation_kernel(cells, geom, res_z, gx0, gy0, gz_lo, gz_hi, occ_min,  # ty
                 continue
             sx = gx % nx
             sy = gy % ny
+            tcol = ((sx >> lx) * bgeom[4] + (sy >> ly)) * bgeom[5]
+            fcol = ((sx & ((1 << lx) - 1)) << (ly + lz)) | ((sy & ((1 << ly) - 1)) << lz)
             found = False
             t_max = never
             for gz in range(z_top, z_bot - 1, -1):
-                c = cells[sx, sy, gz % nz]
+                sz = gz % nz
+                p = np.int64(table[tcol + (sz >> lz)])
+                if p == 0 and (found or not fresh_counts):
+                    continue
+                c = cells[(p << lbc) | fcol | (sz & mz)]
                 if c.t_last_ns > t_max:
                     t_max = c.t_last_ns
                 if not found and np.float64(c.occ) >= occ_min:
@@ -125,7 +140,8 @@ def column_elevation(bmap: CellGrid, gx0: int, gy0: int, bx: int, by: int, *,
     ...                            height_below_m=0.3, z_scroll_step_m=0.1)
     >>> bmap = BaseMap(grid)
     >>> s = bmap.slot(0, 0, 5)
-    >>> bmap.occ[s], bmap.cred[s] = 0.9, 0.7
+    >>> with bmap.edit() as cells:
+    ...     cells["occ"][s], cells["cred"][s] = 0.9, 0.7
     >>> col = column_elevation(bmap, 0, 0, 1, 2)
     >>> col.elevation_m.round(3).tolist(), col.credibility.round(3).tolist()
     ([[0.055, nan]], [[0.7, 0.0]])
@@ -148,6 +164,7 @@ def column_elevation(bmap: CellGrid, gx0: int, gy0: int, bx: int, by: int, *,
     out_h = np.empty((int(bx), int(by)), dtype=np.float64)
     out_c = np.empty((int(bx), int(by)), dtype=np.float64)
     out_t = np.empty((int(bx), int(by)), dtype=np.int64)
-    _elevation_kernel(bmap.cells, window.geom(), float(rz), int(gx0), int(gy0), int(gz_lo),
-                      int(gz_hi), float(thr), out_h, out_c, out_t)
+    store = bmap.blocks
+    _elevation_kernel(store.cells, store.table, store.bgeom, window.geom(), float(rz), int(gx0),
+                      int(gy0), int(gz_lo), int(gz_hi), float(thr), out_h, out_c, out_t)
     return ColumnElevation(out_h, out_c, out_t, int(gx0), int(gy0))

@@ -40,7 +40,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from aigtool.grid import raycast
+from aigtool.grid import blocks, raycast
 from aigtool.grid.batches import Batches, BatchStats
 from aigtool.grid.cells import SENSOR_FOOT, Window
 from aigtool.grid.fuzzy import kernel as fuzzy_kernel
@@ -49,6 +49,7 @@ from aigtool.grid.raycast import CODE_SHIFT, FLAT_MASK, gather_foot, gather_rays
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.grid.basemap import BaseMap
+    from aigtool.grid.blocks import BlockStore
     from aigtool.grid.fuzzy.table import GainTable
     from aigtool.grid.model import CellModel
 
@@ -102,42 +103,52 @@ def _product(cell):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(inline="always")
-def eq3_neighbourhood(cells, f, code, obs, sxs, nz, wx, wy, wz):  # type: ignore[no-untyped-def]
-    """Return eq. 3, ``n = sum_D |obs - occ(D) cred(D)| / |N|``, of the cell in flat slot `f`.
+def eq3_neighbourhood(cells, links, f, code, obs, lbc, xs, ys, jx, jy, jz):  # type: ignore[no-untyped-def]
+    """Return eq. 3, ``n = sum_D |obs - occ(D) cred(D)| / |N|``, of the cell at pool index `f`.
 
     D runs over the six face neighbours inside the window (``|N|`` counts only those; 0 when
-    there is none), d = 1. `code` is the touched-list neighbour code of the slot
+    there is none), d = 1. `code` is the touched-list neighbour code of the cell
     (:mod:`aigtool.grid.raycast`): bits 0-5 say which neighbour (-x, +x, -y, +y, -z, +z) lies
-    inside the window, bits 6-11 whether its slot wraps around the ring; `sxs` = ny * nz is the
-    flat x stride and `wx`, `wy`, `wz` the flat jumps of a wrap-around.
+    inside the window, bits 6-11 whether it lies across a face of the cell's block (then in the
+    block that the block's `links` row names: block 0, all fresh, when never touched). `lbc` is
+    log2 of the cells per block, `xs`, `ys` the x and y strides inside a block and `jx`, `jy`,
+    `jz` the jumps from one face of a block to the opposite one (aigtool.grid.blocks).
     """
     if code == 63:
-        # All six inside and none across the ring's seam: the common case, branch-free (same
-        # terms in the same order as below, so the same bits).
-        acc = (abs(obs - _product(cells[f - sxs])) + abs(obs - _product(cells[f + sxs]))
-               + abs(obs - _product(cells[f - nz])) + abs(obs - _product(cells[f + nz]))
+        # All six inside and in the same block: the common case, branch-free (same terms in
+        # the same order as below, so the same bits).
+        acc = (abs(obs - _product(cells[f - xs])) + abs(obs - _product(cells[f + xs]))
+               + abs(obs - _product(cells[f - ys])) + abs(obs - _product(cells[f + ys]))
                + abs(obs - _product(cells[f - 1])) + abs(obs - _product(cells[f + 1])))
         nn = 6
     else:
+        p = f >> lbc
+        fin = f - (p << lbc)
         acc = 0.0
         nn = 0
         if code & 1:
-            acc += abs(obs - _product(cells[f + wx if code & 64 else f - sxs]))
+            g = (np.int64(links[p, 0]) << lbc) + fin + jx if code & 64 else f - xs
+            acc += abs(obs - _product(cells[g]))
             nn += 1
         if code & 2:
-            acc += abs(obs - _product(cells[f - wx if code & 128 else f + sxs]))
+            g = (np.int64(links[p, 1]) << lbc) + fin - jx if code & 128 else f + xs
+            acc += abs(obs - _product(cells[g]))
             nn += 1
         if code & 4:
-            acc += abs(obs - _product(cells[f + wy if code & 256 else f - nz]))
+            g = (np.int64(links[p, 2]) << lbc) + fin + jy if code & 256 else f - ys
+            acc += abs(obs - _product(cells[g]))
             nn += 1
         if code & 8:
-            acc += abs(obs - _product(cells[f - wy if code & 512 else f + nz]))
+            g = (np.int64(links[p, 3]) << lbc) + fin - jy if code & 512 else f + ys
+            acc += abs(obs - _product(cells[g]))
             nn += 1
         if code & 16:
-            acc += abs(obs - _product(cells[f + wz if code & 1024 else f - 1]))
+            g = (np.int64(links[p, 4]) << lbc) + fin + jz if code & 1024 else f - 1
+            acc += abs(obs - _product(cells[g]))
             nn += 1
         if code & 32:
-            acc += abs(obs - _product(cells[f - wz if code & 2048 else f + 1]))
+            g = (np.int64(links[p, 5]) << lbc) + fin - jz if code & 2048 else f + 1
+            acc += abs(obs - _product(cells[g]))
             nn += 1
     return acc / nn if nn > 0 else 0.0
 
@@ -149,15 +160,18 @@ def eq1_2_update(occ, cred, obs, k_cred, k_in):  # type: ignore[no-untyped-def]
 
 
 @numba.njit  # not cached itself: only compiled into the cached kernels below
-def _apply(gain_args, cells, mark, geom, touched, n, kind, t_ns, motion,  # type: ignore[no-untyped-def]
-           new_occ, new_cred):
+def _apply(gain_args, st, touched, n, kind, t_ns, motion, new_occ,  # type: ignore[no-untyped-def]
+           new_cred):
     """Compute the batch's new cell values from the pre-batch grid, then write them.
 
     Returns (hits, free, new_occ, new_cred); the scratch arrays may have been regrown.
     """
-    nx, ny, nz = geom[3], geom[4], geom[5]
-    sxs = ny * nz
-    wx, wy, wz = (nx - 1) * sxs, (ny - 1) * nz, nz - 1  # flat jumps of a wrap-around
+    cells, mark, _, links, _, _, bgeom = st
+    ly, lz = bgeom[1], bgeom[2]
+    lbc = bgeom[0] + ly + lz
+    xs, ys = np.int64(1) << (ly + lz), np.int64(1) << lz  # strides inside a block
+    # jumps from one face of a block to the opposite one
+    jx, jy, jz = ((np.int64(1) << bgeom[0]) - 1) * xs, ((np.int64(1) << ly) - 1) * ys, ys - 1
     if new_occ.shape[0] < n:
         new_occ = grow(new_occ, n)
         new_cred = grow(new_cred, n)
@@ -175,7 +189,7 @@ def _apply(gain_args, cells, mark, geom, touched, n, kind, t_ns, motion,  # type
         e = touched[j]
         f = e & FLAT_MASK
         obs = 1.0 if mark[f] & 2 else 0.0
-        neigh = eq3_neighbourhood(cells, f, e >> CODE_SHIFT, obs, sxs, nz, wx, wy, wz)
+        neigh = eq3_neighbourhood(cells, links, f, e >> CODE_SHIFT, obs, lbc, xs, ys, jx, jy, jz)
         c = cells[f]
         count = np.int64(c.count)
         if count == 0:
@@ -226,20 +240,19 @@ def _make_kernels(callee_digest: int) -> Any:
     """
 
     @numba.njit(cache=True)
-    def many(gain_args, cells, mark, geom, res, is_foot, start, stop, origins,  # type: ignore[no-untyped-def]
+    def many(gain_args, st, geom, res, is_foot, start, stop, origins,  # type: ignore[no-untyped-def]
              ends, soles, foot_height_m, kinds, t_ns, motion, touched, new_occ, new_cred,
              stats):
         # Integrate a sequence of batches in order, exactly as one call per batch would.
         for i in range(is_foot.shape[0]):
             if is_foot[i]:
-                n, n_clipped, touched = gather_foot(mark, geom, res, soles[i],
+                n, n_clipped, touched = gather_foot(st, geom, res, soles[i],
                                                      foot_height_m[i], touched, 0)
             else:
-                n, n_clipped, touched = gather_rays(mark, geom, res, origins[start[i]:stop[i]],
+                n, n_clipped, touched = gather_rays(st, geom, res, origins[start[i]:stop[i]],
                                                      ends[start[i]:stop[i]], touched, 0)
-            hits, free, new_occ, new_cred = _apply(gain_args, cells, mark, geom, touched, n,
-                                                   kinds[i], t_ns[i], motion[i], new_occ,
-                                                   new_cred)
+            hits, free, new_occ, new_cred = _apply(gain_args, st, touched, n, kinds[i],
+                                                   t_ns[i], motion[i], new_occ, new_cred)
             stats[i, 0] = hits
             stats[i, 1] = free
             stats[i, 2] = n_clipped
@@ -248,7 +261,7 @@ def _make_kernels(callee_digest: int) -> Any:
     return many
 
 
-_many_kernel = _make_kernels(code_digest(fuzzy_kernel, raycast))
+_many_kernel = _make_kernels(code_digest(fuzzy_kernel, raycast, blocks))
 
 
 # ---------------------------------------------------------------- the model
@@ -258,10 +271,10 @@ class Integrator:
     """The paper's cell-update model (``"aig"``): eq. 1-3 with the fuzzy gains of a rule set.
 
     Implements :class:`~aigtool.grid.model.CellModel`. It holds the gain table and the kernel's
-    scratch: a mark byte per cell of the window (0 between batches), the list of touched cells
-    and the new values of a batch (these grow with the largest batch seen and are reused). One
-    Integrator may serve several maps, one call at a time; a window of another shape
-    reallocates the mark bytes.
+    scratch: the list of touched cells and the new values of a batch (these grow with the
+    largest batch seen and are reused; the mark bytes live with the cells, in the map's
+    :class:`~aigtool.grid.blocks.BlockStore`). One Integrator may serve several maps, one call
+    at a time.
 
     Parameters
     ----------
@@ -287,7 +300,6 @@ class Integrator:
 
     def __init__(self, gains: GainTable) -> None:
         self.gains = gains
-        self._mark = np.zeros(0, dtype=np.uint8)
         self._touched = np.empty(4096, dtype=np.int64)
         self._new_occ = np.empty(4096, dtype=np.float32)
         self._new_cred = np.empty(4096, dtype=np.float32)
@@ -297,30 +309,20 @@ class Integrator:
         return {"rules_sha256": self.gains.rules_sha256,
                 "qualities": [float(q) for q in self.gains.qualities]}
 
-    def scratch_nbytes(self, window: Window) -> int:
-        """Return the bytes of per-cell scratch the model keeps for `window` (its mark bytes)."""
-        return window.n_cells * np.dtype(np.uint8).itemsize
-
-    def reserve(self, window: Window) -> None:
-        """Allocate (and write, so it is resident) the per-cell scratch for `window`."""
-        if self._mark.size != window.n_cells:
-            self._mark = np.empty(window.n_cells, dtype=np.uint8)
-            self._mark[...] = 0
-
-    def integrate(self, cells: npt.NDArray[Any], window: Window, batches: Batches
+    def integrate(self, blocks: BlockStore, window: Window, batches: Batches
                   ) -> npt.NDArray[np.int64]:
         """Return (B, 3) int64 hits, free cells and clipped rays of `batches`, applied in order.
 
-        `cells` (CELL_DTYPE, shape ``window.shape``, C order) is updated in place.
+        The cells of `blocks` (the map's :class:`~aigtool.grid.blocks.BlockStore`, of
+        ``window.shape``) are updated in place.
         """
-        window.check_cells(cells)
+        blocks.check(window)
         stats = np.zeros((len(batches), 3), dtype=np.int64)
         if len(batches) == 0:
             return stats
-        self.reserve(window)
         b = batches
         _, self._touched, self._new_occ, self._new_cred = _many_kernel(
-            self.gains.kernel_args, cells.reshape(-1), self._mark, window.geom(), window.res(),
+            self.gains.kernel_args, blocks.args(), window.geom(), window.res(),
             b.is_foot, b.ray_start, b.ray_stop, b.origins_m, b.ends_m, b.soles_m,
             b.foot_height_m, b.kinds, b.t_ns, b.motion, self._touched, self._new_occ,
             self._new_cred, stats)
@@ -331,7 +333,7 @@ class Integrator:
 
 
 def _one(bmap: BaseMap, model: CellModel, batches: Batches) -> BatchStats:
-    hits, free, clipped = (int(v) for v in model.integrate(bmap.cells, bmap.window, batches)[0])
+    hits, free, clipped = (int(v) for v in model.integrate(bmap.blocks, bmap.window, batches)[0])
     return BatchStats(hits + free, hits, free, clipped)
 
 
@@ -390,4 +392,4 @@ def integrate_batches(bmap: BaseMap, model: CellModel, *, is_foot: npt.ArrayLike
     batches = Batches.of(is_foot=is_foot, ray_start=ray_start, ray_stop=ray_stop,
                          origins_m=origins_m, ends_m=ends_m, soles_m=soles_m,
                          foot_height_m=foot_height_m, kinds=kinds, t_ns=t_ns, motion=motion)
-    return model.integrate(bmap.cells, bmap.window, batches)
+    return model.integrate(bmap.blocks, bmap.window, batches)

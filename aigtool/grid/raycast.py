@@ -28,6 +28,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from aigtool.grid.blocks import BlockStore, alloc_block
 from aigtool.grid.index import MAX_COORD_M
 
 __all__ = ["CODE_SHIFT", "FLAT_MASK", "RayCells", "gather_foot", "gather_rays", "grow",
@@ -45,17 +46,30 @@ def grow(buf: Any, need: int) -> Any:
     return out
 
 
-# A touched-list entry packs the flat storage index (low 48 bits) with a 12-bit neighbour code,
-# so that the compute phase needs no integer division: bits 0-5 say which face neighbour (-x,
-# +x, -y, +y, -z, +z) lies inside the window, bits 6-11 whether the slot is the first or last
-# of its axis (the neighbour's slot then wraps around the ring).
+# A touched-list entry packs the cell's pool index (low 48 bits, aigtool.grid.blocks) with a
+# 12-bit neighbour code, so that the compute phase needs no integer division: bits 0-5 say which
+# face neighbour (-x, +x, -y, +y, -z, +z) lies inside the window, bits 6-11 whether the slot is
+# the first or last of its block along that axis (the neighbour then lies in the next block,
+# found through the block's links).
 CODE_SHIFT = 48
 FLAT_MASK = (1 << 48) - 1
 
 
-@numba.njit(cache=True, inline="always")
-def _entry(f, cx, cy, cz, sx, sy, sz, ox, oy, oz, nx, ny, nz):  # type: ignore[no-untyped-def]
-    """Return the touched-list entry of flat slot `f` holding cell (cx, cy, cz) at (sx, sy, sz)."""
+@numba.njit(inline="always")
+def _face_bits(s, m, first, last):  # type: ignore[no-untyped-def]
+    """Return the code bits of slot `s` at the low / high face of its block (mask `m`)."""
+    c = 0
+    if s & m == 0:
+        c |= first
+    if s & m == m:
+        c |= last
+    return c
+
+
+@numba.njit(inline="always")
+def _entry(f, cx, cy, cz, sx, sy, sz, geom, bgeom):  # type: ignore[no-untyped-def]
+    """Return the touched-list entry of pool index `f` holding cell (cx, cy, cz) at (sx, sy, sz)."""
+    ox, oy, oz, nx, ny, nz = geom[0], geom[1], geom[2], geom[3], geom[4], geom[5]
     code = 0
     if cx != ox:
         code |= 1
@@ -69,49 +83,35 @@ def _entry(f, cx, cy, cz, sx, sy, sz, ox, oy, oz, nx, ny, nz):  # type: ignore[n
         code |= 16
     if cz != oz + nz - 1:
         code |= 32
-    if sx == 0:
-        code |= 64
-    if sx == nx - 1:
-        code |= 128
-    if sy == 0:
-        code |= 256
-    if sy == ny - 1:
-        code |= 512
-    if sz == 0:
-        code |= 1024
-    if sz == nz - 1:
-        code |= 2048
+    code |= _face_bits(sx, (1 << bgeom[0]) - 1, 64, 128)
+    code |= _face_bits(sy, (1 << bgeom[1]) - 1, 256, 512)
+    code |= _face_bits(sz, (1 << bgeom[2]) - 1, 1024, 2048)
     return f | (code << CODE_SHIFT)
 
 
-@numba.njit(cache=True)
-def _code_tables(ox, oy, oz, nx, ny, nz):  # type: ignore[no-untyped-def]
+@numba.njit
+def _code_tables(geom, bgeom):  # type: ignore[no-untyped-def]
     """Return per-axis tables of the neighbour-code bits, indexed by window position.
 
     ``code = xcode[gx - ox] | ycode[gy - oy] | zcode[gz - oz]`` equals :func:`_entry`'s code.
     """
     out = []
-    for o, size, has_lo, has_hi, first, last in ((ox, nx, 1, 2, 64, 128),
-                                                 (oy, ny, 4, 8, 256, 512),
-                                                 (oz, nz, 16, 32, 1024, 2048)):
+    for a, has_lo, has_hi, first, last in ((0, 1, 2, 64, 128), (1, 4, 8, 256, 512),
+                                          (2, 16, 32, 1024, 2048)):
+        o, size, m = geom[a], geom[3 + a], (1 << bgeom[a]) - 1
         t = np.zeros(size, dtype=np.int64)
         for i in range(size):
-            slot = (o + i) % size
-            c = 0
+            c = _face_bits((o + i) % size, m, first, last)
             if i != 0:
                 c |= has_lo
             if i != size - 1:
                 c |= has_hi
-            if slot == 0:
-                c |= first
-            if slot == size - 1:
-                c |= last
             t[i] = c
         out.append(t)
     return out[0], out[1], out[2]
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(inline="always")
 def _slab(p, d, lo, hi, t0, t1, outside):  # type: ignore[no-untyped-def]
     """Return (t0, t1, outside): ``[t0, t1]`` of ``p + t d`` clipped to ``[lo, hi)`` on one axis."""
     if d == 0.0:
@@ -129,7 +129,7 @@ def _slab(p, d, lo, hi, t0, t1, outside):  # type: ignore[no-untyped-def]
     return t0, t1, outside
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(inline="always")
 def _dda_axis(c, r, p, d):  # type: ignore[no-untyped-def]
     """Return (step, t of the first boundary crossed, t per cell) of one axis of the walk."""
     if d > 0.0:
@@ -139,24 +139,33 @@ def _dda_axis(c, r, p, d):  # type: ignore[no-untyped-def]
     return 0, np.inf, np.inf
 
 
-@numba.njit(cache=True, inline="always")
-def _ring_step(s, f, step, size, stride):  # type: ignore[no-untyped-def]
-    """Return (slot, flat index) after one step along an axis of a ring of `size` slots."""
+@numba.njit(inline="always")
+def _ring_step(s, step, size, m):  # type: ignore[no-untyped-def]
+    """Return (slot, whether the step left the block) after one step along a ring axis."""
     if step > 0:
-        if s == size - 1:
-            return 0, f - (size - 1) * stride
-        return s + 1, f + stride
-    if s == 0:
-        return size - 1, f + (size - 1) * stride
-    return s - 1, f - stride
+        s = 0 if s == size - 1 else s + 1
+        return s, s & m == 0
+    s = size - 1 if s == 0 else s - 1
+    return s, s & m == m
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(inline="always")
+def _locate(table, bgeom, sx, sy, sz):  # type: ignore[no-untyped-def]
+    """Return (table index, pool block, pool index) of slot (sx, sy, sz); block 0 if unallocated."""
+    lx, ly, lz = bgeom[0], bgeom[1], bgeom[2]
+    t = ((sx >> lx) * bgeom[4] + (sy >> ly)) * bgeom[5] + (sz >> lz)
+    p = np.int64(table[t])
+    fin = (((sx & ((1 << lx) - 1)) << (ly + lz)) | ((sy & ((1 << ly) - 1)) << lz)
+           | (sz & ((1 << lz) - 1)))
+    return t, p, (p << (lx + ly + lz)) | fin
+
+
+@numba.njit(inline="always")
 def _append(mark, touched, n, f, code, obs):  # type: ignore[no-untyped-def]
-    """Return the new list length after recording slot `f` (observation bits `obs`) once.
+    """Return the new list length after recording pool index `f` (observation bits `obs`) once.
 
     Branch-free "append if new": the entry is written at `n` either way, and `n` only grows
-    when the slot was not marked yet (a later ray then overwrites the spare entry).
+    when the cell was not marked yet (a later ray then overwrites the spare entry).
     """
     m = mark[f]
     touched[n] = f | (code << CODE_SHIFT)
@@ -167,23 +176,30 @@ def _append(mark, touched, n, f, code, obs):  # type: ignore[no-untyped-def]
 # One function for the whole walk of a batch on purpose (a speed choice): the DDA state of a ray
 # stays in registers across the clipping, the setup and the steps, and every helper above is
 # inlined. Moving the clipping, setup and append into those helpers measured the same speed
-# (docs/performance.md); the step loop itself is what stays whole.
-@numba.njit(cache=True)
-def gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no-untyped-def]
+# (docs/performance.md); the step loop itself is what stays whole. Not cached on its own (it
+# calls aigtool.grid.blocks.alloc_block): compiled into the cached batch kernels, whose digest
+# hashes this module and the blocks module.
+@numba.njit
+def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-untyped-def]
     """Walk the rays, mark each touched cell once; return (n, n_clipped, touched).
 
-    `geom` = (ox, oy, oz, nx, ny, nz) int64; `res` = (rx, ry, rz) float64; `mark` is the flat
-    per-cell mark array (0 untouched, bit 0 touched, bit 1 hit: 1 free, 3 hit); `touched`
-    receives list entries.
+    `st` is the block store's kernel tuple (:meth:`aigtool.grid.blocks.BlockStore.args`): a
+    block is allocated when a ray first records a cell in it; `geom` = (ox, oy, oz, nx, ny, nz)
+    int64; `res` = (rx, ry, rz) float64. The store's mark bytes (0 untouched, bit 0 touched,
+    bit 1 hit: 1 free, 3 hit) hold the observations; `touched` receives list entries.
     """
+    cells, mark, table, links, free, state, bgeom = st
     ox, oy, oz = geom[0], geom[1], geom[2]
     nx, ny, nz = geom[3], geom[4], geom[5]
     rx, ry, rz = res[0], res[1], res[2]
-    sxs = ny * nz  # flat stride of storage x (storage y: nz, z: 1)
+    lx, ly, lz = bgeom[0], bgeom[1], bgeom[2]
+    mx, my, mz = (1 << lx) - 1, (1 << ly) - 1, (1 << lz) - 1
+    lbc = lx + ly + lz
+    xs, ys = np.int64(1) << (ly + lz), np.int64(1) << lz  # strides of x and y inside a block
     lo_x, lo_y, lo_z = ox * rx, oy * ry, oz * rz
     hi_x, hi_y, hi_z = (ox + nx) * rx, (oy + ny) * ry, (oz + nz) * rz
     max_cells = nx + ny + nz  # a DDA inside the box visits fewer cells than this
-    xcode, ycode, zcode = _code_tables(ox, oy, oz, nx, ny, nz)
+    xcode, ycode, zcode = _code_tables(geom, bgeom)
     n_clipped = 0
     for i in range(origins.shape[0]):
         px, py, pz = origins[i, 0], origins[i, 1], origins[i, 2]
@@ -221,7 +237,7 @@ def gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no-
         sty, tmy, tdy = _dda_axis(cy, ry, py, dy)
         stz, tmz, tdz = _dda_axis(cz, rz, pz, dz)
         sx, sy, sz = cx % nx, cy % ny, cz % nz
-        f = (sx * ny + sy) * nz + sz
+        t, p, f = _locate(table, bgeom, sx, sy, sz)
         skip = origin_in  # the origin's own cell gets no free observation
         left = False
         while True:
@@ -237,6 +253,9 @@ def gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no-
             if skip:
                 skip = False
             else:
+                if p == 0:  # first touch of this block
+                    p = alloc_block(cells, table, links, free, state, bgeom, t)
+                    f += p << lbc
                 n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
                             1)
             if axis == 0:
@@ -245,35 +264,46 @@ def gather_rays(mark, geom, res, origins, ends, touched, n):  # type: ignore[no-
                     left = True
                     break
                 tmx += tdx
-                sx, f = _ring_step(sx, f, stx, nx, sxs)
+                sx, crossed = _ring_step(sx, stx, nx, mx)
+                step = stx * xs
             elif axis == 1:
                 cy += sty
                 if cy < oy or cy >= oy + ny:
                     left = True
                     break
                 tmy += tdy
-                sy, f = _ring_step(sy, f, sty, ny, nz)
+                sy, crossed = _ring_step(sy, sty, ny, my)
+                step = sty * ys
             else:
                 cz += stz
                 if cz < oz or cz >= oz + nz:
                     left = True
                     break
                 tmz += tdz
-                sz, f = _ring_step(sz, f, stz, nz, 1)
+                sz, crossed = _ring_step(sz, stz, nz, mz)
+                step = np.int64(stz)
+            if crossed:
+                t, p, f = _locate(table, bgeom, sx, sy, sz)
+            else:
+                f += step
         if not left and (has_hit or not skip):
             # The end point's cell: the hit (which wins over any pass-through), or -- when
             # rounding alone put the end outside the window -- one more free cell.
+            if p == 0:
+                p = alloc_block(cells, table, links, free, state, bgeom, t)
+                f += p << lbc
             n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
                         3 if has_hit else 1)
     return n, n_clipped, touched
 
 
-@numba.njit(cache=True)
-def gather_foot(mark, geom, res, sole, foot_height_m, touched, n):  # type: ignore[no-untyped-def]
+@numba.njit
+def gather_foot(st, geom, res, sole, foot_height_m, touched, n):  # type: ignore[no-untyped-def]
     """Mark the sole cell (hit) and the cells above it up to the foot's top (free).
 
-    Returns (n, n_clipped, touched) like :func:`gather_rays`.
+    Returns (n, n_clipped, touched) like :func:`gather_rays` (not cached on its own either).
     """
+    cells, mark, table, links, free, state, bgeom = st
     ox, oy, oz = geom[0], geom[1], geom[2]
     nx, ny, nz = geom[3], geom[4], geom[5]
     cx = int(math.floor(sole[0] / res[0]))
@@ -286,12 +316,15 @@ def gather_foot(mark, geom, res, sole, foot_height_m, touched, n):  # type: igno
     if n + (top - cz + 1) > touched.shape[0]:
         touched = grow(touched, n + (top - cz + 1))
     sx, sy = cx % nx, cy % ny
-    base = (sx * ny + sy) * nz
+    lbc = bgeom[0] + bgeom[1] + bgeom[2]
     for gz in range(max(cz, oz), min(top, oz + nz - 1) + 1):
         sz = gz % nz
-        f = base + sz
+        t, p, f = _locate(table, bgeom, sx, sy, sz)
+        if p == 0:
+            p = alloc_block(cells, table, links, free, state, bgeom, t)
+            f += p << lbc
         if mark[f] == 0:
-            touched[n] = _entry(f, cx, cy, gz, sx, sy, sz, ox, oy, oz, nx, ny, nz)
+            touched[n] = _entry(f, cx, cy, gz, sx, sy, sz, geom, bgeom)
             n += 1
         mark[f] |= 3 if gz == cz else 1
     return n, clipped, touched
@@ -359,15 +392,15 @@ def ray_cells(origin_m: npt.ArrayLike, end_m: npt.ArrayLike,
         raise ValueError(f"window_shape must be positive, got {window_shape}")
     geom = np.array([*window_origin, nx, ny, nz], dtype=np.int64)
     res = np.asarray(resolution_m, dtype=np.float64)
-    mark = np.zeros(nx * ny * nz, dtype=np.uint8)
-    n, clipped, touched = gather_rays(mark, geom, res, o, e, np.empty(nx + ny + nz, np.int64), 0)
+    store = BlockStore((nx, ny, nz))
+    n, clipped, touched = gather_rays(store.args(), geom, res, o, e,
+                                      np.empty(nx + ny + nz, np.int64), 0)
     flat = touched[:n] & FLAT_MASK
-    hit = (mark[flat] & 2) != 0
-    sx, rest = flat // (ny * nz), flat % (ny * nz)
-    sy, sz = rest // nz, rest % nz
+    hit = (store.mark[flat] & 2) != 0
+    slots = store.slots_of(flat)
     # Slot -> cell index: the unique g in [origin, origin + n) with g mod n == slot.
     cells = np.empty((n, 3), dtype=np.int64)
-    for a, slot in enumerate((sx, sy, sz)):
+    for a in range(3):
         o_a, n_a = int(geom[a]), int(geom[3 + a])
-        cells[:, a] = o_a + np.mod(slot - o_a, n_a)
+        cells[:, a] = o_a + np.mod(slots[:, a] - o_a, n_a)
     return RayCells(cells, hit, bool(clipped))

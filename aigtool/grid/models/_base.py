@@ -6,7 +6,8 @@ the global map, the foot maps and the map file read its map unchanged, and the w
 and clears its cells like the AIG's (docs/models.md says how each model encodes its state).
 
 The ray models reuse the grid's one DDA (:func:`aigtool.grid.raycast.gather_rays` and
-``gather_foot``) with its mark byte (1 free, 3 hit): each cell gets at most one observation
+``gather_foot``, which allocate the blocks of the cells they touch) with its mark byte (1 free,
+3 hit): each cell gets at most one observation
 per batch and a hit wins over a pass-through, as in the AIG.
 """
 
@@ -89,19 +90,11 @@ def batch_arrays(batches: Any) -> tuple[npt.NDArray[Any], ...]:
 
 
 class ModelScratch:
-    """The per-window scratch of a ray model: the mark byte per cell and the touched list.
+    """The scratch of a ray model: the touched list (it grows with the largest batch seen).
 
-    The mark is 0 between batches (the kernels reset every byte they set), so it is kept and
-    reused while the window keeps its shape.
+    The mark bytes live with the cells in the map's :class:`~aigtool.grid.blocks.BlockStore`
+    (0 between batches: the kernels reset every byte they set).
     """
 
     def __init__(self) -> None:
-        self.mark = np.zeros(0, dtype=np.uint8)
         self.touched = np.empty(4096, dtype=np.int64)
-
-    def for_cells(self, n_cells: int) -> npt.NDArray[np.uint8]:
-        """Return the flat mark array for a window of `n_cells` cells (all zero)."""
-        if self.mark.shape[0] != n_cells:
-            self.mark = np.zeros(n_cells, dtype=np.uint8)
-        return self.mark
-

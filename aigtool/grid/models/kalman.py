@@ -38,7 +38,9 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from aigtool.grid.models._base import batch_arrays, window_arrays
+from aigtool.grid import blocks
+from aigtool.grid.blocks import alloc_block
+from aigtool.grid.models._base import batch_arrays, code_digest, window_arrays
 
 __all__ = ["ColumnKalman", "confidence_of_variance", "variance_of_confidence"]
 
@@ -80,9 +82,10 @@ def _fresh(c):  # type: ignore[no-untyped-def]
     c.sensor_mask = 0
 
 
-@numba.njit(cache=True)
-def _point(cells, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyped-def]
+@numba.njit  # not cached itself: compiled into the cached kernel (digest of blocks)
+def _point(st, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyped-def]
     """Fuse one point into its column; return 0 when it lies outside the window, else 1."""
+    cells, _, table, links, free, state, bgeom = st
     gate, min_var, max_var, noise, scan_ns, cred_floor = (prm[0], prm[1], prm[2], prm[3],
                                                           prm[4], prm[5])
     ox, oy, oz, nx, ny, nz = geom[0], geom[1], geom[2], geom[3], geom[4], geom[5]
@@ -92,11 +95,25 @@ def _point(cells, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyp
     gz = int(math.floor(z / rz))
     if not (ox <= gx < ox + nx and oy <= gy < oy + ny and oz <= gz < oz + nz):
         return 0
-    base = ((gx % nx) * ny + gy % ny) * nz
+    # The column's slots, block by block in slot order; a block never touched is all fresh
+    # (occ 0.5, below HEIGHT_OCC).
+    sx, sy = gx % nx, gy % ny
+    lx, ly, lz = bgeom[0], bgeom[1], bgeom[2]
+    lbc = lx + ly + lz
+    tcol = ((sx >> lx) * bgeom[4] + (sy >> ly)) * bgeom[5]
+    fcol = ((sx & ((1 << lx) - 1)) << (ly + lz)) | ((sy & ((1 << ly) - 1)) << lz)
     k = -1
-    for s in range(nz):
-        if np.float64(cells[base + s].occ) >= HEIGHT_OCC:
-            k = s
+    kf = 0
+    for kb in range(bgeom[5]):
+        pb = np.int64(table[tcol + kb])
+        if pb == 0:
+            continue
+        for iz in range(1 << lz):
+            if np.float64(cells[(pb << lbc) | fcol | iz].occ) >= HEIGHT_OCC:
+                k = (kb << lz) | iz
+                kf = (pb << lbc) | fcol | iz
+                break
+        if k >= 0:
             break
     if k < 0:
         if p2 > max_var:
@@ -106,7 +123,7 @@ def _point(cells, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyp
         cnt, mask, t_upd = 0, 0, t
     else:
         had = True
-        c = cells[base + k]
+        c = cells[kf]
         kz = oz + (k - oz) % nz
         frac = min(max((np.float64(c.occ) - HEIGHT_OCC) * 4.0, 0.0), 1.0 - 1e-6)
         h = (kz + frac) * rz
@@ -130,13 +147,17 @@ def _point(cells, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyp
             var = p2 * var / (p2 + var)
             t_upd = t
         if var > max_var:
-            _fresh(cells[base + k])
+            _fresh(cells[kf])
             return 1
         var = max(var, min_var)
     nz_cell = min(max(int(math.floor(h / rz)), oz), oz + nz - 1)
     if had and nz_cell != kz:
-        _fresh(cells[base + k])
-    c = cells[base + nz_cell % nz]
+        _fresh(cells[kf])
+    sz = nz_cell % nz
+    pb = np.int64(table[tcol + (sz >> lz)])
+    if pb == 0:  # first touch of the block
+        pb = alloc_block(cells, table, links, free, state, bgeom, tcol + (sz >> lz))
+    c = cells[(pb << lbc) | fcol | (sz & ((1 << lz) - 1))]
     frac = min(max(h / rz - nz_cell, 0.0), 1.0 - 1e-6)
     c.occ = HEIGHT_OCC + 0.25 * frac
     c.cred = math.erf(rz / math.sqrt(2.0 * var))
@@ -146,9 +167,22 @@ def _point(cells, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyp
     return 1
 
 
-@numba.njit(cache=True)
-def _many(cells, geom, res, is_foot, start, stop, origins, ends, soles, kinds, t_ns,  # type: ignore[no-untyped-def]
-          stats, prm, laser, foot_var):
+def _make_kernel(callee_digest: int) -> Any:
+    """Return the cached batch kernel, keyed on the blocks module's code (see ``_base``)."""
+
+    @numba.njit(cache=True)
+    def many(st, geom, res, is_foot, start, stop, origins, ends, soles, kinds,  # type: ignore[no-untyped-def]
+             t_ns, stats, prm, laser, foot_var):
+        _many_body(st, geom, res, is_foot, start, stop, origins, ends, soles, kinds, t_ns,
+                   stats, prm, laser, foot_var)
+        return 0 * callee_digest
+
+    return many
+
+
+@numba.njit
+def _many_body(st, geom, res, is_foot, start, stop, origins, ends, soles, kinds,  # type: ignore[no-untyped-def]
+               t_ns, stats, prm, laser, foot_var):
     min_radius, beam_constant, beam_angle = laser[0], laser[1], laser[2]
     for i in range(is_foot.shape[0]):
         bit = np.int64(1) << kinds[i]
@@ -156,7 +190,7 @@ def _many(cells, geom, res, is_foot, start, stop, origins, ends, soles, kinds, t
         total = 0
         if is_foot[i]:
             total = 1
-            used = _point(cells, geom, res, soles[i, 0], soles[i, 1], soles[i, 2], foot_var,
+            used = _point(st, geom, res, soles[i, 0], soles[i, 1], soles[i, 2], foot_var,
                           t_ns[i], bit, prm)
         else:
             for r in range(start[i], stop[i]):
@@ -168,12 +202,15 @@ def _many(cells, geom, res, is_foot, start, stop, origins, ends, soles, kinds, t
                 lat = beam_constant + beam_angle * d
                 p2 = min_radius * min_radius * uz2 + lat * lat * (1.0 - uz2)
                 total += 1
-                used += _point(cells, geom, res, ends[r, 0], ends[r, 1], ends[r, 2], p2,
+                used += _point(st, geom, res, ends[r, 0], ends[r, 1], ends[r, 2], p2,
                                t_ns[i], bit, prm)
         stats[i, 0] = used
         stats[i, 1] = 0
         stats[i, 2] = total - used
     return 0
+
+
+_kernel = _make_kernel(code_digest(blocks))
 
 
 @dataclass
@@ -209,9 +246,8 @@ class ColumnKalman:
                 "min_radius_m": self.min_radius_m, "beam_constant_m": self.beam_constant_m,
                 "beam_angle_rad": self.beam_angle_rad, "foot_variance_m2": self.min_variance_m2}
 
-    def integrate(self, cells: npt.NDArray[Any], window: Any, batches: Any
-                  ) -> npt.NDArray[np.int64]:
-        """Return (B, 3) points fused, 0 and points outside the window, updating `cells`."""
+    def integrate(self, cells: Any, window: Any, batches: Any) -> npt.NDArray[np.int64]:
+        """Return (B, 3) points fused, 0 and points outside the window (BlockStore `cells`)."""
         geom, res = window_arrays(window)
         arrays = batch_arrays(batches)
         stats = np.zeros((arrays[0].shape[0], 3), dtype=np.int64)
@@ -224,6 +260,7 @@ class ColumnKalman:
                         self.multi_height_noise_m2, self.scanning_duration_s * 1e9,
                         cred_floor], dtype=np.float64)
         laser = np.array([self.min_radius_m, self.beam_constant_m, self.beam_angle_rad])
-        _many(cells.reshape(-1), geom, res, is_foot, start, stop, origins, ends, soles, kinds,
-              t_ns, stats, prm, laser, float(self.min_variance_m2))
+        cells.check(window)
+        _kernel(cells.args(), geom, res, is_foot, start, stop, origins, ends, soles, kinds,
+                t_ns, stats, prm, laser, float(self.min_variance_m2))
         return stats

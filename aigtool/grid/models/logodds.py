@@ -25,7 +25,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from aigtool.grid import raycast
+from aigtool.grid import blocks, raycast
 from aigtool.grid.models._base import (
     ModelScratch,
     batch_arrays,
@@ -48,15 +48,16 @@ def _make_kernel(callee_digest: int) -> Any:
     """Return the cached log-odds batch kernel (keyed on the raycast code, see ``_base``)."""
 
     @numba.njit(cache=True)
-    def many(cells, mark, geom, res, is_foot, start, stop, origins, ends, soles,  # type: ignore[no-untyped-def]
+    def many(st, geom, res, is_foot, start, stop, origins, ends, soles,  # type: ignore[no-untyped-def]
              foot_height_m, kinds, t_ns, touched, stats, l_hit, l_miss, l_min, l_max):
         for i in range(is_foot.shape[0]):
             if is_foot[i]:
-                n, n_clipped, touched = gather_foot(mark, geom, res, soles[i],
+                n, n_clipped, touched = gather_foot(st, geom, res, soles[i],
                                                      foot_height_m[i], touched, 0)
             else:
-                n, n_clipped, touched = gather_rays(mark, geom, res, origins[start[i]:stop[i]],
+                n, n_clipped, touched = gather_rays(st, geom, res, origins[start[i]:stop[i]],
                                                      ends[start[i]:stop[i]], touched, 0)
+            cells, mark = st[0], st[1]
             hits = 0
             bit = np.int64(1) << kinds[i]
             for j in range(n):
@@ -83,7 +84,7 @@ def _make_kernel(callee_digest: int) -> Any:
     return many
 
 
-_kernel = _make_kernel(code_digest(raycast))
+_kernel = _make_kernel(code_digest(raycast, blocks))
 
 
 @dataclass
@@ -118,18 +119,17 @@ class LogOdds:
                 "clamp_min": self.clamp_min, "clamp_max": self.clamp_max,
                 "occupancy_threshold": self.occupancy_threshold}
 
-    def integrate(self, cells: npt.NDArray[Any], window: Any, batches: Any
-                  ) -> npt.NDArray[np.int64]:
-        """Return (B, 3) hits, free cells and clipped rays of the batches, updating `cells`."""
+    def integrate(self, cells: Any, window: Any, batches: Any) -> npt.NDArray[np.int64]:
+        """Return (B, 3) hits, free cells and clipped rays, updating the BlockStore `cells`."""
         geom, res = window_arrays(window)
         arrays = batch_arrays(batches)
         stats = np.zeros((arrays[0].shape[0], 3), dtype=np.int64)
         if stats.shape[0] == 0:
             return stats
-        flat = cells.reshape(-1)
+        cells.check(window)
         is_foot, start, stop, origins, ends, soles, heights, kinds, t_ns, _ = arrays
         _, self._scratch.touched = _kernel(
-            flat, self._scratch.for_cells(flat.shape[0]), geom, res, is_foot, start, stop,
+            cells.args(), geom, res, is_foot, start, stop,
             origins, ends, soles, heights, kinds, t_ns, self._scratch.touched, stats,
             logit(self.prob_hit), logit(self.prob_miss), logit(self.clamp_min),
             logit(self.clamp_max))
