@@ -153,6 +153,21 @@ class BlockStore:
                      axis=1)
         return k * np.array(self.block, dtype=np.int64) + i
 
+    def record(self, sx: int, sy: int, sz: int) -> Any:
+        """Return the writeable record of slot (sx, sy, sz), its block allocated if need be.
+
+        For a cell model written in Python (tests, prototypes); the compiled models allocate in
+        their kernels.
+        """
+        f = int(_flat(self.table, self.bgeom, sx, sy, sz))
+        if f < self.block_cells:
+            lx, ly, lz, _, nby, nbz = (int(v) for v in self.bgeom)
+            t = ((sx >> lx) * nby + (sy >> ly)) * nbz + (sz >> lz)
+            p = alloc_block(self.cells, self.table, self.links, self.free, self.state,
+                            self.bgeom, t)
+            f += int(p) * self.block_cells
+        return self.cells[f]
+
     def read(self, sx: int, sy: int, sz: int) -> Any:
         """Return a copy of the record in slot (sx, sy, sz) (fresh where nothing was written)."""
         return self.cells[_flat(self.table, self.bgeom, sx, sy, sz)].copy()

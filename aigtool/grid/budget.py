@@ -1,11 +1,15 @@
 """The memory a base-map window needs, and the check that refuses a window the machine cannot hold.
 
-The base map is a dense ring buffer (docs/grid.md): every cell of the window costs its 19-byte
-record (:data:`~aigtool.grid.cells.CELL_DTYPE`) and the cell model's 1-byte mark, whether it is
-ever observed or not, so the window's size and resolution decide the memory of a build. A config
-whose window needs more memory than the machine has is refused before any work
-(:func:`check_window_memory`, called by the build and the pipeline) with one line that names the
-config key and the figure (docs/grid.md, "Memory of the window").
+The base map keeps its cells in blocks allocated on first touch
+(:class:`~aigtool.grid.blocks.BlockStore`, docs/storage.md): a window costs its block table (4
+bytes per block of the window) from the start, and each block its sensors touch costs
+:func:`block_bytes` (the 19-byte records and the 1-byte marks of its cells, and a 32-byte link
+row), so the memory of a build grows with what is observed, not with the window. What a window
+needs at the least (:func:`window_bytes`) is its table and one block per column of blocks: the
+ground under the window, seen once. A config whose window needs more than the machine's memory
+is refused before any work (:func:`check_window_memory`, called by the build and the pipeline)
+with one line that names the config key and the figure (docs/storage.md, "Window size and
+resolution").
 """
 
 from __future__ import annotations
@@ -15,13 +19,18 @@ import os
 
 from aigtool.config import GridConfig
 from aigtool.errors import ConfigError
+from aigtool.grid.blocks import LINK_COLUMNS, block_shape
 from aigtool.grid.cells import CELL_DTYPE
 
-__all__ = ["BYTES_PER_CELL", "check_window_memory", "format_bytes", "machine_memory_bytes",
+__all__ = ["BYTES_PER_CELL", "TABLE_BYTES_PER_BLOCK", "block_bytes", "check_window_memory",
+           "dense_bytes", "format_bytes", "machine_memory_bytes", "window_blocks",
            "window_bytes", "window_cells"]
 
 BYTES_PER_CELL = CELL_DTYPE.itemsize + 1
-"""Bytes of one window cell: the record and the cell model's mark byte."""
+"""Bytes of one cell of an allocated block: the record and the cell model's mark byte."""
+
+TABLE_BYTES_PER_BLOCK = 4
+"""Bytes of the block table per block of the window (an int32 pool index)."""
 
 
 def window_cells(grid: GridConfig) -> tuple[int, int, int]:
@@ -31,8 +40,27 @@ def window_cells(grid: GridConfig) -> tuple[int, int, int]:
     return nxy, nxy, nz
 
 
+def window_blocks(grid: GridConfig) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+    """Return the block sides and the blocks per axis of the window of `grid`."""
+    shape = window_cells(grid)
+    block = block_shape(shape)
+    return block, (shape[0] // block[0], shape[1] // block[1], shape[2] // block[2])
+
+
+def block_bytes(grid: GridConfig) -> int:
+    """Return the bytes of one allocated block of `grid`'s window: cells, marks, link row."""
+    return math.prod(window_blocks(grid)[0]) * BYTES_PER_CELL + LINK_COLUMNS * 4
+
+
 def window_bytes(grid: GridConfig) -> int:
-    """Return the bytes the window of `grid` occupies: every cell's record and mark byte."""
+    """Return the least memory the window of `grid` needs: its block table, the shared fresh
+    block and one block per column of blocks (the ground under the window)."""
+    _, (bx, by, bz) = window_blocks(grid)
+    return bx * by * bz * TABLE_BYTES_PER_BLOCK + (1 + bx * by) * block_bytes(grid)
+
+
+def dense_bytes(grid: GridConfig) -> int:
+    """Return the bytes of every cell of the window allocated (the most its blocks can take)."""
     return math.prod(window_cells(grid)) * BYTES_PER_CELL
 
 
@@ -55,7 +83,7 @@ def format_bytes(n: float) -> str:
 
 def check_window_memory(grid: GridConfig, where: str = "config",
                         available_bytes: int | None = None) -> int:
-    """Return the window's bytes; raise ConfigError when they exceed the machine's memory.
+    """Return the window's least bytes (:func:`window_bytes`); raise ConfigError beyond the memory.
 
     Parameters
     ----------
@@ -76,10 +104,13 @@ def check_window_memory(grid: GridConfig, where: str = "config",
     have = machine_memory_bytes() if available_bytes is None else int(available_bytes)
     if have is not None and need > have:
         nx, ny, nz = window_cells(grid)
+        (sx, sy, sz), (bx, by, bz) = window_blocks(grid)
         raise ConfigError(
             f"{where}: key 'grid.size_xy_m' = {grid.size_xy_m:g} m needs a base-map window of "
             f"{nx} x {ny} x {nz} cells (grid.resolution_xy_m = {grid.resolution_xy_m:g} m, "
             f"grid.height_span_m = {grid.height_span_m:g} m at grid.resolution_z_m = "
-            f"{grid.resolution_z_m:g} m) = {format_bytes(need)} at {BYTES_PER_CELL} B per cell, "
-            f"more than this machine's {format_bytes(have)} of memory")
+            f"{grid.resolution_z_m:g} m) whose blocks of {sx} x {sy} x {sz} cells need at least "
+            f"{format_bytes(need)} (a table of {bx * by * bz} blocks and one block of "
+            f"{block_bytes(grid)} B per column of blocks), more than this machine's "
+            f"{format_bytes(have)} of memory")
     return need

@@ -22,8 +22,9 @@ def _bmap() -> BaseMap:
 
 def _set(bmap: BaseMap, gx: int, gy: int, gz: int, occ: float, cred: float) -> None:
     s = bmap.slot(gx, gy, gz)
-    bmap.occ[s] = occ
-    bmap.cred[s] = cred
+    with bmap.edit() as c:
+        c["occ"][s] = occ
+        c["cred"][s] = cred
 
 
 def test_default_size_is_seven_by_seven() -> None:

@@ -22,11 +22,12 @@ FRESH = {"occ": 0.5, "cred": 0.0, "count": 0, "t_last_ns": int(T_NEVER_NS), "sen
 
 def fill_random(bmap: BaseMap, seed: int) -> None:
     rng = np.random.default_rng(seed)
-    bmap.occ[...] = rng.uniform(0, 1, bmap.shape)
-    bmap.cred[...] = rng.uniform(0, 1, bmap.shape)
-    bmap.count[...] = rng.integers(1, 500, bmap.shape)
-    bmap.t_last_ns[...] = rng.integers(0, 10**12, bmap.shape)
-    bmap.sensor_mask[...] = rng.integers(1, 16, bmap.shape)
+    with bmap.edit() as c:
+        c["occ"] = rng.uniform(0, 1, bmap.shape)
+        c["cred"] = rng.uniform(0, 1, bmap.shape)
+        c["count"] = rng.integers(1, 500, bmap.shape)
+        c["t_last_ns"] = rng.integers(0, 10**12, bmap.shape)
+        c["sensor_mask"] = rng.integers(1, 16, bmap.shape)
 
 
 def scan(bmap: BaseMap, model: Integrator, seed: int, t_ns: int) -> None:
@@ -44,13 +45,17 @@ def test_default_geometry_and_memory_per_cell(integrator: Integrator) -> None:
     bmap = BaseMap(Config().grid, center_m=(1.0, -2.0, 0.15))
     assert bmap.shape == (160, 160, 200)
     assert bmap.resolution_m == pytest.approx((0.05, 0.05, 0.01))
-    assert bmap.cell_nbytes() / bmap.n_cells == 19.0
-    # <= 25 bytes per cell with the model's scratch (one mark byte per cell)
-    assert (bmap.cell_nbytes() + integrator.scratch_nbytes(bmap.window)) / bmap.n_cells == 20.0
+    # Blocks of 8 x 8 x 8 cells; nothing but the block table (and the fresh block 0) before
+    # the first measurement: 4 bytes per block of the window, 20 x 20 x 25 blocks.
+    assert bmap.blocks.block == (8, 8, 8) and bmap.blocks.blocks_in_use == 0
+    assert bmap.cell_nbytes() == 20 * 20 * 25 * 4 + 512 * 20 + 32
+    integrate_rays(bmap, integrator, [[1.0, -2.0, 0.3]], [[1.01, -2.0, 0.26]], kind=0, t_ns=1,
+                   motion=0.0)  # five cells of one block
+    assert bmap.blocks.blocks_in_use == 1
+    assert bmap.cell_nbytes() == 20 * 20 * 25 * 4 + 2 * (512 * 20 + 32)
     # Body cell (20, -40, 15) at window position (80, 80); the z anchor is the multiple of the
     # 25-cell step nearest cell 15, i.e. 25, and the window reaches 120 cells below it.
     assert bmap.origin_index == (20 - 80, -40 - 80, 25 - 120)
-    assert bmap.cells.flags.c_contiguous and bmap.cells.strides[2] == 19  # a column is contiguous
     assert bmap.cell(20, -40, 15) == FRESH
 
 
@@ -99,7 +104,8 @@ def test_z_window_follows_the_body_with_hysteresis(small_grid: Any) -> None:
 
 def surface_column(bmap: BaseMap, gx: int, gy: int, gz: int, cred: float, t_ns: int) -> None:
     s = bmap.slot(gx, gy, gz)
-    bmap.occ[s], bmap.cred[s], bmap.count[s], bmap.t_last_ns[s] = 0.9, cred, 3, t_ns
+    with bmap.edit() as c:
+        c["occ"][s], c["cred"][s], c["count"][s], c["t_last_ns"][s] = 0.9, cred, 3, t_ns
 
 
 def test_columns_leaving_in_xy_land_in_the_global_map_first(small_grid: Any) -> None:
@@ -193,7 +199,8 @@ def test_layers_are_in_window_order(small_grid: Any) -> None:
     bmap.move_to((0.37, 0.61, 0.0))
     ox, oy, oz = bmap.origin_index
     s = bmap.slot(ox, oy, oz)
-    bmap.occ[s] = 0.125
+    with bmap.edit() as c:
+        c["occ"][s] = 0.125
     layers, _ = bmap.to_layers()
     assert layers["base/occ"][0, 0, 0] == 0.125
     assert s != (0, 0, 0)  # the ring is rotated, the layer is not

@@ -36,9 +36,10 @@ def test_elevation_against_a_column_loop(small_grid: Any, seed: int, occ_min: fl
     bmap = BaseMap(small_grid())
     bmap.move_to((0.21, -0.13, 0.0))
     rng = np.random.default_rng(seed)
-    bmap.occ[...] = (rng.uniform(0, 1, bmap.shape) ** 6).astype(np.float32)  # sparse surfaces
-    bmap.cred[...] = rng.uniform(0, 1, bmap.shape)
-    bmap.t_last_ns[...] = rng.integers(0, 10**9, bmap.shape)
+    with bmap.edit() as c:
+        c["occ"] = (rng.uniform(0, 1, bmap.shape) ** 6).astype(np.float32)  # sparse surfaces
+        c["cred"] = rng.uniform(0, 1, bmap.shape)
+        c["t_last_ns"] = rng.integers(0, 10**9, bmap.shape)
     ox, oy, oz = bmap.origin_index
     nx, ny, nz = bmap.shape
     lo, hi = sorted((z_a, z_b))

@@ -11,9 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aigtool.grid import integrate, raycast
+from aigtool.grid import blocks, integrate, raycast
 from aigtool.grid.basemap import BaseMap
 from aigtool.grid.batches import Batches
+from aigtool.grid.blocks import BlockStore
 from aigtool.grid.cells import SENSOR_FOOT, SENSOR_IR, SENSOR_LASER, SENSOR_SCANNER, Window
 from aigtool.grid.integrate import Integrator, integrate_foot, integrate_rays
 from aigtool.grid.model import CellModel
@@ -35,14 +36,15 @@ def random_rays(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarra
 
 def prefill(bmap: BaseMap, rng: np.random.Generator) -> None:
     """Give every cell a random but valid history, so eq. 3 and the meta inputs matter."""
-    bmap.occ[...] = rng.uniform(0, 1, bmap.shape)
-    bmap.cred[...] = rng.uniform(0, 1, bmap.shape)
-    bmap.count[...] = rng.integers(0, 20, bmap.shape)
-    bmap.t_last_ns[...] = rng.integers(0, 5_000_000_000, bmap.shape)
-    bmap.sensor_mask[...] = rng.integers(1, 16, bmap.shape)
-    fresh = bmap.count == 0
-    bmap.t_last_ns[fresh] = np.iinfo(np.int64).min
-    bmap.sensor_mask[fresh] = 0
+    with bmap.edit() as c:
+        c["occ"] = rng.uniform(0, 1, bmap.shape)
+        c["cred"] = rng.uniform(0, 1, bmap.shape)
+        c["count"] = rng.integers(0, 20, bmap.shape)
+        c["t_last_ns"] = rng.integers(0, 5_000_000_000, bmap.shape)
+        c["sensor_mask"] = rng.integers(1, 16, bmap.shape)
+        fresh = c["count"] == 0
+        c["t_last_ns"][fresh] = np.iinfo(np.int64).min
+        c["sensor_mask"][fresh] = 0
 
 
 @pytest.mark.parametrize("seed,kind,motion", [(1, SENSOR_LASER, 0.0), (2, SENSOR_IR, 0.4),
@@ -104,8 +106,9 @@ def test_neighbourhood_reads_the_state_before_the_batch(integrator: Any, small_g
         bmap = BaseMap(small_grid())
         for (gx, gy, gz), occ in [(p_cell, 0.05), (q_cell, 0.95), *q_neighbours]:
             s = bmap.slot(gx, gy, gz)
-            bmap.occ[s], bmap.cred[s], bmap.count[s] = occ, 0.9, 7
-            bmap.t_last_ns[s], bmap.sensor_mask[s] = 0, 1
+            with bmap.edit() as c:
+                c["occ"][s], c["cred"][s], c["count"][s] = occ, 0.9, 7
+                c["t_last_ns"][s], c["sensor_mask"][s] = 0, 1
         return bmap
 
     def ray(x: float) -> tuple[np.ndarray, np.ndarray]:
@@ -145,7 +148,7 @@ def test_occ_and_cred_stay_in_unit_interval(integrator: Any, small_grid: Any, se
     for a in (bmap.occ, bmap.cred):
         assert np.isfinite(a).all()
         assert a.min() >= 0.0 and a.max() <= 1.0
-    assert not integrator._mark.any()  # the batch scratch is clean between batches
+    assert not bmap.blocks.mark.any()  # the batch marks are clean between batches
 
 
 def test_meta_count_time_mask_and_saturation(integrator: Any, small_grid: Any) -> None:
@@ -160,7 +163,8 @@ def test_meta_count_time_mask_and_saturation(integrator: Any, small_grid: Any) -
     assert bmap.cell(0, 0, 15)["count"] == 0  # the origin's own cell is not observed
     assert bmap.cell(0, 0, 4)["count"] == 0  # nothing behind the hit
     s = bmap.slot(0, 0, 5)
-    bmap.count[s] = 65535
+    with bmap.edit() as c:
+        c["count"][s] = 65535
     integrate_rays(bmap, integrator, o, e, kind=SENSOR_LASER, t_ns=30, motion=0.0)
     assert bmap.cell(0, 0, 5)["count"] == 65535
 
@@ -228,8 +232,8 @@ def test_single_origin_broadcasts_over_the_rays(integrator: Any, small_grid: Any
 
 def test_kernel_cache_key_follows_the_code_it_inlines() -> None:
     # numba keys cache entries on the cached function's own file; the kernels inline code of
-    # fuzzy and raycast, so a digest of that code must be their only closure variable.
-    digest = integrate.code_digest(integrate.fuzzy_kernel, raycast)
+    # fuzzy, raycast and blocks, so a digest of that code must be their only closure variable.
+    digest = integrate.code_digest(integrate.fuzzy_kernel, raycast, blocks)
     cells = [c.cell_contents for c in integrate._many_kernel.py_func.__closure__]
     assert cells == [digest]
 
@@ -253,13 +257,13 @@ class _Saturating:
     def params(self) -> dict[str, Any]:
         return {}
 
-    def integrate(self, cells: np.ndarray, window: Any, batches: Any) -> np.ndarray:
+    def integrate(self, cells: BlockStore, window: Any, batches: Any) -> np.ndarray:
         stats = np.zeros((len(batches), 3), dtype=np.int64)
         for i in range(len(batches)):
             sl = slice(batches.ray_start[i], batches.ray_stop[i])
             obs = batch_observations(window, batches.origins_m[sl], batches.ends_m[sl])
             for cell, o in obs.items():
-                c = cells[tuple(g % n for g, n in zip(cell, window.shape, strict=True))]
+                c = cells.record(*(g % n for g, n in zip(cell, window.shape, strict=True)))
                 c["occ"], c["cred"], c["count"] = float(o), 1.0, c["count"] + 1
                 c["t_last_ns"], c["sensor_mask"] = batches.t_ns[i], 1 << int(batches.kinds[i])
             stats[i, :2] = sum(obs.values()), len(obs) - sum(obs.values())
@@ -283,7 +287,7 @@ def test_the_model_checks_the_cells_it_is_handed(integrator: Integrator, small_g
                                                  ) -> None:
     bmap = BaseMap(small_grid())
     batches = Batches.rays([[0.0, 0.0, 0.1]], [[0.1, 0.0, 0.0]], kind=0, t_ns=1, motion=0.0)
-    with pytest.raises(ValueError, match="C-ordered"):
-        integrator.integrate(bmap.cells[::2], bmap.window, batches)
-    with pytest.raises(ValueError, match="C-ordered"):
-        integrator.integrate(bmap.cells, Window((0, 0, 0), (2, 2, 2), (1.0, 1.0, 1.0)), batches)
+    with pytest.raises(ValueError, match="store has shape"):
+        integrator.integrate(bmap.blocks, Window((0, 0, 0), (2, 2, 2), (1.0, 1.0, 1.0)), batches)
+    with pytest.raises(AttributeError):  # a dense copy of the cells is no store
+        integrator.integrate(bmap.cells, bmap.window, batches)

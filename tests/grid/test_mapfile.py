@@ -591,7 +591,8 @@ def test_base_and_global_map_round_trip_byte_identically() -> None:
 
     grid = GridConfig(size_xy_m=0.5, height_span_m=0.2, height_below_m=0.1)
     bmap = basemap.BaseMap(grid, center_m=(0.3, -0.2, 0.0))
-    bmap.occ[1, 2, 3], bmap.cred[1, 2, 3] = 0.9, 0.7
+    with bmap.edit() as c:
+        c["occ"][1, 2, 3], c["cred"][1, 2, 3] = 0.9, 0.7
     bmap.project_all()
     layers, meta = bmap.to_layers()
     g_layers, g_meta = bmap.global_map.to_layers()

@@ -52,7 +52,7 @@ def _batches(rays: list[tuple[np.ndarray, np.ndarray]], t0: int = 1_000_000_000,
 def _run(name: str, bmap: BaseMap, b: Batches, model: Any = None) -> np.ndarray:
     if model is None:
         model = Integrator(_GAINS[0]) if name == "aig" else make_baseline(name)
-    return model.integrate(bmap.cells, bmap.window, b)
+    return model.integrate(bmap.blocks, bmap.window, b)
 
 
 def _one_ray(z_end: float, x: float = 0.125, y: float = 0.125) -> tuple[np.ndarray, np.ndarray]:

@@ -105,7 +105,8 @@ def test_map_pyramid_merges_the_global_map_and_the_window(small_grid: Any) -> No
     g.merge(-26, -10, np.full((2, 2), 0.40), np.full((2, 2), 0.8), 200)
     # A surface in the window, newer than anything in the global map.
     s = bmap.slot(4, 4, bmap.origin_index[2] + 30)
-    bmap.occ[s], bmap.cred[s], bmap.t_last_ns[s] = 0.95, 0.5, 300
+    with bmap.edit() as c:
+        c["occ"][s], c["cred"][s], c["t_last_ns"][s] = 0.95, 0.5, 300
     levels = map_pyramid(g, bmap)
     base = combined_raster(g, bmap)
     assert levels[0].elevation_m.tobytes() == base.elevation_m.tobytes()

@@ -9,6 +9,7 @@ import numpy as np
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from aigtool.grid.blocks import BlockStore
 from aigtool.grid.raycast import _code_tables, _entry, ray_cells
 
 RES = (0.05, 0.05, 0.01)
@@ -144,10 +145,12 @@ def test_edge_crossing_steps_x_then_y() -> None:
 @settings(deadline=None)
 def test_code_tables_equal_the_per_cell_neighbour_code(ox: int, oy: int, oz: int, nx: int,
                                                        ny: int, nz: int) -> None:
-    xt, yt, zt = _code_tables(ox, oy, oz, nx, ny, nz)
+    geom = np.array([ox, oy, oz, nx, ny, nz], dtype=np.int64)
+    bgeom = BlockStore((nx, ny, nz)).bgeom  # blocks of 1, 2, 4 or 8 cells per axis
+    xt, yt, zt = _code_tables(geom, bgeom)
     for i, j, k in itertools.product(range(nx), range(ny), range(nz)):
         gx, gy, gz = ox + i, oy + j, oz + k
         sx, sy, sz = gx % nx, gy % ny, gz % nz
         f = (sx * ny + sy) * nz + sz
-        assert _entry(f, gx, gy, gz, sx, sy, sz, ox, oy, oz, nx, ny, nz) == \
+        assert _entry(f, gx, gy, gz, sx, sy, sz, geom, bgeom) == \
             f | ((xt[i] | yt[j] | zt[k]) << 48)
