@@ -45,11 +45,12 @@ def small_map() -> Any:
         bmap = BaseMap(grid, global_map=gmap)
         bmap.origin_index = origin_index
         floor = 2 % bmap.shape[2]  # the storage slot of z cell 2
-        bmap.occ[:, :, floor] = 0.9
-        bmap.cred[:, :, floor] = 0.6
-        bmap.count[:, :, floor] = 3
-        bmap.t_last_ns[:, :, floor] = 5_000_000_000
-        bmap.sensor_mask[:, :, floor] = 1
+        with bmap.edit() as c:
+            c["occ"][:, :, floor] = 0.9
+            c["cred"][:, :, floor] = 0.6
+            c["count"][:, :, floor] = 3
+            c["t_last_ns"][:, :, floor] = 5_000_000_000
+            c["sensor_mask"][:, :, floor] = 1
         gmap.merge(-6, -6, np.full((4, 4), 0.1), np.full((4, 4), 0.5), 1_000_000_000)
         layers, meta = bmap.to_layers()
         lg, mg = gmap.to_layers()

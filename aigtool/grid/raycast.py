@@ -173,12 +173,12 @@ def _append(mark, touched, n, f, code, obs):  # type: ignore[no-untyped-def]
     return n + np.int64(m == 0)
 
 
+# Not cached on its own (it calls aigtool.grid.blocks.alloc_block): compiled into the cached
+# batch kernels, whose digest hashes this module and the blocks module.
 # One function for the whole walk of a batch on purpose (a speed choice): the DDA state of a ray
 # stays in registers across the clipping, the setup and the steps, and every helper above is
 # inlined. Moving the clipping, setup and append into those helpers measured the same speed
-# (docs/performance.md); the step loop itself is what stays whole. Not cached on its own (it
-# calls aigtool.grid.blocks.alloc_block): compiled into the cached batch kernels, whose digest
-# hashes this module and the blocks module.
+# (docs/performance.md); the step loop itself is what stays whole.
 @numba.njit
 def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-untyped-def]
     """Walk the rays, mark each touched cell once; return (n, n_clipped, touched).
