@@ -221,7 +221,9 @@ def run_aig(cfg: Config, gains: fuzzy.GainTable, resolution_z_m: float,
         n_rays = sum(len(e) for e in ends)
         run = {"rays_per_s": n_rays / t_ins, "rays_per_s_with_scroll": n_rays / (t_ins + t_move),
                "insert_s": t_ins, "move_s": t_move, "cells_per_scan": cells / len(ends),
-               "shape": bmap.shape}
+               "shape": bmap.shape, "cell_bytes": bmap.cell_nbytes(),
+               "observed": bmap.blocks.observed_cells(), "blocks": bmap.blocks.blocks_in_use,
+               "block": bmap.blocks.block}
         if not best or run["rays_per_s"] > best["rays_per_s"]:
             best = run
     return best

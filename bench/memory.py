@@ -1,25 +1,29 @@
-"""Benchmark: memory of the base map, per observed cell and as peak RSS, dense and block-sparse.
+"""Benchmark: memory of the base map's blocks, per observed cell and as peak RSS.
 
 Three parts:
 
 1. **The sample walks** (the golden maps ``tests/golden/*.aig``, which are the builds of the
    sample logs): cells of the window, cells observed (``count > 0``), bytes per observed cell
-   of today's dense ring (every cell of the window costs its 19-byte record and the model's
-   1-byte mark), and what block-sparse storage allocated on first touch would hold: for each
-   block shape, the blocks that hold at least one observed cell (blocks aligned to world cell
-   indices, as voxblox's blocks and OpenVDB's leaves are), their fill and the bytes per
-   observed cell, counting 20 B per cell of every allocated block and 32 B per block (its
-   pool index in the block table and its six neighbour links, docs/grid.md "Memory").
+   a dense ring would take (every cell of the window at its 19-byte record and 1-byte mark),
+   and, for each block shape, the blocks that hold at least one observed cell at the end of
+   the walk (blocks aligned to world cell indices, as the base map's are), their fill and the
+   bytes per observed cell, counting 20 B per cell of every allocated block and 32 B per block
+   (its link row; docs/storage.md). The base map's own figure (what the blocks in use take,
+   the table included) comes from a replay of the same walk in part 3.
 2. **Peak RSS of the grid alone**, each case in a fresh process (``VmHWM``): the interpreter
    with aigtool's grid imported; the default window (8 x 8 x 2 m at 5 x 5 x 1 cm) after the
    pitched-lidar scene of ``bench/grid_vs_octomap.py``; a 20 x 20 x 2 m window at 5 x 5 x 1 cm
-   filled with seeded rays until 5 % of its cells are observed.
+   filled with seeded rays until 5 % of its cells are observed. Each gives the blocks in use,
+   the resident bytes of the store (``BaseMap.cell_nbytes``: the block table and the pool up
+   to its high-water mark) per observed cell, and the blocks' overhead (table and link rows
+   against the 20 B of every allocated cell).
 3. **Peak RSS of whole builds** (``aigtool build`` of the 2-minute sample, default window and
    a 20 m window), from ``getrusage`` of the child.
 
 Usage::
 
     python bench/memory.py [--no-builds | --builds-only] [--blocks 2x2x4,4x4x4,8x8x8,16x16x16]
+                           [--max-block 8x8x8]
 
 Prints the tables (it writes nothing; docs/performance.md quotes them).
 """
@@ -44,7 +48,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
 BYTES_PER_CELL = 20  # aigtool.grid.budget.BYTES_PER_CELL: record + mark byte
-BYTES_PER_BLOCK = 32  # a block table entry (int32) + six int32 neighbour links + a count
+BYTES_PER_BLOCK = 32  # a pool block's link row: six neighbours, its table index, a spare
 SEED = 20240531
 
 
@@ -145,6 +149,10 @@ def case_window(size_xy_m: float, target_observed: float | None) -> dict[str, An
 
     cfg = Config()
     grid = dataclasses.replace(cfg.grid, size_xy_m=size_xy_m)
+    if os.environ.get("AIGTOOL_BENCH_MAX_BLOCK"):
+        from aigtool.grid import blocks
+
+        blocks.MAX_BLOCK = tuple(int(v) for v in os.environ["AIGTOOL_BENCH_MAX_BLOCK"].split("x"))
     model = Integrator(gains_for(cfg))
     rng = np.random.default_rng(SEED)
     if target_observed is None:
@@ -171,11 +179,14 @@ def case_window(size_xy_m: float, target_observed: float | None) -> dict[str, An
 
             integrate_rays(bmap, model, o, e, kind=3, t_ns=1, motion=0.0)
             cpu += time.process_time() - t0
-            observed = np.count_nonzero(bmap.count) / bmap.n_cells
-    n_obs = int(np.count_nonzero(bmap.count))
+            observed = bmap.blocks.observed_cells() / bmap.n_cells
+    st = bmap.blocks
+    n_obs = st.observed_cells()
     return {"shape": list(bmap.shape), "cells": bmap.n_cells, "observed": n_obs,
-            "peak_rss": peak_rss_bytes(), "cpu_s": cpu,
-            "array_bytes": bmap.cell_nbytes() + model.scratch_nbytes(bmap.window)}
+            "peak_rss": peak_rss_bytes(), "cpu_s": cpu, "array_bytes": bmap.cell_nbytes(),
+            "block": list(st.block), "blocks": st.blocks_in_use, "high_water": st.high_water,
+            "cell_bytes": (st.high_water + 1) * st.block_cells * 20,
+            "overhead_bytes": st.table.nbytes + (st.high_water + 1) * 32}
 
 
 def child(case: str) -> None:
@@ -237,6 +248,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--blocks", default="2x2x4,4x4x4,8x8x8,16x16x16",
                     help="block shapes (cells x, y, z) for the block-sparse figures")
+    ap.add_argument("--max-block", default="",
+                    help="the base map's largest block (cells x, y, z) in parts 2 and 3 "
+                         "(default aigtool.grid.blocks.MAX_BLOCK)")
     ap.add_argument("--no-builds", action="store_true", help="skip part 3")
     ap.add_argument("--builds-only", action="store_true", help="only part 3")
     ap.add_argument("--child", help=argparse.SUPPRESS)
@@ -249,6 +263,8 @@ def main() -> None:
         child(ns.child)
         return
     blocks = [tuple(int(v) for v in b.split("x")) for b in ns.blocks.split(",")]
+    if ns.max_block:
+        os.environ["AIGTOOL_BENCH_MAX_BLOCK"] = ns.max_block
     print(f"load average (1 min) at the start: {load()}\n")
     if not ns.builds_only:
         grid_alone(blocks)
@@ -269,17 +285,21 @@ def grid_alone(blocks: list[tuple[int, ...]]) -> None:
     print("Sample walks (golden maps, end of the walk), 20 B per cell, 32 B per block:\n")
     print("\n".join(sample_walks(blocks)))  # type: ignore[arg-type]
     print("\nThe grid alone, each in a fresh process (peak RSS = VmHWM):\n")
-    print("| case | window | cells | observed | cell arrays | B per observed cell (dense) "
-          "| peak RSS | CPU of the inserts |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| case | window | cells | observed | blocks in use (high water), shape | store "
+          "(table + pool) | B per observed cell | block overhead | peak RSS | CPU of the "
+          "inserts |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     base = run_case("imports")
-    print(f"| interpreter + grid kernels | - | - | - | - | - | {mib(base['peak_rss'])} | - |")
+    print(f"| interpreter + grid kernels | - | - | - | - | - | - | - | {mib(base['peak_rss'])} "
+          f"| - |")
     for case, label in (("default", "pitched lidar, default window 8 x 8 x 2 m"),
                         ("wide", "20 x 20 x 2 m at 5 x 5 x 1 cm, 5 % observed")):
         r = run_case(case)
         print(f"| {label} | {tuple(r['shape'])} | {r['cells']:,} | {r['observed']:,} "
-              f"({100 * r['observed'] / r['cells']:.1f} %) | {mib(r['array_bytes'])} | "
-              f"{r['array_bytes'] / max(1, r['observed']):.1f} B | {mib(r['peak_rss'])} | "
+              f"({100 * r['observed'] / r['cells']:.1f} %) | {r['blocks']:,} "
+              f"({r['high_water']:,}), {'x'.join(map(str, r['block']))} | "
+              f"{mib(r['array_bytes'])} | {r['array_bytes'] / max(1, r['observed']):.1f} B | "
+              f"{100 * r['overhead_bytes'] / r['cell_bytes']:.1f} % | {mib(r['peak_rss'])} | "
               f"{r['cpu_s']:.2f} s |")
 
 

@@ -4,7 +4,7 @@ The window covers the cell indices ``[ox, ox + nx) x [oy, oy + ny) x [oz, oz + n
 gy, gz)`` lives in the storage slot ``(gx mod nx, gy mod ny, gz mod nz)``, so a scroll changes only
 the origin and clears the slots whose cells left (grid_map's circular buffer, in 3D).
 
-The slots are grouped into blocks of up to 8 x 8 x 8 cells, allocated the first time an update
+The slots are grouped into blocks of up to 16 x 16 x 8 cells, allocated the first time an update
 writes into them (:class:`~aigtool.grid.blocks.BlockStore`, ``blocks``; docs/storage.md): the
 memory grows with the cells observed, not with the window. A block holds the 19-byte
 :data:`~aigtool.grid.cells.CELL_DTYPE` records of its cells, so a cell and its six neighbours

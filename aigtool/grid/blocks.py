@@ -2,7 +2,8 @@
 
 The base map's window keeps its ring addressing (cell ``g`` lives in slot ``g mod n`` per axis,
 docs/grid.md), and the slots are grouped into blocks of ``bx x by x bz`` cells, each side the
-largest power of two that divides the window's side, at most :data:`MAX_BLOCK` (so the block
+largest power of two that divides the window's side, at most :data:`MAX_BLOCK` (16 x 16 x 8:
+the default window's blocks are 16 x 16 x 8 cells, 40 KiB; so the block
 of a slot and the place in it are shifts and masks, and a block never straddles the ring's
 seam). docs/storage.md gives the design and the figures:
 
@@ -40,7 +41,7 @@ from aigtool.grid.cells import CELL_DTYPE, CELL_LAYERS, FRESH_CELL, OCC_INIT, T_
 __all__ = ["LINK_COLUMNS", "MAX_BLOCK", "BlockStore", "alloc_block", "block_shape", "clear_box",
            "free_block"]
 
-MAX_BLOCK = (8, 8, 8)
+MAX_BLOCK = (16, 16, 8)
 """Largest block side per axis (x, y, z) in cells (docs/storage.md, "The block shape")."""
 
 LINK_COLUMNS = 8
@@ -48,11 +49,18 @@ LINK_COLUMNS = 8
 table index and one spare (a 32-byte row)."""
 
 _MAP_NORESERVE = getattr(mmap, "MAP_NORESERVE", 0x4000)  # Linux's value; Python 3.11 lacks it
+_HUGE_PAGE = 2 * 2**20
 
 
-def block_shape(shape: tuple[int, int, int], max_block: tuple[int, int, int] = MAX_BLOCK
+def block_shape(shape: tuple[int, int, int], max_block: tuple[int, int, int] | None = None
                 ) -> tuple[int, int, int]:
-    """Return the block sides: per axis the largest power of two dividing the side, capped."""
+    """Return the block sides: per axis the largest power of two dividing the side, capped.
+
+    The cap is `max_block`, by default :data:`MAX_BLOCK` (read when called, so that a benchmark
+    can try other shapes).
+    """
+    if max_block is None:
+        max_block = MAX_BLOCK
     out = []
     for n, cap in zip(shape, max_block, strict=True):
         b = 1
@@ -66,6 +74,11 @@ def _reserve(nbytes: int) -> tuple[mmap.mmap, Any]:
     """Return an anonymous mapping of `nbytes` (reserved, not committed) and its byte array."""
     mm = mmap.mmap(-1, max(1, nbytes), flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS
                    | _MAP_NORESERVE)
+    if nbytes >= _HUGE_PAGE and hasattr(mmap, "MADV_HUGEPAGE"):
+        # Huge pages where the system grants them, as numpy asks for its large arrays: the
+        # update reads a cell's neighbours across blocks, and 4 KiB pages would cost a TLB miss
+        # for many of them. Resident memory then grows in steps of 2 MiB.
+        mm.madvise(mmap.MADV_HUGEPAGE)
     return mm, np.frombuffer(mm, dtype=np.uint8)
 
 
@@ -76,12 +89,12 @@ class BlockStore:
     ----------
     shape : (int, int, int)
         The ring's slots per axis (the window's shape).
-    max_block : (int, int, int)
-        Largest block side per axis (:data:`MAX_BLOCK`).
+    max_block : (int, int, int), optional
+        Largest block side per axis (by default :data:`MAX_BLOCK`).
     """
 
     def __init__(self, shape: tuple[int, int, int],
-                 max_block: tuple[int, int, int] = MAX_BLOCK) -> None:
+                 max_block: tuple[int, int, int] | None = None) -> None:
         self.shape = (int(shape[0]), int(shape[1]), int(shape[2]))
         self.block = block_shape(self.shape, max_block)
         self.nblocks = tuple(n // b for n, b in zip(self.shape, self.block, strict=True))
@@ -130,6 +143,11 @@ class BlockStore:
     def high_water(self) -> int:
         """Return the most blocks ever in use at once (what is resident of the pool)."""
         return int(self.state[1] - 1)
+
+    def observed_cells(self) -> int:
+        """Return the number of cells measured at least once (``count > 0``)."""
+        used = self.cells[: (self.high_water + 1) * self.block_cells]
+        return int(np.count_nonzero(used["count"]))
 
     def block_nbytes(self) -> int:
         """Return the bytes of one pool block: records, mark bytes and its link row."""

@@ -16,6 +16,7 @@ from aigtool.grid.budget import (
     block_bytes,
     check_window_memory,
     dense_bytes,
+    format_bytes,
     machine_memory_bytes,
     window_blocks,
     window_bytes,
@@ -31,26 +32,26 @@ def test_window_bytes_count_the_block_table_and_the_ground_blocks() -> None:
     bmap = BaseMap(grid)
     assert window_cells(grid) == bmap.shape
     assert BYTES_PER_CELL == 20
-    assert window_blocks(grid) == (bmap.blocks.block, bmap.blocks.nblocks) == ((8, 8, 8),
-                                                                               (20, 20, 25))
-    assert block_bytes(grid) == bmap.blocks.block_nbytes() == 512 * 20 + 32
+    assert window_blocks(grid) == (bmap.blocks.block, bmap.blocks.nblocks) == ((16, 16, 8),
+                                                                               (10, 10, 25))
+    assert block_bytes(grid) == bmap.blocks.block_nbytes() == 2048 * 20 + 32
     # the table, the fresh block 0 and one block per column of blocks
-    assert window_bytes(grid) == 20 * 20 * 25 * 4 + (1 + 20 * 20) * (512 * 20 + 32)
-    assert bmap.cell_nbytes() == 20 * 20 * 25 * 4 + (512 * 20 + 32)  # nothing observed yet
+    assert window_bytes(grid) == 10 * 10 * 25 * 4 + (1 + 10 * 10) * (2048 * 20 + 32)
+    assert bmap.cell_nbytes() == 10 * 10 * 25 * 4 + (2048 * 20 + 32)  # nothing observed yet
     assert dense_bytes(grid) == bmap.n_cells * 20
 
 
 def test_a_window_larger_than_the_memory_is_refused_with_the_key_and_figure() -> None:
     grid = dataclasses.replace(Config().grid, size_xy_m=20.0)  # 400 x 400 x 200 cells
-    need = 50 * 50 * 25 * 4 + (1 + 50 * 50) * 10272  # 24.7 MiB, not the 610 MiB of all cells
+    need = 25 * 25 * 25 * 4 + (1 + 25 * 25) * 40992  # 24.5 MiB, not the 610 MiB of all cells
     assert check_window_memory(grid, available_bytes=512 * 2**20) == need
     with pytest.raises(ConfigError) as exc:
         check_window_memory(grid, "my.toml", available_bytes=16 * 2**20)
     msg = str(exc.value)
     assert "\n" not in msg
     assert msg.startswith("my.toml: key 'grid.size_xy_m' = 20 m")
-    assert "400 x 400 x 200 cells" in msg and "24.7 MiB" in msg and "16.0 MiB" in msg
-    assert "blocks of 8 x 8 x 8 cells" in msg and "62500 blocks" in msg
+    assert "400 x 400 x 200 cells" in msg and "24.5 MiB" in msg and "16.0 MiB" in msg
+    assert "blocks of 16 x 16 x 8 cells" in msg and "15625 blocks" in msg
 
 
 def test_build_refuses_a_window_beyond_the_machine_before_reading(
@@ -58,7 +59,7 @@ def test_build_refuses_a_window_beyond_the_machine_before_reading(
     have = machine_memory_bytes()
     assert have is not None
     # 20,000 x 20,000 x 20,000 cells, the largest window the config's limits allow: a block
-    # table of 15.6 billion blocks and 6.25 million ground blocks, 118 GiB.
+    # table of 3.9 billion blocks and 1.56 million ground blocks of 40 KiB, 74 GiB.
     huge = dataclasses.replace(Config().grid, size_xy_m=100.0, resolution_xy_m=0.005,
                                height_span_m=20.0, height_below_m=1.2, resolution_z_m=0.001)
     if window_bytes(huge) <= have:
@@ -75,7 +76,7 @@ def test_build_refuses_a_window_beyond_the_machine_before_reading(
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1, err
     assert "grid.size_xy_m" in lines[0] and "20000 x 20000 x 20000 cells" in lines[0]
-    assert "118.0 GiB" in lines[0]
+    assert format_bytes(window_bytes(huge)) == "74.2 GiB" and "74.2 GiB" in lines[0]
     assert not out.exists()
 
 
@@ -99,5 +100,5 @@ def test_a_20_m_window_at_5_x_5_x_1_cm_is_not_sized_by_its_volume() -> None:
     cfg.grid = dataclasses.replace(cfg.grid, size_xy_m=20.0)  # 32 million cells, 610 MiB dense
     Pipeline(cfg, load_rules(None))  # not refused, whatever the machine
     assert check_window_memory(cfg.grid, available_bytes=64 * 2**20) < 25 * 2**20
-    bmap = BaseMap(cfg.grid)  # the table and the fresh block: 0.25 MiB before any ray
-    assert bmap.cell_nbytes() == 50 * 50 * 25 * 4 + 10272
+    bmap = BaseMap(cfg.grid)  # the table and the fresh block: 0.1 MiB before any ray
+    assert bmap.cell_nbytes() == 25 * 25 * 25 * 4 + 40992
