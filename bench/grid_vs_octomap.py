@@ -20,7 +20,8 @@ The same rays of a scene go, in one run, into
 with fuzzy gains, neighbourhood term and meta information (the full update), after a warm-up
 that compiles (or loads) the numba kernels; CPU time, best of 3 runs. The AIG windows scroll
 with the sensor (``move_to`` before every scan); its rate is given with and without it.
-It also measures the resident memory per cell of the default base map.
+It also gives the memory of the AIG's blocks at the end of each scene (bytes of the block
+table and the blocks in use per observed cell).
 
 Usage::
 
@@ -49,7 +50,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
-from common import machine, rss_bytes, write_section  # noqa: E402
+from common import machine, write_section  # noqa: E402
 
 from aigtool.config import Config  # noqa: E402
 from aigtool.grid import fuzzy  # noqa: E402
@@ -298,25 +299,6 @@ def gains_ns_per_call(gains: fuzzy.GainTable, n: int = 200_000) -> tuple[float, 
     return best_one / n * 1e9, best_batch / n * 1e9
 
 
-def memory(cfg: Config, gains: fuzzy.GainTable) -> dict[str, Any]:
-    """Return bytes per cell of the default base map: array bytes and RSS growth."""
-    # Load the kernels move_to needs on a small map first: their code is not map memory.
-    small = dataclasses.replace(cfg.grid, size_xy_m=1.0, height_span_m=0.5, height_below_m=0.3)
-    BaseMap(small).move_to((1000.0, 0.0, 0.0))
-    before = rss_bytes()
-    bmap = BaseMap(cfg.grid)
-    model = Integrator(gains)
-    # A move beyond the window clears every cell, and the model writes its scratch byte of
-    # every cell, so every page is resident before RSS is read.
-    bmap.move_to((1000.0, 0.0, 0.0))
-    model.reserve(bmap.window)
-    after = rss_bytes()
-    n = bmap.n_cells
-    nbytes = bmap.cell_nbytes() + model.scratch_nbytes(bmap.window)
-    return {"cells": n, "nbytes_per_cell": nbytes / n,
-            "rss_per_cell": (after - before) / n, "shape": bmap.shape}
-
-
 def load() -> str:
     """Return the machine's load averages (1, 5, 15 minutes) as a short string."""
     one, five, fifteen = os.getloadavg()
@@ -381,7 +363,6 @@ def main() -> None:
         return
     cfg = Config()
     gains = gains_for(cfg)
-    mem = memory(cfg, gains)
     names = list(SCENES) if ns.scene == "all" else [ns.scene]
     scenes = [run_scene(n, cfg, gains, ns, baselines=not ns.no_baselines and n == "long")
               for n in names]
@@ -425,11 +406,14 @@ def main() -> None:
         f"batch's constants from `gains_prep` (what the update calls; the same bits) "
         f"{kgb_ns:.1f} ns, random inputs, best of 3, alternating.", ""]
     lines += [
-        f"Memory of the default base map {mem['shape']} ({mem['cells']:,} cells): "
-        f"{mem['nbytes_per_cell']:.1f} bytes per cell in arrays (19 cell bytes + 1 scratch "
-        f"byte), RSS growth {mem['rss_per_cell']:.1f} bytes per cell once every cell was "
-        f"written (dense: every cell of the window, observed or not; `bench/memory.py` gives "
-        f"the bytes per observed cell).", ""]
+        "Memory of the AIG's base map at the end of each scene (blocks allocated on first "
+        "touch, docs/storage.md; the block table and the pool up to its high water, per cell "
+        "observed): " + "; ".join(
+            f"{sc['name']} {key} {sc[key]['blocks']:,} blocks of "
+            f"{'x'.join(map(str, sc[key]['block']))}, "
+            f"{sc[key]['cell_bytes'] / max(1, sc[key]['observed']):.1f} B per observed cell"
+            for sc in scenes for key in ("aig5", "aig1")) + " (`bench/memory.py` has the "
+        "window cases).", ""]
     text = "\n".join(lines)
     print(text)
     if not ns.no_write:

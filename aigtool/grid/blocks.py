@@ -314,7 +314,7 @@ def free_block(table, links, free, state, p):  # type: ignore[no-untyped-def]
     state[0] += 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _unroll(cbytes, table, bgeom, origin, offset, size, out):  # type: ignore[no-untyped-def]
     """Copy one field of every allocated block into the dense array `out` (bytes), in place."""
     lx, ly, lz = bgeom[0], bgeom[1], bgeom[2]
@@ -342,7 +342,7 @@ def _unroll(cbytes, table, bgeom, origin, offset, size, out):  # type: ignore[no
                                 out[b + m] = cbytes[a + m]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _load(st, origin, offset, size, values, fresh):  # type: ignore[no-untyped-def]
     """Write one field from the dense array `values` (bytes), allocating non-fresh blocks."""
     cells, _, table, links, free, state, bgeom = st
@@ -382,7 +382,7 @@ def _is_fresh(c):  # type: ignore[no-untyped-def]
             and c.cred == 0.0 and c.sensor_mask == 0)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def clear_box(st, x0, x1, y0, y1, z0, z1):  # type: ignore[no-untyped-def]
     """Reset the slots of the box ``[x0, x1) x [y0, y1) x [z0, z1)`` to fresh (no wrap).
 

@@ -59,7 +59,7 @@ def z_range_cells(z_lo_m: float, z_hi_m: float, resolution_z_m: float) -> tuple[
     return int(first), int(last)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _elevation_kernel(cells, table, bgeom, geom, res_z, gx0, gy0, gz_lo, gz_hi,  # type: ignore[no-untyped-def]
                       occ_min, out_h, out_c, out_t):
     """Fill out_h/out_c/out_t (bx, by) for the columns starting at (gx0, gy0), in place.

@@ -239,7 +239,7 @@ def _make_kernels(callee_digest: int) -> Any:
     must hold nothing but the int: a captured dispatcher would not pickle stably.
     """
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def many(gain_args, st, geom, res, is_foot, start, stop, origins,  # type: ignore[no-untyped-def]
              ends, soles, foot_height_m, kinds, t_ns, motion, touched, new_occ, new_cred,
              stats):

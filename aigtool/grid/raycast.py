@@ -161,6 +161,29 @@ def _locate(table, bgeom, sx, sy, sz):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(inline="always")
+def _cell_in(x, y, z, rx, ry, rz, geom):  # type: ignore[no-untyped-def]
+    """Return the cell (cx, cy, cz) of a point and whether it lies inside the window `geom`."""
+    cx = int(math.floor(x / rx))
+    cy = int(math.floor(y / ry))
+    cz = int(math.floor(z / rz))
+    return cx, cy, cz, ((geom[0] <= cx < geom[0] + geom[3]) and (geom[1] <= cy < geom[1] + geom[4])
+                        and (geom[2] <= cz < geom[2] + geom[5]))
+
+
+@numba.njit(inline="always")
+def _record(st, touched, n, t, p, f, code, obs):  # type: ignore[no-untyped-def]
+    """Return (n, p, f) after recording the cell at pool index `f` of block `p` (table entry `t`).
+
+    A block never touched (`p` = 0, `f` inside the fresh block) is allocated first.
+    """
+    cells, mark, table, links, free, state, bgeom = st
+    if p == 0:
+        p = alloc_block(cells, table, links, free, state, bgeom, t)
+        f += p << (bgeom[0] + bgeom[1] + bgeom[2])
+    return _append(mark, touched, n, f, code, obs), p, f
+
+
+@numba.njit(inline="always")
 def _append(mark, touched, n, f, code, obs):  # type: ignore[no-untyped-def]
     """Return the new list length after recording pool index `f` (observation bits `obs`) once.
 
@@ -188,13 +211,12 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
     int64; `res` = (rx, ry, rz) float64. The store's mark bytes (0 untouched, bit 0 touched,
     bit 1 hit: 1 free, 3 hit) hold the observations; `touched` receives list entries.
     """
-    cells, mark, table, links, free, state, bgeom = st
+    table, bgeom = st[2], st[6]
     ox, oy, oz = geom[0], geom[1], geom[2]
     nx, ny, nz = geom[3], geom[4], geom[5]
     rx, ry, rz = res[0], res[1], res[2]
-    lx, ly, lz = bgeom[0], bgeom[1], bgeom[2]
-    mx, my, mz = (1 << lx) - 1, (1 << ly) - 1, (1 << lz) - 1
-    lbc = lx + ly + lz
+    ly, lz = bgeom[1], bgeom[2]
+    mx, my, mz = (1 << bgeom[0]) - 1, (1 << ly) - 1, (1 << lz) - 1
     xs, ys = np.int64(1) << (ly + lz), np.int64(1) << lz  # strides of x and y inside a block
     lo_x, lo_y, lo_z = ox * rx, oy * ry, oz * rz
     hi_x, hi_y, hi_z = (ox + nx) * rx, (oy + ny) * ry, (oz + nz) * rz
@@ -209,14 +231,8 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
         t0, t1, outside = _slab(py, dy, lo_y, hi_y, t0, t1, outside)
         t0, t1, outside = _slab(pz, dz, lo_z, hi_z, t0, t1, outside)
         # The end cell decides whether there is a hit; computed like every other cell index.
-        ex = int(math.floor(ends[i, 0] / rx))
-        ey = int(math.floor(ends[i, 1] / ry))
-        ez = int(math.floor(ends[i, 2] / rz))
-        has_hit = (ox <= ex < ox + nx) and (oy <= ey < oy + ny) and (oz <= ez < oz + nz)
-        cx = int(math.floor(px / rx))
-        cy = int(math.floor(py / ry))
-        cz = int(math.floor(pz / rz))
-        origin_in = (ox <= cx < ox + nx) and (oy <= cy < oy + ny) and (oz <= cz < oz + nz)
+        _, _, _, has_hit = _cell_in(ends[i, 0], ends[i, 1], ends[i, 2], rx, ry, rz, geom)
+        cx, cy, cz, origin_in = _cell_in(px, py, pz, rx, ry, rz, geom)
         if not (origin_in and has_hit):
             n_clipped += 1
         if outside or t0 > t1 or (t0 == t1 and not has_hit):
@@ -253,11 +269,8 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
             if skip:
                 skip = False
             else:
-                if p == 0:  # first touch of this block
-                    p = alloc_block(cells, table, links, free, state, bgeom, t)
-                    f += p << lbc
-                n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
-                            1)
+                n, p, f = _record(st, touched, n, t, p, f,
+                                  xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz], 1)
             if axis == 0:
                 cx += stx
                 if cx < ox or cx >= ox + nx:
@@ -289,11 +302,9 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
         if not left and (has_hit or not skip):
             # The end point's cell: the hit (which wins over any pass-through), or -- when
             # rounding alone put the end outside the window -- one more free cell.
-            if p == 0:
-                p = alloc_block(cells, table, links, free, state, bgeom, t)
-                f += p << lbc
-            n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
-                        3 if has_hit else 1)
+            n, p, f = _record(st, touched, n, t, p, f,
+                              xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
+                              3 if has_hit else 1)
     return n, n_clipped, touched
 
 

@@ -34,7 +34,7 @@ __all__ = ["ConstantGains"]
 def _make_kernel(callee_digest: int) -> Any:
     """Return the cached constant-gain batch kernel (keyed on the raycast code, see ``_base``)."""
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def many(st, geom, res, is_foot, start, stop, origins, ends, soles,  # type: ignore[no-untyped-def]
              foot_height_m, kinds, t_ns, touched, stats, k_cred, k_in):
         for i in range(is_foot.shape[0]):

@@ -170,7 +170,7 @@ def _point(st, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyped-
 def _make_kernel(callee_digest: int) -> Any:
     """Return the cached batch kernel, keyed on the blocks module's code (see ``_base``)."""
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def many(st, geom, res, is_foot, start, stop, origins, ends, soles, kinds,  # type: ignore[no-untyped-def]
              t_ns, stats, prm, laser, foot_var):
         _many_body(st, geom, res, is_foot, start, stop, origins, ends, soles, kinds, t_ns,

@@ -47,7 +47,7 @@ def logit(p: float) -> float:
 def _make_kernel(callee_digest: int) -> Any:
     """Return the cached log-odds batch kernel (keyed on the raycast code, see ``_base``)."""
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def many(st, geom, res, is_foot, start, stop, origins, ends, soles,  # type: ignore[no-untyped-def]
              foot_height_m, kinds, t_ns, touched, stats, l_hit, l_miss, l_min, l_max):
         for i in range(is_foot.shape[0]):

@@ -38,7 +38,7 @@ __all__ = ["Himm"]
 def _make_kernel(callee_digest: int) -> Any:
     """Return the cached HIMM batch kernel (keyed on the raycast code, see ``_base``)."""
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, nogil=True)
     def many(st, geom, res, is_foot, start, stop, origins, ends, soles,  # type: ignore[no-untyped-def]
              foot_height_m, kinds, t_ns, touched, stats, inc, dec, cv_max):
         for i in range(is_foot.shape[0]):
