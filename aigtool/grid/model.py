@@ -11,7 +11,9 @@ The contract every model keeps, so that everything downstream reads any model's 
 foothold search (Alg. 2):
 
 * it writes into the one cell record :data:`~aigtool.grid.cells.CELL_DTYPE` of the window it
-  is given, in place, and into no other memory of the map;
+  is given, in place, and into no other memory of the map (the records live in the map's
+  :class:`~aigtool.grid.blocks.BlockStore`; a model allocates a block before its first write
+  into it, as the grid's ray gather and ``BlockStore.record`` do, and never writes block 0);
 * ``occ`` stays in [0, 1], read as occupancy (Alg. 1 compares it with ``grid.occ_min``), and
   ``cred`` in [0, 1], read as how far the value can be trusted; a never-measured cell keeps
   ``OCC_INIT`` and credibility 0;
@@ -62,14 +64,15 @@ class CellModel(Protocol):
         """Return the model's parameters as a JSON-able dict (recorded in map.aig)."""
         ...  # pragma: no cover
 
-    def integrate(self, cells: npt.NDArray[Any], window: Window, batches: Batches
+    def integrate(self, blocks: Any, window: Window, batches: Batches
                   ) -> npt.NDArray[np.int64]:
         """Return (B, 3) int64 hits, free cells and clipped rays per batch, after applying them.
 
         Parameters
         ----------
-        cells : ndarray of CELL_DTYPE, shape ``window.shape``, C order
-            The window's ring buffer, updated in place (see the module docstring's contract).
+        blocks : BlockStore
+            The window's ring of cells in blocks (:mod:`aigtool.grid.blocks`), updated in place
+            (see the module docstring's contract).
         window : Window
             Its geometry: origin, shape and cell sides.
         batches : Batches

@@ -206,11 +206,8 @@ def _append(mark, touched, n, f, code, obs):  # type: ignore[no-untyped-def]
 def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-untyped-def]
     """Walk the rays, mark each touched cell once; return (n, n_clipped, touched).
 
-    `st` is the block store's kernel tuple (:meth:`aigtool.grid.blocks.BlockStore.args`): a
-    block is allocated when a ray first records a cell in it; `geom` = (ox, oy, oz, nx, ny, nz)
-    int64; `res` = (rx, ry, rz) float64. The store's mark bytes (0 untouched, bit 0 touched,
-    bit 1 hit: 1 free, 3 hit) hold the observations; `touched` receives list entries.
-    """
+    `st`: the store's kernel tuple (``BlockStore.args``; a block is allocated when a ray first
+    records a cell in it, its mark bytes: 1 free, 3 hit); `geom` = (ox, oy, oz, nx, ny, nz)."""
     table, bgeom = st[2], st[6]
     ox, oy, oz = geom[0], geom[1], geom[2]
     nx, ny, nz = geom[3], geom[4], geom[5]

@@ -11,8 +11,9 @@ each behind the same interface and writing the same cell record (docs/models.md)
 ========== ===============================================================================
 
 A model has ``name``, ``params()`` (recorded in map.aig), ``occ_min`` (the occupancy Alg. 1
-needs for a surface cell, or None for the grid's ``occ_min``) and ``integrate(cells, window,
-batches) -> (B, 3)`` hits, free cells and clipped rays.
+needs for a surface cell, or None for the grid's ``occ_min``) and ``integrate(blocks, window,
+batches) -> (B, 3)`` hits, free cells and clipped rays (`blocks`: the map's
+:class:`~aigtool.grid.blocks.BlockStore`).
 """
 
 from __future__ import annotations
