@@ -39,8 +39,8 @@ class _Contacts:
         self.k_on, self.k_off = detector.samples, detector.release_samples
         self.on_n, self.off_n = detector.contact_force_n, detector.release_force_n
         self.stance: list[bool] = detector.stance.tolist()
-        self.run_on: list[int] = detector._run_on.tolist()  # the detector's carried runs
-        self.run_off: list[int] = detector._run_off.tolist()
+        self.run_on: list[int] = detector.run_on.tolist()
+        self.run_off: list[int] = detector.run_off.tolist()
 
     def step(self, leg: int, force: Any) -> bool:
         """Return the stance of `leg` after the force reading `force` (x, y, z newtons)."""
@@ -58,8 +58,8 @@ class _Contacts:
     def store(self, detector: ContactDetector) -> None:
         """Write the state back into `detector`."""
         detector.stance[:] = self.stance
-        detector._run_on[:] = self.run_on
-        detector._run_off[:] = self.run_off
+        detector.run_on[:] = self.run_on
+        detector.run_off[:] = self.run_off
 
 
 def detect_contacts(feet: FootColumns, detector: ContactDetector) -> ContactSamples:

@@ -41,8 +41,8 @@ def test_detect_contacts_equals_the_vectorised_detector(debounce: int, release: 
             for x, y in ((a.seq, b.seq), (a.leg, b.leg), (a.stance, b.stance), (a.t_ns, b.t_ns)):
                 assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y), trial
             assert np.array_equal(fast.stance, ref.stance)
-            assert np.array_equal(fast._run_on, ref._run_on)
-            assert np.array_equal(fast._run_off, ref._run_off)
+            assert np.array_equal(fast.run_on, ref.run_on)
+            assert np.array_equal(fast.run_off, ref.run_off)
 
 
 def test_after_last_liftoff_finds_the_last_liftoff_and_leaves_the_detector() -> None:
@@ -62,10 +62,10 @@ def test_after_last_liftoff_finds_the_last_liftoff_and_leaves_the_detector() -> 
                 else:
                     leg = LEG_NAMES[int(rng.integers(0, 6))] if rng.random() < 0.95 else "XX"
                     recs.append(FootForce(k, leg, np.array([0.0, 0.0, rng.choice([5.0, 30.0])])))
-            before = (det.stance.copy(), det._run_on.copy(), det._run_off.copy())
+            before = (det.stance.copy(), det.run_on.copy(), det.run_off.copy())
             end = after_last_liftoff(recs, det)
             assert all(np.array_equal(a, b) for a, b in
-                       zip(before, (det.stance, det._run_on, det._run_off), strict=True))
+                       zip(before, (det.stance, det.run_on, det.run_off), strict=True))
             # the reference: stance after each reading from the vectorised detector
             cols = FootColumns()
             pos = [i for i, r in enumerate(recs)

@@ -63,6 +63,17 @@ class ContactDetector:
         Number of legs.
     release_samples : int
         Readings in a row at or below `release_force_n` before a lift-off (1: at once).
+
+    Attributes
+    ----------
+    stance : ndarray of bool, shape (n_legs,)
+        Each foot's stance after the last reading.
+    run_on, run_off : ndarray of int64, shape (n_legs,)
+        Each foot's readings in a row above `contact_force_n` (at or below
+        `release_force_n`) at the end of the last reading, capped at `debounce_samples`
+        (`release_samples`): with `stance`, all the state one segment carries to the next,
+        which the record-by-record path of a live feed (:mod:`aigtool.fastpath`) reads and
+        writes back.
     """
 
     def __init__(self, contact_force_n: float, release_force_n: float,
@@ -72,8 +83,8 @@ class ContactDetector:
         self.samples = max(int(debounce_samples), 1)
         self.release_samples = max(int(release_samples), 1)
         self.stance = np.zeros(n_legs, dtype=np.bool_)
-        self._run_on = np.zeros(n_legs, dtype=np.int64)   # readings in a row above contact
-        self._run_off = np.zeros(n_legs, dtype=np.int64)  # readings in a row below release
+        self.run_on = np.zeros(n_legs, dtype=np.int64)   # readings in a row above contact
+        self.run_off = np.zeros(n_legs, dtype=np.int64)  # readings in a row below release
 
     def update(self, leg: I64, force_norm_n: F64) -> B:
         """Return the stance after each reading; readings of all legs in their record order."""
@@ -86,8 +97,8 @@ class ContactDetector:
             fi = f[sel]
             on_hit = fi > self.contact_force_n
             off_hit = fi <= self.release_force_n
-            run_on = _runs(on_hit, int(self._run_on[i]))
-            run_off = _runs(off_hit, int(self._run_off[i]))
+            run_on = _runs(on_hit, int(self.run_on[i]))
+            run_off = _runs(off_hit, int(self.run_off[i]))
             # +1: touch-down confirmed here, 0: lift-off confirmed, -1: keep the state
             code = np.where(run_on >= k, 1, np.where(run_off >= k_off, 0, -1))
             pos = np.arange(sel.shape[0])
@@ -95,6 +106,6 @@ class ContactDetector:
             state = np.where(last >= 0, code[np.maximum(last, 0)] == 1, self.stance[i])
             out[sel] = state
             self.stance[i] = bool(state[-1])
-            self._run_on[i] = min(int(run_on[-1]), k)
-            self._run_off[i] = min(int(run_off[-1]), k_off)
+            self.run_on[i] = min(int(run_on[-1]), k)
+            self.run_off[i] = min(int(run_off[-1]), k_off)
         return out
