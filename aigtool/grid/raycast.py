@@ -171,19 +171,6 @@ def _cell_in(x, y, z, rx, ry, rz, geom):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(inline="always")
-def _record(st, touched, n, t, p, f, code, obs):  # type: ignore[no-untyped-def]
-    """Return (n, p, f) after recording the cell at pool index `f` of block `p` (table entry `t`).
-
-    A block never touched (`p` = 0, `f` inside the fresh block) is allocated first.
-    """
-    cells, mark, table, links, free, state, bgeom = st
-    if p == 0:
-        p = alloc_block(cells, table, links, free, state, bgeom, t)
-        f += p << (bgeom[0] + bgeom[1] + bgeom[2])
-    return _append(mark, touched, n, f, code, obs), p, f
-
-
-@numba.njit(inline="always")
 def _append(mark, touched, n, f, code, obs):  # type: ignore[no-untyped-def]
     """Return the new list length after recording pool index `f` (observation bits `obs`) once.
 
@@ -208,7 +195,12 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
 
     `st`: the store's kernel tuple (``BlockStore.args``; a block is allocated when a ray first
     records a cell in it, its mark bytes: 1 free, 3 hit); `geom` = (ox, oy, oz, nx, ny, nz)."""
-    table, bgeom = st[2], st[6]
+    # The store's arrays unpacked once: an array handed to an inlined helper at every step
+    # costs an atomic reference-count increment and decrement per array and step (docs/
+    # performance.md, "Grid insertion vs OctoMap"), so the walk passes only `mark` and
+    # `touched` to `_append` and calls `alloc_block` on the rare first touch of a block.
+    cells, mark, table, links, free, state, bgeom = st
+    lbc = bgeom[0] + bgeom[1] + bgeom[2]
     ox, oy, oz = geom[0], geom[1], geom[2]
     nx, ny, nz = geom[3], geom[4], geom[5]
     rx, ry, rz = res[0], res[1], res[2]
@@ -266,8 +258,11 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
             if skip:
                 skip = False
             else:
-                n, p, f = _record(st, touched, n, t, p, f,
-                                  xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz], 1)
+                if p == 0:  # a block never touched: allocated at its first record
+                    p = alloc_block(cells, table, links, free, state, bgeom, t)
+                    f += p << lbc
+                n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
+                            1)
             if axis == 0:
                 cx += stx
                 if cx < ox or cx >= ox + nx:
@@ -299,9 +294,11 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
         if not left and (has_hit or not skip):
             # The end point's cell: the hit (which wins over any pass-through), or -- when
             # rounding alone put the end outside the window -- one more free cell.
-            n, p, f = _record(st, touched, n, t, p, f,
-                              xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
-                              3 if has_hit else 1)
+            if p == 0:
+                p = alloc_block(cells, table, links, free, state, bgeom, t)
+                f += p << lbc
+            n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
+                        3 if has_hit else 1)
     return n, n_clipped, touched
 
 
