@@ -170,6 +170,18 @@ def _cell_in(x, y, z, rx, ry, rz, geom):  # type: ignore[no-untyped-def]
                         and (geom[2] <= cz < geom[2] + geom[5]))
 
 
+@numba.njit
+def _first_touch(st, t, f):  # type: ignore[no-untyped-def]
+    """Return (p, f) after allocating a block for table entry `t`; `f` moves from block 0 to p.
+
+    Not inlined: it runs once per block, and an inlined copy would hand the store's arrays
+    to the walk's every step (see :func:`gather_rays`).
+    """
+    cells, _, table, links, free, state, bgeom = st
+    p = alloc_block(cells, table, links, free, state, bgeom, t)
+    return p, f + (p << (bgeom[0] + bgeom[1] + bgeom[2]))
+
+
 @numba.njit(inline="always")
 def _append(mark, touched, n, f, code, obs):  # type: ignore[no-untyped-def]
     """Return the new list length after recording pool index `f` (observation bits `obs`) once.
@@ -185,6 +197,10 @@ def _append(mark, touched, n, f, code, obs):  # type: ignore[no-untyped-def]
 
 # Not cached on its own (it calls aigtool.grid.blocks.alloc_block): compiled into the cached
 # batch kernels, whose digest hashes this module and the blocks module.
+# The store's arrays are unpacked once: an array handed to an inlined helper at every step
+# costs an atomic reference-count increment and decrement per array and step (docs/
+# performance.md, "Grid insertion vs OctoMap"), so the walk passes only `mark` and `touched`
+# to `_append` and calls `_first_touch` on the rare first touch of a block.
 # One function for the whole walk of a batch on purpose (a speed choice): the DDA state of a ray
 # stays in registers across the clipping, the setup and the steps, and every helper above is
 # inlined. Moving the clipping, setup and append into those helpers measured the same speed
@@ -195,14 +211,8 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
 
     `st`: the store's kernel tuple (``BlockStore.args``; a block is allocated when a ray first
     records a cell in it, its mark bytes: 1 free, 3 hit); `geom` = (ox, oy, oz, nx, ny, nz)."""
-    # The store's arrays unpacked once: an array handed to an inlined helper at every step
-    # costs an atomic reference-count increment and decrement per array and step (docs/
-    # performance.md, "Grid insertion vs OctoMap"), so the walk passes only `mark` and
-    # `touched` to `_append` and calls `alloc_block` on the rare first touch of a block.
-    cells, mark, table, links, free, state, bgeom = st
-    lbc = bgeom[0] + bgeom[1] + bgeom[2]
-    ox, oy, oz = geom[0], geom[1], geom[2]
-    nx, ny, nz = geom[3], geom[4], geom[5]
+    mark, table, bgeom = st[1], st[2], st[6]  # unpacked once (see above)
+    ox, oy, oz, nx, ny, nz = geom[0], geom[1], geom[2], geom[3], geom[4], geom[5]
     rx, ry, rz = res[0], res[1], res[2]
     ly, lz = bgeom[1], bgeom[2]
     mx, my, mz = (1 << bgeom[0]) - 1, (1 << ly) - 1, (1 << lz) - 1
@@ -227,8 +237,7 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
         if outside or t0 > t1 or (t0 == t1 and not has_hit):
             if not has_hit:
                 continue
-            # Only rounding puts an end cell inside a box the segment misses; the reading
-            # still belongs to its cell, so walk from there (it is its own hit cell).
+            # Only rounding puts an end cell in a box the segment misses: walk from that cell.
             t0 = 1.0
         if not origin_in:
             # Enter at the clipped start; rounding at the boundary may land one cell outside.
@@ -259,10 +268,9 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
                 skip = False
             else:
                 if p == 0:  # a block never touched: allocated at its first record
-                    p = alloc_block(cells, table, links, free, state, bgeom, t)
-                    f += p << lbc
-                n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
-                            1)
+                    p, f = _first_touch(st, t, f)
+                n = _append(mark, touched, n, f,
+                            xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz], 1)
             if axis == 0:
                 cx += stx
                 if cx < ox or cx >= ox + nx:
@@ -292,11 +300,9 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
             else:
                 f += step
         if not left and (has_hit or not skip):
-            # The end point's cell: the hit (which wins over any pass-through), or -- when
-            # rounding alone put the end outside the window -- one more free cell.
+            # The end cell: the hit (wins over a pass-through), or free if rounding put it out.
             if p == 0:
-                p = alloc_block(cells, table, links, free, state, bgeom, t)
-                f += p << lbc
+                p, f = _first_touch(st, t, f)
             n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
                         3 if has_hit else 1)
     return n, n_clipped, touched
