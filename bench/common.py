@@ -10,10 +10,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def rss_bytes() -> int:
-    """Return this process's resident set size in bytes (Linux /proc)."""
+def peak_rss_bytes() -> int:
+    """Return this process's peak resident set size in bytes (Linux ``VmHWM``)."""
     for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith("VmHWM:"):
             return int(line.split()[1]) * 1024
     return 0
 

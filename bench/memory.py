@@ -47,17 +47,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
+from common import peak_rss_bytes  # noqa: E402
+
 BYTES_PER_CELL = 20  # aigtool.grid.budget.BYTES_PER_CELL: record + mark byte
 BYTES_PER_BLOCK = 32  # a pool block's link row: six neighbours, its table index, a spare
 SEED = 20240531
-
-
-def peak_rss_bytes() -> int:
-    """Return this process's peak resident set size in bytes (Linux ``VmHWM``)."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) * 1024
-    return 0
 
 
 def load() -> str:
