@@ -216,11 +216,8 @@ class BuildDir:
 
     def pose_source(self) -> str | None:
         """Return the build's pose source (``summary.json``), None when it cannot be read."""
-        try:
-            summary = json.loads(self.summary_path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            return None
-        value = summary.get("pose_source") if isinstance(summary, dict) else None
+        summary = self.summary_if_any()
+        value = summary.get("pose_source") if summary is not None else None
         return value if isinstance(value, str) else None
 
     def timing(self) -> dict[str, Any] | None:

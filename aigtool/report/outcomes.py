@@ -12,12 +12,12 @@ same steps (the k-th step of each leg, same course, seed and noise) -- what the 
 from __future__ import annotations
 
 import csv
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from aigtool.errors import AigtoolError
+from aigtool.report.builddir import BuildDir
 
 __all__ = ["KINDS", "OUTCOMES", "find_outcomes", "outcome_report", "outcome_table",
            "read_outcomes"]
@@ -60,10 +60,10 @@ def find_outcomes(build_dir: str | Path) -> list[Path]:
     a run of several policies has one directory per policy side by side, and all of them are
     returned (the one of the build's log first). Empty when there is none.
     """
+    summary = BuildDir(build_dir).summary_if_any() or {}
     try:
-        summary = json.loads((Path(build_dir) / "summary.json").read_text(encoding="utf-8"))
         log = Path(summary["log"]["path"])
-    except (OSError, ValueError, KeyError, TypeError):
+    except (KeyError, TypeError):
         return []
     own = log.parent / "outcomes.csv"
     if not own.is_file():

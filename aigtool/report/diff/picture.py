@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from aigtool.report.builddir import BuildDir
 from aigtool.report.diff.results import MapDiff
 from aigtool.report.diff.summary import fmt_cells, fmt_mm
 from aigtool.report.files import write_bytes_atomic
@@ -140,13 +141,11 @@ def _draw_3d(fig: Any, ax: Any, d: MapDiff, frame: str) -> None:
 
 def _source_words(name: str) -> str:
     """Return a map's log name and duration (its build's ``summary.json``), else its file."""
-    import json
-
-    summary = Path(name).parent / "summary.json"
+    summary = BuildDir(Path(name).parent).summary_if_any() or {}
     try:
-        log = json.loads(summary.read_text(encoding="utf-8"))["log"]
+        log = summary["log"]
         return f"{Path(str(log['path'])).name}, {float(log['duration_s']):.0f} s"
-    except (OSError, ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError):
         return Path(name).name
 
 
