@@ -12,54 +12,23 @@ integer counts. The pipeline takes them for chunks of at most :data:`FEW` record
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from aigtool.config import LEG_NAMES
 from aigtool.ingest.records import FootForce, Record
+from aigtool.robot.contact import ContactDetector, ScalarContacts
 from aigtool.robot.posestate import ContactSamples
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.chunk.columns import FootColumns
-    from aigtool.robot.contact import ContactDetector
 
 __all__ = ["FEW", "after_last_liftoff", "detect_contacts"]
 
 FEW = 32
 """Up to this many records of a kind a stage takes its record-by-record path."""
-
-
-class _Contacts:
-    """The state of a :class:`~aigtool.robot.contact.ContactDetector` as Python lists."""
-
-    def __init__(self, detector: ContactDetector) -> None:
-        self.k_on, self.k_off = detector.samples, detector.release_samples
-        self.on_n, self.off_n = detector.contact_force_n, detector.release_force_n
-        self.stance: list[bool] = detector.stance.tolist()
-        self.run_on: list[int] = detector.run_on.tolist()
-        self.run_off: list[int] = detector.run_off.tolist()
-
-    def step(self, leg: int, force: Any) -> bool:
-        """Return the stance of `leg` after the force reading `force` (x, y, z newtons)."""
-        fx, fy, fz = float(force[0]), float(force[1]), float(force[2])
-        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
-        r_on = min(self.run_on[leg] + 1, self.k_on) if norm > self.on_n else 0
-        r_off = min(self.run_off[leg] + 1, self.k_off) if norm <= self.off_n else 0
-        self.run_on[leg], self.run_off[leg] = r_on, r_off
-        if r_on >= self.k_on:
-            self.stance[leg] = True
-        elif r_off >= self.k_off:
-            self.stance[leg] = False
-        return self.stance[leg]
-
-    def store(self, detector: ContactDetector) -> None:
-        """Write the state back into `detector`."""
-        detector.stance[:] = self.stance
-        detector.run_on[:] = self.run_on
-        detector.run_off[:] = self.run_off
 
 
 def detect_contacts(feet: FootColumns, detector: ContactDetector) -> ContactSamples:
@@ -72,7 +41,7 @@ def detect_contacts(feet: FootColumns, detector: ContactDetector) -> ContactSamp
     (lift-off), which is all the vectorised form carries from one segment to the next; a
     confirmed touch-down before a confirmed lift-off.
     """
-    state = _Contacts(detector)
+    state = ScalarContacts(detector)
     step = state.step
     out = [step(leg, force) for leg, force in zip(feet.leg, feet.force, strict=True)]
     state.store(detector)
@@ -90,7 +59,7 @@ def after_last_liftoff(records: Sequence[Record], detector: ContactDetector) -> 
     no longer; whether the pipeline then has the pose and soles to decide on is not looked at,
     so the position may lie after a lift-off the footholds stage does not see.
     """
-    state = _Contacts(detector)
+    state = ScalarContacts(detector)
     legs = {name: i for i, name in enumerate(LEG_NAMES)}
     end = 0
     for pos, rec in enumerate(records):

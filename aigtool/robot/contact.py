@@ -22,10 +22,13 @@ next, so a log fed in pieces gives the same contacts as in one piece.
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ContactDetector", "force_norms"]
+__all__ = ["ContactDetector", "ScalarContacts", "force_norms"]
 
 I64 = NDArray[np.int64]
 F64 = NDArray[np.float64]
@@ -72,7 +75,7 @@ class ContactDetector:
         Each foot's readings in a row above `contact_force_n` (at or below
         `release_force_n`) at the end of the last reading, capped at `debounce_samples`
         (`release_samples`): with `stance`, all the state one segment carries to the next,
-        which the record-by-record path of a live feed (:mod:`aigtool.fastpath`) reads and
+        which :class:`ScalarContacts` (the record-by-record path of a live feed) reads and
         writes back.
     """
 
@@ -109,3 +112,38 @@ class ContactDetector:
             self.run_on[i] = min(int(run_on[-1]), k)
             self.run_off[i] = min(int(run_off[-1]), k_off)
         return out
+
+
+class ScalarContacts:
+    """A :class:`ContactDetector`'s state as Python lists, stepped one reading at a time.
+
+    The same rule as :meth:`ContactDetector.update` (the same comparisons and capped runs),
+    without numpy's per-call cost, for the few readings of one live feed
+    (:mod:`aigtool.fastpath`); :meth:`store` writes the state back.
+    """
+
+    def __init__(self, detector: ContactDetector) -> None:
+        self.k_on, self.k_off = detector.samples, detector.release_samples
+        self.on_n, self.off_n = detector.contact_force_n, detector.release_force_n
+        self.stance: list[bool] = detector.stance.tolist()
+        self.run_on: list[int] = detector.run_on.tolist()
+        self.run_off: list[int] = detector.run_off.tolist()
+
+    def step(self, leg: int, force: Any) -> bool:
+        """Return the stance of `leg` after the force reading `force` (x, y, z newtons)."""
+        fx, fy, fz = float(force[0]), float(force[1]), float(force[2])
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        r_on = min(self.run_on[leg] + 1, self.k_on) if norm > self.on_n else 0
+        r_off = min(self.run_off[leg] + 1, self.k_off) if norm <= self.off_n else 0
+        self.run_on[leg], self.run_off[leg] = r_on, r_off
+        if r_on >= self.k_on:
+            self.stance[leg] = True
+        elif r_off >= self.k_off:
+            self.stance[leg] = False
+        return self.stance[leg]
+
+    def store(self, detector: ContactDetector) -> None:
+        """Write the state back into the detector."""
+        detector.stance[:] = self.stance
+        detector.run_on[:] = self.run_on
+        detector.run_off[:] = self.run_off
