@@ -60,8 +60,8 @@ def find_outcomes(build_dir: str | Path) -> list[Path]:
     a run of several policies has one directory per policy side by side, and all of them are
     returned (the one of the build's log first). Empty when there is none.
     """
-    summary = BuildDir(build_dir).summary_if_any() or {}
     try:
+        summary = BuildDir(build_dir).summary_if_any() or {}
         log = Path(summary["log"]["path"])
     except (KeyError, TypeError):
         return []
