@@ -6,7 +6,7 @@ the origin and clears the slots whose cells left (grid_map's circular buffer, in
 
 The slots are grouped into blocks of up to 16 x 16 x 8 cells, allocated the first time an update
 writes into them (:class:`~aigtool.grid.blocks.BlockStore`, ``blocks``; docs/storage.md): the
-memory grows with the cells observed, not with the window. A block holds the 19-byte
+memory grows with the cells observed, not with the window. A block holds the 15-byte
 :data:`~aigtool.grid.cells.CELL_DTYPE` records of its cells, so a cell and its six neighbours
 mostly lie within a few KB. The map holds data only: measurements come in through a
 cell-update model (:mod:`aigtool.grid.model`, e.g. :class:`aigtool.grid.integrate.Integrator`)

@@ -10,9 +10,13 @@ seam). docs/storage.md gives the design and the figures:
 * a **block table** (int32 per block of the ring) holds the pool index of each block, or 0 for
   a block never touched; pool block 0 is one shared fresh block that is read, never written
   (a fresh cell reads the same wherever it is asked for);
-* the **pool** holds the cell records (:data:`~aigtool.grid.cells.CELL_DTYPE`, 19 B) and the
+* the **pool** holds the cell records (:data:`~aigtool.grid.cells.CELL_DTYPE`, 15 B) and the
   cell models' mark byte of every allocated block, and per block its six face neighbours' pool
   indices (eq. 3 crosses a block face without a table lookup) and its own table index;
+* a **table of batch times** (int64) that a cell's ``t_idx`` indexes: every batch appends its
+  time once (:func:`time_index`; 0 is "never"), and when the table reaches its limit the times
+  no cell holds any more are dropped and the indices renumbered in order (:func:`_compact_times`:
+  one pass over the blocks in use, so the table stays within twice the times alive);
 * a block is allocated (from a free list, or past the high-water mark) the first time an
   update writes into it (:func:`alloc_block`, called by the ray gather and the Kalman model);
   a scroll that leaves a block all fresh returns it to the free list (:func:`clear_box`).
@@ -24,7 +28,10 @@ pool never moves (no copy, no regrowth inside a kernel).
 
 The kernels get the store as one tuple, :meth:`BlockStore.args` ``= (cells, mark, table, links,
 free, state, bgeom)``; ``bgeom`` = ``[lx, ly, lz, nbx, nby, nbz]`` (log2 of the block sides and
-the blocks per axis).
+the blocks per axis); ``state`` (int64) holds the counters (``[0]`` free-list length, ``[1]``
+the pool's high-water mark, ``[2]`` batch times in the table, ``[3]`` the table's compaction
+limit, ``[4]`` its capacity, ``[5]`` its high-water mark) and from ``state[TIMES]`` on the table
+of batch times (one reserved mapping like the pool's, so it never moves).
 """
 
 from __future__ import annotations
@@ -36,10 +43,18 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from aigtool.grid.cells import CELL_DTYPE, CELL_LAYERS, FRESH_CELL, OCC_INIT, T_NEVER_NS
+from aigtool.grid.cells import (
+    CELL_DTYPE,
+    CELL_LAYERS,
+    CELL_VALUES_DTYPE,
+    FRESH_CELL,
+    OCC_INIT,
+    T_NEVER_NS,
+)
+from aigtool.grid.unroll import index_of, unroll_field, unroll_times
 
-__all__ = ["LINK_COLUMNS", "MAX_BLOCK", "BlockStore", "alloc_block", "block_shape", "clear_box",
-           "free_block"]
+__all__ = ["LINK_COLUMNS", "MAX_BLOCK", "TIMES", "BlockStore", "alloc_block", "block_shape",
+           "clear_box", "free_block", "time_index"]
 
 MAX_BLOCK = (16, 16, 8)
 """Largest block side per axis (x, y, z) in cells (docs/storage.md, "The block shape")."""
@@ -47,6 +62,16 @@ MAX_BLOCK = (16, 16, 8)
 LINK_COLUMNS = 8
 """int32 per pool block: six face neighbours' pool indices (-x, +x, -y, +y, -z, +z), the block's
 table index and one spare (a 32-byte row)."""
+
+TIMES = 8
+"""Index in the store's ``state`` array of batch time 0 (``T_NEVER_NS``); ``state[TIMES + i]``
+is the time of index ``i``."""
+
+MIN_TIME_LIMIT = 1 << 16
+"""Batch times the table takes before its first compaction (512 KiB); after a compaction the
+limit is twice the times still held, at least this."""
+
+_REC = CELL_DTYPE.itemsize  # bytes of a record, frozen into the kernels
 
 _MAP_NORESERVE = getattr(mmap, "MAP_NORESERVE", 0x4000)  # Linux's value; Python 3.11 lacks it
 _HUGE_PAGE = 2 * 2**20
@@ -115,7 +140,16 @@ class BlockStore:
         self._maps.append(mm)
         self.free = raw[: cap * 4].view(np.int32)
         self.table = np.zeros(self.n_table, dtype=np.int32)
-        self.state = np.array([0, 1], dtype=np.int64)  # free-list length, high-water mark
+        # The batch times alive are at most the window's cells and "never", so a limit of twice
+        # that always leaves room after a compaction; capped by the uint32 index.
+        n_cells = self.shape[0] * self.shape[1] * self.shape[2]
+        t_cap = min(2**32, 2 * (n_cells + 1) + MIN_TIME_LIMIT)
+        mm, raw = _reserve((TIMES + t_cap) * 8)
+        self._maps.append(mm)
+        self.state = raw[: (TIMES + t_cap) * 8].view(np.int64)
+        # free-list length, pool high water, times, compaction limit, capacity, times' high water
+        self.state[:6] = (0, 1, 1, min(t_cap, MIN_TIME_LIMIT), t_cap, 1)
+        self.state[TIMES] = T_NEVER_NS
         self.bgeom = np.array([b.bit_length() - 1 for b in self.block] + list(self.nblocks),
                               dtype=np.int64)
         self.cells[: self.block_cells] = FRESH_CELL  # the shared fresh block 0
@@ -153,9 +187,52 @@ class BlockStore:
         """Return the bytes of one pool block: records, mark bytes and its link row."""
         return self.block_cells * (CELL_DTYPE.itemsize + 1) + LINK_COLUMNS * 4
 
+    def times_nbytes(self) -> int:
+        """Return the bytes of the counters and the table of batch times up to its high water."""
+        return (TIMES + int(self.state[5])) * 8
+
     def nbytes(self) -> int:
-        """Return the resident bytes of the store: the table and the pool up to its high water."""
-        return self.table.nbytes + (self.high_water + 1) * self.block_nbytes()
+        """Return the resident bytes of the store: the block table, the pool up to its high
+        water and the table of batch times."""
+        return (self.table.nbytes + (self.high_water + 1) * self.block_nbytes()
+                + self.times_nbytes())
+
+    # ------------------------------------------------------------ batch times
+
+    @property
+    def times(self) -> npt.NDArray[np.int64]:
+        """Return a view of the table of batch times (index 0 is ``T_NEVER_NS``)."""
+        return self.state[TIMES: TIMES + int(self.state[2])]
+
+    def time_index(self, t_ns: int) -> int:
+        """Return the index of batch time `t_ns`, appended to the table if it is not the last.
+
+        For cell models written in Python (:meth:`record`); the compiled models call
+        :func:`time_index` in their kernels.
+        """
+        n = int(self.state[2])
+        if int(self.state[TIMES + n - 1]) == t_ns:
+            return n - 1
+        if n >= self.state[3]:
+            n = int(_compact_times(self.cells, self.state, self.bgeom))
+        self.state[TIMES + n] = t_ns
+        self.state[2] = n + 1
+        self.state[5] = max(int(self.state[5]), n + 1)
+        return n
+
+    def _set_times(self, values: npt.NDArray[np.int64]) -> npt.NDArray[np.uint32]:
+        """Return the indices of the times `values` (any shape) in a table of them, now the
+        store's: ``T_NEVER_NS`` first, then every other time once, in ascending order."""
+        arr = np.ascontiguousarray(values, dtype=np.int64)
+        uniq = np.unique(arr[arr != T_NEVER_NS])
+        n = 1 + uniq.size
+        self.state[TIMES + 1: TIMES + n] = uniq
+        self.state[2] = n
+        self.state[3] = min(int(self.state[4]), max(MIN_TIME_LIMIT, 2 * n))
+        self.state[5] = max(int(self.state[5]), n)
+        out = np.empty(arr.shape, dtype=np.uint32)
+        index_of(arr.reshape(-1), uniq, out.reshape(-1))
+        return out
 
     # ------------------------------------------------------------ dense access
 
@@ -175,7 +252,7 @@ class BlockStore:
         """Return the writeable record of slot (sx, sy, sz), its block allocated if need be.
 
         For a cell model written in Python (tests, prototypes); the compiled models allocate in
-        their kernels.
+        their kernels. It reads and writes ``t_last_ns`` through the table of batch times.
         """
         f = int(_flat(self.table, self.bgeom, sx, sy, sz))
         if f < self.block_cells:
@@ -184,32 +261,45 @@ class BlockStore:
             p = alloc_block(self.cells, self.table, self.links, self.free, self.state,
                             self.bgeom, t)
             f += int(p) * self.block_cells
-        return self.cells[f]
+        return _Record(self, self.cells[f])
 
     def read(self, sx: int, sy: int, sz: int) -> Any:
-        """Return a copy of the record in slot (sx, sy, sz) (fresh where nothing was written)."""
-        return self.cells[_flat(self.table, self.bgeom, sx, sy, sz)].copy()
+        """Return the values of slot (sx, sy, sz) as a 0-d record of
+        :data:`~aigtool.grid.cells.CELL_VALUES_DTYPE` (fresh where nothing was written)."""
+        rec = self.cells[_flat(self.table, self.bgeom, sx, sy, sz)]
+        out = np.zeros((), dtype=CELL_VALUES_DTYPE)
+        for name in CELL_VALUES_DTYPE.names:
+            out[name] = self.times[rec["t_idx"]] if name == "t_last_ns" else rec[name]
+        return out
 
-    def ring_field(self, name: str, origin: tuple[int, int, int] = (0, 0, 0)
-                   ) -> npt.NDArray[Any]:
+    def ring_field(self, name: str, origin: tuple[int, int, int] = (0, 0, 0),
+                   planes: tuple[int, int] | None = None) -> npt.NDArray[Any]:
         """Return field `name` as a dense (nx, ny, nz) array starting at cell `origin`.
 
         Element ``[i, j, k]`` is the slot of cell ``origin + (i, j, k)``: with the window's
         origin this is window order (what ``map.aig`` holds); with (0, 0, 0) the ring's own
-        storage order.
+        storage order. With `planes` = (i0, i1) only the planes ``i0 <= i < i1`` are returned
+        (shape (i1 - i0, ny, nz)). ``t_last_ns`` is read through the table of batch times.
         """
-        dtype = CELL_DTYPE.fields[name][0]
-        offset = CELL_DTYPE.fields[name][1]
+        i0, i1 = (0, self.shape[0]) if planes is None else planes
+        dtype = CELL_VALUES_DTYPE.fields[name][0]
         init = {n: v for n, _, v in CELL_LAYERS}[name]
-        out = np.full(self.shape, init, dtype=dtype)
-        _unroll(self.cells.view(np.uint8), self.table, self.bgeom, np.array(origin, np.int64),
-                offset, dtype.itemsize, out.reshape(-1).view(np.uint8))
+        out = np.full((i1 - i0, *self.shape[1:]), init, dtype=dtype)
+        org = np.array(origin, np.int64)
+        if name == "t_last_ns":
+            unroll_times(self.cells, self.table, self.bgeom, org, self.times, i0, i1,
+                         out.reshape(-1))
+        else:
+            unroll_field(self.cells.view(np.uint8), _REC, self.table, self.bgeom, org,
+                         CELL_DTYPE.fields[name][1], dtype.itemsize, i0, i1,
+                         out.reshape(-1).view(np.uint8))
         return out
 
     def dense(self) -> npt.NDArray[Any]:
-        """Return all records as a dense (nx, ny, nz) array in the ring's storage order."""
-        out = np.empty(self.shape, dtype=CELL_DTYPE)
-        for name in CELL_DTYPE.names:
+        """Return all cells' values as a dense (nx, ny, nz) array of
+        :data:`~aigtool.grid.cells.CELL_VALUES_DTYPE` in the ring's storage order."""
+        out = np.empty(self.shape, dtype=CELL_VALUES_DTYPE)
+        for name in CELL_VALUES_DTYPE.names:
             out[name] = self.ring_field(name)
         return out
 
@@ -217,8 +307,11 @@ class BlockStore:
                    origin: tuple[int, int, int] = (0, 0, 0)) -> None:
         """Write field `name` from a dense array laid out as :meth:`ring_field` returns it.
 
-        A block is allocated where a value differs from the fresh one (bit for bit).
+        A block is allocated where a value differs from the fresh one (bit for bit). Writing
+        ``t_last_ns`` replaces the table of batch times with the times of `values`.
         """
+        if name == "t_last_ns":
+            name, values = "t_idx", self._set_times(values)
         dtype = CELL_DTYPE.fields[name][0]
         arr = np.ascontiguousarray(values, dtype=dtype)
         fresh = np.asarray(FRESH_CELL[name], dtype=dtype).reshape(1).view(np.uint8)
@@ -226,8 +319,9 @@ class BlockStore:
               dtype.itemsize, arr.reshape(-1).view(np.uint8), fresh)
 
     def load_dense(self, records: npt.NDArray[Any]) -> None:
-        """Write every record from a dense ring-order (nx, ny, nz) array; free all-fresh blocks."""
-        for name in CELL_DTYPE.names:
+        """Write every cell from a dense ring-order (nx, ny, nz) array of
+        :data:`~aigtool.grid.cells.CELL_VALUES_DTYPE`; free all-fresh blocks."""
+        for name in CELL_VALUES_DTYPE.names:
             self.load_field(name, records[name])
         self.release_fresh()
 
@@ -275,7 +369,7 @@ def alloc_block(cells, table, links, free, state, bgeom, t):  # type: ignore[no-
     base = p * bc
     for j in range(bc):
         c = cells[base + j]
-        c.t_last_ns = -9223372036854775808
+        c.t_idx = 0
         c.occ = 0.5
         c.cred = 0.0
         c.count = 0
@@ -314,32 +408,57 @@ def free_block(table, links, free, state, p):  # type: ignore[no-untyped-def]
     state[0] += 1
 
 
-@numba.njit(cache=True, nogil=True)
-def _unroll(cbytes, table, bgeom, origin, offset, size, out):  # type: ignore[no-untyped-def]
-    """Copy one field of every allocated block into the dense array `out` (bytes), in place."""
-    lx, ly, lz = bgeom[0], bgeom[1], bgeom[2]
-    bx, by, bz = 1 << lx, 1 << ly, 1 << lz
-    nbx, nby, nbz = bgeom[3], bgeom[4], bgeom[5]
-    nx, ny, nz = nbx * bx, nby * by, nbz * bz
-    rec = 19
-    for kx in range(nbx):
-        for ky in range(nby):
-            for kz in range(nbz):
-                p = np.int64(table[(kx * nby + ky) * nbz + kz])
-                if p == 0:
-                    continue
-                src = p * bx * by * bz
-                for ix in range(bx):
-                    i = (kx * bx + ix - origin[0]) % nx
-                    for iy in range(by):
-                        j = (ky * by + iy - origin[1]) % ny
-                        row = (i * ny + j) * nz
-                        for iz in range(bz):
-                            k = (kz * bz + iz - origin[2]) % nz
-                            a = (src + (ix * by + iy) * bz + iz) * rec + offset
-                            b = (row + k) * size
-                            for m in range(size):
-                                out[b + m] = cbytes[a + m]
+@numba.njit
+def time_index(cells, state, bgeom, t_ns):  # type: ignore[no-untyped-def]
+    """Return the index of batch time `t_ns` in the store's table, appending it if it is new.
+
+    A batch asks once, before it reads or writes a cell; the time is appended unless it is the
+    table's last one. A full table (its limit, ``state[3]``) is compacted first. Not cached on
+    its own (compiled into the cached kernels, as :func:`alloc_block`).
+    """
+    n = state[2]
+    if state[TIMES + n - 1] == t_ns:
+        return n - 1
+    if n >= state[3]:
+        n = _compact_times(cells, state, bgeom)
+        if n >= state[3]:
+            raise ValueError("more batch times alive in the window than a uint32 index holds")
+    state[TIMES + n] = t_ns
+    state[2] = n + 1
+    if n + 1 > state[5]:
+        state[5] = n + 1
+    return n
+
+
+@numba.njit
+def _compact_times(cells, state, bgeom):  # type: ignore[no-untyped-def]
+    """Return the times left after dropping those no cell holds, the indices renumbered.
+
+    One pass over the pool's blocks up to its high-water mark (a free block is all fresh,
+    index 0) marks the indices in use; the times keep their order, so a cell's time is the
+    same before and after. The limit becomes twice the times left (at least
+    :data:`MIN_TIME_LIMIT`, at most the capacity).
+    """
+    n = state[2]
+    bc = np.int64(1) << (bgeom[0] + bgeom[1] + bgeom[2])
+    end = state[1] * bc
+    used = np.zeros(n, dtype=np.bool_)
+    used[0] = True
+    for f in range(bc, end):
+        used[cells[f].t_idx] = True
+    renum = np.zeros(n, dtype=np.uint32)
+    k = 0
+    for i in range(n):
+        if used[i]:
+            renum[i] = k
+            state[TIMES + k] = state[TIMES + i]
+            k += 1
+    for f in range(bc, end):
+        c = cells[f]
+        c.t_idx = renum[c.t_idx]
+    state[2] = k
+    state[3] = min(state[4], max(MIN_TIME_LIMIT, 2 * k))
+    return k
 
 
 @numba.njit(cache=True, nogil=True)
@@ -371,14 +490,14 @@ def _load(st, origin, offset, size, values, fresh):  # type: ignore[no-untyped-d
                                 if same:
                                     continue
                                 p = alloc_block(cells, table, links, free, state, bgeom, t)
-                            a = ((p * bx * by * bz) + (ix * by + iy) * bz + iz) * 19 + offset
+                            a = ((p * bx * by * bz) + (ix * by + iy) * bz + iz) * _REC + offset
                             for m in range(size):
                                 cbytes[a + m] = values[b + m]
 
 
 @numba.njit(inline="always")
 def _is_fresh(c):  # type: ignore[no-untyped-def]
-    return (c.count == 0 and c.t_last_ns == -9223372036854775808 and c.occ == np.float32(0.5)
+    return (c.count == 0 and c.t_idx == 0 and c.occ == np.float32(0.5)
             and c.cred == 0.0 and c.sensor_mask == 0)
 
 
@@ -405,7 +524,7 @@ def clear_box(st, x0, x1, y0, y1, z0, z1):  # type: ignore[no-untyped-def]
                     for iy in range(max(y0 - ky * by, 0), min(y1 - ky * by, by)):
                         for iz in range(max(z0 - kz * bz, 0), min(z1 - kz * bz, bz)):
                             c = cells[base + (ix * by + iy) * bz + iz]
-                            c.t_last_ns = -9223372036854775808
+                            c.t_idx = 0
                             c.occ = 0.5
                             c.cred = 0.0
                             c.count = 0
@@ -417,6 +536,26 @@ def clear_box(st, x0, x1, y0, y1, z0, z1):  # type: ignore[no-untyped-def]
                         break
                 if fresh:
                     free_block(table, links, free, state, p)
+
+
+class _Record:
+    """A writeable cell record of the store that reads and writes ``t_last_ns`` as a time
+    (through the table of batch times) and every other field as it is."""
+
+    def __init__(self, store: BlockStore, rec: Any) -> None:
+        self._store = store
+        self._rec = rec
+
+    def __getitem__(self, name: str) -> Any:
+        if name == "t_last_ns":
+            return self._store.times[self._rec["t_idx"]]
+        return self._rec[name]
+
+    def __setitem__(self, name: str, value: Any) -> None:
+        if name == "t_last_ns":
+            self._rec["t_idx"] = self._store.time_index(int(value))
+        else:
+            self._rec[name] = value
 
 
 assert OCC_INIT == 0.5 and int(T_NEVER_NS) == -9223372036854775808  # the kernels' literals

@@ -3,7 +3,7 @@
 The base map keeps its cells in blocks allocated on first touch
 (:class:`~aigtool.grid.blocks.BlockStore`, docs/storage.md): a window costs its block table (4
 bytes per block of the window) from the start, and each block its sensors touch costs
-:func:`block_bytes` (the 19-byte records and the 1-byte marks of its cells, and a 32-byte link
+:func:`block_bytes` (the 15-byte records and the 1-byte marks of its cells, and a 32-byte link
 row), so the memory of a build grows with what is observed, not with the window. What a window
 needs at the least (:func:`window_bytes`) is its table and one block per column of blocks: the
 ground under the window, seen once. A config whose window needs more than the machine's memory

@@ -3,7 +3,7 @@
 This module is the data of the 3D grid apart from every algorithm that walks it: the ray
 update (:mod:`aigtool.grid.integrate`, or any other :class:`~aigtool.grid.model.CellModel`),
 Alg. 1 (:mod:`aigtool.grid.elevation`) and the scrolling ring buffer
-(:mod:`aigtool.grid.basemap`) all read and write the same 19-byte record:
+(:mod:`aigtool.grid.basemap`) all read and write the same cells, whose values are
 
 ============== ======= ============= ====================================================
 field          dtype   initial       meaning
@@ -14,6 +14,12 @@ field          dtype   initial       meaning
 ``count``       uint16  0              measurements so far (saturates at 65535)
 ``sensor_mask`` uint8   0              bit ``1 << kind`` for every contributing sensor kind
 ============== ======= ============= ====================================================
+
+(:data:`CELL_VALUES_DTYPE`, what dense copies and ``map.aig`` hold). The store keeps them in
+the 15-byte record :data:`CELL_DTYPE`: a time of last measurement is always the time of some
+batch, so a cell holds ``t_idx``, a uint32 index into its store's table of batch times (int64,
+exact by construction; index 0 is ``T_NEVER_NS``), in place of the int64 (docs/storage.md, "The
+cell record").
 
 A window covers the cell indices ``[ox, ox + nx) x [oy, oy + ny) x [oz, oz + nz)``; cell
 ``(gx, gy, gz)`` lives in the storage slot ``(gx mod nx, gy mod ny, gz mod nz)`` of a ring of
@@ -31,8 +37,9 @@ import numpy.typing as npt
 
 from aigtool import sensors
 
-__all__ = ["CELL_DTYPE", "CELL_LAYERS", "FRESH_CELL", "N_SENSOR_KINDS", "OCC_INIT", "SENSOR_FOOT",
-           "SENSOR_IR", "SENSOR_LASER", "SENSOR_SCANNER", "T_NEVER_NS", "CellGrid", "Window"]
+__all__ = ["CELL_DTYPE", "CELL_LAYERS", "CELL_VALUES_DTYPE", "FRESH_CELL", "N_SENSOR_KINDS",
+           "OCC_INIT", "SENSOR_FOOT", "SENSOR_IR", "SENSOR_LASER", "SENSOR_SCANNER", "T_NEVER_NS",
+           "CellGrid", "Window"]
 
 # The sensor kinds of the grid, from the one registry (aigtool/sensors.py): a batch's kind
 # selects its quality in the gain table, and a cell's ``sensor_mask`` holds bit ``1 << kind``
@@ -59,11 +66,17 @@ CELL_LAYERS: tuple[tuple[str, type, Any], ...] = (
 """``(name, dtype, initial value)`` of every cell field, in the canonical layer order of a map
 file (which is not the record's field order)."""
 
-CELL_DTYPE = np.dtype([("t_last_ns", "<i8"), ("occ", "<f4"), ("cred", "<f4"), ("count", "<u2"),
+CELL_DTYPE = np.dtype([("t_idx", "<u4"), ("occ", "<f4"), ("cred", "<f4"), ("count", "<u2"),
                        ("sensor_mask", "u1")])
-"""The packed 19-byte cell record (field order chosen for the kernels, not the layer order)."""
+"""The packed 15-byte cell record of the store: ``t_idx`` indexes the store's table of batch
+times (0 = never measured); field order chosen for the kernels, not the layer order."""
 
-FRESH_CELL = np.array((T_NEVER_NS, OCC_INIT, 0.0, 0, 0), dtype=CELL_DTYPE)
+CELL_VALUES_DTYPE = np.dtype([("t_last_ns", "<i8"), ("occ", "<f4"), ("cred", "<f4"),
+                              ("count", "<u2"), ("sensor_mask", "u1")])
+"""The 19-byte record of a cell's values (the time itself in place of its index): the dtype of
+the dense copies (``BaseMap.cells``, ``BaseMap.edit``)."""
+
+FRESH_CELL = np.array((0, OCC_INIT, 0.0, 0, 0), dtype=CELL_DTYPE)
 """A never-measured cell, as a 0-d record array of :data:`CELL_DTYPE`."""
 
 

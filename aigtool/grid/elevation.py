@@ -60,7 +60,7 @@ def z_range_cells(z_lo_m: float, z_hi_m: float, resolution_z_m: float) -> tuple[
 
 
 @numba.njit(cache=True, nogil=True)
-def _elevation_kernel(cells, table, bgeom, geom, res_z, gx0, gy0, gz_lo, gz_hi,  # type: ignore[no-untyped-def]
+def _elevation_kernel(cells, table, bgeom, times, geom, res_z, gx0, gy0, gz_lo, gz_hi,  # type: ignore[no-untyped-def]
                       occ_min, out_h, out_c, out_t):
     """Fill out_h/out_c/out_t (bx, by) for the columns starting at (gx0, gy0), in place.
 
@@ -98,8 +98,9 @@ def _elevation_kernel(cells, table, bgeom, geom, res_z, gx0, gy0, gz_lo, gz_hi, 
                 if p == 0 and (found or not fresh_counts):
                     continue
                 c = cells[(p << lbc) | fcol | (sz & mz)]
-                if c.t_last_ns > t_max:
-                    t_max = c.t_last_ns
+                t = times[c.t_idx]
+                if t > t_max:
+                    t_max = t
                 if not found and np.float64(c.occ) >= occ_min:
                     out_h[i, j] = (gz + 0.5) * res_z
                     out_c[i, j] = np.float64(c.cred)
@@ -165,6 +166,7 @@ def column_elevation(bmap: CellGrid, gx0: int, gy0: int, bx: int, by: int, *,
     out_c = np.empty((int(bx), int(by)), dtype=np.float64)
     out_t = np.empty((int(bx), int(by)), dtype=np.int64)
     store = bmap.blocks
-    _elevation_kernel(store.cells, store.table, store.bgeom, window.geom(), float(rz), int(gx0),
-                      int(gy0), int(gz_lo), int(gz_hi), float(thr), out_h, out_c, out_t)
+    _elevation_kernel(store.cells, store.table, store.bgeom, store.times, window.geom(),
+                      float(rz), int(gx0), int(gy0), int(gz_lo), int(gz_hi), float(thr), out_h,
+                      out_c, out_t)
     return ColumnElevation(out_h, out_c, out_t, int(gx0), int(gy0))

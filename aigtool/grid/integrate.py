@@ -42,6 +42,7 @@ import numpy.typing as npt
 
 from aigtool.grid import blocks, raycast
 from aigtool.grid.batches import Batches, BatchStats
+from aigtool.grid.blocks import TIMES, time_index
 from aigtool.grid.cells import SENSOR_FOOT, Window
 from aigtool.grid.fuzzy import kernel as fuzzy_kernel
 from aigtool.grid.fuzzy.kernel import gains_prep, k_gains_batch
@@ -166,7 +167,8 @@ def _apply(gain_args, st, touched, n, kind, t_ns, motion, new_occ,  # type: igno
 
     Returns (hits, free, new_occ, new_cred); the scratch arrays may have been regrown.
     """
-    cells, mark, _, links, _, _, bgeom = st
+    cells, mark, _, links, _, state, bgeom = st
+    ti = time_index(cells, state, bgeom, t_ns)  # the batch time's index in the store's table
     ly, lz = bgeom[1], bgeom[2]
     lbc = bgeom[0] + ly + lz
     xs, ys = np.int64(1) << (ly + lz), np.int64(1) << lz  # strides inside a block
@@ -195,7 +197,7 @@ def _apply(gain_args, st, touched, n, kind, t_ns, motion, new_occ,  # type: igno
         if count == 0:
             age_ms = AGE_NEVER_MS
         else:
-            dt = t_ns - c.t_last_ns
+            dt = t_ns - state[TIMES + c.t_idx]
             age_ms = dt / 1.0e6 if dt > 0 else 0.0
         m = np.int64(c.sensor_mask)
         n_sensors = (m & 1) + ((m >> 1) & 1) + ((m >> 2) & 1) + ((m >> 3) & 1)
@@ -218,7 +220,7 @@ def _apply(gain_args, st, touched, n, kind, t_ns, motion, new_occ,  # type: igno
         # written at once; occ and cred wait for the second pass.
         if count < 65535:
             c.count = count + 1
-        c.t_last_ns = t_ns
+        c.t_idx = ti
         c.sensor_mask = m | bit
         mark[f] = 0
     for j in range(n):

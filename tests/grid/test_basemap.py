@@ -46,13 +46,15 @@ def test_default_geometry_and_memory_per_cell(integrator: Integrator) -> None:
     assert bmap.shape == (160, 160, 200)
     assert bmap.resolution_m == pytest.approx((0.05, 0.05, 0.01))
     # Blocks of 16 x 16 x 8 cells; nothing but the block table (and the fresh block 0) before
-    # the first measurement: 4 bytes per block of the window, 10 x 10 x 25 blocks.
+    # the first measurement: 4 bytes per block of the window, 10 x 10 x 25 blocks; a cell is
+    # its 15-byte record and its mark byte, a block's link row 32 bytes, and the counters and
+    # the table of batch times (int64) 8 + 1 words ("never").
     assert bmap.blocks.block == (16, 16, 8) and bmap.blocks.blocks_in_use == 0
-    assert bmap.cell_nbytes() == 10 * 10 * 25 * 4 + 2048 * 20 + 32
+    assert bmap.cell_nbytes() == 10 * 10 * 25 * 4 + 2048 * 16 + 32 + 9 * 8
     integrate_rays(bmap, integrator, [[1.0, -2.0, 0.3]], [[1.01, -2.0, 0.26]], kind=0, t_ns=1,
                    motion=0.0)  # five cells of one block
     assert bmap.blocks.blocks_in_use == 1
-    assert bmap.cell_nbytes() == 10 * 10 * 25 * 4 + 2 * (2048 * 20 + 32)
+    assert bmap.cell_nbytes() == 10 * 10 * 25 * 4 + 2 * (2048 * 16 + 32) + 10 * 8
     # Body cell (20, -40, 15) at window position (80, 80); the z anchor is the multiple of the
     # 25-cell step nearest cell 15, i.e. 25, and the window reaches 120 cells below it.
     assert bmap.origin_index == (20 - 80, -40 - 80, 25 - 120)

@@ -31,26 +31,27 @@ def test_window_bytes_count_the_block_table_and_the_ground_blocks() -> None:
     grid = Config().grid
     bmap = BaseMap(grid)
     assert window_cells(grid) == bmap.shape
-    assert BYTES_PER_CELL == 20
+    assert BYTES_PER_CELL == 16  # the 15-byte record and the mark byte
     assert window_blocks(grid) == (bmap.blocks.block, bmap.blocks.nblocks) == ((16, 16, 8),
                                                                                (10, 10, 25))
-    assert block_bytes(grid) == bmap.blocks.block_nbytes() == 2048 * 20 + 32
+    assert block_bytes(grid) == bmap.blocks.block_nbytes() == 2048 * 16 + 32
     # the table, the fresh block 0 and one block per column of blocks
-    assert window_bytes(grid) == 10 * 10 * 25 * 4 + (1 + 10 * 10) * (2048 * 20 + 32)
-    assert bmap.cell_nbytes() == 10 * 10 * 25 * 4 + (2048 * 20 + 32)  # nothing observed yet
-    assert dense_bytes(grid) == bmap.n_cells * 20
+    assert window_bytes(grid) == 10 * 10 * 25 * 4 + (1 + 10 * 10) * (2048 * 16 + 32)
+    # nothing observed yet: the table, the fresh block and the counters with the time "never"
+    assert bmap.cell_nbytes() == 10 * 10 * 25 * 4 + (2048 * 16 + 32) + 9 * 8
+    assert dense_bytes(grid) == bmap.n_cells * 16
 
 
 def test_a_window_larger_than_the_memory_is_refused_with_the_key_and_figure() -> None:
     grid = dataclasses.replace(Config().grid, size_xy_m=20.0)  # 400 x 400 x 200 cells
-    need = 25 * 25 * 25 * 4 + (1 + 25 * 25) * 40992  # 24.5 MiB, not the 610 MiB of all cells
+    need = 25 * 25 * 25 * 4 + (1 + 25 * 25) * 32800  # 19.6 MiB, not the 610 MiB of all cells
     assert check_window_memory(grid, available_bytes=512 * 2**20) == need
     with pytest.raises(ConfigError) as exc:
         check_window_memory(grid, "my.toml", available_bytes=16 * 2**20)
     msg = str(exc.value)
     assert "\n" not in msg
     assert msg.startswith("my.toml: key 'grid.size_xy_m' = 20 m")
-    assert "400 x 400 x 200 cells" in msg and "24.5 MiB" in msg and "16.0 MiB" in msg
+    assert "400 x 400 x 200 cells" in msg and "19.6 MiB" in msg and "16.0 MiB" in msg
     assert "blocks of 16 x 16 x 8 cells" in msg and "15625 blocks" in msg
 
 
@@ -76,7 +77,7 @@ def test_build_refuses_a_window_beyond_the_machine_before_reading(
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1, err
     assert "grid.size_xy_m" in lines[0] and "20000 x 20000 x 20000 cells" in lines[0]
-    assert format_bytes(window_bytes(huge)) == "74.2 GiB" and "74.2 GiB" in lines[0]
+    assert format_bytes(window_bytes(huge)) == "62.3 GiB" and "62.3 GiB" in lines[0]
     assert not out.exists()
 
 
@@ -101,4 +102,4 @@ def test_a_20_m_window_at_5_x_5_x_1_cm_is_not_sized_by_its_volume() -> None:
     Pipeline(cfg, load_rules(None))  # not refused, whatever the machine
     assert check_window_memory(cfg.grid, available_bytes=64 * 2**20) < 25 * 2**20
     bmap = BaseMap(cfg.grid)  # the table and the fresh block: 0.1 MiB before any ray
-    assert bmap.cell_nbytes() == 25 * 25 * 25 * 4 + 40992
+    assert bmap.cell_nbytes() == 25 * 25 * 25 * 4 + 32800 + 9 * 8

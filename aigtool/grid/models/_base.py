@@ -21,7 +21,10 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["ModelScratch", "batch_arrays", "code_digest", "measured", "put_stats", "window_arrays"]
+from aigtool.grid.blocks import time_index
+
+__all__ = ["ModelScratch", "batch_arrays", "batch_index", "code_digest", "measured", "put_stats",
+           "window_arrays"]
 
 
 def code_digest(*modules: types.ModuleType) -> int:
@@ -52,18 +55,27 @@ def window_arrays(window: Any) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.fl
 
 
 @numba.njit(inline="always")
-def measured(c, mark, f, t_ns, bit):  # type: ignore[no-untyped-def]
+def batch_index(st, t_ns):  # type: ignore[no-untyped-def]
+    """Return the index of batch time `t_ns` in the table of the store `st` (a
+    ``BlockStore.args()`` tuple), what :func:`measured` writes; ask once per batch, before
+    reading or writing a cell (:func:`aigtool.grid.blocks.time_index`)."""
+    return time_index(st[0], st[5], st[6], t_ns)
+
+
+@numba.njit(inline="always")
+def measured(c, mark, f, t_idx, bit):  # type: ignore[no-untyped-def]
     """Return None after writing the meta of a measured cell and clearing its mark byte.
 
     The tail every ray model shares (docs/grid.md): ``count + 1`` saturating at 65535,
-    ``t_last_ns = t_ns``, ``sensor_mask |= bit`` and ``mark[f] = 0``, so that the mark is 0
-    again between batches. `c` is the cell record of flat slot `f`. Not cached on its own: it
-    is inlined into the cached kernels, whose digest hashes this module.
+    ``t_last_ns`` = the batch's time (its index `t_idx`, :func:`batch_index`),
+    ``sensor_mask |= bit`` and ``mark[f] = 0``, so that the mark is 0 again between batches.
+    `c` is the cell record of flat slot `f`. Not cached on its own: it is inlined into the
+    cached kernels, whose digest hashes this module.
     """
     count = np.int64(c.count)
     if count < 65535:
         c.count = count + 1
-    c.t_last_ns = t_ns
+    c.t_idx = t_idx
     c.sensor_mask = np.int64(c.sensor_mask) | bit
     mark[f] = 0
 

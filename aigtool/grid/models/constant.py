@@ -21,6 +21,7 @@ from aigtool.grid import blocks, raycast
 from aigtool.grid.models._base import (
     ModelScratch,
     batch_arrays,
+    batch_index,
     code_digest,
     measured,
     put_stats,
@@ -45,6 +46,7 @@ def _make_kernel(callee_digest: int) -> Any:
                 n, n_clipped, touched = gather_rays(st, geom, res, origins[start[i]:stop[i]],
                                                      ends[start[i]:stop[i]], touched, 0)
             cells, mark = st[0], st[1]
+            ti = batch_index(st, t_ns[i])
             hits = 0
             bit = np.int64(1) << kinds[i]
             for j in range(n):
@@ -56,7 +58,7 @@ def _make_kernel(callee_digest: int) -> Any:
                     hits += 1
                 c.occ = (1.0 - k_in) * np.float64(c.occ) + k_in * obs
                 c.cred = (1.0 - k_in) * np.float64(c.cred) + k_in * k_cred
-                measured(c, mark, f, t_ns[i], bit)
+                measured(c, mark, f, ti, bit)
             put_stats(stats, i, hits, n, n_clipped)
         return 0 * callee_digest, touched
 

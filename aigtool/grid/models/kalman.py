@@ -39,7 +39,7 @@ import numpy as np
 import numpy.typing as npt
 
 from aigtool.grid import blocks
-from aigtool.grid.blocks import alloc_block
+from aigtool.grid.blocks import TIMES, alloc_block, time_index
 from aigtool.grid.models._base import batch_arrays, code_digest, window_arrays
 
 __all__ = ["ColumnKalman", "confidence_of_variance", "variance_of_confidence"]
@@ -75,7 +75,7 @@ def variance_of_confidence(cred: float, res_z_m: float) -> float:
 
 @numba.njit(cache=True)
 def _fresh(c):  # type: ignore[no-untyped-def]
-    c.t_last_ns = np.iinfo(np.int64).min
+    c.t_idx = 0
     c.occ = 0.5
     c.cred = 0.0
     c.count = 0
@@ -83,8 +83,11 @@ def _fresh(c):  # type: ignore[no-untyped-def]
 
 
 @numba.njit  # not cached itself: compiled into the cached kernel (digest of blocks)
-def _point(st, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyped-def]
-    """Fuse one point into its column; return 0 when it lies outside the window, else 1."""
+def _point(st, geom, res, x, y, z, p2, t, ti, bit, prm):  # type: ignore[no-untyped-def]
+    """Fuse one point into its column; return 0 when it lies outside the window, else 1.
+
+    `t` is the batch's time, `ti` its index in the store's table of batch times.
+    """
     cells, _, table, links, free, state, bgeom = st
     gate, min_var, max_var, noise, scan_ns, cred_floor = (prm[0], prm[1], prm[2], prm[3],
                                                           prm[4], prm[5])
@@ -120,7 +123,7 @@ def _point(st, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyped-
             return 1  # clean() would reset it at once
         had = False
         h, var, kz = z, max(p2, min_var), gz
-        cnt, mask, t_upd = 0, 0, t
+        cnt, mask, t_upd = 0, 0, ti
     else:
         had = True
         c = cells[kf]
@@ -133,9 +136,9 @@ def _point(st, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyped-
         else:
             xi = _erfinv(cr)
             var = (rz / (1.4142135623730951 * xi)) ** 2 if xi > 0.0 else np.inf
-        cnt, mask, t_upd = np.int64(c.count), np.int64(c.sensor_mask), c.t_last_ns
+        cnt, mask, t_upd = np.int64(c.count), np.int64(c.sensor_mask), np.int64(c.t_idx)
         if abs(z - h) / math.sqrt(var) > gate:
-            same_scan = t - c.t_last_ns <= scan_ns
+            same_scan = t - state[TIMES + c.t_idx] <= scan_ns
             if same_scan and h > z:
                 return 1
             if same_scan:
@@ -145,7 +148,7 @@ def _point(st, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyped-
         else:
             h = (var * z + p2 * h) / (var + p2)
             var = p2 * var / (p2 + var)
-            t_upd = t
+            t_upd = ti
         if var > max_var:
             _fresh(cells[kf])
             return 1
@@ -162,7 +165,7 @@ def _point(st, geom, res, x, y, z, p2, t, bit, prm):  # type: ignore[no-untyped-
     c.occ = HEIGHT_OCC + 0.25 * frac
     c.cred = math.erf(rz / math.sqrt(2.0 * var))
     c.count = min(cnt + 1, 65535)
-    c.t_last_ns = t_upd
+    c.t_idx = t_upd
     c.sensor_mask = mask | bit
     return 1
 
@@ -186,12 +189,13 @@ def _many_body(st, geom, res, is_foot, start, stop, origins, ends, soles, kinds,
     min_radius, beam_constant, beam_angle = laser[0], laser[1], laser[2]
     for i in range(is_foot.shape[0]):
         bit = np.int64(1) << kinds[i]
+        ti = time_index(st[0], st[5], st[6], t_ns[i])
         used = 0
         total = 0
         if is_foot[i]:
             total = 1
             used = _point(st, geom, res, soles[i, 0], soles[i, 1], soles[i, 2], foot_var,
-                          t_ns[i], bit, prm)
+                          t_ns[i], ti, bit, prm)
         else:
             for r in range(start[i], stop[i]):
                 dx = ends[r, 0] - origins[r, 0]
@@ -203,7 +207,7 @@ def _many_body(st, geom, res, is_foot, start, stop, origins, ends, soles, kinds,
                 p2 = min_radius * min_radius * uz2 + lat * lat * (1.0 - uz2)
                 total += 1
                 used += _point(st, geom, res, ends[r, 0], ends[r, 1], ends[r, 2], p2,
-                               t_ns[i], bit, prm)
+                               t_ns[i], ti, bit, prm)
         stats[i, 0] = used
         stats[i, 1] = 0
         stats[i, 2] = total - used

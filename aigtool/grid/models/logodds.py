@@ -29,6 +29,7 @@ from aigtool.grid import blocks, raycast
 from aigtool.grid.models._base import (
     ModelScratch,
     batch_arrays,
+    batch_index,
     code_digest,
     measured,
     put_stats,
@@ -58,6 +59,7 @@ def _make_kernel(callee_digest: int) -> Any:
                 n, n_clipped, touched = gather_rays(st, geom, res, origins[start[i]:stop[i]],
                                                      ends[start[i]:stop[i]], touched, 0)
             cells, mark = st[0], st[1]
+            ti = batch_index(st, t_ns[i])
             hits = 0
             bit = np.int64(1) << kinds[i]
             for j in range(n):
@@ -77,7 +79,7 @@ def _make_kernel(callee_digest: int) -> Any:
                 lo = min(max(lo, l_min), l_max)
                 c.occ = 1.0 / (1.0 + math.exp(-lo))
                 c.cred = lo / l_max if lo >= 0.0 else lo / l_min
-                measured(c, mark, f, t_ns[i], bit)
+                measured(c, mark, f, ti, bit)
             put_stats(stats, i, hits, n, n_clipped)
         return 0 * callee_digest, touched
 
