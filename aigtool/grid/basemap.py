@@ -38,6 +38,7 @@ from aigtool.grid.cells import CELL_DTYPE, CELL_LAYERS, T_NEVER_NS, Window
 from aigtool.grid.elevation import ColumnElevation, column_elevation
 from aigtool.grid.globalmap import GlobalMap
 from aigtool.grid.index import MAX_COORD_M, cell_index, storage_slices, window_origin_centered
+from aigtool.grid.mapfile import LayerPieces
 
 __all__ = ["BASE_LAYER_PREFIX", "CELL_DTYPE", "BaseMap", "Box", "MoveReport"]
 
@@ -394,14 +395,20 @@ class BaseMap:
                            f"{', '.join(n for n, _, _ in CELL_LAYERS)})")
         return self.blocks.ring_field(name, self.origin_index)
 
-    def layer_views(self) -> Mapping[str, npt.NDArray[Any]]:
-        """Return the layers of :meth:`to_layers` as a mapping that unrolls each one when read.
+    def layer_views(self) -> Mapping[str, LayerPieces]:
+        """Return the layers of :meth:`to_layers` as a mapping of layers unrolled when written.
 
-        Nothing is kept: a map writer that reads one layer at a time holds one window-order
-        copy (at most 8 bytes per cell) instead of all five (19), which is the peak of a build
-        with a large window (docs/storage.md). Read it before the map changes again.
+        Each value is a :class:`~aigtool.grid.mapfile.LayerPieces` that unrolls its layer a few
+        x planes at a time (about :data:`_PIECE_BYTES`), so that ``encode_map`` holds a few MiB
+        of it instead of a window-order copy of up to 8 bytes per window cell (the peak of a
+        build with a large window; docs/storage.md); ``np.asarray`` gives the whole array.
+        Write it before the map changes again.
         """
         return _WindowLayers(self)
+
+    def window_planes(self, name: str, i0: int, i1: int) -> npt.NDArray[Any]:
+        """Return the planes ``i0 <= i < i1`` of :meth:`window_array` (name checked there)."""
+        return self.blocks.ring_field(name, self.origin_index, (i0, i1))
 
     def to_layers(self) -> tuple[dict[str, npt.NDArray[Any]], dict[str, Any]]:
         """Return the base map as named layers and a JSON-able meta dict (for ``encode_map``).
@@ -477,15 +484,29 @@ class BaseMap:
         return bmap
 
 
+_PIECE_BYTES = 4 * 2**20
+"""Bytes of a piece of a layer of :meth:`BaseMap.layer_views` (whole x planes, at least one)."""
+
+
 class _WindowLayers(Mapping[str, Any]):
-    """The base map's cell layers in window order, each unrolled when it is read."""
+    """The base map's cell layers in window order, each unrolled piece by piece when written."""
 
     def __init__(self, bmap: BaseMap) -> None:
         self._bmap = bmap
         self._names = {BASE_LAYER_PREFIX + name: name for name, _, _ in CELL_LAYERS}
 
-    def __getitem__(self, key: str) -> npt.NDArray[Any]:
-        return self._bmap.window_array(self._names[key])
+    def __getitem__(self, key: str) -> LayerPieces:
+        name = self._names[key]
+        bmap = self._bmap
+        dtype = {n: np.dtype(d) for n, d, _ in CELL_LAYERS}[name]
+        nx, ny, nz = bmap.shape
+        step = max(1, _PIECE_BYTES // (ny * nz * dtype.itemsize))
+
+        def pieces() -> Iterator[npt.NDArray[Any]]:
+            for i0 in range(0, nx, step):
+                yield bmap.window_planes(name, i0, min(nx, i0 + step))
+
+        return LayerPieces(dtype, bmap.shape, pieces)
 
     def __iter__(self) -> Any:
         return iter(self._names)

@@ -27,7 +27,7 @@ import json
 import math
 import struct
 import zlib
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -104,14 +104,79 @@ def _le_array(name: str, array: npt.ArrayLike) -> np.ndarray:
     return arr.astype(arr.dtype.newbyteorder("<"), order="C", copy=False)
 
 
-def _deflate(data: memoryview) -> list[bytes]:
+class LayerPieces:
+    """A layer whose C-order data is produced piece by piece when the map is written.
+
+    `pieces` returns, each time it is called, arrays of `dtype` whose C-order bytes, one after
+    the other, are the layer's (e.g. a few planes of a large 3D layer at a time), so that
+    :func:`encode_map` holds one piece instead of the whole layer; the file's bytes are those
+    of the whole array. ``np.asarray`` (and :meth:`tobytes`) joins the pieces.
+
+    Parameters
+    ----------
+    dtype : numpy dtype
+        Of every piece.
+    shape : tuple of int
+        Of the whole layer.
+    pieces : callable
+        Returns an iterable of the pieces, in order.
+    """
+
+    def __init__(self, dtype: Any, shape: tuple[int, ...],
+                 pieces: Callable[[], Iterable[np.ndarray]]) -> None:
+        self.dtype = np.dtype(dtype)
+        self.shape = tuple(int(n) for n in shape)
+        self.pieces = pieces
+
+    @property
+    def nbytes(self) -> int:
+        """Return the bytes of the whole layer."""
+        return math.prod(self.shape) * self.dtype.itemsize
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        flat = [np.asarray(p, dtype=self.dtype).reshape(-1) for p in self.pieces()]
+        out = (np.concatenate(flat) if flat else np.empty(0, self.dtype)).reshape(self.shape)
+        return out if dtype is None else out.astype(dtype)
+
+    def tobytes(self) -> bytes:
+        """Return the layer's C-order bytes (all pieces joined)."""
+        return np.asarray(self).tobytes()
+
+
+def _deflate(data: memoryview, compressor: Any = None) -> list[bytes]:
     # Streamed in chunks of a zero-copy view: nothing but the compressed output is allocated.
     # The result equals zlib.compress(data, ZLIB_LEVEL) (zlib's output does not depend on how
-    # its input is split when nothing is flushed in between; tested).
-    compressor = zlib.compressobj(ZLIB_LEVEL)
+    # its input is split when nothing is flushed in between; tested). With a `compressor`
+    # given, `data` is one piece of a longer stream and nothing is flushed.
+    last = compressor is None
+    if compressor is None:
+        compressor = zlib.compressobj(ZLIB_LEVEL)
     parts = [compressor.compress(data[i:i + _CHUNK]) for i in range(0, len(data), _CHUNK)]
-    parts.append(compressor.flush())
+    if last:
+        parts.append(compressor.flush())
     return [part for part in parts if part]
+
+
+def _stored(name: str, value: Any, compress: bool
+            ) -> tuple[str, tuple[int, ...], int, list[bytes | memoryview]]:
+    """Return the dtype string, shape, nbytes and stored parts of one layer."""
+    if isinstance(value, LayerPieces):
+        dtype = _le_array(name, np.empty(0, value.dtype)).dtype
+        parts: list[bytes | memoryview] = []
+        compressor = zlib.compressobj(ZLIB_LEVEL) if compress else None
+        for piece in value.pieces():
+            arr = np.asarray(piece, dtype=dtype).reshape(-1)
+            if compressor is not None:
+                parts.extend(_deflate(memoryview(arr.view(np.uint8).data), compressor))
+            else:
+                parts.append(arr.tobytes())
+        if compressor is not None:
+            parts.append(compressor.flush())
+        return dtype.str, value.shape, value.nbytes, [part for part in parts if part]
+    arr = _le_array(name, value)
+    # reshape(-1) is a view of the C-ordered array (and makes 0-d arrays 1-d).
+    view = memoryview(arr.reshape(-1).view(np.uint8).data)
+    return arr.dtype.str, arr.shape, arr.nbytes, (list(_deflate(view)) if compress else [view])
 
 
 def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any], *,
@@ -123,7 +188,8 @@ def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any], *,
     layers : mapping of str to array_like
         Named numeric arrays of any shape and any boolean, integer or float dtype (units and
         frame are the producer's; the names and their meaning are listed in docs/map-format.md).
-        Stored in C order, little-endian, sorted by name; big-endian input is byte-swapped.
+        Stored in C order, little-endian, sorted by name; big-endian input is byte-swapped. A
+        :class:`LayerPieces` is written piece by piece, the same bytes as its whole array.
     meta : mapping
         JSON-able dict (geometry, provenance, ...). Stored as canonical JSON (sorted keys);
         tuples come back as lists. Floats must be finite.
@@ -152,14 +218,11 @@ def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any], *,
     stored: list[list[bytes | memoryview]] = []
     offset = 0
     for name in sorted(names):
-        arr = _le_array(name, layers[name])
-        # reshape(-1) is a view of the C-ordered array (and makes 0-d arrays 1-d).
-        view = memoryview(arr.reshape(-1).view(np.uint8).data)
-        parts: list[bytes | memoryview] = list(_deflate(view)) if compress else [view]
+        dtype_str, shape, nbytes, parts = _stored(name, layers[name], compress)
         stored_nbytes = sum(len(part) for part in parts)
-        entries.append({"codec": "zlib" if compress else "raw", "dtype": arr.dtype.str,
-                        "name": name, "nbytes": arr.nbytes, "offset": offset,
-                        "shape": list(arr.shape), "stored_nbytes": stored_nbytes})
+        entries.append({"codec": "zlib" if compress else "raw", "dtype": dtype_str,
+                        "name": name, "nbytes": nbytes, "offset": offset,
+                        "shape": list(shape), "stored_nbytes": stored_nbytes})
         stored.append(parts)
         offset = _align(offset + stored_nbytes)
     payload_nbytes = offset

@@ -143,8 +143,9 @@ def _write_voxels(ctx: ExportContext, path: Path) -> None:
     from aigtool.report.ply import write_voxels_ply
 
     bmap = ctx.base_map
-    # the base map's cells in window order, as map.aig holds them (BaseMap.window_array)
-    occ, cred = ctx.map_layers["base/occ"], ctx.map_layers["base/cred"]
+    # the base map's cells in window order, as map.aig holds them (BaseMap.window_array;
+    # asarray joins the pieces of BaseMap.layer_views)
+    occ, cred = (np.asarray(ctx.map_layers[k]) for k in ("base/occ", "base/cred"))
     sel = occ >= bmap.occ_min
     idx = np.argwhere(sel)
     res = np.asarray(bmap.resolution_m)
