@@ -4,19 +4,21 @@ Three parts:
 
 1. **The sample walks** (the golden maps ``tests/golden/*.aig``, which are the builds of the
    sample logs): cells of the window, cells observed (``count > 0``), bytes per observed cell
-   a dense ring would take (every cell of the window at its 19-byte record and 1-byte mark),
+   a dense ring would take (every cell of the window at its 15-byte record and 1-byte mark),
    and, for each block shape, the blocks that hold at least one observed cell at the end of
    the walk (blocks aligned to world cell indices, as the base map's are), their fill and the
-   bytes per observed cell, counting 20 B per cell of every allocated block and 32 B per block
+   bytes per observed cell, counting 16 B per cell of every allocated block and 32 B per block
    (its link row; docs/storage.md). The base map's own figure (what the blocks in use take,
    the table included) comes from a replay of the same walk in part 3.
 2. **Peak RSS of the grid alone**, each case in a fresh process (``VmHWM``): the interpreter
-   with aigtool's grid imported; the default window (8 x 8 x 2 m at 5 x 5 x 1 cm) after the
-   pitched-lidar scene of ``bench/grid_vs_octomap.py``; a 20 x 20 x 2 m window at 5 x 5 x 1 cm
-   filled with seeded rays until 5 % of its cells are observed. Each gives the blocks in use,
+   with aigtool's grid imported (and its resident memory after each step: Python, numpy,
+   numba, the grid's modules, the kernels loaded from numba's cache); the default window
+   (8 x 8 x 2 m at 5 x 5 x 1 cm) after the pitched-lidar scene of ``bench/grid_vs_octomap.py``;
+   a 20 x 20 x 2 m window at 5 x 5 x 1 cm filled with seeded rays until 5 % of its cells are
+   observed. Each gives the blocks in use,
    the resident bytes of the store (``BaseMap.cell_nbytes``: the block table and the pool up
-   to its high-water mark) per observed cell, and the blocks' overhead (table and link rows
-   against the 20 B of every allocated cell).
+   to its high-water mark, the table of batch times) per observed cell, and the blocks'
+   overhead (table, link rows and batch times against the 16 B of every allocated cell).
 3. **Peak RSS of whole builds** (``aigtool build`` of the 2-minute sample, default window and
    a 20 m window), from ``getrusage`` of the child.
 
@@ -49,7 +51,7 @@ sys.path.insert(0, str(REPO / "bench"))
 
 from common import peak_rss_bytes  # noqa: E402
 
-BYTES_PER_CELL = 20  # aigtool.grid.budget.BYTES_PER_CELL: record + mark byte
+BYTES_PER_CELL = 16  # aigtool.grid.budget.BYTES_PER_CELL (record + mark byte), checked in main()
 BYTES_PER_BLOCK = 32  # a pool block's link row: six neighbours, its table index, a spare
 SEED = 20240531
 
@@ -107,17 +109,40 @@ def sample_walks(blocks: list[tuple[int, int, int]]) -> list[str]:
 # ---------------------------------------------------------------- part 2: the grid alone
 
 
+def rss_bytes() -> int:
+    """Return this process's resident set size now, in bytes (Linux ``VmRSS``)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    return 0
+
+
 def case_imports() -> dict[str, Any]:
-    """Return the peak RSS of the interpreter with the grid and its kernels loaded."""
+    """Return the peak RSS of the interpreter with the grid and its kernels loaded, and the
+    resident memory after each step of getting there."""
     import dataclasses
 
+    steps = [("python with numpy", rss_bytes())]
+    import numba  # noqa: F401
+
+    steps.append(("+ import numba", rss_bytes()))
     from aigtool.config import Config
     from aigtool.grid.basemap import BaseMap
+    from aigtool.grid.integrate import Integrator, integrate_rays
+    from aigtool.rules import gain_table, load_rules
 
+    steps.append(("+ aigtool's grid modules, rules", rss_bytes()))
     small = dataclasses.replace(Config().grid, size_xy_m=1.0, height_span_m=0.5,
                                 height_below_m=0.3)
-    BaseMap(small).move_to((1000.0, 0.0, 0.0))
-    return {"peak_rss": peak_rss_bytes()}
+    bmap = BaseMap(small)
+    bmap.move_to((1000.0, 0.0, 0.0))
+    steps.append(("+ a small map scrolled (clear_box, elevation kernels)", rss_bytes()))
+    model = Integrator(gain_table(load_rules(None), [0.8, 0.5, 0.95, 0.7]))
+    steps.append(("+ the gain table", rss_bytes()))
+    integrate_rays(bmap, model, [[1000.0, 0.0, 0.2]], [[1000.1, 0.0, 0.0]], kind=0, t_ns=1,
+                   motion=0.0)
+    steps.append(("+ one batch (the update kernel)", rss_bytes()))
+    return {"peak_rss": peak_rss_bytes(), "steps": steps}
 
 
 def _integrate(bmap: Any, model: Any, origins: list[np.ndarray], ends: list[np.ndarray]
@@ -179,8 +204,9 @@ def case_window(size_xy_m: float, target_observed: float | None) -> dict[str, An
     return {"shape": list(bmap.shape), "cells": bmap.n_cells, "observed": n_obs,
             "peak_rss": peak_rss_bytes(), "cpu_s": cpu, "array_bytes": bmap.cell_nbytes(),
             "block": list(st.block), "blocks": st.blocks_in_use, "high_water": st.high_water,
-            "cell_bytes": (st.high_water + 1) * st.block_cells * 20,
-            "overhead_bytes": st.table.nbytes + (st.high_water + 1) * 32}
+            "cell_bytes": (st.high_water + 1) * st.block_cells * BYTES_PER_CELL,
+            "overhead_bytes": (st.table.nbytes + (st.high_water + 1) * BYTES_PER_BLOCK
+                               + st.times_nbytes())}
 
 
 def child(case: str) -> None:
@@ -256,6 +282,9 @@ def main() -> None:
     if ns.child:
         child(ns.child)
         return
+    from aigtool.grid.budget import BYTES_PER_CELL as store_bytes
+
+    assert store_bytes == BYTES_PER_CELL, "bench/memory.py's BYTES_PER_CELL is stale"
     blocks = [tuple(int(v) for v in b.split("x")) for b in ns.blocks.split(",")]
     if ns.max_block:
         os.environ["AIGTOOL_BENCH_MAX_BLOCK"] = ns.max_block
@@ -276,7 +305,8 @@ def main() -> None:
 
 def grid_alone(blocks: list[tuple[int, ...]]) -> None:
     """Print the tables of parts 1 and 2."""
-    print("Sample walks (golden maps, end of the walk), 20 B per cell, 32 B per block:\n")
+    print(f"Sample walks (golden maps, end of the walk), {BYTES_PER_CELL} B per cell, "
+          f"{BYTES_PER_BLOCK} B per block:\n")
     print("\n".join(sample_walks(blocks)))  # type: ignore[arg-type]
     print("\nThe grid alone, each in a fresh process (peak RSS = VmHWM):\n")
     print("| case | window | cells | observed | blocks in use (high water), shape | store "
@@ -286,6 +316,8 @@ def grid_alone(blocks: list[tuple[int, ...]]) -> None:
     base = run_case("imports")
     print(f"| interpreter + grid kernels | - | - | - | - | - | - | - | {mib(base['peak_rss'])} "
           f"| - |")
+    steps = "; ".join(f"{label} {mib(v)}" for label, v in base["steps"])
+    print(f"\n(resident after each step of the first row: {steps})\n")
     for case, label in (("default", "pitched lidar, default window 8 x 8 x 2 m"),
                         ("wide", "20 x 20 x 2 m at 5 x 5 x 1 cm, 5 % observed")):
         r = run_case(case)
