@@ -134,8 +134,15 @@ class LayerPieces:
         return math.prod(self.shape) * self.dtype.itemsize
 
     def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
-        flat = [np.asarray(p, dtype=self.dtype).reshape(-1) for p in self.pieces()]
-        out = (np.concatenate(flat) if flat else np.empty(0, self.dtype)).reshape(self.shape)
+        out = np.empty(self.shape, dtype=self.dtype)
+        flat = out.reshape(-1)
+        pos = 0
+        for piece in self.pieces():
+            p = np.asarray(piece, dtype=self.dtype).reshape(-1)
+            flat[pos:pos + p.size] = p
+            pos += p.size
+        if pos != flat.size:
+            raise ValueError(f"the pieces hold {pos} values, the layer's shape {self.shape}")
         return out if dtype is None else out.astype(dtype)
 
     def tobytes(self) -> bytes:

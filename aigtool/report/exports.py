@@ -143,14 +143,24 @@ def _write_voxels(ctx: ExportContext, path: Path) -> None:
     from aigtool.report.ply import write_voxels_ply
 
     bmap = ctx.base_map
-    # the base map's cells in window order, as map.aig holds them (BaseMap.window_array;
-    # asarray joins the pieces of BaseMap.layer_views)
-    occ, cred = (np.asarray(ctx.map_layers[k]) for k in ("base/occ", "base/cred"))
-    sel = occ >= bmap.occ_min
-    idx = np.argwhere(sel)
+    # the base map's cells in window order, as map.aig holds them (BaseMap.window_array), a
+    # few x planes at a time when the layers come in pieces (BaseMap.layer_views): the
+    # occupied cells are few, a copy of the window's occ and cred is 8 B per cell
+    layers = [ctx.map_layers[k] for k in ("base/occ", "base/cred")]
+    idx_l, occ_l, cred_l = [], [], []
+    i0 = 0
+    for occ, cred in zip(*(x.pieces() if hasattr(x, "pieces") else [np.asarray(x)]
+                           for x in layers), strict=True):
+        sel = occ >= bmap.occ_min
+        idx_l.append(np.argwhere(sel) + [i0, 0, 0])
+        occ_l.append(occ[sel])
+        cred_l.append(cred[sel])
+        i0 += occ.shape[0]
+    idx = np.concatenate(idx_l)
     res = np.asarray(bmap.resolution_m)
     centers = (idx + np.asarray(bmap.origin_index) + 0.5) * res
-    write_voxels_ply(path, centers, occ[sel], cred[sel], frame=ctx.cfg.pose.world_frame)
+    write_voxels_ply(path, centers, np.concatenate(occ_l), np.concatenate(cred_l),
+                     frame=ctx.cfg.pose.world_frame)
 
 
 def _write_elevation_mesh(ctx: ExportContext, path: Path) -> None:
