@@ -24,7 +24,7 @@ Three parts:
 
 Usage::
 
-    python bench/memory.py [--no-builds | --builds-only] [--blocks 2x2x4,4x4x4,8x8x8,16x16x16]
+    python bench/memory.py [--no-builds | --builds-only] [--blocks 2x2x4,4x4x4,8x8x8,16x16x8]
                            [--max-block 8x8x8]
 
 Prints the tables (it writes nothing; docs/performance.md quotes them).
@@ -266,7 +266,7 @@ def mib(n: float) -> str:
 def main() -> None:
     """Run the three parts and print their tables."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--blocks", default="2x2x4,4x4x4,8x8x8,16x16x16",
+    ap.add_argument("--blocks", default="2x2x4,4x4x4,8x8x8,16x16x8,16x16x16",
                     help="block shapes (cells x, y, z) for the block-sparse figures")
     ap.add_argument("--max-block", default="",
                     help="the base map's largest block (cells x, y, z) in parts 2 and 3 "
