@@ -1,37 +1,32 @@
 """Block-sparse storage of the base map's ring: blocks of cells allocated on first touch.
 
-The base map's window keeps its ring addressing (cell ``g`` lives in slot ``g mod n`` per axis,
-docs/grid.md), and the slots are grouped into blocks of ``bx x by x bz`` cells, each side the
-largest power of two that divides the window's side, at most :data:`MAX_BLOCK` (16 x 16 x 8:
-the default window's blocks are 16 x 16 x 8 cells, 40 KiB; so the block
-of a slot and the place in it are shifts and masks, and a block never straddles the ring's
-seam). docs/storage.md gives the design and the figures:
+The window keeps its ring addressing (cell ``g`` in slot ``g mod n`` per axis, docs/grid.md);
+the slots are grouped into blocks of ``bx x by x bz`` cells, each side the largest power of two
+that divides the window's side, at most :data:`MAX_BLOCK` (the default window: 16 x 16 x 8
+cells, 32 KiB), so the block of a slot and the place in it are shifts and masks and a block
+never straddles the ring's seam. docs/storage.md gives the design and the figures:
 
 * a **block table** (int32 per block of the ring) holds the pool index of each block, or 0 for
-  a block never touched; pool block 0 is one shared fresh block that is read, never written
-  (a fresh cell reads the same wherever it is asked for);
+  a block never touched; pool block 0 is one shared fresh block, read, never written;
 * the **pool** holds the cell records (:data:`~aigtool.grid.cells.CELL_DTYPE`, 15 B) and the
   cell models' mark byte of every allocated block, and per block its six face neighbours' pool
   indices (eq. 3 crosses a block face without a table lookup) and its own table index;
 * a **table of batch times** (int64) that a cell's ``t_idx`` indexes: every batch appends its
-  time once (:func:`time_index`; 0 is "never"), and when the table reaches its limit the times
-  no cell holds any more are dropped and the indices renumbered in order (:func:`_compact_times`:
-  one pass over the blocks in use, so the table stays within twice the times alive);
-* a block is allocated (from a free list, or past the high-water mark) the first time an
-  update writes into it (:func:`alloc_block`, called by the ray gather and the Kalman model);
-  a scroll that leaves a block all fresh returns it to the free list (:func:`clear_box`).
+  time once (:func:`time_index`; 0 is "never"); a full table drops the times no cell holds and
+  renumbers in order (:func:`_compact_times`, one pass over the blocks in use);
+* a block is allocated (free list, else past the high-water mark) the first time an update
+  writes into it (:func:`alloc_block`, called by the ray gather and the Kalman model); a scroll
+  that leaves a block all fresh returns it to the free list (:func:`clear_box`).
 
-The pool is one anonymous mapping as large as the whole window, reserved but not committed
-(``MAP_NORESERVE``): the system gives a page memory when it is first written, so the resident
-memory is that of the blocks in use (their high-water mark), never that of the window, and the
-pool never moves (no copy, no regrowth inside a kernel).
+The pool is one anonymous mapping as large as the window, reserved, not committed
+(``MAP_NORESERVE``): only written pages are resident (the blocks up to the high-water mark),
+and it never moves (no copy, no regrowth inside a kernel).
 
 The kernels get the store as one tuple, :meth:`BlockStore.args` ``= (cells, mark, table, links,
 free, state, bgeom)``; ``bgeom`` = ``[lx, ly, lz, nbx, nby, nbz]`` (log2 of the block sides and
-the blocks per axis); ``state`` (int64) holds the counters (``[0]`` free-list length, ``[1]``
-the pool's high-water mark, ``[2]`` batch times in the table, ``[3]`` the table's compaction
-limit, ``[4]`` its capacity, ``[5]`` its high-water mark) and from ``state[TIMES]`` on the table
-of batch times (one reserved mapping like the pool's, so it never moves).
+the blocks per axis); ``state`` (int64, a reserved mapping too) holds ``[0]`` the free-list
+length, ``[1]`` the pool's high water, ``[2]`` the batch times, ``[3]`` the table's compaction
+limit, ``[4]`` its capacity, ``[5]`` its high water, and from ``state[TIMES]`` on the times.
 """
 
 from __future__ import annotations
@@ -51,7 +46,7 @@ from aigtool.grid.cells import (
     OCC_INIT,
     T_NEVER_NS,
 )
-from aigtool.grid.unroll import index_of, unroll_field, unroll_times
+from aigtool.grid.unroll import Record, set_times, unroll_field, unroll_times
 
 __all__ = ["LINK_COLUMNS", "MAX_BLOCK", "TIMES", "BlockStore", "alloc_block", "block_shape",
            "clear_box", "free_block", "time_index"]
@@ -205,11 +200,8 @@ class BlockStore:
         return self.state[TIMES: TIMES + int(self.state[2])]
 
     def time_index(self, t_ns: int) -> int:
-        """Return the index of batch time `t_ns`, appended to the table if it is not the last.
-
-        For cell models written in Python (:meth:`record`); the compiled models call
-        :func:`time_index` in their kernels.
-        """
+        """Return the index of batch time `t_ns` (appended unless it is the table's last) for
+        Python cell models (:meth:`record`); compiled ones call :func:`time_index`."""
         n = int(self.state[2])
         if int(self.state[TIMES + n - 1]) == t_ns:
             return n - 1
@@ -220,19 +212,6 @@ class BlockStore:
         self.state[5] = max(int(self.state[5]), n + 1)
         return n
 
-    def _set_times(self, values: npt.NDArray[np.int64]) -> npt.NDArray[np.uint32]:
-        """Return the indices of the times `values` (any shape) in a table of them, now the
-        store's: ``T_NEVER_NS`` first, then every other time once, in ascending order."""
-        arr = np.ascontiguousarray(values, dtype=np.int64)
-        uniq = np.unique(arr[arr != T_NEVER_NS])
-        n = 1 + uniq.size
-        self.state[TIMES + 1: TIMES + n] = uniq
-        self.state[2] = n
-        self.state[3] = min(int(self.state[4]), max(MIN_TIME_LIMIT, 2 * n))
-        self.state[5] = max(int(self.state[5]), n)
-        out = np.empty(arr.shape, dtype=np.uint32)
-        index_of(arr.reshape(-1), uniq, out.reshape(-1))
-        return out
 
     # ------------------------------------------------------------ dense access
 
@@ -261,7 +240,7 @@ class BlockStore:
             p = alloc_block(self.cells, self.table, self.links, self.free, self.state,
                             self.bgeom, t)
             f += int(p) * self.block_cells
-        return _Record(self, self.cells[f])
+        return Record(self, self.cells[f])
 
     def read(self, sx: int, sy: int, sz: int) -> Any:
         """Return the values of slot (sx, sy, sz) as a 0-d record of
@@ -311,7 +290,7 @@ class BlockStore:
         ``t_last_ns`` replaces the table of batch times with the times of `values`.
         """
         if name == "t_last_ns":
-            name, values = "t_idx", self._set_times(values)
+            name, values = "t_idx", set_times(self.state, TIMES, MIN_TIME_LIMIT, values)
         dtype = CELL_DTYPE.fields[name][0]
         arr = np.ascontiguousarray(values, dtype=dtype)
         fresh = np.asarray(FRESH_CELL[name], dtype=dtype).reshape(1).view(np.uint8)
@@ -536,26 +515,6 @@ def clear_box(st, x0, x1, y0, y1, z0, z1):  # type: ignore[no-untyped-def]
                         break
                 if fresh:
                     free_block(table, links, free, state, p)
-
-
-class _Record:
-    """A writeable cell record of the store that reads and writes ``t_last_ns`` as a time
-    (through the table of batch times) and every other field as it is."""
-
-    def __init__(self, store: BlockStore, rec: Any) -> None:
-        self._store = store
-        self._rec = rec
-
-    def __getitem__(self, name: str) -> Any:
-        if name == "t_last_ns":
-            return self._store.times[self._rec["t_idx"]]
-        return self._rec[name]
-
-    def __setitem__(self, name: str, value: Any) -> None:
-        if name == "t_last_ns":
-            self._rec["t_idx"] = self._store.time_index(int(value))
-        else:
-            self._rec[name] = value
 
 
 assert OCC_INIT == 0.5 and int(T_NEVER_NS) == -9223372036854775808  # the kernels' literals

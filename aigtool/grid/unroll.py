@@ -9,10 +9,13 @@ a layer instead of the whole window (docs/storage.md, "map.aig keeps its bytes")
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba
 import numpy as np
+import numpy.typing as npt
 
-__all__ = ["index_of", "unroll_field", "unroll_times"]
+__all__ = ["Record", "index_of", "set_times", "unroll_field", "unroll_times"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -92,3 +95,44 @@ def index_of(values, uniq, out):  # type: ignore[no-untyped-def]
             out[m] = 0
         else:
             out[m] = 1 + np.searchsorted(uniq, v)
+
+
+def set_times(state: npt.NDArray[np.int64], times0: int, min_limit: int,
+              values: npt.NDArray[np.int64]) -> npt.NDArray[np.uint32]:
+    """Return the indices of the times `values` (any shape) in a new table of them.
+
+    The table is written into a store's `state` from ``state[times0]`` on: ``T_NEVER_NS``
+    first, then every other time of `values` once, ascending; its counters as
+    ``aigtool.grid.blocks`` keeps them (``[2]`` times, ``[3]`` limit, ``[4]`` capacity, ``[5]``
+    high water; the limit twice the times, at least `min_limit`).
+    """
+    arr = np.ascontiguousarray(values, dtype=np.int64)
+    uniq = np.unique(arr[arr != np.iinfo(np.int64).min])
+    n = 1 + uniq.size
+    state[times0 + 1: times0 + n] = uniq
+    state[2] = n
+    state[3] = min(int(state[4]), max(min_limit, 2 * n))
+    state[5] = max(int(state[5]), n)
+    out = np.empty(arr.shape, dtype=np.uint32)
+    index_of(arr.reshape(-1), uniq, out.reshape(-1))
+    return out
+
+
+class Record:
+    """A writeable cell record of the store that reads and writes ``t_last_ns`` as a time
+    (through the table of batch times) and every other field as it is."""
+
+    def __init__(self, store: Any, rec: Any) -> None:
+        self._store = store
+        self._rec = rec
+
+    def __getitem__(self, name: str) -> Any:
+        if name == "t_last_ns":
+            return self._store.times[self._rec["t_idx"]]
+        return self._rec[name]
+
+    def __setitem__(self, name: str, value: Any) -> None:
+        if name == "t_last_ns":
+            self._rec["t_idx"] = self._store.time_index(int(value))
+        else:
+            self._rec[name] = value
