@@ -33,7 +33,10 @@ they inline (the fuzzy kernel, ``raycast``), so editing those recompiles them
 from __future__ import annotations
 
 import hashlib
+import os
+import threading
 import types
+from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
 import numba
@@ -44,7 +47,7 @@ from aigtool.grid import blocks, raycast
 from aigtool.grid.batches import Batches, BatchStats
 from aigtool.grid.cells import SENSOR_FOOT, Window
 from aigtool.grid.fuzzy import kernel as fuzzy_kernel
-from aigtool.grid.fuzzy.kernel import gains_prep, k_gains_batch
+from aigtool.grid.fuzzy.kernel import gains_prep, k_gains_many
 from aigtool.grid.raycast import CODE_SHIFT, FLAT_MASK, gather_foot, gather_rays, grow
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -53,8 +56,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from aigtool.grid.fuzzy.table import GainTable
     from aigtool.grid.model import CellModel
 
-__all__ = ["AGE_NEVER_MS", "BatchStats", "Integrator", "eq1_2_update", "eq3_neighbourhood",
-           "integrate_batches", "integrate_foot", "integrate_rays"]
+__all__ = ["AGE_NEVER_MS", "BatchStats", "Integrator", "eq1_2_update", "integrate_batches",
+           "integrate_foot", "integrate_rays"]
 
 AGE_NEVER_MS = 1.0e12
 """Age in ms passed to the gains for a cell that was never measured (the table clamps it)."""
@@ -97,60 +100,9 @@ def code_digest(*modules: types.ModuleType) -> int:
 
 
 @numba.njit(inline="always")
-def _product(cell):  # type: ignore[no-untyped-def]
-    """Return occ * cred of a cell record in float64 (the neighbour term of eq. 3)."""
-    return np.float64(cell.occ) * np.float64(cell.cred)
-
-
-@numba.njit(inline="always")
-def eq3_neighbourhood(cells, links, f, code, obs, lbc, xs, ys, jx, jy, jz):  # type: ignore[no-untyped-def]
-    """Return eq. 3, ``n = sum_D |obs - occ(D) cred(D)| / |N|``, of the cell at pool index `f`.
-
-    D runs over the six face neighbours inside the window (``|N|`` counts only those; 0 when
-    there is none), d = 1. `code` is the touched-list neighbour code of the cell
-    (:mod:`aigtool.grid.raycast`): bits 0-5 say which neighbour (-x, +x, -y, +y, -z, +z) lies
-    inside the window, bits 6-11 whether it lies across a face of the cell's block (then in the
-    block that the block's `links` row names: block 0, all fresh, when never touched). `lbc` is
-    log2 of the cells per block, `xs`, `ys` the x and y strides inside a block and `jx`, `jy`,
-    `jz` the jumps from one face of a block to the opposite one (aigtool.grid.blocks).
-    """
-    if code == 63:
-        # All six inside and in the same block: the common case, branch-free (same terms in
-        # the same order as below, so the same bits).
-        acc = (abs(obs - _product(cells[f - xs])) + abs(obs - _product(cells[f + xs]))
-               + abs(obs - _product(cells[f - ys])) + abs(obs - _product(cells[f + ys]))
-               + abs(obs - _product(cells[f - 1])) + abs(obs - _product(cells[f + 1])))
-        nn = 6
-    else:
-        p = f >> lbc
-        fin = f - (p << lbc)
-        acc = 0.0
-        nn = 0
-        if code & 1:
-            g = (np.int64(links[p, 0]) << lbc) + fin + jx if code & 64 else f - xs
-            acc += abs(obs - _product(cells[g]))
-            nn += 1
-        if code & 2:
-            g = (np.int64(links[p, 1]) << lbc) + fin - jx if code & 128 else f + xs
-            acc += abs(obs - _product(cells[g]))
-            nn += 1
-        if code & 4:
-            g = (np.int64(links[p, 2]) << lbc) + fin + jy if code & 256 else f - ys
-            acc += abs(obs - _product(cells[g]))
-            nn += 1
-        if code & 8:
-            g = (np.int64(links[p, 3]) << lbc) + fin - jy if code & 512 else f + ys
-            acc += abs(obs - _product(cells[g]))
-            nn += 1
-        if code & 16:
-            g = (np.int64(links[p, 4]) << lbc) + fin + jz if code & 1024 else f - 1
-            acc += abs(obs - _product(cells[g]))
-            nn += 1
-        if code & 32:
-            g = (np.int64(links[p, 5]) << lbc) + fin - jz if code & 2048 else f + 1
-            acc += abs(obs - _product(cells[g]))
-            nn += 1
-    return acc / nn if nn > 0 else 0.0
+def _term(obs, cell):  # type: ignore[no-untyped-def]
+    """Return ``|obs - occ cred|`` of a neighbour's record in float64 (one term of eq. 3)."""
+    return abs(obs - np.float64(cell.occ) * np.float64(cell.cred))
 
 
 @numba.njit(inline="always")
@@ -159,12 +111,30 @@ def eq1_2_update(occ, cred, obs, k_cred, k_in):  # type: ignore[no-untyped-def]
     return (1.0 - k_in) * occ + k_in * obs, (1.0 - k_in) * cred + k_in * k_cred
 
 
-@numba.njit  # not cached itself: only compiled into the cached kernels below
-def _apply(gain_args, st, touched, n, kind, t_ns, motion, new_occ,  # type: ignore[no-untyped-def]
-           new_cred):
-    """Compute the batch's new cell values from the pre-batch grid, then write them.
+# The compute phase of a batch runs in three loops over the touched list: `_inputs` reads what
+# the gains need (eq. 3 and the meta) into the scratch `sc`, SC float64 slots per cell, and
+# writes the meta; `fuzzy.k_gains_many` turns them into gains; `_update` into the new occ and
+# cred. Each takes the arrays once per call and hands its inlined helpers records and scalars
+# only: an array handed to an inlined helper costs an atomic reference-count increment and decrement
+# per call, which numba's pruning pass does not remove inside a branching loop
+# (docs/performance.md, "Grid insertion vs OctoMap").
+SC = 8
+SC_NEIGH, SC_COUNT, SC_AGE, SC_SENSORS, SC_OCC, SC_CRED, SC_OBS = 0, 1, 2, 3, 4, 5, 6
+SC_KCRED, SC_KIN = 0, 1  # where k_gains_many leaves the gains (over the first two inputs)
 
-    Returns (hits, free, new_occ, new_cred); the scratch arrays may have been regrown.
+
+@numba.njit(nogil=True)
+def _inputs(st, touched, j0, j1, kind, t_ns, sc):  # type: ignore[no-untyped-def]
+    """Fill `sc` for the cells ``touched[j0:j1]`` and write their meta; return the hit count.
+
+    Per cell: eq. 3, ``n = sum_D |obs - occ(D) cred(D)| / |N|`` over the six face neighbours
+    inside the window (``|N|`` counts only those; 0 when there is none), d = 1, from the grid
+    before the batch; the count, age and sensor count the gains read; the cell's occ, cred and
+    obs. The touched-list code of a cell (:mod:`aigtool.grid.raycast`) says which neighbour
+    (-x, +x, -y, +y, -z, +z, bits 0-5) lies inside the window and which (bits 6-11) across a
+    face of the cell's block, in the block its link row names (block 0, all fresh, when never
+    touched). The meta (count + 1 saturating, t_last = t_ns, mask |= 1 << kind) and the mark
+    byte are written at once: no other cell's eq. 3 reads them.
     """
     cells, mark, _, links, _, _, bgeom = st
     ly, lz = bgeom[1], bgeom[2]
@@ -172,24 +142,49 @@ def _apply(gain_args, st, touched, n, kind, t_ns, motion, new_occ,  # type: igno
     xs, ys = np.int64(1) << (ly + lz), np.int64(1) << lz  # strides inside a block
     # jumps from one face of a block to the opposite one
     jx, jy, jz = ((np.int64(1) << bgeom[0]) - 1) * xs, ((np.int64(1) << ly) - 1) * ys, ys - 1
-    if new_occ.shape[0] < n:
-        new_occ = grow(new_occ, n)
-        new_cred = grow(new_cred, n)
-    hits = 0
     bit = np.int64(1) << kind
-    # The gains of the previous cell: consecutive cells of a ray through space never seen, or
-    # seen by the same earlier scans, often have exactly the same inputs (bit for bit), and the
-    # table lookup costs more than the comparison.
-    last_neigh, last_count, last_age, last_ns = -1.0, np.int64(-1), -1.0, np.int64(-1)
-    last_kc, last_ki = 0.0, 0.0
-    # The gains' constants of the batch's kind and motion, once (k_gains_batch returns the
-    # bits of k_gains; about 0.2 us, less than the gather's own set-up of a batch).
-    prep = gains_prep(gain_args, kind, motion)
-    for j in range(n):
+    hits = 0
+    for j in range(j0, j1):
         e = touched[j]
         f = e & FLAT_MASK
+        code = e >> CODE_SHIFT
         obs = 1.0 if mark[f] & 2 else 0.0
-        neigh = eq3_neighbourhood(cells, links, f, e >> CODE_SHIFT, obs, lbc, xs, ys, jx, jy, jz)
+        if code == 63:
+            # All six inside and in the same block: the common case (same terms in the same
+            # order as below, so the same bits).
+            acc = (_term(obs, cells[f - xs]) + _term(obs, cells[f + xs])
+                   + _term(obs, cells[f - ys]) + _term(obs, cells[f + ys])
+                   + _term(obs, cells[f - 1]) + _term(obs, cells[f + 1]))
+            nn = 6
+        else:
+            p = f >> lbc
+            fin = f - (p << lbc)
+            acc = 0.0
+            nn = 0
+            if code & 1:
+                g = (np.int64(links[p, 0]) << lbc) + fin + jx if code & 64 else f - xs
+                acc += _term(obs, cells[g])
+                nn += 1
+            if code & 2:
+                g = (np.int64(links[p, 1]) << lbc) + fin - jx if code & 128 else f + xs
+                acc += _term(obs, cells[g])
+                nn += 1
+            if code & 4:
+                g = (np.int64(links[p, 2]) << lbc) + fin + jy if code & 256 else f - ys
+                acc += _term(obs, cells[g])
+                nn += 1
+            if code & 8:
+                g = (np.int64(links[p, 3]) << lbc) + fin - jy if code & 512 else f + ys
+                acc += _term(obs, cells[g])
+                nn += 1
+            if code & 16:
+                g = (np.int64(links[p, 4]) << lbc) + fin + jz if code & 1024 else f - 1
+                acc += _term(obs, cells[g])
+                nn += 1
+            if code & 32:
+                g = (np.int64(links[p, 5]) << lbc) + fin - jz if code & 2048 else f + 1
+                acc += _term(obs, cells[g])
+                nn += 1
         c = cells[f]
         count = np.int64(c.count)
         if count == 0:
@@ -198,34 +193,76 @@ def _apply(gain_args, st, touched, n, kind, t_ns, motion, new_occ,  # type: igno
             dt = t_ns - c.t_last_ns
             age_ms = dt / 1.0e6 if dt > 0 else 0.0
         m = np.int64(c.sensor_mask)
-        n_sensors = (m & 1) + ((m >> 1) & 1) + ((m >> 2) & 1) + ((m >> 3) & 1)
-        if (neigh == last_neigh and count == last_count and age_ms == last_age
-                and n_sensors == last_ns):
-            k_cred, k_in = last_kc, last_ki
-        else:
-            k_cred, k_in = k_gains_batch(gain_args, prep, kind, motion, neigh, count, age_ms,
-                                         n_sensors)
-            # The table interpolates; keep a hair of overshoot from leaving [0, 1].
-            k_cred = min(max(k_cred, 0.0), 1.0)
-            k_in = min(max(k_in, 0.0), 1.0)
-            last_neigh, last_count, last_age, last_ns = neigh, count, age_ms, n_sensors
-            last_kc, last_ki = k_cred, k_in
-        new_occ[j], new_cred[j] = eq1_2_update(np.float64(c.occ), np.float64(c.cred), obs,
-                                               k_cred, k_in)
+        k = j * SC
+        sc[k + SC_NEIGH] = acc / nn if nn > 0 else 0.0
+        sc[k + SC_COUNT] = count
+        sc[k + SC_AGE] = age_ms
+        sc[k + SC_SENSORS] = (m & 1) + ((m >> 1) & 1) + ((m >> 2) & 1) + ((m >> 3) & 1)
+        sc[k + SC_OCC] = c.occ
+        sc[k + SC_CRED] = c.cred
+        sc[k + SC_OBS] = obs
         if obs == 1.0:
             hits += 1
-        # Eq. 3 of the other cells reads only occ and cred, so the meta and the mark can be
-        # written at once; occ and cred wait for the second pass.
         if count < 65535:
             c.count = count + 1
         c.t_last_ns = t_ns
         c.sensor_mask = m | bit
         mark[f] = 0
+    return hits
+
+
+@numba.njit(nogil=True)
+def _update(sc, j0, j1, new_occ, new_cred):  # type: ignore[no-untyped-def]
+    """Write eq. 1-2's new occ and cred of the cells j0 .. j1 - 1 from their gains in `sc`."""
+    for j in range(j0, j1):
+        k = j * SC
+        # The table interpolates; keep a hair of overshoot from leaving [0, 1].
+        k_cred = min(max(sc[k + SC_KCRED], 0.0), 1.0)
+        k_in = min(max(sc[k + SC_KIN], 0.0), 1.0)
+        new_occ[j], new_cred[j] = eq1_2_update(sc[k + SC_OCC], sc[k + SC_CRED], sc[k + SC_OBS],
+                                               k_cred, k_in)
+
+
+@numba.njit(nogil=True)
+def _compute(gain_args, st, touched, j0, j1, kind, t_ns, motion, sc,  # type: ignore[no-untyped-def]
+             new_occ, new_cred):
+    """Return the hits among the cells j0 .. j1 - 1 after computing their new occ and cred.
+
+    The scratch arrays must hold the batch. Cells of disjoint ranges may be computed in any
+    order and at the same time: they read only the pre-batch occ and cred of other cells.
+    """
+    hits = _inputs(st, touched, j0, j1, kind, t_ns, sc)
+    # The gains' constants of the batch's kind and motion, once (about 0.2 us); k_gains_many
+    # turns each cell's inputs into the bits of k_gains.
+    k_gains_many(gain_args, gains_prep(gain_args, kind, motion), kind, motion, sc, SC, j0, j1)
+    _update(sc, j0, j1, new_occ, new_cred)
+    return hits
+
+
+@numba.njit(nogil=True)
+def _write(st, touched, n, new_occ, new_cred):  # type: ignore[no-untyped-def]
+    """Write the new occ and cred of the batch's n cells (after every cell's eq. 3 read)."""
+    cells = st[0]
     for j in range(n):
         c = cells[touched[j] & FLAT_MASK]
         c.occ = new_occ[j]
         c.cred = new_cred[j]
-    return hits, n - hits, new_occ, new_cred
+
+
+@numba.njit  # not cached itself: only compiled into the cached kernels below
+def _apply(gain_args, st, touched, n, kind, t_ns, motion, new_occ,  # type: ignore[no-untyped-def]
+           new_cred, sc):
+    """Compute the batch's new cell values from the pre-batch grid, then write them.
+
+    Returns (hits, free, new_occ, new_cred, sc); the scratch arrays may have been regrown.
+    """
+    if new_occ.shape[0] < n:
+        new_occ = grow(new_occ, n)
+        new_cred = grow(new_cred, n)
+    sc = grow(sc, n * SC)
+    hits = _compute(gain_args, st, touched, 0, n, kind, t_ns, motion, sc, new_occ, new_cred)
+    _write(st, touched, n, new_occ, new_cred)
+    return hits, n - hits, new_occ, new_cred, sc
 
 
 def _make_kernels(callee_digest: int) -> Any:
@@ -241,7 +278,7 @@ def _make_kernels(callee_digest: int) -> Any:
 
     @numba.njit(cache=True, nogil=True)
     def many(gain_args, st, geom, res, is_foot, start, stop, origins,  # type: ignore[no-untyped-def]
-             ends, soles, foot_height_m, kinds, t_ns, motion, touched, new_occ, new_cred,
+             ends, soles, foot_height_m, kinds, t_ns, motion, touched, new_occ, new_cred, sc,
              stats):
         # Integrate a sequence of batches in order, exactly as one call per batch would.
         for i in range(is_foot.shape[0]):
@@ -251,17 +288,87 @@ def _make_kernels(callee_digest: int) -> Any:
             else:
                 n, n_clipped, touched = gather_rays(st, geom, res, origins[start[i]:stop[i]],
                                                      ends[start[i]:stop[i]], touched, 0)
-            hits, free, new_occ, new_cred = _apply(gain_args, st, touched, n, kinds[i],
-                                                   t_ns[i], motion[i], new_occ, new_cred)
+            hits, free, new_occ, new_cred, sc = _apply(gain_args, st, touched, n, kinds[i],
+                                                       t_ns[i], motion[i], new_occ, new_cred, sc)
             stats[i, 0] = hits
             stats[i, 1] = free
             stats[i, 2] = n_clipped
-        return 0 * callee_digest, touched, new_occ, new_cred
+        return 0 * callee_digest, touched, new_occ, new_cred, sc
 
-    return many
+    # One large ray batch in phases, for the threaded path of Integrator.integrate: the gather
+    # (one thread: it allocates blocks and ORs the marks), the compute of disjoint ranges of
+    # its cells (any thread), the write (after every range).
+    @numba.njit(cache=True, nogil=True)
+    def gather(st, geom, res, origins, ends, touched):  # type: ignore[no-untyped-def]
+        n, n_clipped, touched = gather_rays(st, geom, res, origins, ends, touched, 0)
+        return n + 0 * callee_digest, n_clipped, touched
+
+    @numba.njit(cache=True, nogil=True)
+    def compute(gain_args, st, touched, j0, j1, kind, t_ns,  # type: ignore[no-untyped-def]
+                motion, sc, new_occ, new_cred):
+        return _compute(gain_args, st, touched, j0, j1, kind, t_ns, motion, sc, new_occ,
+                        new_cred) + 0 * callee_digest
+
+    @numba.njit(cache=True, nogil=True)
+    def write(st, touched, n, new_occ, new_cred):  # type: ignore[no-untyped-def]
+        _write(st, touched, n, new_occ, new_cred)
+        return 0 * callee_digest
+
+    return many, gather, compute, write
 
 
-_many_kernel = _make_kernels(code_digest(fuzzy_kernel, raycast, blocks))
+_many_kernel, _gather_kernel, _compute_kernel, _write_kernel = _make_kernels(
+    code_digest(fuzzy_kernel, raycast, blocks))
+
+# ---------------------------------------------------------------- threads
+
+THREADS_ENV = "AIGTOOL_GRID_THREADS"
+"""Environment variable with the grid's thread count (1 = single-threaded, docs/grid.md)."""
+
+PARALLEL_MIN_RAYS = 256
+"""A ray batch with fewer rays stays in the one-call loop of small batches (the default)."""
+
+PARALLEL_MIN_CELLS = 2048
+"""A gathered batch with fewer cells is computed on one thread: the hand-off to a second thread
+costs tens of microseconds, about what 500 cells of compute take."""
+
+
+def grid_threads(value: str | None = None) -> int:
+    """Return the thread count of the grid's update from `value` or :data:`THREADS_ENV`.
+
+    Unset or empty: 2 when the process may run on at least two CPUs, else 1. The output is the
+    same bytes whatever the count (docs/grid.md, "Measurement batches").
+
+    Raises
+    ------
+    ValueError
+        When the value is not an integer from 1 to 64.
+    """
+    text = os.environ.get(THREADS_ENV, "") if value is None else value
+    if not text.strip():
+        return 2 if len(os.sched_getaffinity(0)) >= 2 else 1
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 64:
+        raise ValueError(f"{THREADS_ENV} must be an integer from 1 to 64, got {text!r}")
+    return n
+
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_WORKERS = 0
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """Return the shared pool of `workers` helper threads (made, or remade larger, on demand)."""
+    global _POOL, _POOL_WORKERS
+    with _POOL_LOCK:
+        if _POOL is None or _POOL_WORKERS < workers:
+            _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="aigtool-grid")
+            _POOL_WORKERS = workers
+        return _POOL
 
 
 # ---------------------------------------------------------------- the model
@@ -298,11 +405,13 @@ class Integrator:
 
     name = "aig"
 
-    def __init__(self, gains: GainTable) -> None:
+    def __init__(self, gains: GainTable, threads: int | None = None) -> None:
         self.gains = gains
+        self.threads = grid_threads() if threads is None else grid_threads(str(threads))
         self._touched = np.empty(4096, dtype=np.int64)
         self._new_occ = np.empty(4096, dtype=np.float32)
         self._new_cred = np.empty(4096, dtype=np.float32)
+        self._sc = np.empty(4096 * SC, dtype=np.float64)
 
     def params(self) -> dict[str, Any]:
         """Return the JSON-able parameters: the rules' SHA-256 and the sensor qualities."""
@@ -314,19 +423,61 @@ class Integrator:
         """Return (B, 3) int64 hits, free cells and clipped rays of `batches`, applied in order.
 
         The cells of `blocks` (the map's :class:`~aigtool.grid.blocks.BlockStore`, of
-        ``window.shape``) are updated in place.
+        ``window.shape``) are updated in place. With more than one thread (``threads``), a ray
+        batch of at least :data:`PARALLEL_MIN_RAYS` rays whose gather gives at least
+        :data:`PARALLEL_MIN_CELLS` cells has its compute split over the threads; the bytes are
+        the same (a batch is order-independent inside itself).
         """
         blocks.check(window)
         stats = np.zeros((len(batches), 3), dtype=np.int64)
         if len(batches) == 0:
             return stats
-        b = batches
-        _, self._touched, self._new_occ, self._new_cred = _many_kernel(
-            self.gains.kernel_args, blocks.args(), window.geom(), window.res(),
-            b.is_foot, b.ray_start, b.ray_stop, b.origins_m, b.ends_m, b.soles_m,
-            b.foot_height_m, b.kinds, b.t_ns, b.motion, self._touched, self._new_occ,
-            self._new_cred, stats)
+        st, geom, res = blocks.args(), window.geom(), window.res()
+        big: list[int] = []
+        if self.threads > 1:
+            sizes = np.where(batches.is_foot, 0, batches.ray_stop - batches.ray_start)
+            big = np.flatnonzero(sizes >= PARALLEL_MIN_RAYS).tolist()
+        start = 0
+        for i in [*big, len(batches)]:
+            if i > start:
+                self._many(st, geom, res, batches, start, i, stats)
+            if i < len(batches):
+                self._threaded(st, geom, res, batches, i, stats)
+            start = i + 1
         return stats
+
+    def _many(self, st: tuple[Any, ...], geom: Any, res: Any, b: Batches, i: int, j: int,
+              stats: npt.NDArray[np.int64]) -> None:
+        # Batches i .. j - 1 in one compiled loop (a walk log's many small batches).
+        _, self._touched, self._new_occ, self._new_cred, self._sc = _many_kernel(
+            self.gains.kernel_args, st, geom, res, b.is_foot[i:j], b.ray_start[i:j],
+            b.ray_stop[i:j], b.origins_m, b.ends_m, b.soles_m[i:j], b.foot_height_m[i:j],
+            b.kinds[i:j], b.t_ns[i:j], b.motion[i:j], self._touched, self._new_occ,
+            self._new_cred, self._sc, stats[i:j])
+
+    def _threaded(self, st: tuple[Any, ...], geom: Any, res: Any, b: Batches, i: int,
+                  stats: npt.NDArray[np.int64]) -> None:
+        # Ray batch i: the gather, then its cells' compute in `threads` disjoint ranges (this
+        # thread takes the first), then the write.
+        r0, r1 = int(b.ray_start[i]), int(b.ray_stop[i])
+        n, clipped, self._touched = _gather_kernel(st, geom, res, b.origins_m[r0:r1],
+                                                   b.ends_m[r0:r1], self._touched)
+        if self._new_occ.shape[0] < n:
+            self._new_occ = np.empty(2 * n, dtype=np.float32)
+            self._new_cred = np.empty(2 * n, dtype=np.float32)
+        if self._sc.shape[0] < n * SC:
+            self._sc = np.empty(2 * n * SC, dtype=np.float64)
+        args = (self.gains.kernel_args, st, self._touched)
+        rest = (int(b.kinds[i]), int(b.t_ns[i]), float(b.motion[i]), self._sc, self._new_occ,
+                self._new_cred)
+        parts = min(self.threads, max(1, n // (PARALLEL_MIN_CELLS // 2)))
+        cuts = [n * k // parts for k in range(parts + 1)]
+        futures = [_pool(parts - 1).submit(_compute_kernel, *args, cuts[k], cuts[k + 1], *rest)
+                   for k in range(1, parts)]
+        hits = _compute_kernel(*args, cuts[0], cuts[1], *rest)
+        hits += sum(f.result() for f in futures)
+        _write_kernel(st, self._touched, n, self._new_occ, self._new_cred)
+        stats[i] = (hits, n - hits, clipped)
 
 
 # ---------------------------------------------------------------- thin functions

@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 from aigtool.config import Config
 from aigtool.errors import ConfigError
 from aigtool.grid import fuzzy
+from aigtool.grid.fuzzy import kernel
 from aigtool.rules import DEFAULT_RULES_PATH, load_rules
 
 S = Config().sensors
@@ -380,6 +381,22 @@ def _batch_gains(args, kind, motion, neigh, count, age, sensors):  # type: ignor
     return k_cred, k_in
 
 
+def _many_gains(args, kind, motion, neigh, count, age, sensors):  # type: ignore[no-untyped-def]
+    # The grid's way since k_gains_many: the inputs in rows of a float64 array, gains back.
+    io = np.zeros((len(neigh), 5))
+    io[:, 0], io[:, 1], io[:, 2], io[:, 3] = neigh, count, age, sensors
+    io[1::7] = io[0::7][:len(io[1::7])]  # runs of equal inputs: the memo's case
+    flat = io.reshape(-1)
+    want = [table_args_gains(args, kind, motion, *row[:4]) for row in io]
+    kernel.k_gains_many(args, fuzzy.gains_prep(args, kind, motion), kind, motion, flat, 5, 0,
+                        len(io))
+    return io[:, 0].copy(), io[:, 1].copy(), np.array(want)
+
+
+def table_args_gains(args, kind, motion, neigh, count, age, sensors):  # type: ignore[no-untyped-def]
+    return fuzzy.k_gains(args, kind, motion, neigh, int(count), age, int(sensors))
+
+
 def _batch_equals_k_gains(table: fuzzy.GainTable, seed: int) -> None:
     x = random_inputs(4000, seed)
     x["neigh"][:200] = np.repeat([0.0, 1.0, -0.5, 1.5], 50)  # the edges and beyond (clamped)
@@ -395,6 +412,13 @@ def _batch_equals_k_gains(table: fuzzy.GainTable, seed: int) -> None:
             # bit for bit: the grid's update must not change by a single ulp
             assert got_c.tobytes() == ref_c.tobytes()
             assert got_i.tobytes() == ref_i.tobytes()
+            if motion in (0.0, 0.37):
+                m = 600
+                many_c, many_i, want = _many_gains(table.kernel_args, kind, motion,
+                                                   x["neigh"][:m], x["count"][:m],
+                                                   x["age"][:m], x["sensors"][:m])
+                assert many_c.tobytes() == want[:, 0].tobytes()
+                assert many_i.tobytes() == want[:, 1].tobytes()
 
 
 def test_k_gains_batch_returns_the_bits_of_k_gains(table: fuzzy.GainTable) -> None:

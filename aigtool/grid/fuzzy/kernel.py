@@ -15,7 +15,7 @@ from typing import Any
 import numba
 import numpy as np
 
-__all__ = ["gains_prep", "k_gains", "k_gains_batch"]
+__all__ = ["gains_prep", "k_gains", "k_gains_batch", "k_gains_many"]
 
 # ---------------------------------------------------------------- table layout
 # The int buffer of a GainTable (:mod:`.table`) starts with the table header. Offsets marked
@@ -203,3 +203,79 @@ def k_gains_batch(args: tuple[Any, Any], prep: Any, kind: int, motion: float, ne
     cc = const2 + 2 * s2
     k_in = (fbuf[cc + 1] + ma2 + mb2) / (fbuf[cc] + aa2 + ab2)
     return k_cred, k_in
+
+
+# ---------------------------------------------------------------- many cells at a time
+# The same arithmetic as `k_gains_batch`, for the cells of a batch in one call. An array handed
+# to an inlined helper costs an atomic reference-count increment and decrement per call, and
+# numba's pruning pass leaves them in a loop that branches (the memo below), so the loop reads
+# the table itself and its inlined helpers take scalars only (docs/performance.md, "Grid
+# insertion vs OctoMap").
+
+
+@numba.njit(inline="always")
+def _knot(n: int, lo: float, scale: float, x: float) -> tuple[int, float]:
+    # (i, w): the knot interval of x on n uniform knots and the weight inside it, as `_lerp`.
+    u = (x - lo) * scale
+    if u != u:  # NaN
+        u = 0.0
+    u = min(max(u, 0.0), n - 1.0)
+    i = min(int(u), n - 2)
+    return i, u - i
+
+
+@numba.njit(nogil=True)
+def k_gains_many(args: tuple[Any, Any], prep: Any, kind: int, motion: float, io: Any,
+                 stride: int, j0: int, j1: int) -> None:
+    """Return None after replacing the gains' inputs of rows `j0` .. `j1` - 1 of `io` by gains.
+
+    Row j of the float64 array `io` starts at ``j * stride`` and holds (neigh, count, age_ms,
+    n_sensors); its first two values become (k_cred, k_in), the bits of :func:`k_gains`
+    ``(args, kind, motion, neigh, int(count), age_ms, int(n_sensors))``. `prep` is
+    :func:`gains_prep` ``(args, kind, motion)``. A row whose inputs equal the previous row's
+    (bit for bit; consecutive cells of a ray often have them) reuses its gains.
+    """
+    fbuf, ibuf = args
+    pre, ints, floats = prep
+    (separable, n_count, n_srows, cred_row, gain_row, vb1, nb1, va2, na2, vb2, nb2,
+     const2) = ints
+    lo_b1, sc_b1, lo_a2, sc_a2, lo_b2, sc_b2 = floats
+    last_neigh, last_count, last_age, last_ns = -1.0, np.int64(-1), -1.0, np.int64(-1)
+    k_cred, k_in = 0.0, 0.0
+    for j in range(j0, j1):
+        r = j * stride
+        neigh = io[r]
+        count = np.int64(io[r + 1])
+        age_ms = io[r + 2]
+        n_sensors = np.int64(io[r + 3])
+        if not (neigh == last_neigh and count == last_count and age_ms == last_age
+                and n_sensors == last_ns):
+            last_neigh, last_count, last_age, last_ns = neigh, count, age_ms, n_sensors
+            if separable == 0:
+                k_cred, k_in = k_gains(args, kind, motion, neigh, count, age_ms, n_sensors)
+            else:
+                c = min(max(count, 0), n_count - 1)
+                s = min(max(n_sensors, 0), n_srows - 1)
+                s1 = ibuf[cred_row + c]
+                s2 = ibuf[gain_row + c * n_srows + s]
+                # _lerp of stage 1's second axis at neigh, then stage 2's two axes
+                i, w = _knot(nb1, lo_b1, sc_b1, neigh)
+                v = vb1 + 2 * s1 * nb1 + i
+                a0 = fbuf[v]
+                m0 = fbuf[v + nb1]
+                ab, mb = a0 + w * (fbuf[v + 1] - a0), m0 + w * (fbuf[v + nb1 + 1] - m0)
+                k_cred = (pre[2 * s1] + mb) / (pre[2 * s1 + 1] + ab)
+                i, w = _knot(na2, lo_a2, sc_a2, k_cred)
+                v = va2 + 2 * s2 * na2 + i
+                a0 = fbuf[v]
+                m0 = fbuf[v + na2]
+                aa2, ma2 = a0 + w * (fbuf[v + 1] - a0), m0 + w * (fbuf[v + na2 + 1] - m0)
+                i, w = _knot(nb2, lo_b2, sc_b2, age_ms)
+                v = vb2 + 2 * s2 * nb2 + i
+                a0 = fbuf[v]
+                m0 = fbuf[v + nb2]
+                ab2, mb2 = a0 + w * (fbuf[v + 1] - a0), m0 + w * (fbuf[v + nb2 + 1] - m0)
+                cc = const2 + 2 * s2
+                k_in = (fbuf[cc + 1] + ma2 + mb2) / (fbuf[cc] + aa2 + ab2)
+        io[r] = k_cred
+        io[r + 1] = k_in
