@@ -26,7 +26,10 @@ table and the blocks in use per observed cell).
 Usage::
 
     python bench/grid_vs_octomap.py [--scene long|pitched|all] [--scans 200] [--rays 1000]
-                                    [--repeats 3] [--no-write]
+                                    [--repeats 3] [--threads N] [--no-baselines] [--no-write]
+
+With ``--threads`` above 1 (the default on a machine of two CPUs or more) the AIG rows are also
+run on that many threads, rated by wall-clock time against OctoMap's wall clock.
 
 Prints the figures and rewrites the section "## Grid insertion vs OctoMap" of
 docs/performance.md (other sections are kept).
@@ -55,7 +58,7 @@ from common import machine, write_section  # noqa: E402
 from aigtool.config import Config  # noqa: E402
 from aigtool.grid import fuzzy  # noqa: E402
 from aigtool.grid.basemap import BaseMap  # noqa: E402
-from aigtool.grid.integrate import Integrator, integrate_rays  # noqa: E402
+from aigtool.grid.integrate import Integrator, grid_threads, integrate_rays  # noqa: E402
 from aigtool.grid.models import BASELINES, make_baseline  # noqa: E402
 
 SECTION = "## Grid insertion vs OctoMap"
@@ -186,15 +189,16 @@ def gains_for(cfg: Config) -> fuzzy.GainTable:
 
 def run_aig(cfg: Config, gains: fuzzy.GainTable, resolution_z_m: float,
             origins: list[np.ndarray], ends: list[np.ndarray], repeats: int,
-            make_model: Any = None) -> dict[str, Any]:
+            make_model: Any = None, threads: int = 1) -> dict[str, Any]:
     """Insert every scan into a fresh base map; return the best of `repeats` runs.
 
-    `make_model` makes the cell model (default the AIG, ``Integrator(gains)``; a baseline of
-    ``aigtool.grid.models`` for its row).
+    `make_model` makes the cell model (default the AIG, ``Integrator(gains, threads)``; a
+    baseline of ``aigtool.grid.models`` for its row). Rates of process CPU time and, for
+    threads, of wall-clock time (``rays_per_s_wall``).
     """
     if make_model is None:
         def make_model() -> Any:
-            return Integrator(gains)
+            return Integrator(gains, threads=threads)
     grid = dataclasses.replace(cfg.grid, resolution_z_m=resolution_z_m)
     # Warm-up on a throw-away map: loads or compiles every kernel used below.
     model = make_model()
@@ -207,25 +211,29 @@ def run_aig(cfg: Config, gains: fuzzy.GainTable, resolution_z_m: float,
     for _ in range(repeats):
         bmap = BaseMap(grid, center_m=origins[0])
         model = make_model()
-        t_ins = t_move = 0.0
+        t_ins = t_move = t_wall = 0.0
         cells = 0
         for k, (o, e) in enumerate(zip(origins, ends, strict=True)):
             t0 = time.process_time()
             bmap.move_to(o)
             t1 = time.process_time()
+            w1 = time.perf_counter()
             st = integrate_rays(bmap, model, o, e, kind=fuzzy.SENSOR_SCANNER,
                                 t_ns=(k + 1) * 100_000_000, motion=0.2)
+            t_wall += time.perf_counter() - w1
             t2 = time.process_time()
             t_move += t1 - t0
             t_ins += t2 - t1
             cells += st.cells_updated
         n_rays = sum(len(e) for e in ends)
         run = {"rays_per_s": n_rays / t_ins, "rays_per_s_with_scroll": n_rays / (t_ins + t_move),
+               "rays_per_s_wall": n_rays / t_wall,
                "insert_s": t_ins, "move_s": t_move, "cells_per_scan": cells / len(ends),
                "shape": bmap.shape, "cell_bytes": bmap.cell_nbytes(),
                "observed": bmap.blocks.observed_cells(), "blocks": bmap.blocks.blocks_in_use,
-               "block": bmap.blocks.block}
-        if not best or run["rays_per_s"] > best["rays_per_s"]:
+               "block": bmap.blocks.block, "threads": threads}
+        key = "rays_per_s" if threads == 1 else "rays_per_s_wall"
+        if not best or run[key] > best[key]:
             best = run
     return best
 
@@ -240,15 +248,17 @@ def run_octomap(origins: list[np.ndarray], ends: list[np.ndarray], repeats: int
     best: dict[str, Any] = {}
     for _ in range(repeats):
         tree = pyoctomap.OcTree(0.05)
+        w0 = time.perf_counter()
         t0 = time.process_time()
         for o, e in zip(origins, ends, strict=True):
             tree.insertPointCloud(e, o, max_range=-1.0, lazy_eval=True)
         t1 = time.process_time()
         tree.updateInnerOccupancy()
         t2 = time.process_time()
+        w2 = time.perf_counter()
         n_rays = sum(len(e) for e in ends)
         run = {"rays_per_s": n_rays / (t2 - t0), "insert_s": t1 - t0, "inner_s": t2 - t1,
-               "leaves": tree.getNumLeafNodes()}
+               "leaves": tree.getNumLeafNodes(), "rays_per_s_wall": n_rays / (w2 - w0)}
         if not best or run["rays_per_s"] > best["rays_per_s"]:
             best = run
     return best
@@ -316,6 +326,9 @@ def run_scene(name: str, cfg: Config, gains: fuzzy.GainTable, ns: argparse.Names
     out["octo"] = run_octomap(origins, ends, ns.repeats)
     out["aig5"] = run_aig(cfg, gains, 0.05, origins, ends, ns.repeats)
     out["aig1"] = run_aig(cfg, gains, 0.01, origins, ends, ns.repeats)
+    if ns.threads > 1:
+        out["aig5_t"] = run_aig(cfg, gains, 0.05, origins, ends, ns.repeats, threads=ns.threads)
+        out["aig1_t"] = run_aig(cfg, gains, 0.01, origins, ends, ns.repeats, threads=ns.threads)
     out["baselines"] = {} if not baselines else {
         b: run_aig(cfg, gains, 0.05, origins, ends, ns.repeats, lambda b=b: make_baseline(b))
         for b in BASELINES}
@@ -337,6 +350,15 @@ def scene_rows(sc: dict[str, Any]) -> list[str]:
         f"| {name} | (c) AIG | 5 x 5 x 1 cm {aig1['shape']} | {aig1['rays_per_s']:,.0f} | "
         f"{aig1['rays_per_s'] / octo['rays_per_s']:.2f} | {aig1['cells_per_scan']:,.0f} cells "
         f"updated per scan; with scrolling {aig1['rays_per_s_with_scroll']:,.0f} rays/s |"]
+    for key, label, cells in (("aig5_t", "(b')", "5 cm cubes"), ("aig1_t", "(c')", "5 x 5 x 1 cm")):
+        if key in sc:
+            r = sc[key]
+            rows.append(
+                f"| {name} | {label} AIG, {r['threads']} threads, wall clock | {cells} | "
+                f"{r['rays_per_s_wall']:,.0f} | "
+                f"{r['rays_per_s_wall'] / octo['rays_per_s_wall']:.2f} | against OctoMap's "
+                f"wall-clock {octo['rays_per_s_wall']:,.0f} rays/s; one thread, wall clock: "
+                f"{sc[key[:-2]]['rays_per_s_wall']:,.0f} |")
     for i, (b, r) in enumerate(sc["baselines"].items()):
         rows.append(f"| {name} | ({chr(ord('d') + i)}) `{b}` baseline | 5 cm cubes | "
                     f"{r['rays_per_s']:,.0f} | {r['rays_per_s'] / octo['rays_per_s']:.2f} | "
@@ -354,6 +376,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="runs per map; the best counts")
     ap.add_argument("--no-baselines", action="store_true", help="skip the baseline models' rows")
     ap.add_argument("--no-write", action="store_true", help="only print")
+    ap.add_argument("--threads", type=int, default=grid_threads(),
+                    help="also run the AIG on this many threads (wall clock; default "
+                         "$AIGTOOL_GRID_THREADS or 2 on a machine of 2 CPUs or more)")
     ap.add_argument("--models-only", action="store_true",
                     help="only the cell models on the same rays (no OctoMap, no memory; "
                          "prints rays/s relative to the AIG, writes nothing)")
@@ -381,9 +406,12 @@ def main() -> None:
         f"{PITCHED_STEP_M * 100:.1f} cm per scan. Ray lengths p5-p95: "
         + "; ".join(f"{sc['name']} {sc['p5_p95_m'][0]:.2f}-{sc['p5_p95_m'][1]:.2f} m"
                     for sc in scenes) + ". AIG: full update (fuzzy gains from the shipped "
-        f"rules, eq. 3 neighbourhood, meta), single thread, numba kernels warmed up. Rates are "
-        f"rays per second of process CPU time (the machine is shared), best of {ns.repeats} "
-        f"runs.", "",
+        f"rules, eq. 3 neighbourhood, meta), numba kernels warmed up. Rates are rays per second "
+        f"of process CPU time (the machine is shared), best of {ns.repeats} runs; (a)-(c) on "
+        f"one thread" + ("" if ns.threads == 1 else f"; (b'), (c') on {ns.threads} threads "
+                         f"(AIGTOOL_GRID_THREADS), rays per second of wall-clock time against "
+                         f"OctoMap's wall clock, which counts only when no other work shares "
+                         f"the CPUs") + ".", "",
         "| scene | map | cells | rays/s | vs OctoMap | notes |",
         "|---|---|---|---|---|---|",
         *(row for sc in scenes for row in scene_rows(sc)), ""]

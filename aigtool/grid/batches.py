@@ -58,6 +58,11 @@ def _check_common(kind: int, t_ns: int, motion: float) -> tuple[int, int, float]
     return int(kind), int(t_ns), motion_f
 
 
+def _within(a: npt.NDArray[np.float64]) -> bool:
+    """Return whether every value of `a` is finite and within +-MAX_COORD_M (False on NaN)."""
+    return bool(a.max() <= MAX_COORD_M and a.min() >= -MAX_COORD_M)
+
+
 @dataclass(frozen=True, eq=False)
 class Batches:
     """A sequence of B measurement batches, in order, as validated contiguous arrays.
@@ -184,16 +189,19 @@ class Batches:
         kind_i, t_i, motion_f = _check_common(kind, t_ns, motion)
         origins = np.ascontiguousarray(origins_m, dtype=np.float64)
         ends = np.ascontiguousarray(ends_m, dtype=np.float64)
-        if origins.ndim == 1 and origins.shape == (3,):
-            origins = np.broadcast_to(origins, ends.shape).copy() if ends.ndim == 2 else origins
+        shared = origins.ndim == 1 and origins.shape == (3,) and ends.ndim == 2
+        if shared:
+            one = origins
+            origins = np.empty(ends.shape, dtype=np.float64)
+            origins[...] = one
         if origins.ndim != 2 or origins.shape[1:] != (3,) or ends.shape != origins.shape:
             raise ValueError(f"origins_m and ends_m must both have shape (N, 3), got "
                              f"{origins.shape} and {ends.shape}")
-        # One pass per array on the common path: the maximum of |x| is NaN when any x is NaN,
-        # so `<=` fails for NaN, infinities and coordinates beyond the limit alike; only then
-        # is the cause looked for. (This constructor is the per-scan cost of a small batch.)
-        if origins.size and not (np.abs(origins).max() <= MAX_COORD_M
-                                 and np.abs(ends).max() <= MAX_COORD_M):
+        # Few passes on the common path: the maximum and minimum are NaN when any x is NaN, so
+        # the comparisons fail for NaN, infinities and coordinates beyond the limit alike; only
+        # then is the cause looked for. A shared origin is checked once, not per ray. (This
+        # constructor is the per-scan cost of a small batch.)
+        if origins.size and not (_within(one if shared else origins) and _within(ends)):
             if not (np.isfinite(origins).all() and np.isfinite(ends).all()):
                 raise ValueError("origins_m and ends_m must be finite")
             raise ValueError(f"origins_m and ends_m must lie within +-{MAX_COORD_M:g} m")

@@ -11,11 +11,13 @@ order-independent inside itself:
    a list; a per-cell mark byte holds its observation (1 = free, 3 = hit), so a hit wins over a
    pass-through whatever the ray order;
 2. **compute**: for every listed cell, from the occ and cred of the grid before the batch, the
-   neighbourhood term of eq. 3 (:func:`eq3_neighbourhood`) over the six face neighbours inside
-   the window, the meta inputs, the fuzzy gains (:func:`aigtool.grid.fuzzy.k_gains`) and the
-   new occ, cred of eq. 1-2 (:func:`eq1_2_update`; float64 arithmetic, stored float32); the
-   meta (count + 1 saturating, t_last = t_ns, mask |= 1 << kind) and the mark byte are written
-   right away, as no other cell's update reads them;
+   neighbourhood term of eq. 3 over the six face neighbours inside the window and the meta
+   inputs (:func:`_inputs`), the fuzzy gains (:func:`aigtool.grid.fuzzy.k_gains_many`, the bits
+   of :func:`~aigtool.grid.fuzzy.k_gains`) and the new occ, cred of eq. 1-2
+   (:func:`eq1_2_update`; float64 arithmetic, stored float32); the meta (count + 1 saturating,
+   t_last = t_ns, mask |= 1 << kind) and the mark byte are written right away, as no other
+   cell's update reads them. Disjoint ranges of the list may be computed on different threads
+   (:class:`Integrator`, ``threads``);
 3. **write**: the new occ and cred.
 
 :mod:`aigtool.grid.reference` computes the same update cell by cell in plain Python; the tests
@@ -23,7 +25,7 @@ compare the two. The thin functions :func:`integrate_rays`, :func:`integrate_foo
 :func:`integrate_batches` validate their arguments into :class:`~.batches.Batches` and hand them
 to any cell-update model.
 
-The kernels call :func:`aigtool.grid.fuzzy.k_gains_batch` directly (a gain function passed as a
+The kernels call :func:`aigtool.grid.fuzzy.k_gains_many` directly (a gain function passed as a
 value would make numba refuse to cache them); everything the gains depend on comes in through
 ``GainTable.kernel_args``. Their numba cache entries carry a digest of the code of the modules
 they inline (the fuzzy kernel, ``raycast``), so editing those recompiles them
@@ -357,17 +359,20 @@ def grid_threads(value: str | None = None) -> int:
 
 
 _POOL: ThreadPoolExecutor | None = None
-_POOL_WORKERS = 0
+_POOL_KEY = (0, 0)  # (workers, process id) of _POOL
 _POOL_LOCK = threading.Lock()
 
 
 def _pool(workers: int) -> ThreadPoolExecutor:
-    """Return the shared pool of `workers` helper threads (made, or remade larger, on demand)."""
-    global _POOL, _POOL_WORKERS
+    """Return the shared pool of `workers` helper threads (made, or remade larger, on demand).
+
+    A forked child makes its own: the parent's threads do not exist in it.
+    """
+    global _POOL, _POOL_KEY
     with _POOL_LOCK:
-        if _POOL is None or _POOL_WORKERS < workers:
+        if _POOL is None or _POOL_KEY[0] < workers or _POOL_KEY[1] != os.getpid():
             _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="aigtool-grid")
-            _POOL_WORKERS = workers
+            _POOL_KEY = (workers, os.getpid())
         return _POOL
 
 

@@ -54,6 +54,8 @@ def grow(buf: Any, need: int) -> Any:
 CODE_SHIFT = 48
 FLAT_MASK = (1 << 48) - 1
 
+RAY_CHUNK = 64  # rays walked between two checks of the touched list's room (gather_rays)
+
 
 @numba.njit(inline="always")
 def _face_bits(s, m, first, last):  # type: ignore[no-untyped-def]
@@ -100,8 +102,10 @@ def _code_tables(geom, bgeom):  # type: ignore[no-untyped-def]
                                           (2, 16, 32, 1024, 2048)):
         o, size, m = geom[a], geom[3 + a], (1 << bgeom[a]) - 1
         t = np.zeros(size, dtype=np.int64)
+        s = o % size  # the slot of window position i, (o + i) % size, kept without a division
         for i in range(size):
-            c = _face_bits((o + i) % size, m, first, last)
+            c = _face_bits(s, m, first, last)
+            s = 0 if s == size - 1 else s + 1
             if i != 0:
                 c |= has_lo
             if i != size - 1:
@@ -161,13 +165,52 @@ def _locate(table, bgeom, sx, sy, sz):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(inline="always")
-def _cell_in(x, y, z, rx, ry, rz, geom):  # type: ignore[no-untyped-def]
-    """Return the cell (cx, cy, cz) of a point and whether it lies inside the window `geom`."""
+def _cell_in(x, y, z, rx, ry, rz, ox, oy, oz, nx, ny, nz):  # type: ignore[no-untyped-def]
+    """Return the cell (cx, cy, cz) of a point and whether it lies inside the window.
+
+    Scalars only: an array handed to an inlined helper costs two atomic reference-count
+    operations per call (see :func:`gather_rays`).
+    """
     cx = int(math.floor(x / rx))
     cy = int(math.floor(y / ry))
     cz = int(math.floor(z / rz))
-    return cx, cy, cz, ((geom[0] <= cx < geom[0] + geom[3]) and (geom[1] <= cy < geom[1] + geom[4])
-                        and (geom[2] <= cz < geom[2] + geom[5]))
+    return cx, cy, cz, ((ox <= cx < ox + nx) and (oy <= cy < oy + ny) and (oz <= cz < oz + nz))
+
+
+@numba.njit(inline="always")
+def _slot(i, s0, size):  # type: ignore[no-untyped-def]
+    """Return the ring slot of window position `i` in [0, size), the first one in slot `s0`."""
+    s = i + s0
+    return s - size if s >= size else s
+
+
+@numba.njit(inline="always")
+def _enter(px, py, pz, dx, dy, dz, ex, ey, ez, rx, ry, rz,  # type: ignore[no-untyped-def]
+           ox, oy, oz, nx, ny, nz):
+    """Return (walk, cx, cy, cz, origin_in, has_hit): where the ray p + t d enters the window.
+
+    `walk` is False for a ray that gives no observation (it misses the window, or leaves the
+    origin's cell only outside it); (cx, cy, cz) is the origin's cell when `origin_in`, else
+    the cell where the clipped segment starts. Scalars only (see :func:`_cell_in`).
+    """
+    # Slab clipping of the segment p + t d, t in [0, 1], against the window box.
+    t0, t1, outside = _slab(px, dx, ox * rx, (ox + nx) * rx, 0.0, 1.0, False)
+    t0, t1, outside = _slab(py, dy, oy * ry, (oy + ny) * ry, t0, t1, outside)
+    t0, t1, outside = _slab(pz, dz, oz * rz, (oz + nz) * rz, t0, t1, outside)
+    # The end cell decides whether there is a hit; computed like every other cell index.
+    _, _, _, has_hit = _cell_in(ex, ey, ez, rx, ry, rz, ox, oy, oz, nx, ny, nz)
+    cx, cy, cz, origin_in = _cell_in(px, py, pz, rx, ry, rz, ox, oy, oz, nx, ny, nz)
+    if outside or t0 > t1 or (t0 == t1 and not has_hit):
+        if not has_hit:
+            return False, cx, cy, cz, origin_in, has_hit
+        # Only rounding puts an end cell in a box the segment misses: walk from that cell.
+        t0 = 1.0
+    if not origin_in:
+        # Enter at the clipped start; rounding at the boundary may land one cell outside.
+        cx = min(max(int(math.floor((px + t0 * dx) / rx)), ox), ox + nx - 1)
+        cy = min(max(int(math.floor((py + t0 * dy) / ry)), oy), oy + ny - 1)
+        cz = min(max(int(math.floor((pz + t0 * dz) / rz)), oz), oz + nz - 1)
+    return True, cx, cy, cz, origin_in, has_hit
 
 
 @numba.njit
@@ -217,94 +260,85 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
     ly, lz = bgeom[1], bgeom[2]
     mx, my, mz = (1 << bgeom[0]) - 1, (1 << ly) - 1, (1 << lz) - 1
     xs, ys = np.int64(1) << (ly + lz), np.int64(1) << lz  # strides of x and y inside a block
-    lo_x, lo_y, lo_z = ox * rx, oy * ry, oz * rz
-    hi_x, hi_y, hi_z = (ox + nx) * rx, (oy + ny) * ry, (oz + nz) * rz
     max_cells = nx + ny + nz  # a DDA inside the box visits fewer cells than this
     xcode, ycode, zcode = _code_tables(geom, bgeom)
+    sox, soy, soz = ox % nx, oy % ny, oz % nz  # the slots of the window's first cells
     n_clipped = 0
-    for i in range(origins.shape[0]):
-        px, py, pz = origins[i, 0], origins[i, 1], origins[i, 2]
-        dx, dy, dz = ends[i, 0] - px, ends[i, 1] - py, ends[i, 2] - pz
-        # Slab clipping of the segment p + t d, t in [0, 1], against the window box.
-        t0, t1, outside = _slab(px, dx, lo_x, hi_x, 0.0, 1.0, False)
-        t0, t1, outside = _slab(py, dy, lo_y, hi_y, t0, t1, outside)
-        t0, t1, outside = _slab(pz, dz, lo_z, hi_z, t0, t1, outside)
-        # The end cell decides whether there is a hit; computed like every other cell index.
-        _, _, _, has_hit = _cell_in(ends[i, 0], ends[i, 1], ends[i, 2], rx, ry, rz, geom)
-        cx, cy, cz, origin_in = _cell_in(px, py, pz, rx, ry, rz, geom)
-        if not (origin_in and has_hit):
-            n_clipped += 1
-        if outside or t0 > t1 or (t0 == t1 and not has_hit):
-            if not has_hit:
+    # `touched` grows once per chunk of rays (per ray, it costs atomic reference counts).
+    for c0 in range(0, origins.shape[0], RAY_CHUNK):
+        c1 = min(c0 + RAY_CHUNK, origins.shape[0])
+        if n + (c1 - c0) * max_cells > touched.shape[0]:
+            touched = grow(touched, n + (c1 - c0) * max_cells)
+        for i in range(c0, c1):
+            px, py, pz = origins[i, 0], origins[i, 1], origins[i, 2]
+            dx, dy, dz = ends[i, 0] - px, ends[i, 1] - py, ends[i, 2] - pz
+            walk, cx, cy, cz, origin_in, has_hit = _enter(
+                px, py, pz, dx, dy, dz, ends[i, 0], ends[i, 1], ends[i, 2], rx, ry, rz, ox, oy, oz,
+                nx, ny, nz)
+            if not (origin_in and has_hit):
+                n_clipped += 1
+            if not walk:
                 continue
-            # Only rounding puts an end cell in a box the segment misses: walk from that cell.
-            t0 = 1.0
-        if not origin_in:
-            # Enter at the clipped start; rounding at the boundary may land one cell outside.
-            cx = min(max(int(math.floor((px + t0 * dx) / rx)), ox), ox + nx - 1)
-            cy = min(max(int(math.floor((py + t0 * dy) / ry)), oy), oy + ny - 1)
-            cz = min(max(int(math.floor((pz + t0 * dz) / rz)), oz), oz + nz - 1)
-        if n + max_cells > touched.shape[0]:
-            touched = grow(touched, n + max_cells)
-        # Per-axis DDA state; parameters t stay those of the unclipped segment.
-        stx, tmx, tdx = _dda_axis(cx, rx, px, dx)
-        sty, tmy, tdy = _dda_axis(cy, ry, py, dy)
-        stz, tmz, tdz = _dda_axis(cz, rz, pz, dz)
-        sx, sy, sz = cx % nx, cy % ny, cz % nz
-        t, p, f = _locate(table, bgeom, sx, sy, sz)
-        skip = origin_in  # the origin's own cell gets no free observation
-        left = False
-        while True:
-            # Next boundary: the axis the ray crosses first (ties: x, then y, then z).
-            if tmx <= tmy and tmx <= tmz:
-                tnext, axis = tmx, 0
-            elif tmy <= tmz:
-                tnext, axis = tmy, 1
-            else:
-                tnext, axis = tmz, 2
-            if tnext > 1.0:
-                break  # the current cell holds the end point
-            if skip:
-                skip = False
-            else:
-                if p == 0:  # a block never touched: allocated at its first record
+            # Per-axis DDA state; parameters t stay those of the unclipped segment.
+            stx, tmx, tdx = _dda_axis(cx, rx, px, dx)
+            sty, tmy, tdy = _dda_axis(cy, ry, py, dy)
+            stz, tmz, tdz = _dda_axis(cz, rz, pz, dz)
+            # The slots cx % nx, ...: cx lies in the window here, so one wrap, not a division.
+            sx, sy, sz = _slot(cx - ox, sox, nx), _slot(cy - oy, soy, ny), _slot(cz - oz, soz, nz)
+            t, p, f = _locate(table, bgeom, sx, sy, sz)
+            skip = origin_in  # the origin's own cell gets no free observation
+            left = False
+            while True:
+                # Next boundary: the axis the ray crosses first (ties: x, then y, then z).
+                if tmx <= tmy and tmx <= tmz:
+                    tnext, axis = tmx, 0
+                elif tmy <= tmz:
+                    tnext, axis = tmy, 1
+                else:
+                    tnext, axis = tmz, 2
+                if tnext > 1.0:
+                    break  # the current cell holds the end point
+                if skip:
+                    skip = False
+                else:
+                    if p == 0:  # a block never touched: allocated at its first record
+                        p, f = _first_touch(st, t, f)
+                    n = _append(mark, touched, n, f,
+                                xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz], 1)
+                if axis == 0:
+                    cx += stx
+                    if cx < ox or cx >= ox + nx:
+                        left = True
+                        break
+                    tmx += tdx
+                    sx, crossed = _ring_step(sx, stx, nx, mx)
+                    step = stx * xs
+                elif axis == 1:
+                    cy += sty
+                    if cy < oy or cy >= oy + ny:
+                        left = True
+                        break
+                    tmy += tdy
+                    sy, crossed = _ring_step(sy, sty, ny, my)
+                    step = sty * ys
+                else:
+                    cz += stz
+                    if cz < oz or cz >= oz + nz:
+                        left = True
+                        break
+                    tmz += tdz
+                    sz, crossed = _ring_step(sz, stz, nz, mz)
+                    step = np.int64(stz)
+                if crossed:
+                    t, p, f = _locate(table, bgeom, sx, sy, sz)
+                else:
+                    f += step
+            if not left and (has_hit or not skip):
+                # The end cell: the hit (wins over a pass-through), or free if rounding put it out.
+                if p == 0:
                     p, f = _first_touch(st, t, f)
-                n = _append(mark, touched, n, f,
-                            xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz], 1)
-            if axis == 0:
-                cx += stx
-                if cx < ox or cx >= ox + nx:
-                    left = True
-                    break
-                tmx += tdx
-                sx, crossed = _ring_step(sx, stx, nx, mx)
-                step = stx * xs
-            elif axis == 1:
-                cy += sty
-                if cy < oy or cy >= oy + ny:
-                    left = True
-                    break
-                tmy += tdy
-                sy, crossed = _ring_step(sy, sty, ny, my)
-                step = sty * ys
-            else:
-                cz += stz
-                if cz < oz or cz >= oz + nz:
-                    left = True
-                    break
-                tmz += tdz
-                sz, crossed = _ring_step(sz, stz, nz, mz)
-                step = np.int64(stz)
-            if crossed:
-                t, p, f = _locate(table, bgeom, sx, sy, sz)
-            else:
-                f += step
-        if not left and (has_hit or not skip):
-            # The end cell: the hit (wins over a pass-through), or free if rounding put it out.
-            if p == 0:
-                p, f = _first_touch(st, t, f)
-            n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
-                        3 if has_hit else 1)
+                n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
+                            3 if has_hit else 1)
     return n, n_clipped, touched
 
 
