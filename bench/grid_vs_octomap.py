@@ -28,8 +28,8 @@ Usage::
     python bench/grid_vs_octomap.py [--scene long|pitched|all] [--scans 200] [--rays 1000]
                                     [--repeats 3] [--threads N] [--no-baselines] [--no-write]
 
-With ``--threads`` above 1 (the default on a machine of two CPUs or more) the AIG rows are also
-run on that many threads, rated by wall-clock time against OctoMap's wall clock.
+With ``--threads`` above 1 (default 2) the AIG rows are also run on that many threads, rated by
+wall-clock time against OctoMap's wall clock.
 
 Prints the figures and rewrites the section "## Grid insertion vs OctoMap" of
 docs/performance.md (other sections are kept).
@@ -58,7 +58,7 @@ from common import machine, write_section  # noqa: E402
 from aigtool.config import Config  # noqa: E402
 from aigtool.grid import fuzzy  # noqa: E402
 from aigtool.grid.basemap import BaseMap  # noqa: E402
-from aigtool.grid.integrate import Integrator, grid_threads, integrate_rays  # noqa: E402
+from aigtool.grid.integrate import Integrator, integrate_rays  # noqa: E402
 from aigtool.grid.models import BASELINES, make_baseline  # noqa: E402
 
 SECTION = "## Grid insertion vs OctoMap"
@@ -376,9 +376,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="runs per map; the best counts")
     ap.add_argument("--no-baselines", action="store_true", help="skip the baseline models' rows")
     ap.add_argument("--no-write", action="store_true", help="only print")
-    ap.add_argument("--threads", type=int, default=grid_threads(),
-                    help="also run the AIG on this many threads (wall clock; default "
-                         "$AIGTOOL_GRID_THREADS or 2 on a machine of 2 CPUs or more)")
+    ap.add_argument("--threads", type=int, default=2,
+                    help="also run the AIG on this many threads (wall clock; 1: not)")
     ap.add_argument("--models-only", action="store_true",
                     help="only the cell models on the same rays (no OctoMap, no memory; "
                          "prints rays/s relative to the AIG, writes nothing)")
@@ -425,13 +424,15 @@ def main() -> None:
             f"Scene `{sc['name']}`: target (b) >= 8x OctoMap "
             f"{'met' if r5 >= 8 else 'NOT met'} ({r5:.2f}x); (c) >= 3x "
             f"{'met' if r1 >= 3 else 'NOT met'} ({r1:.2f}x). Per scan (b) takes "
-            f"{scan_ms:.2f} ms, of which the gains (`k_gains_batch`, {kgb_ns:.0f} ns per call "
-            f"on random inputs) are at most {kg_ms:.2f} ms "
+            f"{scan_ms:.2f} ms, of which the gains (`k_gains_many`, the arithmetic of "
+            f"`k_gains_batch`: {kgb_ns:.0f} ns per call on random inputs) are at most "
+            f"{kg_ms:.2f} ms "
             f"({sc['aig5']['cells_per_scan']:,.0f} cells, before the memo of equal inputs); "
             f"8x OctoMap means {t8_ms:.2f} ms per scan.", ""]
     lines += [
         f"The gain lookup: `k_gains` alone {kg_ns:.1f} ns per call, `k_gains_batch` with the "
-        f"batch's constants from `gains_prep` (what the update calls; the same bits) "
+        f"batch's constants from `gains_prep` (the arithmetic `k_gains_many` does for the "
+        f"update; the same bits) "
         f"{kgb_ns:.1f} ns, random inputs, best of 3, alternating.", ""]
     lines += [
         "Memory of the AIG's base map at the end of each scene (blocks allocated on first "

@@ -338,8 +338,10 @@ costs tens of microseconds, about what 500 cells of compute take."""
 def grid_threads(value: str | None = None) -> int:
     """Return the thread count of the grid's update from `value` or :data:`THREADS_ENV`.
 
-    Unset or empty: 2 when the process may run on at least two CPUs, else 1. The output is the
-    same bytes whatever the count (docs/grid.md, "Measurement batches").
+    Unset or empty: 1. Two threads need a free core to pay: on a loaded machine the hand-off
+    waits for the scheduler and the wall-clock time grew (docs/performance.md, "Grid insertion
+    vs OctoMap"). The output is the same bytes whatever the count (docs/grid.md, "Measurement
+    batches").
 
     Raises
     ------
@@ -348,7 +350,7 @@ def grid_threads(value: str | None = None) -> int:
     """
     text = os.environ.get(THREADS_ENV, "") if value is None else value
     if not text.strip():
-        return 2 if len(os.sched_getaffinity(0)) >= 2 else 1
+        return 1
     try:
         n = int(text)
     except ValueError:

@@ -107,7 +107,7 @@ def test_the_thread_count_comes_from_the_environment(monkeypatch: pytest.MonkeyP
     monkeypatch.setenv(integrate.THREADS_ENV, " 3 ")
     assert grid_threads() == 3
     monkeypatch.delenv(integrate.THREADS_ENV)
-    assert grid_threads() == (2 if len(__import__("os").sched_getaffinity(0)) >= 2 else 1)
+    assert grid_threads() == 1
     for bad in ("0", "two", "65"):
         with pytest.raises(ValueError, match=f"^{integrate.THREADS_ENV} must be an integer "
                                              f"from 1 to 64, got '{bad}'$"):
