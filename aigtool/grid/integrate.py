@@ -35,10 +35,7 @@ they inline (the fuzzy kernel, ``raycast``), so editing those recompiles them
 from __future__ import annotations
 
 import hashlib
-import os
-import threading
 import types
-from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
 import numba
@@ -51,6 +48,7 @@ from aigtool.grid.cells import SENSOR_FOOT, Window
 from aigtool.grid.fuzzy import kernel as fuzzy_kernel
 from aigtool.grid.fuzzy.kernel import gains_prep, k_gains_many
 from aigtool.grid.raycast import CODE_SHIFT, FLAT_MASK, gather_foot, gather_rays, grow
+from aigtool.grid.threads import THREADS_ENV, grid_threads, pool
 
 if TYPE_CHECKING:  # pragma: no cover
     from aigtool.grid.basemap import BaseMap
@@ -58,8 +56,9 @@ if TYPE_CHECKING:  # pragma: no cover
     from aigtool.grid.fuzzy.table import GainTable
     from aigtool.grid.model import CellModel
 
-__all__ = ["AGE_NEVER_MS", "BatchStats", "Integrator", "eq1_2_update", "integrate_batches",
-           "integrate_foot", "integrate_rays"]
+__all__ = ["AGE_NEVER_MS", "PARALLEL_MIN_CELLS", "PARALLEL_MIN_RAYS", "THREADS_ENV", "BatchStats",
+           "Integrator", "eq1_2_update", "grid_threads", "integrate_batches", "integrate_foot",
+           "integrate_rays"]
 
 AGE_NEVER_MS = 1.0e12
 """Age in ms passed to the gains for a cell that was never measured (the table clamps it)."""
@@ -324,58 +323,12 @@ _many_kernel, _gather_kernel, _compute_kernel, _write_kernel = _make_kernels(
 
 # ---------------------------------------------------------------- threads
 
-THREADS_ENV = "AIGTOOL_GRID_THREADS"
-"""Environment variable with the grid's thread count (1 = single-threaded, docs/grid.md)."""
-
 PARALLEL_MIN_RAYS = 256
 """A ray batch with fewer rays stays in the one-call loop of small batches (the default)."""
 
 PARALLEL_MIN_CELLS = 2048
 """A gathered batch with fewer cells is computed on one thread: the hand-off to a second thread
 costs tens of microseconds, about what 500 cells of compute take."""
-
-
-def grid_threads(value: str | None = None) -> int:
-    """Return the thread count of the grid's update from `value` or :data:`THREADS_ENV`.
-
-    Unset or empty: 1. Two threads need a free core to pay: on a loaded machine the hand-off
-    waits for the scheduler and the wall-clock time grew (docs/performance.md, "Grid insertion
-    vs OctoMap"). The output is the same bytes whatever the count (docs/grid.md, "Measurement
-    batches").
-
-    Raises
-    ------
-    ValueError
-        When the value is not an integer from 1 to 64.
-    """
-    text = os.environ.get(THREADS_ENV, "") if value is None else value
-    if not text.strip():
-        return 1
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if not 1 <= n <= 64:
-        raise ValueError(f"{THREADS_ENV} must be an integer from 1 to 64, got {text!r}")
-    return n
-
-
-_POOL: ThreadPoolExecutor | None = None
-_POOL_KEY = (0, 0)  # (workers, process id) of _POOL
-_POOL_LOCK = threading.Lock()
-
-
-def _pool(workers: int) -> ThreadPoolExecutor:
-    """Return the shared pool of `workers` helper threads (made, or remade larger, on demand).
-
-    A forked child makes its own: the parent's threads do not exist in it.
-    """
-    global _POOL, _POOL_KEY
-    with _POOL_LOCK:
-        if _POOL is None or _POOL_KEY[0] < workers or _POOL_KEY[1] != os.getpid():
-            _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="aigtool-grid")
-            _POOL_KEY = (workers, os.getpid())
-        return _POOL
 
 
 # ---------------------------------------------------------------- the model
@@ -479,7 +432,7 @@ class Integrator:
                 self._new_cred)
         parts = min(self.threads, max(1, n // (PARALLEL_MIN_CELLS // 2)))
         cuts = [n * k // parts for k in range(parts + 1)]
-        futures = [_pool(parts - 1).submit(_compute_kernel, *args, cuts[k], cuts[k + 1], *rest)
+        futures = [pool(parts - 1).submit(_compute_kernel, *args, cuts[k], cuts[k + 1], *rest)
                    for k in range(1, parts)]
         hits = _compute_kernel(*args, cuts[0], cuts[1], *rest)
         hits += sum(f.result() for f in futures)
