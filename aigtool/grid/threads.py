@@ -11,6 +11,8 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
+from aigtool.errors import ConfigError
+
 __all__ = ["THREADS_ENV", "grid_threads", "pool"]
 
 THREADS_ENV = "AIGTOOL_GRID_THREADS"
@@ -27,8 +29,8 @@ def grid_threads(value: str | None = None) -> int:
 
     Raises
     ------
-    ValueError
-        When the value is not an integer from 1 to 64.
+    ConfigError
+        When the value is not an integer from 1 to 64 (one line naming the variable).
     """
     text = os.environ.get(THREADS_ENV, "") if value is None else value
     if not text.strip():
@@ -38,7 +40,7 @@ def grid_threads(value: str | None = None) -> int:
     except ValueError:
         n = 0
     if not 1 <= n <= 64:
-        raise ValueError(f"{THREADS_ENV} must be an integer from 1 to 64, got {text!r}")
+        raise ConfigError(f"{THREADS_ENV} must be an integer from 1 to 64, got {text!r}")
     return n
 
 

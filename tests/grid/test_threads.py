@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from aigtool.errors import ConfigError
 from aigtool.grid import integrate
 from aigtool.grid.basemap import BaseMap
 from aigtool.grid.cells import SENSOR_FOOT, SENSOR_LASER, SENSOR_SCANNER
@@ -109,6 +110,6 @@ def test_the_thread_count_comes_from_the_environment(monkeypatch: pytest.MonkeyP
     monkeypatch.delenv(integrate.THREADS_ENV)
     assert grid_threads() == 1
     for bad in ("0", "two", "65"):
-        with pytest.raises(ValueError, match=f"^{integrate.THREADS_ENV} must be an integer "
+        with pytest.raises(ConfigError, match=f"^{integrate.THREADS_ENV} must be an integer "
                                              f"from 1 to 64, got '{bad}'$"):
             grid_threads(bad)
