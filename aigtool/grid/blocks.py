@@ -32,10 +32,10 @@ from __future__ import annotations
 import mmap
 from typing import Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 from aigtool.grid.cells import CELL_DTYPE, CELL_LAYERS, FRESH_CELL, OCC_INIT, T_NEVER_NS
 
 __all__ = ["LINK_COLUMNS", "MAX_BLOCK", "BlockStore", "alloc_block", "block_shape", "clear_box",

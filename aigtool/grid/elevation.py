@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 from aigtool.grid.cells import T_NEVER_NS, CellGrid
 
 __all__ = ["T_NEVER_NS", "ColumnElevation", "column_elevation", "z_range_cells"]

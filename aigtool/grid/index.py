@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 import numpy.typing as npt
+
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 
 __all__ = [
     "MAX_COORD_M",

@@ -36,10 +36,10 @@ import hashlib
 import types
 from typing import TYPE_CHECKING, Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 from aigtool.grid import blocks, raycast
 from aigtool.grid.batches import Batches, BatchStats
 from aigtool.grid.cells import SENSOR_FOOT, Window

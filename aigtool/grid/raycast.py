@@ -24,10 +24,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 from aigtool.grid.blocks import BlockStore, alloc_block
 from aigtool.grid.index import MAX_COORD_M
 

@@ -29,9 +29,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 
 F64 = NDArray[np.float64]
 

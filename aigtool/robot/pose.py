@@ -22,9 +22,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 
 # re-exported: the attitude is part of the pose estimate
 from aigtool.robot.attitude import ImuAttitude  # noqa: F401

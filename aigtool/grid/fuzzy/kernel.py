@@ -12,8 +12,9 @@ from __future__ import annotations
 
 from typing import Any
 
-import numba
 import numpy as np
+
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 
 __all__ = ["gains_prep", "k_gains", "k_gains_batch"]
 

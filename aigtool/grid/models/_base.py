@@ -17,9 +17,10 @@ import sys
 import types
 from typing import Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
+
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 
 __all__ = ["ModelScratch", "batch_arrays", "code_digest", "measured", "put_stats", "window_arrays"]
 

@@ -34,10 +34,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 from aigtool.grid import blocks
 from aigtool.grid.blocks import alloc_block
 from aigtool.grid.models._base import batch_arrays, code_digest, window_arrays

@@ -21,10 +21,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 from aigtool.grid import blocks, raycast
 from aigtool.grid.models._base import (
     ModelScratch,
