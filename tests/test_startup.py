@@ -72,3 +72,49 @@ def test_a_build_pipeline_loads_no_scipy_linalg_and_blas_still_works() -> None:
             "assert cython_blas is blas\n")
     loaded = _modules_after(code)
     assert "scipy.linalg" in loaded
+
+
+def test_info_with_its_prediction_imports_no_numba() -> None:
+    # The dry run of the pipeline calls no compiled kernel: the kernel modules' lazy njit
+    # (aigtool/jit.py) leaves numba unimported.
+    log = REPO / "sample_logs" / "parcours" / "parcours.mcap"
+    loaded = _modules_after(_cli(["info", str(log)]) + "\nimport sys, aigtool.jit\n"
+                            "assert not aigtool.jit.numba_loaded()\n"
+                            "assert 'aigtool.chunk.predict' in sys.modules\n")
+    assert "aigtool.grid.integrate" in loaded and "aigtool.robot.pose" in loaded
+    assert not {"numba", "llvmlite"} & loaded
+
+
+def test_lazy_kernels_become_numba_dispatchers_with_their_options() -> None:
+    code = ("import pickle, sys\n"
+            "import numpy as np\n"
+            "from aigtool import jit\n"
+            "from aigtool.grid import integrate, raycast\n"
+            "from aigtool.robot import pose\n"
+            "lazy = raycast.grow\n"
+            "bare = jit.njit(lambda x: 2 * x)\n"
+            "inlined = jit.njit(inline='always')(lambda x: x + 3)\n"
+            "def twice(x):\n"
+            "    return inlined(bare(x))\n"
+            "calls = jit.njit(twice)\n"
+            "assert isinstance(lazy, jit.LazyKernel) and 'numba' not in sys.modules\n"
+            "assert integrate._many_kernel.py_func.__closure__ is not None\n"
+            "assert pickle.loads(pickle.dumps(lazy)) is lazy\n"
+            "grown = lazy(np.arange(3, dtype=np.int64), 8)\n"  # the first call compiles
+            "assert grown.shape[0] >= 8 and list(grown[:3]) == [0, 1, 2]\n"
+            "from numba.core.registry import CPUDispatcher\n"
+            # every lazy kernel made so far has its dispatcher, in place in the modules
+            "for mod, name in ((raycast, 'grow'), (raycast, 'gather_rays'),\n"
+            "                  (integrate, '_many_kernel'), (pose, '_leg_odometry_kernel')):\n"
+            "    assert type(getattr(mod, name)) is CPUDispatcher, (mod, name)\n"
+            "assert raycast.grow is lazy.dispatcher() and raycast.grow.py_func is lazy.py_func\n"
+            "assert integrate._many_kernel.targetoptions['nogil'] is True\n"
+            "assert bare.targetoptions.get('inline') is None\n"
+            "assert inlined.targetoptions['inline'] == 'always'\n"
+            "assert calls(4) == 11\n"  # lazy kernels called from a kernel as its globals
+            "assert pickle.loads(pickle.dumps(lazy)) is raycast.grow\n"
+            # a kernel made once numba is loaded is numba's dispatcher at once
+            "late = jit.njit(cache=False)(lambda x: x + 1)\n"
+            "assert type(late) is CPUDispatcher and late(1) == 2\n")
+    loaded = _modules_after(code)
+    assert "numba" in loaded
