@@ -95,7 +95,7 @@ class ContactDetector:
         f = np.asarray(force_norm_n, dtype=np.float64)
         out = np.zeros(leg.shape[0], dtype=np.bool_)
         k, k_off = self.samples, self.release_samples
-        for i in np.unique(leg).tolist():
+        for i in sorted(set(leg.tolist())):  # np.unique would import numpy.ma (~0.05 s)
             sel = np.flatnonzero(leg == i)
             fi = f[sel]
             on_hit = fi > self.contact_force_n
