@@ -10,10 +10,12 @@ numba typing one as a global of a kernel it compiles) imports numba and makes th
 every lazy kernel made so far, with the very options of the decorator, in the order they were
 made; each dispatcher then also takes its lazy kernel's place in the globals of the aigtool
 modules, so that Python calls it directly. A kernel made after that gets its dispatcher at
-once. numba types a lazy kernel as its dispatcher (``_numba_type_``) and reads its options and
-Python function through it when it inlines one, so it compiles the same code from the same
-Python functions; the cache files are the same ones (numba keys them on the Python function's
-file, name and line). docs/performance.md, "Whole-process targets".
+once. A few of numba's own names (``numba.prange``, ``numba.types``, ...) are reached through
+this module too, importing numba then. numba types a lazy kernel as its dispatcher
+(``_numba_type_``) and reads its options and Python function through it when it inlines one,
+so it compiles the same code from the same Python functions; the cache files are the same
+ones (numba keys them on the Python function's file, name and line). docs/performance.md,
+"Whole-process targets".
 
 **scipy.linalg.** The first call of a compiled kernel in a process, even one loaded from
 numba's cache, makes numba load the implementations of its CPU target, and
@@ -171,6 +173,22 @@ def _rebind(made: dict[int, Any]) -> None:
         for key, value in list(scope.items()):
             if type(value) is LazyKernel and id(value) in made:
                 scope[key] = made[id(value)]
+
+
+# numba's own names a kernel module may use through this module (it names it `numba`): each
+# imports numba when first looked up. Only these: anything else is an AttributeError, so that
+# a look for an attribute (``getattr(numba, "py_func", None)`` over a module's names) imports
+# nothing.
+_NUMBA_NAMES = frozenset({"prange", "literal_unroll", "objmode", "types", "typed", "typeof",
+                          "from_dtype", "config", "get_num_threads", "set_num_threads",
+                          "get_thread_id", "__version__"})
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _NUMBA_NAMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    _load_numba()
+    return getattr(_numba, name)
 
 
 def start_numba() -> None:

@@ -97,6 +97,7 @@ def test_lazy_kernels_become_numba_dispatchers_with_their_options() -> None:
             "def twice(x):\n"
             "    return inlined(bare(x))\n"
             "calls = jit.njit(twice)\n"
+            "assert getattr(jit, 'py_func', None) is None\n"  # a look for a name imports nothing
             "assert isinstance(lazy, jit.LazyKernel) and 'numba' not in sys.modules\n"
             "assert integrate._many_kernel.py_func.__closure__ is not None\n"
             "assert pickle.loads(pickle.dumps(lazy)) is lazy\n"
@@ -115,6 +116,7 @@ def test_lazy_kernels_become_numba_dispatchers_with_their_options() -> None:
             "assert pickle.loads(pickle.dumps(lazy)) is raycast.grow\n"
             # a kernel made once numba is loaded is numba's dispatcher at once
             "late = jit.njit(cache=False)(lambda x: x + 1)\n"
-            "assert type(late) is CPUDispatcher and late(1) == 2\n")
+            "assert type(late) is CPUDispatcher and late(1) == 2\n"
+            "assert jit.typeof(1).name == 'int64'\n")  # numba's own names through the module
     loaded = _modules_after(code)
     assert "numba" in loaded
