@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
+
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 
 __all__ = ["Record", "index_of", "set_times", "unroll_field", "unroll_times"]
 

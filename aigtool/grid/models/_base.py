@@ -17,10 +17,10 @@ import sys
 import types
 from typing import Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
+from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 from aigtool.grid.blocks import time_index
 
 __all__ = ["ModelScratch", "batch_arrays", "batch_index", "code_digest", "measured", "put_stats",
