@@ -28,6 +28,7 @@ from aigtool.grid.globalmap import combined_raster
 from aigtool.ingest.log import LogReader
 from aigtool.ingest.order import CLOCK_RESTART_NS, REORDER_WINDOW_NS, OrderCounts, sorted_records
 from aigtool.ingest.records import Record
+from aigtool.ingest.table import gathered
 from aigtool.pipeline import LiftOff, Pipeline
 from aigtool.report.builddir import BuildDir
 from aigtool.report.pictures import MapPictures, PictureJob, draw_pictures, titled_picture_jobs
@@ -108,7 +109,8 @@ def _chunks(items: Sequence[Record], size: int) -> Iterator[Sequence[Record]]:
 class LogData:
     """A log read whole and put in apply order (:func:`aigtool.ingest.order.sorted_records`)."""
 
-    ordered: list[Record]
+    ordered: Sequence[Record]
+    """A list, or a RecordTable (ingest/table.py) where the reader gave columns."""
     late: int
     format: str
     defects: Any
@@ -151,9 +153,7 @@ def read_records(reader: LogReader, times: dict[str, Any] | None = None) -> LogD
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        records: list[Record] = []
-        for block in reader.record_blocks(times):
-            records.extend(block)
+        records = gathered(reader.record_blocks(times))
         log_format = reader.format
         defects = reader.defects
         window = reader.reorder_window_ns

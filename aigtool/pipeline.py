@@ -34,6 +34,7 @@ from aigtool.grid.fuzzy import (
 from aigtool.grid.globalmap import GlobalMap
 from aigtool.grid.integrate import Integrator, integrate_batches
 from aigtool.ingest.records import Record, ScanRequest, Transform
+from aigtool.ingest.table import of_kinds
 from aigtool.jit import start_numba
 from aigtool.robot import RobotModel
 from aigtool.robot.contact import ContactDetector
@@ -164,9 +165,7 @@ class Pipeline:
         # Transforms that change the tree (mounts) split the chunk, so each measurement sees
         # the tree as it stood at its place in the record order.
         start = 0
-        for i in [i for i, rec in enumerate(records) if type(rec) is Transform]:
-            rec = records[i]
-            assert isinstance(rec, Transform)
+        for i, rec in list(of_kinds(records, Transform)):
             if not self.pose_state.is_pose_transform(rec.parent, rec.child, rec.static):
                 if i > start:
                     self._feed_segment(records[start:i])

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from aigtool.config import LEG_NAMES
 from aigtool.ingest.records import (
+    _KIND_ORDER,
     FootForce,
     Imu,
     JointState,
@@ -32,6 +33,7 @@ from aigtool.ingest.records import (
     ScanRequest,
     Transform,
 )
+from aigtool.ingest.table import FootRows, ImuRows, JointRows, RangeRows, RecordTable
 from aigtool.robot import RobotModel
 from aigtool.robot.contact import ContactDetector, force_norms
 from aigtool.robot.framepose import ChainPose
@@ -218,6 +220,8 @@ class Splitter:
         loop (:meth:`_split_loop`); both give the same columns (tested).
         """
         if len(records) >= COLUMN_MIN:
+            if isinstance(records, RecordTable):
+                return self._split_table(records)
             return self._split_columns(records)
         return self._split_loop(records)
 
@@ -283,38 +287,17 @@ class Splitter:
         get = records.__getitem__
         idx = np.flatnonzero(code == _FOOT)
         if len(idx):
-            sub = list(map(get, idx.tolist()))
-            leg = np.fromiter(map(self._leg_code.__getitem__, map(_leg, sub)), dtype=np.int64,
-                              count=len(sub))
-            t = np.fromiter(map(_t_ns, sub), dtype=np.int64, count=len(sub))
-            force = list(map(_force, sub))
-            keep = leg >= 0
-            if not keep.all():
-                force = [f for f, k in zip(force, keep.tolist(), strict=True) if k]
-                idx, leg, t = idx[keep], leg[keep], t[keep]
-            c.feet = FootColumns(idx, leg, force, t)  # type: ignore[arg-type]
+            self._split_feet(c, idx, list(map(get, idx.tolist())))
         idx = np.flatnonzero(code == _JOINTS)
         if len(idx):
             self._split_joints(c, idx, list(map(get, idx.tolist())))
         idx = np.flatnonzero(code == _IMU)
         if len(idx):
-            sub = list(map(get, idx.tolist()))
-            c.imu = ImuColumns(idx, np.fromiter(map(_t_ns, sub), dtype=np.int64,  # type: ignore[arg-type]
-                                                count=len(sub)),
-                               list(map(_gyro, sub)), list(map(_accel, sub)))
+            self._split_imu(c, idx, list(map(get, idx.tolist())))
         idx = np.flatnonzero(code == _RANGE)
         frame_ranges: list[int] = []
         if len(idx):
-            sub = list(map(get, idx.tolist()))
-            where: dict[tuple[str, str], bool] = {}
-            on_head = np.fromiter(
-                (where[key] if key in where else where.setdefault(key, self._on_head(*key))
-                 for key in zip(map(_frame_id, sub), map(_sensor, sub), strict=True)),
-                dtype=np.bool_, count=len(sub))
-            c.head_ranges = RecordColumns(idx[on_head].tolist(),
-                                          [r for r, h in zip(sub, on_head.tolist(), strict=True)
-                                           if h])
-            frame_ranges = idx[~on_head].tolist()
+            frame_ranges = self._split_ranges(c, idx, list(map(get, idx.tolist())))
         rest = np.flatnonzero(code >= _OTHER).tolist()
         if frame_ranges:
             rest = sorted(rest + frame_ranges)
@@ -322,6 +305,36 @@ class Splitter:
         for seq in rest:
             other(c, seq, records[seq])
         return c
+
+    def _split_feet(self, c: SegmentColumns, idx: I64, sub: list[Any]) -> None:
+        """Put the foot forces `sub` (at positions `idx`) into `c`."""
+        leg = np.fromiter(map(self._leg_code.__getitem__, map(_leg, sub)), dtype=np.int64,
+                          count=len(sub))
+        t = np.fromiter(map(_t_ns, sub), dtype=np.int64, count=len(sub))
+        force = list(map(_force, sub))
+        keep = leg >= 0
+        if not keep.all():
+            force = [f for f, k in zip(force, keep.tolist(), strict=True) if k]
+            idx, leg, t = idx[keep], leg[keep], t[keep]
+        c.feet = FootColumns(idx, leg, force, t)  # type: ignore[arg-type]
+
+    def _split_imu(self, c: SegmentColumns, idx: I64, sub: list[Any]) -> None:
+        """Put the IMU readings `sub` (at positions `idx`) into `c`."""
+        c.imu = ImuColumns(idx, np.fromiter(map(_t_ns, sub), dtype=np.int64,  # type: ignore[arg-type]
+                                            count=len(sub)),
+                           list(map(_gyro, sub)), list(map(_accel, sub)))
+
+    def _split_ranges(self, c: SegmentColumns, idx: I64, sub: list[Any]) -> list[int]:
+        """Put the head ranges of `sub` (at positions `idx`) into `c`; return the others' places."""
+        where: dict[tuple[str, str], bool] = {}
+        on_head = np.fromiter(
+            (where[key] if key in where else where.setdefault(key, self._on_head(*key))
+             for key in zip(map(_frame_id, sub), map(_sensor, sub), strict=True)),
+            dtype=np.bool_, count=len(sub))
+        c.head_ranges = RecordColumns(idx[on_head].tolist(),
+                                      [r for r, h in zip(sub, on_head.tolist(), strict=True)
+                                       if h])
+        return idx[~on_head].tolist()  # type: ignore[no-any-return]
 
     def _on_head(self, frame_id: str, sensor: str) -> bool:
         """Return whether a Range in `frame_id` of `sensor` is a head range (see :meth:`_other`)."""
@@ -362,12 +375,88 @@ class Splitter:
                               else np.array([float(r.position_rad[pan]) for r in rows]),
                               pos[:, tilt] if pos is not None
                               else np.array([float(r.position_rad[tilt]) for r in rows])))
-        if legs:
-            seq, t, angles = _merged(legs)
-            c.joints = JointColumns(seq, t, angles)  # type: ignore[arg-type]
-        if heads:
-            seq, pan_v, tilt_v = _merged(heads)
-            c.head = HeadColumns(seq, pan_v, tilt_v)  # type: ignore[arg-type]
+        _set_joints(c, legs, heads)
+
+    def _split_table(self, tab: RecordTable) -> SegmentColumns:
+        """Return the columns of :meth:`split` from a table: its Rows without making records.
+
+        A kind whose records all come from :class:`~aigtool.ingest.table.Rows` (the batch
+        decoder's columns) is taken from their arrays; a kind with records of a plain list
+        among them, and the other kinds, go as :meth:`_split_columns` takes them.
+        """
+        c = SegmentColumns()
+        code = _RANK_CODE[tab.ranks()]
+        get = tab.__getitem__
+        idx = np.flatnonzero(code == _FOOT)
+        groups = tab.groups(idx)
+        if all(isinstance(g[0], FootRows) for g in groups):
+            self._table_feet(c, groups)
+        else:
+            self._split_feet(c, idx, list(map(get, idx.tolist())))
+        idx = np.flatnonzero(code == _JOINTS)
+        groups = tab.groups(idx)
+        if all(isinstance(g[0], JointRows) for g in groups):
+            self._table_joints(c, groups)
+        else:
+            self._split_joints(c, idx, list(map(get, idx.tolist())))
+        idx = np.flatnonzero(code == _IMU)
+        groups = tab.groups(idx)
+        if all(isinstance(g[0], ImuRows) for g in groups):
+            if groups:
+                seq, t, gyro, accel = _merged_many(
+                    [(at, g.t[rows], g.gyro[rows], g.accel[rows])  # type: ignore[attr-defined]
+                     for g, at, rows in groups])
+                c.imu = ImuColumns(seq, t, gyro, accel)  # type: ignore[arg-type]
+        elif len(idx):
+            self._split_imu(c, idx, list(map(get, idx.tolist())))
+        idx = np.flatnonzero(code == _RANGE)
+        frame_ranges: list[int] = []
+        groups = tab.groups(idx)
+        if all(isinstance(g[0], RangeRows) for g in groups):
+            head_at = [at for g, at, _ in groups
+                       if self._on_head(g.frame_id, g.sensor)]  # type: ignore[attr-defined]
+            if head_at:
+                at = np.sort(np.concatenate(head_at))
+                c.head_ranges = RecordColumns(at.tolist(), list(map(get, at.tolist())))
+            frame_ranges = [int(i) for g, at, _ in groups
+                            if not self._on_head(g.frame_id, g.sensor)  # type: ignore[attr-defined]
+                            for i in at.tolist()]
+        elif len(idx):
+            frame_ranges = self._split_ranges(c, idx, list(map(get, idx.tolist())))
+        rest = np.flatnonzero(code >= _OTHER).tolist()
+        if frame_ranges:
+            rest = sorted(rest + frame_ranges)
+        other = self._other
+        for seq in rest:
+            other(c, seq, get(seq))
+        return c
+
+    def _table_feet(self, c: SegmentColumns, groups: list[tuple[Any, I64, I64]]) -> None:
+        """Put the foot forces of FootRows groups (part, positions, rows) into `c`."""
+        parts = []
+        for g, at, rows in groups:
+            leg = self._leg_code[g.leg]
+            if leg >= 0:
+                parts.append((at, np.full(len(at), leg, dtype=np.int64), g.force[rows],
+                              g.t[rows]))
+        if parts:
+            seq, leg_v, force, t = _merged_many(parts)
+            c.feet = FootColumns(seq, leg_v, force, t)  # type: ignore[arg-type]
+
+    def _table_joints(self, c: SegmentColumns, groups: list[tuple[Any, I64, I64]]) -> None:
+        """Put the joint states of JointRows groups (part, positions, rows) into `c`."""
+        legs: list[tuple[I64, Any, Any]] = []
+        heads: list[tuple[I64, Any, Any]] = []
+        for g, at, rows in groups:
+            leg_idx, pan, tilt = self._joint_layout(g.names)
+            if leg_idx is None and not (pan >= 0 and tilt >= 0):
+                continue
+            pos = g.position[rows]
+            if leg_idx is not None:
+                legs.append((at, g.t[rows], pos[:, leg_idx]))
+            if pan >= 0 and tilt >= 0:
+                heads.append((at, pos[:, pan], pos[:, tilt]))
+        _set_joints(c, legs, heads)
 
     def _other(self, c: SegmentColumns, seq: int, rec: Record) -> None:
         """Put one record that is no foot force, joint state or IMU reading into `c`."""
@@ -412,6 +501,9 @@ _FOOT, _JOINTS, _IMU, _RANGE, _OTHER, _UNKNOWN = 0, 1, 2, 3, 4, 5
 _KIND_CODE: defaultdict[type, int] = defaultdict(lambda: _UNKNOWN, {
     FootForce: _FOOT, JointState: _JOINTS, Imu: _IMU, Range: _RANGE, Transform: _OTHER,
     Odometry: _OTHER, LaserScan: _OTHER, PointCloud: _OTHER, ScanRequest: _OTHER})
+# the Splitter's code of each kind rank (aigtool.ingest.records.kind_order)
+_RANK_CODE = np.array([_KIND_CODE[k] for k in sorted(_KIND_ORDER, key=_KIND_ORDER.__getitem__)],
+                      dtype=np.int8)
 _PLACEHOLDER = np.eye(4)  # a chain's pose sample, evaluated later (never written to)
 _leg = attrgetter("leg")
 _t_ns = attrgetter("t_ns")
@@ -422,6 +514,27 @@ _names = attrgetter("names")
 _frame_id = attrgetter("frame_id")
 _sensor = attrgetter("sensor")
 _position = attrgetter("position_rad")
+
+
+def _set_joints(c: SegmentColumns, legs: list[tuple[I64, Any, Any]],
+                heads: list[tuple[I64, Any, Any]]) -> None:
+    """Set the leg and head joint columns of `c` from groups (positions, two columns)."""
+    if legs:
+        seq, t, angles = _merged(legs)
+        c.joints = JointColumns(seq, t, angles)  # type: ignore[arg-type]
+    if heads:
+        seq, pan_v, tilt_v = _merged(heads)
+        c.head = HeadColumns(seq, pan_v, tilt_v)  # type: ignore[arg-type]
+
+
+def _merged_many(parts: list[tuple[Any, ...]]) -> tuple[Any, ...]:
+    """Return the columns of several groups (positions first, then columns), in record order."""
+    if len(parts) == 1:
+        return parts[0]
+    seq = np.concatenate([p[0] for p in parts])
+    order = np.argsort(seq, kind="stable")
+    return (seq[order], *(np.concatenate([p[k] for p in parts])[order]
+                          for k in range(1, len(parts[0]))))
 
 
 def _merged(parts: list[tuple[I64, Any, Any]]) -> tuple[I64, Any, Any]:

@@ -18,6 +18,7 @@ from aigtool.chunk.columns import HEAD_FRAMES
 from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.records import LaserScan, PointCloud, Range, Record
+from aigtool.ingest.table import of_kinds
 from aigtool.robot.framepose import buffer_for
 from aigtool.robot.tfbuffer import TfBuffer
 
@@ -52,11 +53,9 @@ def _tree(buf: TfBuffer) -> list[dict[str, Any]]:
 def _sensor_frames(records: Sequence[Record]) -> dict[tuple[str, str], int]:
     """Return the (topic, frame) of every scan, cloud and range with its message count."""
     out: dict[tuple[str, str], int] = {}
-    for r in records:
-        t = type(r)
-        if t is LaserScan or t is PointCloud or t is Range:
-            key = (r.source, r.frame_id)  # type: ignore[union-attr]
-            out[key] = out.get(key, 0) + 1
+    for _, r in of_kinds(records, LaserScan, PointCloud, Range):
+        key = (r.source, r.frame_id)
+        out[key] = out.get(key, 0) + 1
     return out
 
 

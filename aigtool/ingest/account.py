@@ -15,6 +15,7 @@ from typing import Any
 
 from aigtool.ingest.log import LogReader
 from aigtool.ingest.records import Record
+from aigtool.ingest.table import RecordTable
 
 
 def _count(n: int, unit: str) -> str:
@@ -39,7 +40,8 @@ def record_account(reader: LogReader, records: Sequence[Record]) -> dict[str, An
         one for the messages that gave none; empty when the counts agree.
     """
     unit = "frame" if reader.format == "serial" else "message"
-    made = Counter(r.source for r in records)
+    made = Counter(records.sources() if isinstance(records, RecordTable)
+                   else (r.source for r in records))
     parts = [f"{topic}: {_count(made[topic], 'record')} from {_count(u.records, unit)}"
              for topic, u in sorted(reader.usage.items()) if made[topic] > u.records]
     none = reader.message_count - sum(u.records for u in reader.usage.values())

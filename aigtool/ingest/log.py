@@ -18,17 +18,18 @@ from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from itertools import islice
-from operator import attrgetter
 from pathlib import Path
 from types import TracebackType
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.msgtimes import MessageTimes
 from aigtool.ingest.records import LogDefects, Record, Transform
+from aigtool.ingest.table import RecordTable, Rows, record_times
 
 T = TypeVar("T")
 
@@ -216,8 +217,8 @@ class LogReader(ABC):
         Nothing is decoded, so this is the cheap pass `aigtool info` uses for rates and gaps.
         """
 
-    def _record_blocks(self) -> Iterator[list[Record]]:
-        """Yield the records of :meth:`_records` in lists (a reader may make them so)."""
+    def _record_blocks(self) -> Iterator[Sequence[Record]]:
+        """Yield the records of :meth:`_records` in lists (a reader may yield tables)."""
         it = self._records()
         while True:
             block = list(islice(it, RECORD_BLOCK))
@@ -237,8 +238,11 @@ class LogReader(ABC):
         for block in self.record_blocks():
             yield from block
 
-    def record_blocks(self, times: MessageTimes | None = None) -> Iterator[list[Record]]:
-        """Return the records of :meth:`records` as an iterator over lists of them.
+    def record_blocks(self, times: MessageTimes | None = None) -> Iterator[Sequence[Record]]:
+        """Return the records of :meth:`records` as an iterator over blocks of them.
+
+        A block is a list of records or a :class:`~aigtool.ingest.table.RecordTable` (the
+        ROS readers: the fixed-layout topics as columns, docs/pipeline.md).
 
         `times`, if given, receives what :meth:`message_times` gives (the log time of every
         message, per topic), gathered in the same pass where the reader can
@@ -290,24 +294,25 @@ class LogReader(ABC):
 def _backwards(block: Sequence[Record], last_ns: dict[Any, int]) -> int:
     """Return how many records of `block` lie before the previous one of their stream.
 
-    `last_ns` holds the time of the last record of each stream so far; it is updated.
+    `last_ns` holds the time of the last record of each stream so far; it is updated. A
+    table's (ingest/table.py) Rows are one stream each, so their records are not made.
     """
     n = len(block)
     # One stream per topic, and per child frame on TF topics: a TFMessage holds the transforms
     # of several broadcasters, each with its own clock.
-    streams = [(r.source, r.child) if type(r) is Transform else r.source for r in block]
     try:
-        t = np.fromiter(map(_t_ns, block), dtype=np.int64, count=n)
+        t = record_times(block)
     except OverflowError:  # beyond int64: one by one
         count = 0
-        for key, rec in zip(streams, block, strict=True):
+        for rec in block:
+            key = _stream(rec)
             before = last_ns.get(key)
             if before is not None and rec.t_ns < before:
                 count += 1
             last_ns[key] = rec.t_ns
         return count
-    ids = {key: i for i, key in enumerate(dict.fromkeys(streams))}
-    sid = np.fromiter(map(ids.__getitem__, streams), dtype=np.int64, count=n)
+    ids: dict[Any, int] = {}
+    sid = _stream_ids(block, ids)
     order = np.argsort(sid, kind="stable")  # each stream's records, in block order
     s, ts = sid[order], t[order]
     first = np.ones(n, dtype=np.bool_)
@@ -325,7 +330,23 @@ def _backwards(block: Sequence[Record], last_ns: dict[Any, int]) -> int:
     return count
 
 
-_t_ns = attrgetter("t_ns")
+def _stream(rec: Record) -> Any:
+    """Return the stream of a record: its topic, and its child frame on a TF topic."""
+    return (rec.source, rec.child) if type(rec) is Transform else rec.source
+
+
+def _stream_ids(block: Sequence[Record], ids: dict[Any, int]) -> NDArray[np.int64]:
+    """Return the stream number of each record of `block`; `ids` receives the numbering."""
+    def numbers(recs: Iterable[Record], count: int) -> NDArray[np.int64]:
+        return np.fromiter((ids.setdefault(k, len(ids)) for k in map(_stream, recs)),
+                           dtype=np.int64, count=count)
+
+    if not isinstance(block, RecordTable):
+        return numbers(block, len(block))
+    pieces = [np.full(len(p), ids.setdefault(p.source, len(ids)), dtype=np.int64)
+              if isinstance(p, Rows) else numbers(p, len(p)) for p in block.parts]
+    flat = np.concatenate(pieces) if pieces else np.zeros(0, dtype=np.int64)
+    return flat[block.flat()]
 
 
 # ---------------------------------------------------------------- ordering helpers

@@ -11,12 +11,12 @@ import dataclasses
 import heapq
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
-from operator import attrgetter
 from typing import Any
 
 import numpy as np
 
 from aigtool.ingest.records import Record, kind_order
+from aigtool.ingest.table import RecordTable, kind_ranks, record_times
 
 REORDER_WINDOW_NS = 1_000_000_000
 """A record more than this far behind the newest one seen is dropped as late (counted)."""
@@ -157,8 +157,11 @@ def order_records(records: Iterable[Record], window_ns: int = REORDER_WINDOW_NS,
 
 def sorted_records(records: Sequence[Record], window_ns: int = REORDER_WINDOW_NS,
                    restart_ns: int | None = None, counts: OrderCounts | None = None
-                   ) -> tuple[list[Record], int]:
+                   ) -> tuple[Sequence[Record], int]:
     """Return `records` in the order :func:`order_records` gives, and how many were late.
+
+    A :class:`~aigtool.ingest.table.RecordTable` gives a table (no record made) when the
+    stable sort applies, else a list, as any other sequence gives.
 
     The offline equivalent of :func:`order_records` (`restart_ns` and `counts` as there). A
     record can only be late, or restart the clock, if its time lies more than `window_ns`
@@ -168,13 +171,14 @@ def sorted_records(records: Sequence[Record], window_ns: int = REORDER_WINDOW_NS
     n = len(records)
     if n == 0:
         return [], 0
-    t = np.fromiter(map(attrgetter("t_ns"), records), dtype=np.int64, count=n)
+    t = record_times(records)
     refused = bool(((t >= STAMP_LIMIT_NS) | (t <= -STAMP_LIMIT_NS)).any())
     newest_before = np.maximum.accumulate(t)[:-1]
     if refused or (n > 1 and bool((t[1:] < newest_before - window_ns).any())):
         late = [0]
         out = list(order_records(records, window_ns, late, restart_ns, counts))
         return out, late[0]
-    kinds = np.fromiter(map(kind_order, records), dtype=np.int64, count=n)
-    order = np.lexsort((np.arange(n), kinds, t))
+    order = np.lexsort((np.arange(n), kind_ranks(records), t))
+    if isinstance(records, RecordTable):  # the columns stay columns (ingest/table.py)
+        return records.take(order), 0
     return [records[i] for i in order.tolist()], 0

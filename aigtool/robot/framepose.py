@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from aigtool.config import PoseConfig
 from aigtool.ingest.records import Odometry, Record, Transform
+from aigtool.ingest.table import of_kinds
 from aigtool.robot.tfbuffer import TfBuffer
 
 __all__ = ["ChainPose", "PoseError", "PosePlan", "buffer_for", "new_buffer", "plan_pose"]
@@ -61,10 +62,8 @@ def buffer_for(records: Sequence[Record], pose: PoseConfig, odometry: bool) -> T
     """Return the TfBuffer of a whole log (records in apply order; positions from 0)."""
     buf = new_buffer(pose)
     body = buf.norm(pose.body_frame)
-    for seq, rec in enumerate(records):
-        t = type(rec)
-        if t is Transform or t is Odometry:
-            add_record(buf, rec, body, odometry, seq)
+    for seq, rec in of_kinds(records, Transform, Odometry):
+        add_record(buf, rec, body, odometry, seq)
     return buf
 
 
@@ -205,7 +204,7 @@ class PosePlan:
 
 
 def _has_odometry(records: Sequence[Record], buf: TfBuffer, body: str) -> bool:
-    return any(type(r) is Odometry and (buf.norm(r.child) or body) == body for r in records)
+    return any((buf.norm(r.child) or body) == body for _, r in of_kinds(records, Odometry))
 
 
 def plan_pose(pose: PoseConfig, records: Sequence[Record]) -> PosePlan:

@@ -47,6 +47,7 @@ from aigtool.ingest.ros.names import (
     norm_frame,
 )
 from aigtool.ingest.ros.wire import D3, NS, U32, DecodeError, Decoder
+from aigtool.ingest.table import FootRows, ImuRows, JointRows, RangeRows, Rows
 
 _HDR2 = struct.Struct("<iII")  # CDR std_msgs/Header: sec, nanosec, frame_id length incl. NUL
 _HDR1 = struct.Struct("<IIII")  # ROS 1 std_msgs/Header: seq, sec, nsec, frame_id length
@@ -199,10 +200,8 @@ def joint_state_decoder(topic: str, cdr: bool) -> tuple[Decoder, BatchDecoder]:
             return None
         return names[:min(m, len(names))], pos, 8 * m
 
-    def make(t: list[int], values: NDArray[np.uint8], names: tuple[str, ...]
-             ) -> list[Record]:
-        position = _readonly(values.view("<f8")[:, :len(names)])
-        return [JointState(ti, names, p, topic) for ti, p in zip(t, position, strict=True)]
+    def make(t: NDArray[np.int64], values: NDArray[np.uint8], names: tuple[str, ...]) -> Rows:
+        return JointRows(t, names, _readonly(values.view("<f8")[:, :len(names)]), topic)
 
     return decode, BatchDecoder(cdr, head, make)
 
@@ -225,9 +224,8 @@ def wrench_decoder(topic: str, leg: str | None, cdr: bool) -> tuple[Decoder, Bat
         the_leg = leg if leg is not None else leg_from_frame(frame)
         return None if the_leg is None else (the_leg, pos, 24)
 
-    def make(t: list[int], values: NDArray[np.uint8], the_leg: str) -> list[Record]:
-        force = _readonly(values.view("<f8"))
-        return [FootForce(ti, the_leg, f, topic) for ti, f in zip(t, force, strict=True)]
+    def make(t: NDArray[np.int64], values: NDArray[np.uint8], the_leg: str) -> Rows:
+        return FootRows(t, the_leg, _readonly(values.view("<f8")), topic)
 
     return decode, BatchDecoder(cdr, head, make)
 
@@ -266,13 +264,9 @@ def range_decoder(topic: str, sensor: str | None, cdr: bool) -> tuple[Decoder, B
         kind = range_sensor(sensor, radiation)
         return None if kind is None else ((kind, norm_frame(frame)), pos, 16)
 
-    def make(t: list[int], values: NDArray[np.uint8], info: tuple[str, str]) -> list[Record]:
+    def make(t: NDArray[np.int64], values: NDArray[np.uint8], info: tuple[str, str]) -> Rows:
         kind, frame = info
-        v = values.view("<f4")
-        return [Range(ti, kind, frame, rng, rmin, rmax, fov, topic)
-                for ti, fov, rmin, rmax, rng in zip(t, v[:, 0].tolist(), v[:, 1].tolist(),
-                                                    v[:, 2].tolist(), v[:, 3].tolist(),
-                                                    strict=True)]
+        return RangeRows(t, kind, frame, _readonly(values.view("<f4")), topic)
 
     return decode, BatchDecoder(cdr, head, make)
 
@@ -294,12 +288,8 @@ def imu_decoder(topic: str, cdr: bool) -> tuple[Decoder, BatchDecoder]:
         _stamp, frame, pos = layout(buf)
         return norm_frame(frame), pos, _D37.size
 
-    def make(t: list[int], values: NDArray[np.uint8], frame: str) -> list[Record]:
-        v = _readonly(values.view("<f8"))
-        quat = [None if no else q for no, q in zip((v[:, 4] == -1.0).tolist(), v[:, 0:4],
-                                                    strict=True)]
-        return [Imu(ti, frame, q, w, a, topic)
-                for ti, q, w, a in zip(t, quat, v[:, 13:16], v[:, 25:28], strict=True)]
+    def make(t: NDArray[np.int64], values: NDArray[np.uint8], frame: str) -> Rows:
+        return ImuRows(t, frame, _readonly(values.view("<f8")), topic)
 
     return decode, BatchDecoder(cdr, head, make)
 
@@ -320,9 +310,10 @@ class BatchDecoder:
     stamp and the values (the frame id, the joint names, the counts and the padding, i.e.
     everything that decides the layout) have the first one's layout: the first message goes
     through the type's layout function, the values of all of them are read as one numpy
-    array, and each record holds a read-only row of it. The records equal those of the
-    one-by-one decoder; a message the batch does not take (another layout, a skip, bytes that
-    do not decode) is left for the one-by-one decoder.
+    array, kept as :class:`~aigtool.ingest.table.Rows` (one array per field), whose records
+    hold read-only rows of it. The records equal those of the one-by-one decoder; a message
+    the batch does not take (another layout, a skip, bytes that do not decode) is left for
+    the one-by-one decoder.
 
     Parameters
     ----------
@@ -332,22 +323,25 @@ class BatchDecoder:
         ``head(buf) -> (info, offset of the values, their size in bytes)``, or None when the
         message is not one the batch makes (a skip); may raise on bytes that do not decode.
     make : callable
-        ``make(stamps, values, info) -> records``: `values` is the (n, size) uint8 matrix of
-        the values, `stamps` the record times (header stamp, else log time).
+        ``make(stamps, values, info) -> Rows``: `values` is the (n, size) uint8 matrix of
+        the values, `stamps` the record times (int64: header stamp, else log time).
     """
 
     def __init__(self, cdr: bool,
                  head: Callable[[bytes], tuple[Any, int, int] | None],
-                 make: Callable[[list[int], NDArray[np.uint8], Any], list[Record]]) -> None:
+                 make: Callable[[NDArray[np.int64], NDArray[np.uint8], Any], Rows]) -> None:
         self.cdr = cdr
         self.head = head
         self.make = make
 
     def __call__(self, datas: Sequence[bytes], log_ns: Sequence[int]
-                 ) -> tuple[NDArray[np.int64], list[Record]]:
-        """Return which messages were taken (their indices) and their records, in that order."""
+                 ) -> tuple[NDArray[np.int64], list[Rows]]:
+        """Return which messages were taken (their indices) and their records, in that order.
+
+        The records come as :class:`~aigtool.ingest.table.Rows`, one per layout.
+        """
         taken: list[NDArray[np.int64]] = []
-        out: list[Record] = []
+        out: list[Rows] = []
         sizes = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
         for size in sorted(set(sizes.tolist())):  # np.unique would import numpy.ma
             idx = np.flatnonzero(sizes == size)
@@ -379,8 +373,7 @@ class BatchDecoder:
             if not t.all():  # no header stamp: the log time
                 t = np.where(t != 0, t, np.asarray([log_ns[i] for i in idx.tolist()],
                                                    dtype=np.int64))
-            out.extend(self.make(t.tolist(), np.ascontiguousarray(rows[:, at:at + n_bytes]),
-                                 info))
+            out.append(self.make(t, np.ascontiguousarray(rows[:, at:at + n_bytes]), info))
             taken.append(idx)
         if not taken:
             return np.zeros(0, dtype=np.int64), out

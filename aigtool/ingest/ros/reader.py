@@ -28,6 +28,7 @@ from aigtool.ingest.ros.generic import record_from_object
 from aigtool.ingest.ros.names import FAST_TYPES
 from aigtool.ingest.ros.typestore import Resolved, TypeResolver, builtin_store, one_line
 from aigtool.ingest.ros.wire import Decoder
+from aigtool.ingest.table import RecordTable
 
 BLOCK_MESSAGES = 8192
 """Raw messages a ROS reader decodes together (see :class:`BatchDecoder`)."""
@@ -196,12 +197,12 @@ class RosLogReader(LogReader):
         for block in self._record_blocks():
             yield from block
 
-    def _record_blocks(self) -> Iterator[list[Record]]:
+    def _record_blocks(self) -> Iterator[Sequence[Record]]:
         # The raw messages are taken a block at a time; in a block the messages of each
-        # connection that has a BatchDecoder go through it together, the others (and the
-        # messages it leaves) one by one. The records keep the message order: each part's
-        # records come with their messages' places in the block, and one stable sort by place
-        # puts them back in order.
+        # connection that has a BatchDecoder go through it together (into Rows, one array per
+        # field), the others (and the messages it leaves) one by one. The records keep the
+        # message order: each part's records come with their messages' places in the block,
+        # and one stable sort by place gives the block's table (ingest/table.py).
         decoders, batches, topic_of = self._decoders()
         state = _PassState(decoders, batches)
         sink = self._times
@@ -222,15 +223,15 @@ class RosLogReader(LogReader):
                     parts = [p.tolist() for p in
                              np.split(order, np.flatnonzero(np.diff(keys[order])) + 1)]
                 places: list[Any] = []
-                records: list[Record] = []
+                records: list[Sequence[Record]] = []
                 for where in parts:
                     state.decode(key_all[where[0]], where, log_all, data_all, places, records)
                 state.done += n
                 if not places:
-                    yield []
+                    yield RecordTable([])
                     continue
                 at = np.concatenate(places) if len(places) > 1 else np.asarray(places[0])
-                yield list(map(records.__getitem__, np.argsort(at, kind="stable").tolist()))
+                yield RecordTable(records).take(np.argsort(at, kind="stable"))
         finally:
             self._account(topic_of, state.made, state.skipped, state.failures)
 
@@ -279,11 +280,13 @@ class _PassState:
         self.done = 0  # messages of the blocks before this one
 
     def decode(self, key: int, where: list[int], log_all: Sequence[int],
-               data_all: Sequence[bytes], places: list[Any], records: list[Record]) -> None:
+               data_all: Sequence[bytes], places: list[Any],
+               records: list[Sequence[Record]]) -> None:
         """Decode the messages at `where` (one connection's) of a block.
 
-        Their records go to `records`, each one's message place in the block to `places`
-        (one array or list per run of records).
+        Their records go to `records` as parts (Rows of the batch decoder, a list of the
+        one-by-one decoder's records), each record's message place in the block to `places`
+        (one array or list per part).
         """
         dec = self.decoders.get(key)
         if dec is None:
@@ -296,15 +299,20 @@ class _PassState:
             pick = itemgetter(*where)
             taken, got = batch(pick(data_all), pick(log_all))
             if got:
-                self.made[key] += len(got)
-                places.append(np.asarray(where, dtype=np.int64)[taken])
-                records.extend(got)
-                if len(got) == len(where):
+                at = np.asarray(where, dtype=np.int64)[taken]
+                start = 0
+                for rows in got:
+                    places.append(at[start:start + len(rows)])
+                    records.append(rows)
+                    start += len(rows)
+                self.made[key] += start
+                if start == len(where):
                     return
                 rest = np.ones(len(where), dtype=np.bool_)
                 rest[taken] = False
                 left = np.flatnonzero(rest).tolist()
         one_place: list[int] = []
+        singles: list[Record] = []
         for j in left:
             i = where[j]
             log_ns, data = log_all[i], data_all[i]
@@ -321,12 +329,13 @@ class _PassState:
             self.made[key] += 1
             if res.__class__ is tuple or res.__class__ is list:
                 one_place.extend([i] * len(res))  # type: ignore[arg-type]
-                records.extend(res)  # type: ignore[arg-type]
+                singles.extend(res)  # type: ignore[arg-type]
             else:
                 one_place.append(i)
-                records.append(res)  # type: ignore[arg-type]
+                singles.append(res)  # type: ignore[arg-type]
         if one_place:
             places.append(one_place)
+            records.append(singles)
 
 
 def _gather_times(log_ns: Sequence[int], keys: Sequence[int], topic_of: dict[int, str],
