@@ -8,19 +8,25 @@ dry run of `info`'s prediction leaves the leg odometry out. Each gives what the 
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import os
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from aigtool.build import read_log
+from aigtool.build import read_log, read_records
 from aigtool.chunk.columns import COLUMN_MIN, SegmentColumns, Splitter
 from aigtool.config import Config
+from aigtool.errors import IngestError
 from aigtool.ingest.detect import open_log
 from aigtool.ingest.msgtimes import MessageTimes
 from aigtool.ingest.records import FootForce, JointState, Range, Record
+from aigtool.ingest.ros import reader as ros_reader
+from aigtool.ingest.table import RecordTable
 from aigtool.robot.tf import TfTree
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,6 +34,10 @@ SAMPLES = [ROOT / "sample_logs" / "parcours" / name
            for name in ("parcours.mcap", "parcours_ros2", "parcours.bag", "parcours.serial")]
 DATA = ROOT / "tests" / "data"
 REAL = Path("/work/shared/realdata")
+# The 10-minute walks of bench/build_speed.py, where a run kept them (AIGTOOL_WALK=DIR)
+_WALK = Path(os.environ.get("AIGTOOL_WALK", "/nonexistent"))
+WALKS = [_WALK / name for name in ("parcours.mcap", "parcours_ros2", "parcours.bag",
+                                   "parcours.serial") if (_WALK / name).exists()]
 
 
 def _logs() -> list[Path]:
@@ -85,9 +95,21 @@ def _columns(c: SegmentColumns) -> list[object]:
             out.append((name, f, a.dtype.str, a.shape, a.tobytes()))
     for name in ("head_ranges", "frame_readings"):
         col = getattr(c, name)
-        out.append((name, list(col.seq), [id(r) for r in col.rec]))
-    out.append([id(r) for r in c.scan_requests])
+        out.append((name, list(col.seq), [_rec_key(r) for r in col.rec]))
+    out.append([_rec_key(r) for r in c.scan_requests])
     return out
+
+
+def _rec_key(r: Record, flags: bool = True) -> tuple[object, ...]:
+    """A record by value: its type, and each field (arrays by dtype, shape, bytes, flags)."""
+    out: list[object] = [type(r).__name__]
+    for f in dataclasses.fields(r):
+        v = getattr(r, f.name)
+        if isinstance(v, np.ndarray):
+            out.append((v.dtype.str, v.shape, v.tobytes(), v.flags.writeable and flags))
+        else:
+            out.append((type(v).__name__, v))
+    return tuple(out)
 
 
 def _odd_records() -> list[Record]:
@@ -111,14 +133,26 @@ def test_the_split_on_arrays_equals_the_loop(source: str) -> None:
     cfg = Config()
     tf = TfTree()
     tf.set("base_link", "mast_link", np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), True)
-    streams = [read_log(SAMPLES[3], cfg).ordered[:40_000], _odd_records()]
+    table = read_log(SAMPLES[0], cfg).ordered[:40_000]
+    assert isinstance(table, RecordTable)
+    streams = [read_log(SAMPLES[3], cfg).ordered[:40_000], _odd_records(), table,
+               _odd_table(table[:5_000])]
     for records in streams:
         splitter = Splitter(source, cfg.pose.world_frame, cfg.pose.body_frame, tf)
         for size in (COLUMN_MIN, 1_000, 20_000):
             for start in range(0, len(records), size):
                 seg = records[start:start + size]
-                assert _columns(splitter._split_loop(seg)) == \
-                    _columns(splitter._split_columns(seg)), (size, start)
+                want = _columns(splitter._split_loop(list(seg)))
+                assert want == _columns(splitter._split_columns(seg)), (size, start)
+                assert want == _columns(splitter.split(seg)), (size, start)
+
+
+def _odd_table(table: RecordTable) -> RecordTable:
+    """A table whose kinds mix Rows and plain records: each kind must take the slower way."""
+    odd = _odd_records()[:2_000]
+    both = RecordTable.concat([table, RecordTable([odd])])
+    t = both.t_ns()
+    return both.take(np.argsort(t, kind="stable"))
 
 
 def test_the_dry_run_counts_what_the_build_counts(tmp_path: Path,
@@ -146,3 +180,52 @@ def test_the_dry_run_counts_what_the_build_counts(tmp_path: Path,
                                    for c in pred["sensors"].values())
     for name, counts in pred["sensors"].items():
         assert {k: counts[k] for k in keys} == {k: built[name][k] for k in keys}, name
+
+
+def _read_whole(log: Path) -> tuple[object, ...]:
+    """Everything a build takes from reading a log: records in order, counts, usage, defects."""
+    cfg = Config()
+    try:
+        with open_log(log, cfg=cfg) as reader:
+            data = read_records(reader)
+            usage = {k: (u.records, dict(u.skipped)) for k, u in reader.usage.items()}
+    except IngestError as exc:
+        return ("refused", str(exc))
+    return (type(data.ordered) is RecordTable, [_rec_key(r, flags=False) for r in data.ordered],
+            data.late, data.format, dataclasses.asdict(data.defects),
+            dataclasses.asdict(data.counts), data.account, usage)
+
+
+def _no_batch(*args: object) -> object:
+    dec, _batch, usage, resolved = _MAKE_DECODERS(*args)
+    return dec, None, usage, resolved
+
+
+_MAKE_DECODERS = ros_reader.make_decoders
+
+
+@pytest.mark.parametrize("log", [*_logs(), *WALKS], ids=lambda p: p.name)
+def test_the_columns_give_what_the_one_by_one_way_gives(log: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    # The batch decoder's Rows through the order, the backwards count and the account (a
+    # table) against every message decoded one by one into a list of records.
+    fast = _read_whole(log)
+    monkeypatch.setattr(ros_reader, "make_decoders", _no_batch)
+    slow = _read_whole(log)
+    assert fast[1:] == slow[1:]
+    if slow[0] != "refused" and log.suffix != ".serial" and slow[1]:
+        assert fast[0] is True  # the ROS formats give tables
+
+
+def test_a_table_is_a_sequence_of_the_records_it_holds() -> None:
+    table = read_log(SAMPLES[0], Config()).ordered
+    assert isinstance(table, RecordTable)
+    records = list(table)
+    assert len(records) == len(table) > 70_000
+    for i in (0, 1, 5_000, -1, len(table) // 2):
+        assert table[i] is not None and _rec_key(table[i]) == _rec_key(records[i])
+    sub = table[100:5_100:7]
+    assert [_rec_key(r) for r in sub] == [_rec_key(r) for r in records[100:5_100:7]]
+    assert sub.t_ns().tolist() == [r.t_ns for r in records[100:5_100:7]]
+    assert table.sources() == {s: n for s, n in
+                               Counter(r.source for r in records).items()}

@@ -152,7 +152,11 @@ class PoseColumns:
 
 @dataclass
 class RecordColumns:
-    """Records kept whole (one measurement each): position, record."""
+    """Records kept whole (one measurement each): position, record.
+
+    `rec` is a list, or a :class:`~aigtool.ingest.table.RecordTable` (head ranges from
+    Rows: the measurement reads its columns, ``aigtool/chunk/measure.py``).
+    """
 
     seq: list[int] = field(default_factory=list)
     rec: list[Record] = field(default_factory=list)
@@ -417,7 +421,7 @@ class Splitter:
                        if self._on_head(g.frame_id, g.sensor)]  # type: ignore[attr-defined]
             if head_at:
                 at = np.sort(np.concatenate(head_at))
-                c.head_ranges = RecordColumns(at.tolist(), list(map(get, at.tolist())))
+                c.head_ranges = RecordColumns(at.tolist(), tab.take(at))  # type: ignore[arg-type]
             frame_ranges = [int(i) for g, at, _ in groups
                             if not self._on_head(g.frame_id, g.sensor)  # type: ignore[attr-defined]
                             for i in at.tolist()]

@@ -10,7 +10,9 @@ leaving the ground is a :class:`LiftOff`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,6 +22,7 @@ from aigtool.chunk.columns import HEAD_FRAMES, HeadColumns, RecordColumns
 from aigtool.config import LEG_NAMES, Config
 from aigtool.grid.fuzzy import SENSOR_IR, SENSOR_LASER, SENSOR_SCANNER
 from aigtool.ingest.records import LaserScan, PointCloud, Range, Record
+from aigtool.ingest.table import RangeRows, RecordTable
 from aigtool.robot import RobotModel
 from aigtool.robot.framepose import ChainPose
 from aigtool.robot.observe import frame_rays_world, head_rays_world, scan_directions, valid_ranges
@@ -98,11 +101,7 @@ class Measurements:
                     batches: Batches) -> None:
         """Add the laser and IR readings of the pan-tilt head (one ray each)."""
         seqs = np.asarray(ranges.seq, dtype=np.int64)
-        recs: list[Range] = ranges.rec  # type: ignore[assignment]
-        r = np.fromiter((x.range_m for x in recs), dtype=np.float64, count=len(recs))
-        msg_lo = np.fromiter((x.min_range_m for x in recs), dtype=np.float64, count=len(recs))
-        msg_hi = np.fromiter((x.max_range_m for x in recs), dtype=np.float64, count=len(recs))
-        sensor = np.array([HEAD_FRAMES.get(x.frame_id.lstrip("/"), x.sensor) for x in recs])
+        t_all, r, msg_lo, msg_hi, sensor = head_range_fields(ranges.rec)
         # head angles just before each reading
         h_seq = np.asarray(head.seq, dtype=np.int64)
         j = np.searchsorted(h_seq, seqs, side="left") - 1
@@ -133,7 +132,7 @@ class Measurements:
                 continue
             origins, ends = head_rays_world(pan[use], tilt[use], r[use], pose[use],
                                             self.model.head, name)
-            t_use = np.fromiter((recs[i].t_ns for i in np.nonzero(use)[0]), dtype=np.int64)
+            t_use = t_all[use]
             batches.add_rays(seqs[use], np.full(len(t_use), kind), t_use, motion[use], origins,
                              ends, np.ones(len(t_use), dtype=np.int64))
 
@@ -229,3 +228,34 @@ class Measurements:
         origin, ends = frame_rays_world(mount, pose[0], directions[ok], ranges[ok])
         batches.add_rays(np.array([seq]), np.array([kind]), np.array([rec.t_ns]), motion[:1],
                          np.repeat(origin[None], len(ends), 0), ends, np.array([len(ends)]))
+
+
+def head_range_fields(recs: Sequence[Record]) -> tuple[NDArray[np.int64], F64, F64, F64,
+                                                       NDArray[Any]]:
+    """Return the time, range, minimum, maximum and head sensor name of each head Range.
+
+    A table of :class:`~aigtool.ingest.table.RangeRows` gives them from its columns (the
+    float32 values widened, as the one-by-one decoder's floats are); other records one by one.
+    """
+    if isinstance(recs, RecordTable):
+        groups = recs.groups(np.arange(len(recs)))
+        if all(isinstance(g[0], RangeRows) for g in groups):
+            n = len(recs)
+            t = np.empty(n, dtype=np.int64)
+            v = np.empty((n, 4), dtype=np.float64)
+            gid = np.empty(n, dtype=np.int64)
+            names = []
+            for k, (g, at, rows) in enumerate(groups):
+                assert isinstance(g, RangeRows)
+                t[at] = g.t[rows]
+                v[at] = g.values[rows]
+                gid[at] = k
+                names.append(HEAD_FRAMES.get(g.frame_id.lstrip("/"), g.sensor))
+            return t, v[:, 3].copy(), v[:, 1].copy(), v[:, 2].copy(), np.array(names)[gid]
+    rs: list[Range] = list(recs)  # type: ignore[arg-type]
+    n = len(rs)
+    return (np.fromiter((x.t_ns for x in rs), dtype=np.int64, count=n),
+            np.fromiter((x.range_m for x in rs), dtype=np.float64, count=n),
+            np.fromiter((x.min_range_m for x in rs), dtype=np.float64, count=n),
+            np.fromiter((x.max_range_m for x in rs), dtype=np.float64, count=n),
+            np.array([HEAD_FRAMES.get(x.frame_id.lstrip("/"), x.sensor) for x in rs]))

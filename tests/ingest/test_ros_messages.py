@@ -41,6 +41,7 @@ from aigtool.ingest.ros.names import (
 from aigtool.ingest.ros.reader import RosConnection, RosLogReader, make_decoder, make_decoders
 from aigtool.ingest.ros.typestore import TypeResolver, builtin_store, one_line
 from aigtool.ingest.ros.wire import DecodeError
+from aigtool.ingest.table import Rows
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata"
@@ -577,7 +578,9 @@ def test_batch_decoder_takes_what_shares_the_first_layout(cdr: bool) -> None:
     conn = RosConnection(1, "/joint_states", JOINT_STATE, "cdr" if cdr else "ros1")
     dec, batch, _, _ = make_decoders(conn, Config(), TypeResolver(2 if cdr else 1))
     assert dec is not None and batch is not None
-    taken, got = batch([m[3] for m in msgs], [m[2] for m in msgs])
+    taken, parts = batch([m[3] for m in msgs], [m[2] for m in msgs])
+    assert all(isinstance(p, Rows) for p in parts)  # columns, records made on demand
+    got = [rec for rows in parts for rec in rows]
     assert len(taken) == len(got) > len(msgs) // 2
     assert len(set(taken.tolist())) == len(taken)
     for i, rec in zip(taken.tolist(), got, strict=True):
@@ -593,5 +596,6 @@ def test_a_batch_left_to_the_one_by_one_decoder() -> None:
     assert batch is not None
     datas = [_cdr_range(False).replace(b"ir_link", b"ir_lin" + bytes([65 + i % 26]))
              for i in range(40)]
-    taken, got = batch(datas, [0] * len(datas))
+    taken, parts = batch(datas, [0] * len(datas))
+    got = [rec for rows in parts for rec in rows]
     assert len(taken) == len(got) == 2  # the two like the first (A, A)
