@@ -11,14 +11,18 @@ writes one.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.log import LogReader, LogSummary, TopicInfo
 from aigtool.ingest.records import FootForce, Imu, JointState, Range, Record, ScanRequest
 from aigtool.ingest.serial import StreamDecoder, encode_records, frame_type_of
+from aigtool.ingest.table import RecordTable, Rows
 
 BLOCK_BYTES = 1 << 20
 
@@ -60,24 +64,33 @@ class SerialCapture(LogReader):
 
     def _summarise(self) -> LogSummary:
         # Counting the frames means decoding the capture: done on first use of the summary.
-        for _ in self._scan():
+        for _ in self._scan_blocks():
             pass
         assert self._summary is not None
         return self._summary
 
     def _scan(self) -> Iterator[Record]:
-        """Decode the capture; at the end, set the summary and the defect counts."""
+        """Decode the capture, record by record (:meth:`_scan_blocks`)."""
+        for block in self._scan_blocks():
+            yield from block
+
+    def _scan_blocks(self) -> Iterator[Sequence[Record]]:
+        """Decode the capture a block at a time; at the end, set the summary and the defects.
+
+        A block of many frames is a table of columns (ingest/serial/columns.py), whose frames
+        are counted a record kind at a time.
+        """
         counts: dict[str, int] = {}
         lo: int | None = None
         hi: int | None = None
-        dec = StreamDecoder(str(self.path))
-        for rec in self._decode(dec):
-            if frame_type_of(rec) is not None:
-                counts[rec.source] = counts.get(rec.source, 0) + 1
-                t = rec.t_ns
-                lo = t if lo is None or t < lo else lo
-                hi = t if hi is None or t > hi else hi
-            yield rec
+        dec = StreamDecoder(str(self.path), columns=True)
+        for block in self._decode(dec):
+            for source, t in frame_times(block):
+                counts[source] = counts.get(source, 0) + len(t)
+                t_lo, t_hi = int(t.min()), int(t.max())
+                lo = t_lo if lo is None or t_lo < lo else lo
+                hi = t_hi if hi is None or t_hi > hi else hi
+            yield block
         st = dec.stats
         d = self.defects
         d.bytes_skipped, d.crc_errors, d.frames_decoded = (st.bytes_skipped, st.crc_errors,
@@ -97,7 +110,7 @@ class SerialCapture(LogReader):
             f"serial capture, {st.frames_decoded:,} frames, {st.bytes_skipped:,} bytes skipped, "
             f"{st.crc_errors:,} CRC errors", infos, lo, hi, sum(counts.values())))
 
-    def _decode(self, dec: StreamDecoder) -> Iterator[Record]:
+    def _decode(self, dec: StreamDecoder) -> Iterator[Sequence[Record]]:
         try:
             f = open(self.path, "rb")  # noqa: SIM115 - closed in the finally below
         except OSError as exc:
@@ -111,25 +124,54 @@ class SerialCapture(LogReader):
                                       f"{dec.stats.bytes_total:,}: {exc.strerror}") from None
                 if not block:
                     break
-                yield from dec.feed(block)
-            yield from dec.close()
+                yield dec.feed(block)
+            yield dec.close()
         finally:
             f.close()
 
     def _records(self) -> Iterator[Record]:
+        for block in self._record_blocks():
+            yield from block
+
+    def _record_blocks(self) -> Iterator[Sequence[Record]]:
         sink = self._times
-        for rec in self._scan():
-            if frame_type_of(rec) is not None:
-                self.topic_usage(rec.source).records += 1
+        for block in self._scan_blocks():
+            for source, t in frame_times(block):
+                self.topic_usage(source).records += len(t)
                 if sink is not None:
-                    sink.add(rec.source, rec.t_ns)
-            yield rec
+                    sink.extend(source, t)
+            yield block
 
     def message_times(self) -> Iterator[tuple[str, int]]:
         """Return an iterator over (frame type, robot time ns) of every frame."""
         for rec in self._scan():
             if frame_type_of(rec) is not None:
                 yield rec.source, rec.t_ns
+
+
+def frame_times(block: Sequence[Record]) -> list[tuple[str, NDArray[np.int64]]]:
+    """Return (frame type, robot times) of the frames of `block`, one entry per frame type.
+
+    One record stands for each frame (:func:`~aigtool.ingest.serial.frame_type_of`); a
+    table's Rows are one kind of record each, so its first record tells for all of its rows.
+    A block holds at most one entry per frame type, its times in stream order.
+    """
+    if isinstance(block, RecordTable):
+        frames = [i for i, p in enumerate(block.parts)
+                  if len(p) and frame_type_of(p[0]) is not None]
+        if all(isinstance(block.parts[i], Rows) for i in frames):
+            t_all = block.t_ns()
+            out = []
+            for i in frames:
+                at = np.flatnonzero(block.part == i)
+                if len(at):
+                    out.append((block.parts[i][0].source, t_all[at]))
+            return out
+    times: dict[str, list[int]] = {}
+    for rec in block:
+        if frame_type_of(rec) is not None:
+            times.setdefault(rec.source, []).append(rec.t_ns)
+    return [(s, np.asarray(t, dtype=np.int64)) for s, t in times.items()]
 
 
 def write_capture(records: list[Record], path: Path, cfg: Config) -> None:

@@ -130,30 +130,29 @@ class RangeRows(Rows):
 
 
 class ImuRows(Rows):
-    """Imu records of one frame: the 37 doubles of each message (n, 37), read-only."""
+    """Imu records of one frame: gyro and accel (n, 3), orientations (n, 4) or none, read-only.
+
+    `no_quat` marks the rows without an orientation (a ROS message whose covariance[0] is
+    -1); without `quat` no row has one (the serial line's IMU frames).
+    """
 
     rank = _KIND_ORDER[Imu]
 
-    def __init__(self, t: I64, frame_id: str, values: F64, source: str) -> None:
+    def __init__(self, t: I64, frame_id: str, gyro: F64, accel: F64, source: str,
+                 quat: F64 | None = None, no_quat: NDArray[np.bool_] | None = None) -> None:
         super().__init__(t, source)
         self.frame_id = frame_id
-        self.values = values
-
-    @property
-    def gyro(self) -> F64:
-        """Return the angular velocities (n, 3)."""
-        return self.values[:, 13:16]
-
-    @property
-    def accel(self) -> F64:
-        """Return the linear accelerations (n, 3)."""
-        return self.values[:, 25:28]
+        self.gyro = gyro
+        self.accel = accel
+        self.quat = quat
+        self.no_quat = no_quat
 
     def record(self, i: int) -> Record:
-        """Return the Imu of row `i` (no orientation where its covariance[0] is -1)."""
-        v = self.values[i]
-        quat = None if float(v[4]) == -1.0 else v[0:4]
-        return Imu(int(self.t[i]), self.frame_id, quat, v[13:16], v[25:28], self.source)
+        """Return the Imu of row `i`."""
+        quat = None if self.quat is None or (self.no_quat is not None and self.no_quat[i]) \
+            else self.quat[i]
+        return Imu(int(self.t[i]), self.frame_id, quat, self.gyro[i], self.accel[i],
+                   self.source)
 
 
 class _Parts:

@@ -289,7 +289,8 @@ def imu_decoder(topic: str, cdr: bool) -> tuple[Decoder, BatchDecoder]:
         return norm_frame(frame), pos, _D37.size
 
     def make(t: NDArray[np.int64], values: NDArray[np.uint8], frame: str) -> Rows:
-        return ImuRows(t, frame, _readonly(values.view("<f8")), topic)
+        v = _readonly(values.view("<f8"))
+        return ImuRows(t, frame, v[:, 13:16], v[:, 25:28], topic, v[:, 0:4], v[:, 4] == -1.0)
 
     return decode, BatchDecoder(cdr, head, make)
 

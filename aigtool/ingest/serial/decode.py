@@ -12,7 +12,7 @@ from __future__ import annotations
 import binascii
 import gc
 import struct
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -320,6 +320,11 @@ class StreamDecoder:
     ----------
     name : str
         What the stream is (a file or port name), for error messages.
+    columns : bool
+        Give the records of a block of many frames as a
+        :class:`~aigtool.ingest.table.RecordTable` of columns
+        (:func:`aigtool.ingest.serial.columns.build_table`: a capture read whole) rather than
+        a list (a live stream).
 
     Notes
     -----
@@ -329,8 +334,9 @@ class StreamDecoder:
     chunk); everything wrong with the bytes is counted in :attr:`stats`.
     """
 
-    def __init__(self, name: str = "<stream>") -> None:
+    def __init__(self, name: str = "<stream>", *, columns: bool = False) -> None:
         self.name = name
+        self._columns = columns
         self._pending = bytearray()
         self._need = 0
         self._closed = False
@@ -341,7 +347,7 @@ class StreamDecoder:
         """Return the counts so far (final once :meth:`close` has been called)."""
         return self._stats
 
-    def _run(self, chunk: bytes | bytearray | memoryview, final: bool) -> list[Record]:
+    def _run(self, chunk: bytes | bytearray | memoryview, final: bool) -> Sequence[Record]:
         if self._closed:
             raise IngestError(f"{self.name}: decoder already closed after byte "
                               f"{self._stats.bytes_total}; cannot take more data")
@@ -365,16 +371,22 @@ class StreamDecoder:
         positions: list[int] = []
         types: list[int] = []
         stop, need = _walk(data, 0, final, self._stats, positions, types)
-        records = _build(data, positions, types)
+        records: Sequence[Record]
+        if self._columns and len(positions) > _FEW_FRAMES:
+            from aigtool.ingest.serial.columns import build_table
+
+            records = build_table(data, positions, types)
+        else:
+            records = _build(data, positions, types)
         self._pending = bytearray(data[stop:])
         self._need = max(need - stop, 0)
         return records
 
-    def feed(self, chunk: bytes | bytearray | memoryview) -> list[Record]:
+    def feed(self, chunk: bytes | bytearray | memoryview) -> Sequence[Record]:
         """Return the records completed by `chunk` (possibly none), in stream order."""
         return self._run(chunk, final=False)
 
-    def close(self) -> list[Record]:
+    def close(self) -> Sequence[Record]:
         """Return the records left in the buffered tail and finish the counts.
 
         A frame cut off by the end of the stream counts in ``stats.truncated_frames`` and its
@@ -404,7 +416,7 @@ def decode_bytes(data: bytes | bytearray | memoryview,
         Frames decoded and everything skipped.
     """
     dec = StreamDecoder(name)
-    records = dec.feed(data)
+    records = list(dec.feed(data))
     records.extend(dec.close())
     return records, dec.stats
 
