@@ -229,3 +229,39 @@ def test_a_table_is_a_sequence_of_the_records_it_holds() -> None:
     assert sub.t_ns().tolist() == [r.t_ns for r in records[100:5_100:7]]
     assert table.sources() == {s: n for s, n in
                                Counter(r.source for r in records).items()}
+
+
+@pytest.mark.parametrize("damage", ["none", "garbage", "cut"])
+def test_a_capture_read_as_columns_gives_the_records_of_the_list_decoder(
+        tmp_path: Path, damage: str) -> None:
+    from aigtool.ingest.order import CLOCK_RESTART_NS, sorted_records
+    from aigtool.ingest.serial import decode_bytes
+
+    data = SAMPLES[3].read_bytes()
+    if damage == "garbage":  # bytes to skip and a frame CRC broken, mid-capture
+        k = len(data) // 3
+        data = data[:k] + b"\x00garbage\xff" * 50 + data[k:k + 40] + b"\x13" + data[k + 41:]
+    elif damage == "cut":
+        data = data[: len(data) * 2 // 3 + 7]
+    log = tmp_path / "capture.serial"
+    log.write_bytes(data)
+    records, stats = decode_bytes(data, str(log))
+    assert (stats.bytes_skipped > 0) == (damage != "none")
+    want, late = sorted_records(records, 0, CLOCK_RESTART_NS)
+    times = MessageTimes()
+    with open_log(log, cfg=Config()) as reader:
+        got = read_records(reader, times)
+        usage = {k: u.records for k, u in reader.usage.items()}
+        assert reader.defects.frames_decoded == stats.frames_decoded
+        assert reader.defects.bytes_skipped == stats.bytes_skipped
+        assert reader.defects.crc_errors == stats.crc_errors
+    assert isinstance(got.ordered, RecordTable)
+    assert got.late == late
+    assert [_rec_key(r) for r in got.ordered] == [_rec_key(r) for r in want]
+    frames: dict[str, list[int]] = {}
+    from aigtool.ingest.serial import frame_type_of
+    for r in records:
+        if frame_type_of(r) is not None:
+            frames.setdefault(r.source, []).append(r.t_ns)
+    assert usage == {k: len(v) for k, v in frames.items()}
+    assert {k: v.tolist() for k, v in times.arrays().items()} == frames
