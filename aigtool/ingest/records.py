@@ -138,6 +138,10 @@ _KIND_ORDER: dict[type, int] = {
 }
 
 
+KIND_RANKS: dict[type, int] = _KIND_ORDER
+"""The tie-break rank of each record type (:func:`kind_order`): for columns of records."""
+
+
 def kind_order(rec: Record) -> int:
     """Return the tie-break rank of a record's type within one timestamp."""
     return _KIND_ORDER[type(rec)]

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aigtool.ingest.records import (
-    _KIND_ORDER,
+    KIND_RANKS,
     FootForce,
     Imu,
     JointState,
@@ -83,7 +83,7 @@ class Rows(Sequence[Record]):
 class FootRows(Rows):
     """FootForce records of one leg: force (n, 3), read-only."""
 
-    rank = _KIND_ORDER[FootForce]
+    rank = KIND_RANKS[FootForce]
 
     def __init__(self, t: I64, leg: str, force: F64, source: str) -> None:
         super().__init__(t, source)
@@ -98,7 +98,7 @@ class FootRows(Rows):
 class JointRows(Rows):
     """JointState records of one names tuple: position (n, len(names)), read-only."""
 
-    rank = _KIND_ORDER[JointState]
+    rank = KIND_RANKS[JointState]
 
     def __init__(self, t: I64, names: tuple[str, ...], position: F64, source: str) -> None:
         super().__init__(t, source)
@@ -113,7 +113,7 @@ class JointRows(Rows):
 class RangeRows(Rows):
     """Range records of one sensor and frame: fov, min, max, range as float32 (n, 4)."""
 
-    rank = _KIND_ORDER[Range]
+    rank = KIND_RANKS[Range]
 
     def __init__(self, t: I64, sensor: str, frame_id: str, values: NDArray[np.float32],
                  source: str) -> None:
@@ -136,7 +136,7 @@ class ImuRows(Rows):
     -1); without `quat` no row has one (the serial line's IMU frames).
     """
 
-    rank = _KIND_ORDER[Imu]
+    rank = KIND_RANKS[Imu]
 
     def __init__(self, t: I64, frame_id: str, gyro: F64, accel: F64, source: str,
                  quat: F64 | None = None, no_quat: NDArray[np.bool_] | None = None) -> None:
@@ -179,7 +179,7 @@ class _Parts:
     def rank(self) -> NDArray[np.int8]:
         """Return the kind rank of every row of every part, parts one after another."""
         if self._rank is None:
-            order = _KIND_ORDER
+            order = KIND_RANKS
             pieces = [np.full(len(p), p.rank, dtype=np.int8) if isinstance(p, Rows) else
                       np.fromiter((order[type(r)] for r in p), dtype=np.int8, count=len(p))
                       for p in self.parts]
@@ -302,7 +302,7 @@ def kind_ranks(records: Sequence[Record]) -> NDArray[np.int8]:
     """Return the kind rank of every record (a table's without making its records)."""
     if isinstance(records, RecordTable):
         return records.ranks()
-    order = _KIND_ORDER
+    order = KIND_RANKS
     return np.fromiter((order[type(r)] for r in records), dtype=np.int8, count=len(records))
 
 
@@ -325,7 +325,7 @@ def of_kinds(records: Sequence[Record], *kinds: type) -> Iterator[tuple[int, Any
     A table makes only those records; a list is walked.
     """
     if isinstance(records, RecordTable):
-        ranks = np.array([_KIND_ORDER[k] for k in kinds], dtype=np.int8)
+        ranks = np.array([KIND_RANKS[k] for k in kinds], dtype=np.int8)
         at = np.flatnonzero(np.isin(records.ranks(), ranks)).tolist()
         parts, part, row = records.parts, records.part, records.row
         return ((i, parts[int(part[i])][int(row[i])]) for i in at)

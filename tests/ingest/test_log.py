@@ -7,8 +7,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from aigtool.ingest import log
+from aigtool.ingest.backwards import count_backwards
 from aigtool.ingest.records import FootForce, Record, Transform
+from aigtool.ingest.table import FootRows, RecordTable
 
 
 def _one_by_one(blocks: list[list[Record]]) -> int:
@@ -38,10 +39,38 @@ def test_time_backwards_counts_per_stream_across_blocks(seed: int) -> None:
     cuts = sorted(rng.integers(0, len(recs) + 1, size=int(rng.integers(0, 6))).tolist())
     blocks = [recs[a:b] for a, b in zip([0, *cuts], [*cuts, len(recs)], strict=True)]
     last: dict[Any, int] = {}
-    assert sum(log._backwards(b, last) for b in blocks) == _one_by_one(blocks)
+    assert sum(count_backwards(b, last) for b in blocks) == _one_by_one(blocks)
+    # the same blocks as tables, the foot forces of each source in Rows (one stream each)
+    last = {}
+    assert sum(count_backwards(_as_table(b), last) for b in blocks) == _one_by_one(blocks)
+
+
+def _as_table(block: list[Record]) -> RecordTable:
+    """The records of `block` as a table: each source's foot forces one FootRows, in order."""
+    parts: list[Any] = []
+    places: list[list[int]] = []
+    by_source: dict[str, int] = {}
+    for i, r in enumerate(block):
+        if type(r) is FootForce:
+            k = by_source.setdefault(r.source, len(parts))
+            if k == len(parts):
+                parts.append([])
+                places.append([])
+            parts[k].append(r)
+            places[k].append(i)
+        else:
+            parts.append([r])
+            places.append([i])
+    rows: list[Any] = [FootRows(np.array([r.t_ns for r in p], dtype=np.int64), "LF",
+                                np.zeros((len(p), 3)), p[0].source)
+                       if type(p[0]) is FootForce else p for p in parts]
+    at = np.array([i for p in places for i in p], dtype=np.int64)
+    table = RecordTable(rows).take(np.argsort(at, kind="stable"))
+    assert [(r.t_ns, r.source) for r in table] == [(r.t_ns, r.source) for r in block]
+    return table
 
 
 def test_time_backwards_beyond_int64() -> None:
     recs: list[Record] = [FootForce(2**70, "LF", np.zeros(3), "/a"),
                           FootForce(5, "LF", np.zeros(3), "/a")]
-    assert log._backwards(recs, {}) == 1
+    assert count_backwards(recs, {}) == 1
