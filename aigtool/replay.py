@@ -24,6 +24,7 @@ from aigtool.build import CHUNK_RECORDS, pose_plan_for, read_log
 from aigtool.config import Config
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
+from aigtool.ingest.table import record_times
 from aigtool.pipeline import Pipeline
 from aigtool.report.buildview import BuildView, Map2D, column_max_occupancy, column_occupancy
 from aigtool.report.foxglove import PoseTrack
@@ -136,7 +137,7 @@ def replay_log(log_path: Path, cfg: Config, rules: RuleSet, *, every_s: float,
     ordered = read_log(log_path, cfg).ordered
     plan = pose_plan_for(cfg, ordered, log_path)  # the build's pose, TF interpolated alike
     pipe = Pipeline(cfg, rules, pose_source=plan.source, tf_buffer=plan.buffer)
-    times = np.fromiter((r.t_ns for r in ordered), dtype=np.int64, count=len(ordered))
+    times = record_times(ordered)  # a table's without making its records (ingest/table.py)
     snapshots: list[tuple[int, Map2D]] = []
     pose_t: list[int] = []
     pose_m: list[Any] = []
