@@ -16,8 +16,11 @@ Usage::
 
     python bench/build_speed.py [--repeats 3] [--minutes 10] [--walk DIR] [--no-write]
                                 [--formats mcap,ros2,ros1,serial] [--curve 1,2,5,10,30]
+                                [--against OTHER_CHECKOUT]
 
-``--formats ''`` or ``--curve ''`` leaves that part out. With ``--walk DIR`` the simulated walks
+``--formats ''`` or ``--curve ''`` leaves that part out. ``--against DIR`` builds each log of
+the per-format part with another checkout's package too (main's tree from ``git archive``),
+just before this one's, and prints its figures beside. With ``--walk DIR`` the simulated walks
 are kept in DIR and reused by the next run (simulating takes about a minute per 10 minutes of
 log). Prints the figures and rewrites the section "## Build speed" of docs/performance.md.
 CPU time is user + system time of the build process and its children (the worker that draws
@@ -50,23 +53,28 @@ MAX_SPEED_MPS = 0.3  # robot.max_speed_mps: a 10-second walk covers part of the 
 STARTUP_S = 10.0  # the length of the walk whose build stands for the fixed start-up
 
 
-def aigtool(*args: str) -> tuple[float, float]:
-    """Run one aigtool process; return its wall time and CPU time (with children) in seconds."""
+def aigtool(*args: str, tree: Path = REPO) -> tuple[float, float]:
+    """Run one aigtool process; return its wall time and CPU time (with children) in seconds.
+
+    `tree` is the checkout whose package runs (this one, or ``--against``'s).
+    """
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
+    env = {**os.environ, "PYTHONPATH": str(tree)}
     subprocess.run([sys.executable, "-m", "aigtool", *args], check=True,
-                   stdout=subprocess.DEVNULL, cwd=REPO)
+                   stdout=subprocess.DEVNULL, cwd=tree, env=env)
     wall = time.perf_counter() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
-def build_time(log: Path, repeats: int, work: Path) -> tuple[float, float]:
+def build_time(log: Path, repeats: int, work: Path, tree: Path = REPO) -> tuple[float, float]:
     """Return the best wall and best CPU time of `aigtool build log` over `repeats` processes."""
     best, best_cpu = float("inf"), float("inf")
     for _ in range(repeats):
         out = work / "out"
-        wall, cpu = aigtool("build", str(log), "-o", str(out), "--quiet", "--force")
+        wall, cpu = aigtool("build", str(log.resolve()), "-o", str(out), "--quiet", "--force",
+                            tree=tree)
         best, best_cpu = min(best, wall), min(best_cpu, cpu)
         shutil.rmtree(out, ignore_errors=True)
     return best, best_cpu
@@ -106,6 +114,11 @@ def format_rows(args: argparse.Namespace, work: Path, walks: Path) -> list[str]:
                                ("2-minute sample", REPO / "sample_logs" / "parcours", 120.0)):
         for fmt in formats:
             log = folder / FORMATS[fmt]
+            if args.against is not None:  # the other checkout first, in the same minute
+                a_wall, a_cpu = build_time(log, args.repeats, work, args.against)
+                print(f"{label:>18} {fmt:>6}: against {args.against}: {a_wall:6.2f} s wall, "
+                      f"{dur / a_wall:6.1f}x real time, {a_cpu:5.2f} s CPU "
+                      f"(load {os.getloadavg()[0]:.1f})", flush=True)
             wall, cpu = build_time(log, args.repeats, work)
             peer = ""
             if fmt in ("ros1", "ros2"):
@@ -159,14 +172,23 @@ def main() -> None:
                     help="formats of the per-format part ('' leaves it out)")
     ap.add_argument("--curve", default="1,2,5,10,30",
                     help="minutes of the length-scaling curve, MCAP ('' leaves it out)")
+    ap.add_argument("--against", type=Path, default=None,
+                    help="another checkout (e.g. main's, from git archive) built before each "
+                         "figure of the per-format part, for an A/B on the same machine")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     compileall.compile_dir(str(REPO / "aigtool"), quiet=1)
+    if args.against is not None:
+        args.against = args.against.resolve()
+        compileall.compile_dir(str(args.against / "aigtool"), quiet=1)
     with tempfile.TemporaryDirectory(prefix="aigtool-bench-") as tmp:
         work = Path(tmp)
         walks = args.walk.resolve() if args.walk is not None else work / "walks"
         warm = simulated(walks / f"mcap{STARTUP_S:g}s", STARTUP_S, "mcap") / FORMATS["mcap"]
         aigtool("build", str(warm), "-o", str(work / "warm"), "--quiet")  # numba's cache
+        if args.against is not None:
+            aigtool("build", str(warm), "-o", str(work / "warm"), "--quiet", "--force",
+                    tree=args.against)
         rows = format_rows(args, work, walks) if args.formats else []
         curve = curve_rows(args, work, walks) if args.curve else []
     lines = [SECTION, "",
