@@ -18,17 +18,15 @@ from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from itertools import islice
-from operator import attrgetter
 from pathlib import Path
 from types import TracebackType
 from typing import Any, ClassVar, TypeVar
 
-import numpy as np
-
 from aigtool.config import Config
 from aigtool.errors import IngestError
+from aigtool.ingest.backwards import count_backwards
 from aigtool.ingest.msgtimes import MessageTimes
-from aigtool.ingest.records import LogDefects, Record, Transform
+from aigtool.ingest.records import LogDefects, Record
 
 T = TypeVar("T")
 
@@ -216,8 +214,8 @@ class LogReader(ABC):
         Nothing is decoded, so this is the cheap pass `aigtool info` uses for rates and gaps.
         """
 
-    def _record_blocks(self) -> Iterator[list[Record]]:
-        """Yield the records of :meth:`_records` in lists (a reader may make them so)."""
+    def _record_blocks(self) -> Iterator[Sequence[Record]]:
+        """Yield the records of :meth:`_records` in lists (a reader may yield tables)."""
         it = self._records()
         while True:
             block = list(islice(it, RECORD_BLOCK))
@@ -237,8 +235,11 @@ class LogReader(ABC):
         for block in self.record_blocks():
             yield from block
 
-    def record_blocks(self, times: MessageTimes | None = None) -> Iterator[list[Record]]:
-        """Return the records of :meth:`records` as an iterator over lists of them.
+    def record_blocks(self, times: MessageTimes | None = None) -> Iterator[Sequence[Record]]:
+        """Return the records of :meth:`records` as an iterator over blocks of them.
+
+        A block is a list of records or a :class:`~aigtool.ingest.table.RecordTable` (the
+        ROS readers: the fixed-layout topics as columns, docs/pipeline.md).
 
         `times`, if given, receives what :meth:`message_times` gives (the log time of every
         message, per topic), gathered in the same pass where the reader can
@@ -254,7 +255,7 @@ class LogReader(ABC):
         backwards = 0
         try:
             for block in self._record_blocks():
-                backwards += _backwards(block, last_ns)
+                backwards += count_backwards(block, last_ns)
                 yield block
         finally:
             self.defects.time_backwards = backwards
@@ -285,47 +286,6 @@ class LogReader(ABC):
         count = self._summary.message_count if self._summary is not None else "?"
         return (f"{type(self).__name__}({str(self.path)!r}, format={self.format!r}, "
                 f"messages={count})")
-
-
-def _backwards(block: Sequence[Record], last_ns: dict[Any, int]) -> int:
-    """Return how many records of `block` lie before the previous one of their stream.
-
-    `last_ns` holds the time of the last record of each stream so far; it is updated.
-    """
-    n = len(block)
-    # One stream per topic, and per child frame on TF topics: a TFMessage holds the transforms
-    # of several broadcasters, each with its own clock.
-    streams = [(r.source, r.child) if type(r) is Transform else r.source for r in block]
-    try:
-        t = np.fromiter(map(_t_ns, block), dtype=np.int64, count=n)
-    except OverflowError:  # beyond int64: one by one
-        count = 0
-        for key, rec in zip(streams, block, strict=True):
-            before = last_ns.get(key)
-            if before is not None and rec.t_ns < before:
-                count += 1
-            last_ns[key] = rec.t_ns
-        return count
-    ids = {key: i for i, key in enumerate(dict.fromkeys(streams))}
-    sid = np.fromiter(map(ids.__getitem__, streams), dtype=np.int64, count=n)
-    order = np.argsort(sid, kind="stable")  # each stream's records, in block order
-    s, ts = sid[order], t[order]
-    first = np.ones(n, dtype=np.bool_)
-    first[1:] = s[1:] != s[:-1]
-    count = int(np.count_nonzero(~first[1:] & (ts[1:] < ts[:-1])))
-    keys = list(ids)
-    for j in np.flatnonzero(first).tolist():
-        before = last_ns.get(keys[s[j]])
-        if before is not None and ts[j] < before:
-            count += 1
-    last = np.ones(n, dtype=np.bool_)
-    last[:-1] = first[1:]
-    for j in np.flatnonzero(last).tolist():
-        last_ns[keys[s[j]]] = int(ts[j])
-    return count
-
-
-_t_ns = attrgetter("t_ns")
 
 
 # ---------------------------------------------------------------- ordering helpers
