@@ -15,6 +15,7 @@ the same frames in one feed), bit for bit.
 
     python bench/live_feed.py                       # 30 s of the parcours walk at 10x
     python bench/live_feed.py --speed 1 --profile 25
+    python bench/live_feed.py --duration 10 --repeats 1 --profile 40 --profile-decisions
 """
 
 from __future__ import annotations
@@ -78,9 +79,11 @@ STAGES = (
     ("aigtool.pipeline", None, "integrate_batches", "grid: integrate batches"),
     ("aigtool.live.session", "LiveSession", "_on_liftoff", "live: decisions with their lines"),
     ("aigtool.footholds", None, "foot_map", "footholds: foot map L"),
+    ("aigtool.footholds", None, "decide_at", "footholds: L and eq. 4-6, one call"),
     ("aigtool.footholds", None, "decide", "footholds: eq. 4-6"),
     ("aigtool.live.session", None, "decision_rows", "report: decision row"),
     ("aigtool.live.session", None, "decision_json_line", "report: JSON line"),
+    ("aigtool.live.session", None, "json_line", "live: JSON line"),
 )
 
 
@@ -140,12 +143,13 @@ def _session(cfg: Config, rules: Any, emitted: list[int]) -> LiveSession:
 
 
 def run(frames: list[tuple[int, int, bytes]], speed: float | None,
-        prof: cProfile.Profile | None = None,
-        stages: _Stages | None = None) -> dict[str, Any]:
+        profiles: list[cProfile.Profile] | None = None,
+        stages: _Stages | None = None, prof_decisions_only: bool = False) -> dict[str, Any]:
     """Return the turns and decisions of one emulated session (see the module docstring).
 
     `speed` None: one frame per turn (fixed turns, comparable between runs); else the
-    virtual clock at `speed` x real time.
+    virtual clock at `speed` x real time. `profiles` collects a cProfile of every turn (of
+    every turn with decisions when `prof_decisions_only`).
     """
     cfg = Config()
     rules = load_rules(None)
@@ -167,15 +171,18 @@ def run(frames: list[tuple[int, int, bytes]], speed: float | None,
         data = b"".join(f[2] for f in frames[i:j])
         made = len(session.recorder.decisions)
         del emitted[:]
-        if prof is not None:
-            prof.enable()
+        if profiles is not None:
+            turn_prof = cProfile.Profile()
+            turn_prof.enable()
         c0 = time.thread_time_ns()
         session._take(data, time.monotonic_ns())
         session._apply(session.order.ready())
         c1 = time.thread_time_ns()
-        if prof is not None:
-            prof.disable()
+        if profiles is not None:
+            turn_prof.disable()
         decisions = session.recorder.decisions[made:]
+        if profiles is not None and (decisions or not prof_decisions_only):
+            profiles.append(turn_prof)
         for d, stamp in zip(decisions, emitted, strict=True):
             to_decision.append(stamp - c0)
             latency_ns.append(now + (stamp - c0) - feet_arrival[d.t_ns])
@@ -232,6 +239,8 @@ def main() -> None:
                     help="sessions; each turn's figure is its least CPU time over them")
     ap.add_argument("--profile", type=int, default=0,
                     help="print cProfile's top N (cumulative) of the loop's turns")
+    ap.add_argument("--profile-decisions", action="store_true",
+                    help="with --profile: only the turns with decisions")
     ap.add_argument("--stages", action="store_true",
                     help="print the CPU time of each stage per turn (timers around them)")
     args = ap.parse_args()
@@ -240,11 +249,12 @@ def main() -> None:
     warm_up(load_rules(None))
     robot = VirtualRobot(settings_from_config(cfg, "parcours", duration_s=args.duration), cfg)
     frames = robot.frames_next(robot.frames_total)
-    prof = cProfile.Profile() if args.profile else None
+    profiles: list[cProfile.Profile] | None = [] if args.profile else None
     stages = _Stages() if args.stages else None
-    runs = [run(frames, args.speed, prof, stages) for _ in range(max(args.repeats, 1))]
-    if prof is not None:
-        pstats.Stats(prof).sort_stats("cumulative").print_stats(args.profile)
+    runs = [run(frames, args.speed, profiles, stages, args.profile_decisions)
+            for _ in range(max(args.repeats, 1))]
+    if profiles:
+        pstats.Stats(*profiles).sort_stats("cumulative").print_stats(args.profile)
     r = runs[0]
     if args.speed is None:  # fixed turns: the least CPU time of each over the runs
         turns = r["turns"].copy()

@@ -26,6 +26,7 @@ from aigtool.footholds.decide import (
     distance_weights,
     map_credibility,
 )
+from aigtool.footholds.fast import decide_at
 from aigtool.footholds.footmap import FootMap, cell_centres_xy_m, foot_map, foot_map_cells
 from aigtool.footholds.steps import StepPlanner, Steps, detect_steps, nominal_position
 
@@ -69,13 +70,12 @@ class DecisionRecorder:
         p_v = nominal_position(event.foot_world_m, step)
         ws = workspace_centre(getattr(pipeline, "model", None), event.leg, event.body_pose,
                               step, c.workspace_ahead)
-        fmap = foot_map(pipeline.base_map, pipeline.global_map, p_v[:2], float(p_v[2]),
-                        map_size_m=c.map_size_m, cell_m=c.cell_m, reach_up_m=c.reach_up_m,
-                        reach_down_m=c.reach_down_m)
-        self.decisions.append(decide(fmap, p_v, cred_min=c.cred_min, k_l=c.k_l,
-                                     index=len(self.decisions), t_ns=event.t_ns, leg=event.leg,
-                                     step_xy_m=step, workspace_xy_m=ws,
-                                     workspace_m=c.workspace_m))
+        # foot_map and decide in one compiled call, the same decision bit for bit
+        self.decisions.append(decide_at(
+            pipeline.base_map, pipeline.global_map, p_v, map_size_m=c.map_size_m,
+            cell_m=c.cell_m, reach_up_m=c.reach_up_m, reach_down_m=c.reach_down_m,
+            cred_min=c.cred_min, k_l=c.k_l, index=len(self.decisions), t_ns=event.t_ns,
+            leg=event.leg, step_xy_m=step, workspace_xy_m=ws, workspace_m=c.workspace_m))
 
 
 def workspace_centre(model: Any, leg: str, body_pose: npt.ArrayLike, step_xy_m: npt.ArrayLike,

@@ -38,11 +38,11 @@ from aigtool.ingest.serial import (
     encode_frame,
     frame_type_of,
 )
+from aigtool.live.lines import json_line
 from aigtool.live.outputs import check_outputs, prepare_outputs
 from aigtool.live.port import SerialLine, open_port
 from aigtool.live.snapshots import Snapshots
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
-from aigtool.report.decisions import decision_json_line, decision_rows
 from aigtool.report.provenance import provenance_of_digest
 
 __all__ = ["SERIAL_REORDER_WINDOW_NS", "LiveOptions", "LiveResult", "LiveSession", "run_live",
@@ -328,8 +328,7 @@ class LiveSession:
         recorder, stats = self.recorder, self.stats
         recorder(pipe, event)
         d = recorder.decisions[-1]
-        row = decision_rows([d])[0]
-        self.emit(decision_json_line(row))
+        self.emit(json_line(d))  # decision_json_line's bytes, without the row and json.dumps
         done = time.monotonic_ns()
         stamps = self._feet_arrival.get(event.t_ns)
         if stamps is not None:

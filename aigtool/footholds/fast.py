@@ -1,0 +1,266 @@
+"""Alg. 1 and eq. 4-6 for one lift-off in one compiled call: the decision before every step.
+
+:func:`foot_map` and :func:`decide` are written for clarity, about sixty numpy calls on a
+7 x 7 map, and a live session waits for them before each leg's line goes out
+(docs/performance.md, "Live: where the latency goes"). :func:`decide_at` gives the same
+:class:`~aigtool.footholds.decide.Decision` from the base map's columns (one call of
+:func:`aigtool.grid.elevation.column_elevation`) and one compiled kernel that fills L and runs
+eq. 4-6 on it: the same IEEE operations in the same order, bit for bit (``tests/footholds/
+test_fast.py`` checks it against :func:`foot_map` and :func:`decide` on random maps). Where the
+global map must fill columns outside the base map's window, or an input is not finite, it
+hands over to the vectorised functions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from aigtool.footholds.decide import (
+    AIM_SHIFT,
+    EDGE_FACTOR,
+    EDGE_JUMP_M,
+    EDGE_RULE,
+    MIN_DEFINED_SHARE,
+    Decision,
+    decide,
+)
+from aigtool.footholds.footmap import FootMap, foot_map, foot_map_cells
+
+if TYPE_CHECKING:  # pragma: no cover
+    from aigtool.grid.basemap import BaseMap
+    from aigtool.grid.globalmap import GlobalMap
+
+__all__ = ["decide_at"]
+
+F64 = npt.NDArray[np.float64]
+_DBL_MAX = float(np.finfo(np.float64).max)
+
+
+def _consts() -> F64:
+    """Return the rules of decide.py as the kernel's ``consts`` argument (read at each call)."""
+    return np.array([MIN_DEFINED_SHARE, EDGE_JUMP_M, EDGE_FACTOR,
+                     1.0 if EDGE_RULE == "range" else 0.0, AIM_SHIFT])
+
+
+@numba.njit(cache=True, nogil=True)
+def _pairwise_sum(a, n):  # type: ignore[no-untyped-def]
+    """Return numpy's sum of ``a[:n]`` (n <= 128: eight partial sums, as ``np.add.reduce``)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[0], a[1], a[2], a[3]
+    r4, r5, r6, r7 = a[4], a[5], a[6], a[7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[i]
+        i += 1
+    return res
+
+
+# One kernel for L and eq. 4-6 of a lift-off: a measured choice (one call of ~2 us in place
+# of ~60 numpy calls), longer than the house's 80 lines because each step is spelled out in
+# the order of the vectorised functions it must equal bit for bit.
+@numba.njit(cache=True, nogil=True)
+def _decide_kernel(col_h, col_c, ix, iy, cx, cy, px, py, wx, wy, workspace_m, edge,  # type: ignore[no-untyped-def]
+                   consts, elev, cred, ints, floats):
+    """Fill L (`elev`, `cred`) from the columns and run eq. 4-6 on it, in place.
+
+    ``consts`` holds the rules of decide.py (:data:`_CONSTS`; passed, not frozen into the
+    cached kernel). ``ints`` gets (n_defined, chosen i, chosen j) (-1, -1 for none);
+    ``floats`` gets (cred_L, aim dx, aim dy) (the aim in cells).
+    """
+    min_share, jump_m, factor, range_rule, aim_shift = (consts[0], consts[1], consts[2],
+                                                        consts[3] != 0.0, consts[4])
+    n = elev.shape[0]
+    m = elev.shape[1]
+    # -- L: the column under each cell centre (foot_map), undefined cells cred 0
+    for i in range(n):
+        for j in range(m):
+            h = col_h[ix[i], iy[j]]
+            elev[i, j] = h
+            cred[i, j] = col_c[ix[i], iy[j]] if np.isfinite(h) else 0.0
+    # -- eq. 4: min(mean, median) of the defined cells' credibilities (map_credibility)
+    size = n * m
+    c_def = np.empty(size)
+    k = 0
+    n_def = 0
+    for i in range(n):
+        for j in range(m):
+            if np.isfinite(elev[i, j]):
+                n_def += 1
+                if not np.isnan(cred[i, j]):
+                    c_def[k] = cred[i, j]
+                    k += 1
+    if k == 0 or k < min_share * size:
+        cred_l = 0.0
+    else:
+        mean = _pairwise_sum(c_def, k) / k
+        s = np.sort(c_def[:k])
+        mid = k // 2
+        median = s[mid] if k % 2 else (s[mid - 1] + s[mid]) / 2.0
+        cred_l = min(mean, median)
+    ints[0] = n_def
+    floats[0] = cred_l
+    # -- eq. 5-6: distance weights, the edge margin, the workspace (decide, choose)
+    dist = np.empty((n, m))
+    d_max = -np.inf
+    for i in range(n):
+        for j in range(m):
+            d = np.hypot(cx[i] - px, cy[j] - py)
+            dist[i, j] = d
+            if d > d_max or np.isnan(d):
+                d_max = d
+    use_ws = edge and workspace_m > 0.0 and np.isfinite(wx) and np.isfinite(wy)
+    any_reach = False
+    if use_ws:
+        for i in range(n):
+            for j in range(m):
+                if np.isfinite(elev[i, j]) and np.hypot(cx[i] - wx, cy[j] - wy) <= workspace_m:
+                    any_reach = True
+    best = -1
+    best_s = -np.inf
+    best_d = np.inf
+    for i in range(n):
+        for j in range(m):
+            e = elev[i, j]
+            if not np.isfinite(e):
+                continue
+            if any_reach and not np.hypot(cx[i] - wx, cy[j] - wy) <= workspace_m:
+                continue
+            w = 1.0 if d_max <= 0.0 else 1.0 / (1.0 + dist[i, j] / d_max)
+            if edge:
+                jump = False
+                hi = e
+                lo = e
+                for a in range(max(i - 1, 0), min(i + 2, n)):
+                    for b in range(max(j - 1, 0), min(j + 2, m)):
+                        v = elev[a, b]
+                        if abs(v - e) > jump_m:
+                            jump = True
+                        if v > hi:
+                            hi = v
+                        if v < lo:
+                            lo = v
+                if range_rule and hi - lo > jump_m:
+                    jump = True
+                w = w * (factor if jump else 1.0)
+            c = cred[i, j]
+            if np.isnan(c):
+                c = 0.0
+            elif c == np.inf:
+                c = _DBL_MAX
+            elif c == -np.inf:
+                c = -_DBL_MAX
+            sc = c * w
+            d = dist[i, j]
+            if sc > best_s or (sc == best_s and d < best_d) or best < 0:
+                best, best_s, best_d = i * m + j, sc, d
+    if best < 0:
+        ints[1] = -1
+        ints[2] = -1
+        return
+    bi = best // m
+    bj = best % m
+    ints[1] = bi
+    ints[2] = bj
+    floats[1] = 0.0
+    floats[2] = 0.0
+    if edge:  # aim_offset
+        e = elev[bi, bj]
+        pi = 0.0
+        pj = 0.0
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                a, b = bi + di, bj + dj
+                if (di or dj) and 0 <= a < n and 0 <= b < m and abs(elev[a, b] - e) > jump_m:
+                    pi -= di
+                    pj -= dj
+        floats[1] = np.sign(pi) * aim_shift
+        floats[2] = np.sign(pj) * aim_shift
+
+
+def decide_at(base_map: BaseMap | None, global_map: GlobalMap | None, nominal_m: F64, *,
+              map_size_m: float, cell_m: float, reach_up_m: float, reach_down_m: float,
+              cred_min: float, k_l: str, index: int, t_ns: int, leg: str, step_xy_m: F64,
+              workspace_xy_m: F64 | None, workspace_m: float) -> Decision:
+    """Return ``decide(foot_map(...), nominal_m, ...)`` for the foot map around `nominal_m`.
+
+    The parameters are those of :func:`~aigtool.footholds.footmap.foot_map` (the centre and
+    foot height taken from `nominal_m`, P_v) and :func:`~aigtool.footholds.decide.decide`.
+    """
+    p = nominal_m
+    px, py, pz = float(p[0]), float(p[1]), float(p[2])
+    ws = workspace_xy_m
+    fast = (base_map is not None and k_l in ("paper", "edge")
+            and math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)
+            and reach_up_m >= 0 and reach_down_m >= 0)
+    if fast:
+        n = foot_map_cells(map_size_m, cell_m)
+        origin = np.asarray(nominal_m[:2], dtype=np.float64) - n * cell_m / 2.0
+        o0, o1 = float(origin[0]), float(origin[1])
+        k = [(i + 0.5) * cell_m for i in range(n)]
+        cx = [o0 + v for v in k]
+        cy = [o1 + v for v in k]
+        res = float(base_map.resolution_m[0])  # type: ignore[union-attr]
+        gx = [math.floor(v / res) for v in cx]
+        gy = [math.floor(v / res) for v in cy]
+        ox, oy, _ = base_map.origin_index  # type: ignore[union-attr]
+        nx, ny, _ = base_map.shape  # type: ignore[union-attr]
+        # every column of L inside the base map's window: the global map is not read
+        fast = min(gx) >= ox and max(gx) < ox + nx and min(gy) >= oy and max(gy) < oy + ny
+    if not fast:
+        fmap = foot_map(base_map, global_map, nominal_m[:2], float(nominal_m[2]),
+                        map_size_m=map_size_m, cell_m=cell_m, reach_up_m=reach_up_m,
+                        reach_down_m=reach_down_m)
+        return decide(fmap, nominal_m, cred_min=cred_min, k_l=k_l, index=index, t_ns=t_ns,
+                      leg=leg, step_xy_m=step_xy_m, workspace_xy_m=ws, workspace_m=workspace_m)
+    z_lo, z_hi = pz - float(reach_down_m), pz + float(reach_up_m)
+    gx0, gy0 = min(gx), min(gy)
+    col = base_map.elevation(gx0, gy0, max(gx) - gx0 + 1,  # type: ignore[union-attr]
+                             max(gy) - gy0 + 1, z_lo_m=z_lo, z_hi_m=z_hi)
+    ws_arr = (np.full(2, np.nan) if ws is None
+              else np.asarray(ws, dtype=np.float64).reshape(2).copy())
+    wx, wy = float(ws_arr[0]), float(ws_arr[1])
+    elev = np.empty((n, n))
+    cred = np.empty((n, n))
+    ints = np.empty(3, dtype=np.int64)
+    floats = np.empty(3)
+    _decide_kernel(col.elevation_m, col.credibility, np.array([v - gx0 for v in gx]),
+                   np.array([v - gy0 for v in gy]), np.array(cx), np.array(cy), px, py, wx, wy,
+                   float(workspace_m), k_l == "edge", _consts(), elev, cred, ints, floats)
+    n_def, ci, cj = ints.tolist()
+    cred_l, ax, ay = floats.tolist()
+    if ci < 0:
+        chosen = np.full(3, np.nan)
+        cell = None
+    else:
+        cell = (ci, cj)
+        chosen = np.array([cx[ci], cy[cj], elev[ci, cj]])
+        if k_l == "edge":
+            chosen[0] += ax * float(cell_m)
+            chosen[1] += ay * float(cell_m)
+    fmap = FootMap(elev, cred, origin, float(cell_m), (z_lo, z_hi))
+    return Decision(index=int(index), t_ns=int(t_ns), leg=str(leg),
+                    nominal_m=np.asarray(nominal_m, dtype=np.float64).copy(),
+                    chosen_m=chosen, cred_l=cred_l, scan_request=bool(cred_l <= cred_min),
+                    n_defined=int(n_def), n_cells=n * n, chosen_cell=cell, foot_map=fmap,
+                    step_xy_m=np.asarray(step_xy_m, dtype=np.float64).copy(),
+                    workspace_xy_m=ws_arr)
