@@ -84,3 +84,82 @@ def test_after_last_liftoff_finds_the_last_liftoff_and_leaves_the_detector() -> 
                 prev[leg] = st
             assert end == expected, trial
             detect_contacts(cols, det)  # carry the state on, as the pipeline does
+
+
+def _arrays_equal(a: object, b: object) -> bool:
+    if isinstance(a, tuple):
+        return all(_arrays_equal(x, y) for x, y in zip(a, b, strict=True))  # type: ignore[arg-type]
+    x, y = np.asarray(a), np.asarray(b)
+    return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+
+
+def test_pose_state_lookups_of_a_few_samples_equal_the_numpy_ones(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """stance_before, previous_stance, feet_before, latest and carry_legs on their list paths."""
+    import copy
+
+    from aigtool.config import Config
+    from aigtool.robot import posestate
+    from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
+
+    rng = np.random.default_rng(3)
+    cfg = Config()
+    for trial in range(300):
+        n_rec = int(rng.integers(0, 14))
+        kinds = rng.integers(0, 3, n_rec)  # 0 contact, 1 joint sample, 2 pose sample
+        seq_c = np.flatnonzero(kinds == 0).astype(np.int64)
+        contacts = ContactSamples(seq_c, rng.integers(0, 6, len(seq_c)).astype(np.int64),
+                                  rng.random(len(seq_c)) < 0.5, seq_c * 10)
+        seq_j = np.flatnonzero(kinds == 1).astype(np.int64)
+        legs = LegSamples(seq_j, seq_j * 10, rng.normal(0, 1, (len(seq_j), 6, 3)))
+        seq_p = np.flatnonzero(kinds == 2).astype(np.int64)
+        carried = None if rng.random() < 0.3 else rng.normal(0, 1, (4, 4))
+        poses = SegmentPoses(seq_p, seq_p * 10, rng.normal(0, 1, (len(seq_p), 4, 4)),
+                             rng.random(len(seq_p)), carried, float(rng.random()))
+        state = PoseState("legs", cfg.pose, 0.5)
+        state.stance[:] = rng.random(6) < 0.5
+        state.feet_b = None if rng.random() < 0.3 else rng.normal(0, 1, (6, 3))
+        seqs = np.sort(rng.choice(np.arange(n_rec + 1), int(rng.integers(0, 5)))).astype(np.int64)
+        calls = [lambda s: s.stance_before(contacts, seqs),
+                 lambda s: s.previous_stance(contacts),
+                 lambda s: s.feet_before(legs, seqs),
+                 lambda s: poses.latest(seqs),
+                 lambda s: (s.carry_legs(legs, contacts), s.stance.copy())[1]]
+        for k, call in enumerate(calls):
+            fast = call(copy.deepcopy(state))
+            with monkeypatch.context() as mp:
+                mp.setattr(posestate, "FEW", -1)  # every lookup on its numpy path
+                ref = call(copy.deepcopy(state))
+            assert _arrays_equal(fast, ref), (trial, k)
+
+
+def test_stance_plane_left_out_once_the_attitude_never_reads_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A walk whose rest calibrated the accelerometer: the same poses and map without it."""
+    from aigtool.config import Config
+    from aigtool.ingest.serial import decode_bytes
+    from aigtool.pipeline import Pipeline
+    from aigtool.robot.attitude import ImuAttitude
+    from aigtool.rules import load_rules
+    from aigtool.sim.simulate import settings_from_config, simulate
+
+    cfg = Config()
+    rules = load_rules(None)
+    sim = simulate(settings_from_config(cfg, "parcours", duration_s=6.0), cfg)
+    records, _ = decode_bytes(sim.serial_bytes)
+
+    def walk() -> Pipeline:
+        pipe = Pipeline(cfg, rules, pose_source="legs")
+        for start in range(0, len(records), 5):
+            pipe.feed(records[start:start + 5])
+        return pipe
+
+    fast = walk()
+    assert not fast.pose_state._attitude.plane_needed  # the case this test is about
+    with monkeypatch.context() as mp:
+        mp.setattr(ImuAttitude, "plane_needed", property(lambda self: True))
+        ref = walk()
+    for a, b in zip(fast.trajectory, ref.trajectory, strict=True):
+        assert a.tobytes() == b.tobytes()
+    assert fast.base_map is not None and ref.base_map is not None
+    assert fast.base_map.cells.tobytes() == ref.base_map.cells.tobytes()

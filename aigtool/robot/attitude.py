@@ -276,6 +276,17 @@ class ImuAttitude:
         return bool(done), bool(self._state[22] == 1.0)
 
     @property
+    def plane_needed(self) -> bool:
+        """Return whether a later :meth:`update` may read its `plane_rp_rad` at all.
+
+        False once the rest is over and either calibrated the accelerometer or left no
+        candidate bias for the walk to decide on (none, or rejected): the kernel then never
+        reads the stance feet's attitude again, and a caller need not compute it.
+        """
+        s, tilt = self._state, self._tilt
+        return not (s[4] == 2.0 and (s[22] == 1.0 or not tilt[4] >= 0.0))
+
+    @property
     def walking_tilt_offset_rad(self) -> F64:
         """Return the roll and pitch offset of the accelerometer estimated while walking.
 

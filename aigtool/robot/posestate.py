@@ -13,6 +13,7 @@ state carries over, a log fed in one segment or record by record gives the same 
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,8 +32,22 @@ F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
 POSE_SOURCES = ("legs", "tf", "odometry")
+FEW = 32
+"""Up to this many samples a lookup walks them in Python (a live feed of a few frames), with
+the same results as its numpy form for many."""
 SPEED_HISTORY_NS = 1_000_000_000
 """The body positions kept for the speed estimate (the speed looks back half of this)."""
+
+
+def _before(seq: I64, seqs: I64) -> list[int] | None:
+    """Return ``np.searchsorted(seq, seqs, side="left") - 1`` as a list, for a few of each.
+
+    None when either is longer than :data:`FEW` (the caller takes numpy).
+    """
+    if len(seq) > FEW or len(seqs) > FEW:
+        return None
+    s = seq.tolist()
+    return [bisect_left(s, x) - 1 for x in seqs.tolist()]
 
 
 @dataclass
@@ -90,6 +105,10 @@ class SegmentPoses:
         The pose of a record is the latest one before it in the record order: one of this
         segment, or the one carried into it (the identity, flagged as missing, before the first).
         """
+        js = _before(self.seq, seqs)
+        if js is not None and len(self.poses) and all(j >= 0 for j in js):
+            # a few records, each after one of this segment's poses: one lookup each
+            return self.poses[js], self.motion[js], np.ones(len(js), dtype=np.bool_)
         j = np.searchsorted(self.seq, seqs, side="left") - 1
         have = (j >= 0) | (self.carried_pose is not None)
         carried = self.carried_pose if self.carried_pose is not None else np.eye(4)
@@ -171,6 +190,20 @@ class PoseState:
     def stance_before(self, contacts: ContactSamples, seqs: I64) -> NDArray[np.bool_]:
         """Return the stance (len(seqs), 6) of each leg just before each record position."""
         n_legs = len(LEG_NAMES)
+        if len(seqs) <= FEW and len(contacts.seq) <= FEW:
+            # a feed of a few frames: one walk through the readings instead of numpy per leg
+            readings = list(zip(contacts.seq.tolist(), contacts.leg.tolist(),
+                                contacts.stance.tolist(), strict=True))
+            if all(0 <= leg < n_legs for _, leg, _ in readings):
+                rows = []
+                for s in seqs.tolist():
+                    cur = self.stance.tolist()
+                    for r_seq, leg, st in readings:
+                        if r_seq >= s:
+                            break
+                        cur[leg] = st
+                    rows.append(cur)
+                return np.array(rows, dtype=np.bool_).reshape(len(seqs), n_legs)
         out = np.empty((len(seqs), n_legs), dtype=np.bool_)
         for leg in range(n_legs):
             sel = contacts.leg == leg
@@ -183,8 +216,18 @@ class PoseState:
 
     def previous_stance(self, contacts: ContactSamples) -> NDArray[np.bool_]:
         """Return the stance of the same leg before each force reading (lift-off detection)."""
+        n_legs = len(LEG_NAMES)
+        if len(contacts.seq) <= FEW:
+            legs = contacts.leg.tolist()
+            if all(0 <= leg < n_legs for leg in legs):
+                cur = self.stance.tolist()
+                out = []
+                for leg, st in zip(legs, contacts.stance.tolist(), strict=True):
+                    out.append(cur[leg])
+                    cur[leg] = st
+                return np.array(out, dtype=np.bool_)
         prev = np.empty(len(contacts.seq), dtype=np.bool_)
-        for leg in range(len(LEG_NAMES)):
+        for leg in range(n_legs):
             sel = np.flatnonzero(contacts.leg == leg)
             if len(sel):
                 prev[sel[0]] = self.stance[leg]
@@ -193,6 +236,10 @@ class PoseState:
 
     def feet_before(self, legs: LegSamples, seqs: I64) -> tuple[F64, NDArray[np.bool_]]:
         """Return the soles (len(seqs), 6, 3) in base_link before each record, and whether known."""
+        js = _before(legs.seq, seqs)
+        if js is not None and len(legs.feet_b) and all(j >= 0 for j in js):
+            # a few records, each after one of this segment's joint samples: one lookup
+            return legs.feet_b[js], np.ones(len(js), dtype=np.bool_)
         j = np.searchsorted(legs.seq, seqs, side="left") - 1
         have = (j >= 0) | (self.feet_b is not None)
         jj = np.maximum(j, 0)
@@ -209,7 +256,8 @@ class PoseState:
         rest_js = (self._rest.update(legs.feet_b, stance_js) if self.calibrate_at_rest
                    else np.full((len(legs.seq), 2), np.nan))
         # the stance feet's attitude on level ground (the accelerometer's tilt while walking)
-        plane_js = stance_plane_rp(legs.feet_b, stance_js)
+        plane_js = (stance_plane_rp(legs.feet_b, stance_js) if self._attitude.plane_needed
+                    else np.full((len(legs.seq), 2), np.nan))
         if imu is not None:
             k = np.searchsorted(legs.seq, imu.seq, side="left") - 1
             rest_imu, plane_imu = (np.where((k >= 0)[:, None], js[np.maximum(k, 0)]
@@ -272,7 +320,12 @@ class PoseState:
         """Keep the latest soles and the latest stance of each leg for the next segment."""
         if len(legs.seq):
             self.feet_b = legs.feet_b[-1].copy()
-        if len(contacts.seq):
+        if 0 < len(contacts.seq) <= FEW:
+            n_legs = len(LEG_NAMES)
+            for leg, st in zip(contacts.leg.tolist(), contacts.stance.tolist(), strict=True):
+                if 0 <= leg < n_legs:
+                    self.stance[leg] = st
+        elif len(contacts.seq):
             for leg in range(len(LEG_NAMES)):
                 sel = np.nonzero(contacts.leg == leg)[0]
                 if len(sel):
