@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -119,18 +121,21 @@ def test_pose_state_lookups_of_a_few_samples_equal_the_numpy_ones(
         state = PoseState("legs", cfg.pose, 0.5)
         state.stance[:] = rng.random(6) < 0.5
         state.feet_b = None if rng.random() < 0.3 else rng.normal(0, 1, (6, 3))
-        seqs = np.sort(rng.choice(np.arange(n_rec + 1), int(rng.integers(0, 5)))).astype(np.int64)
-        calls = [lambda s: s.stance_before(contacts, seqs),
-                 lambda s: s.previous_stance(contacts),
-                 lambda s: s.feet_before(legs, seqs),
-                 lambda s: poses.latest(seqs),
-                 lambda s: (s.carry_legs(legs, contacts), s.stance.copy())[1]]
-        for k, call in enumerate(calls):
-            fast = call(copy.deepcopy(state))
-            with monkeypatch.context() as mp:
-                mp.setattr(posestate, "FEW", -1)  # every lookup on its numpy path
-                ref = call(copy.deepcopy(state))
-            assert _arrays_equal(fast, ref), (trial, k)
+        seqs = np.sort(rng.choice(np.arange(n_rec + 1),
+                                  int(rng.integers(0, 5)))).astype(np.int64)
+        fast = _lookups(copy.deepcopy(state), contacts, legs, poses, seqs)
+        with monkeypatch.context() as mp:
+            mp.setattr(posestate, "FEW", -1)  # every lookup on its numpy path
+            ref = _lookups(copy.deepcopy(state), contacts, legs, poses, seqs)
+        for k, (a, b) in enumerate(zip(fast, ref, strict=True)):
+            assert _arrays_equal(a, b), (trial, k)
+
+
+def _lookups(state: Any, contacts: Any, legs: Any, poses: Any, seqs: Any) -> list[Any]:
+    out = [state.stance_before(contacts, seqs), state.previous_stance(contacts),
+           state.feet_before(legs, seqs), poses.latest(seqs)]
+    state.carry_legs(legs, contacts)
+    return [*out, state.stance.copy()]
 
 
 def test_stance_plane_left_out_once_the_attitude_never_reads_it(
