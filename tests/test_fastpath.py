@@ -168,3 +168,34 @@ def test_stance_plane_left_out_once_the_attitude_never_reads_it(
         assert a.tobytes() == b.tobytes()
     assert fast.base_map is not None and ref.base_map is not None
     assert fast.base_map.cells.tobytes() == ref.base_map.cells.tobytes()
+
+
+def test_motion_status_of_a_few_poses_equals_the_numpy_one(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from aigtool.config import Config
+    from aigtool.robot import posestate
+    from aigtool.robot.posestate import PoseSamples, PoseState
+
+    rng = np.random.default_rng(11)
+    cfg = Config()
+    for trial in range(15):
+        fast, ref = PoseState("legs", cfg.pose, 0.5), PoseState("legs", cfg.pose, 0.5)
+        t = int(rng.integers(0, 10**9))
+        for _ in range(120):
+            n = int(rng.integers(0, 4))
+            steps = rng.choice([0, 1, 20_000_000, 20_000_001, 300_000_000, 1_500_000_000], n)
+            if rng.random() < 0.02:
+                steps[:1] = -5_000_000  # a time going back
+            ts = (t + np.cumsum(steps)).astype(np.int64)
+            t = int(ts[-1]) if n else t
+            poses = np.tile(np.eye(4), (n, 1, 1))
+            poses[:, :2, 3] = rng.normal(0, 1, (n, 2))
+            samples = PoseSamples(np.arange(n, dtype=np.int64), ts, poses)
+            a = fast.advance(samples)
+            with monkeypatch.context() as mp:
+                mp.setattr(posestate, "FEW", -1)
+                b = ref.advance(samples)
+            assert _arrays_equal(a.motion, b.motion), trial
+            assert _arrays_equal(fast._hist_t, ref._hist_t), trial
+            assert _arrays_equal(fast._hist_xy, ref._hist_xy), trial
+        assert _arrays_equal(fast.trajectory, ref.trajectory)

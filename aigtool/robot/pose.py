@@ -72,6 +72,8 @@ class RestDetector:
 
     def update(self, feet_b_m: F64, stance: NDArray[np.bool_]) -> F64:
         """Return the feet's roll and pitch (N, 2) at joint samples at rest, NaN elsewhere."""
+        if self.phase == 2:  # over: nothing to look at (the common case, every joint sample)
+            return np.full((len(feet_b_m), 2), np.nan)
         feet = np.asarray(feet_b_m, dtype=np.float64)
         st = np.asarray(stance, dtype=np.bool_)
         n = len(feet)
@@ -294,9 +296,14 @@ class LegOdometry:
             self.pose[:3, :3] = r0
             self.pose[:3, 3] = (0.0, 0.0, -float(down[loaded, 2].min()))
         out = np.empty((len(feet), 4, 4))
-        cuts = [] if relevel_rad is None else np.flatnonzero(~np.isnan(relevel_rad[:, 0]))
+        if relevel_rad is None:
+            cuts = []
+        elif len(relevel_rad) <= 32:  # a few samples: no numpy call for the usual none
+            cuts = [k for k, v in enumerate(relevel_rad[:, 0].tolist()) if not math.isnan(v)]
+        else:
+            cuts = np.flatnonzero(~np.isnan(relevel_rad[:, 0])).tolist()
         start = 0
-        for stop in [*cuts.tolist(), len(feet)] if len(cuts) else [len(feet)]:
+        for stop in [*cuts, len(feet)]:
             if stop > start:
                 _leg_odometry_kernel(feet[start:stop], st[start:stop], rp[start:stop],
                                      self.pose, self.anchors, self.anchored, self.yaw,

@@ -13,7 +13,8 @@ state carries over, a log fed in one segment or record by record gives the same 
 
 from __future__ import annotations
 
-from bisect import bisect_left
+import math
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -288,8 +289,10 @@ class PoseState:
         if len(legs.seq) and not np.isnan(self._relevel[0]):  # from an earlier segment
             out[0] = self._relevel
             self._relevel = np.full(2, np.nan)
-        if imu is not None:
-            for k in np.flatnonzero(~np.isnan(self._attitude.relevel_rad[:, 0])):
+        relevel = self._attitude.relevel_rad
+        if imu is not None and (len(relevel) > FEW or any(
+                not math.isnan(v) for v in relevel[:, 0].tolist())):
+            for k in np.flatnonzero(~np.isnan(relevel[:, 0])):
                 j = int(np.searchsorted(legs.seq, imu.seq[k], side="right"))
                 if j < len(legs.seq):
                     out[j] = self._attitude.relevel_rad[k]
@@ -300,7 +303,8 @@ class PoseState:
     def advance(self, samples: PoseSamples) -> SegmentPoses:
         """Return the segment's poses with their motion status; extend the trajectory."""
         pose_t, poses = samples.t_ns, samples.poses
-        if len(pose_t):
+        motion = self._motion_of_few(pose_t, poses) if 0 < len(pose_t) <= FEW else None
+        if motion is None and len(pose_t):
             all_t = np.concatenate([self._hist_t, pose_t])
             all_xy = np.concatenate([self._hist_xy, poses[:, :2, 3]])
             motion = motion_status(speed_mps(all_t, all_xy)[len(self._hist_t):],
@@ -310,11 +314,38 @@ class PoseState:
             first = max(int(np.searchsorted(all_t, all_t[-1] - SPEED_HISTORY_NS,
                                             side="right")) - 1, 0)
             self._hist_t, self._hist_xy = all_t[first:], all_xy[first:]
+        elif motion is None:
+            motion = np.zeros(0)
+        if len(pose_t):
             self._traj_t.append(pose_t.copy())
             self._traj_p.append(poses[:, :3, 3].copy())
-        else:
-            motion = np.zeros(0)
         return SegmentPoses(samples.seq, pose_t, poses, motion, self._pose, self._motion)
+
+    def _motion_of_few(self, pose_t: I64, poses: F64) -> F64 | None:
+        """Return the motion status of a few pose samples; keep the speed history.
+
+        :func:`~aigtool.robot.observe.speed_mps` over the history and the new samples, and the
+        history kept, as :meth:`advance` does for many, on lists: the same integer times, the
+        same ``np.hypot`` and division (bit for bit, ``tests/test_fastpath.py``). None, with
+        nothing changed, when the times are out of order (numpy's search then).
+        """
+        all_t = self._hist_t.tolist() + pose_t.tolist()
+        all_xy = self._hist_xy.tolist() + poses[:, :2, 3].tolist()
+        if any(b < a for a, b in zip(all_t, all_t[1:], strict=False)):
+            return None  # out of order: numpy's own search, in advance
+        window_ns = int(0.5 * 1e9)  # speed_mps's window
+        speed = []
+        for k in range(len(self._hist_t), len(all_t)):
+            t = all_t[k]
+            j = max(bisect_right(all_t, t - window_ns) - 1, 0)
+            dt = (t - all_t[j]) * 1e-9
+            (x, y), (x0, y0) = all_xy[k], all_xy[j]
+            speed.append(float(np.hypot(x - x0, y - y0)) / dt if dt > 0 else 0.0)
+        motion = motion_status(np.array(speed), self.max_speed_mps)
+        first = max(bisect_right(all_t, all_t[-1] - SPEED_HISTORY_NS) - 1, 0)
+        self._hist_t = np.array(all_t[first:], dtype=np.int64)
+        self._hist_xy = np.array(all_xy[first:], dtype=np.float64).reshape(-1, 2)
+        return motion
 
     def carry_legs(self, legs: LegSamples, contacts: ContactSamples) -> None:
         """Keep the latest soles and the latest stance of each leg for the next segment."""
