@@ -41,10 +41,11 @@ F64 = npt.NDArray[np.float64]
 _DBL_MAX = float(np.finfo(np.float64).max)
 
 
-def _consts() -> F64:
-    """Return the rules of decide.py as the kernel's ``consts`` argument (read at each call)."""
-    return np.array([MIN_DEFINED_SHARE, EDGE_JUMP_M, EDGE_FACTOR,
-                     1.0 if EDGE_RULE == "range" else 0.0, AIM_SHIFT])
+_CONSTS = np.array([MIN_DEFINED_SHARE, EDGE_JUMP_M, EDGE_FACTOR,
+                    1.0 if EDGE_RULE == "range" else 0.0, AIM_SHIFT])
+"""The rules of decide.py as the kernel's ``consts`` argument: passed, so that numba's cache of
+the kernel (keyed on this file) never holds stale values of them."""
+_CONSTS.flags.writeable = False
 
 
 @numba.njit(cache=True, nogil=True)
@@ -79,18 +80,30 @@ def _pairwise_sum(a, n):  # type: ignore[no-untyped-def]
 # of ~60 numpy calls), longer than the house's 80 lines because each step is spelled out in
 # the order of the vectorised functions it must equal bit for bit.
 @numba.njit(cache=True, nogil=True)
-def _decide_kernel(col_h, col_c, ix, iy, cx, cy, px, py, wx, wy, workspace_m, edge,  # type: ignore[no-untyped-def]
-                   consts, elev, cred, ints, floats):
+def _decide_kernel(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, px, py, wx, wy,  # type: ignore[no-untyped-def]
+                   workspace_m, edge, consts, elev, cred, ints, floats):
     """Fill L (`elev`, `cred`) from the columns and run eq. 4-6 on it, in place.
 
-    ``consts`` holds the rules of decide.py (:data:`_CONSTS`; passed, not frozen into the
-    cached kernel). ``ints`` gets (n_defined, chosen i, chosen j) (-1, -1 for none);
+    The cell centres are ``o + (i + 0.5) * cell_m`` (x from `o0`, y from `o1`), as
+    :func:`~aigtool.footholds.footmap.cell_centres_xy_m` gives them; the column under a centre
+    ``floor(c / res)``, from (`gx0`, `gy0`) in `col_h` and `col_c`. ``consts`` holds the rules
+    of decide.py (:data:`_CONSTS`). ``ints`` gets (n_defined, chosen i, chosen j) (-1, -1 for none);
     ``floats`` gets (cred_L, aim dx, aim dy) (the aim in cells).
     """
     min_share, jump_m, factor, range_rule, aim_shift = (consts[0], consts[1], consts[2],
                                                         consts[3] != 0.0, consts[4])
     n = elev.shape[0]
     m = elev.shape[1]
+    cx = np.empty(n)
+    cy = np.empty(m)
+    ix = np.empty(n, dtype=np.int64)
+    iy = np.empty(m, dtype=np.int64)
+    for i in range(n):
+        cx[i] = o0 + (i + 0.5) * cell_m
+        ix[i] = np.int64(math.floor(cx[i] / res)) - gx0
+    for j in range(m):
+        cy[j] = o1 + (j + 0.5) * cell_m
+        iy[j] = np.int64(math.floor(cy[j] / res)) - gy0
     # -- L: the column under each cell centre (foot_map), undefined cells cred 0
     for i in range(n):
         for j in range(m):
@@ -243,9 +256,9 @@ def decide_at(base_map: BaseMap | None, global_map: GlobalMap | None, nominal_m:
     cred = np.empty((n, n))
     ints = np.empty(3, dtype=np.int64)
     floats = np.empty(3)
-    _decide_kernel(col.elevation_m, col.credibility, np.array([v - gx0 for v in gx]),
-                   np.array([v - gy0 for v in gy]), np.array(cx), np.array(cy), px, py, wx, wy,
-                   float(workspace_m), k_l == "edge", _consts(), elev, cred, ints, floats)
+    _decide_kernel(col.elevation_m, col.credibility, gx0, gy0, res, o0, o1, float(cell_m), px,
+                   py, wx, wy, float(workspace_m), k_l == "edge", _CONSTS, elev, cred, ints,
+                   floats)
     n_def, ci, cj = ints.tolist()
     cred_l, ax, ay = floats.tolist()
     if ci < 0:

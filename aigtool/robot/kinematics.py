@@ -179,8 +179,24 @@ def leg_ik(foot_m: ArrayLike, leg: LegGeometry) -> tuple[F64, BoolArray]:
     return angles, in_reach & leg.within_limits(angles)
 
 
+_last_table: tuple[tuple[LegGeometry, ...], F64] | None = None
+"""The table of the legs last asked for (a robot model keeps its legs): built once per model,
+not at every call of :func:`legs_fk`, which runs at every joint sample of a live session."""
+
+
 def _legs_table(legs: tuple[LegGeometry, ...]) -> F64:
-    """Return (8, n_legs): mount yaw, coxa, femur, tibia, mount x, y, z, per leg."""
+    """Return (8, n_legs): mount yaw, coxa, femur, tibia, mount x, y, z, per leg (read-only)."""
+    global _last_table
+    last = _last_table  # one read: another thread may replace it
+    if last is not None and last[0] is legs:
+        return last[1]
+    table = _build_legs_table(legs)
+    table.flags.writeable = False
+    _last_table = (legs, table)
+    return table
+
+
+def _build_legs_table(legs: tuple[LegGeometry, ...]) -> F64:
     return np.array([[leg.mount_yaw_rad for leg in legs], [leg.coxa_m for leg in legs],
                      [leg.femur_m for leg in legs], [leg.tibia_m for leg in legs],
                      [leg.mount_m[0] for leg in legs], [leg.mount_m[1] for leg in legs],
