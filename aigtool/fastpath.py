@@ -13,19 +13,23 @@ integer counts. The pipeline takes them for chunks of at most :data:`FEW` record
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from aigtool.chunk.measure import LiftOff
 from aigtool.config import LEG_NAMES
 from aigtool.ingest.records import FootForce, Record
 from aigtool.robot.contact import ContactDetector, ScalarContacts
 from aigtool.robot.posestate import ContactSamples
 
 if TYPE_CHECKING:  # pragma: no cover
+    from aigtool.chunk.batches import Batches
     from aigtool.chunk.columns import FootColumns
+    from aigtool.chunk.measure import Measurements
+    from aigtool.robot.posestate import LegSamples, PoseState, SegmentPoses
 
-__all__ = ["FEW", "after_last_liftoff", "detect_contacts"]
+__all__ = ["FEW", "after_last_liftoff", "batch_table", "detect_contacts", "foot_batches"]
 
 FEW = 32
 """Up to this many records of a kind a stage takes its record-by-record path."""
@@ -70,3 +74,70 @@ def after_last_liftoff(records: Sequence[Record], detector: ContactDetector) -> 
                 if not state.step(leg, rec.force_n) and was:
                     end = pos + 1
     return end
+
+
+_TABLE_KEYS = ("seq", "kind", "t", "motion", "is_foot", "start", "stop", "sole", "height")
+_TABLE_DTYPES = (np.int64, np.int64, np.int64, np.float64, np.bool_, np.int64, np.int64,
+                 np.float64, np.float64)
+
+
+def batch_table(batches: Batches) -> dict[str, Any]:
+    """Return ``batches.table()``: the same columns, without the sort when none is needed.
+
+    The batches of a feed of a few frames mostly come in record order already (the foot
+    contacts of one foot frame): then the stable sort by record position keeps them as they
+    are, and the columns are the parts joined (a copy each, as the sort's gather is).
+    Otherwise, or for many parts, ``batches.table()`` itself.
+    """
+    parts = batches.parts
+    if not parts or len(parts) > 4:
+        return batches.table()
+    seqs = [x for p in parts for x in np.asarray(p["seq"]).tolist()]
+    if len(seqs) > FEW or any(b < a for a, b in zip(seqs, seqs[1:], strict=False)):
+        return batches.table()
+    if len(parts) == 1:
+        out = {k: np.array(parts[0][k], dtype=d) for k, d in zip(_TABLE_KEYS, _TABLE_DTYPES,
+                                                                 strict=True)}
+    else:
+        out = {k: np.concatenate([np.asarray(p[k], dtype=d) for p in parts])
+               for k, d in zip(_TABLE_KEYS, _TABLE_DTYPES, strict=True)}
+    out["origins"] = np.concatenate(batches.origins) if batches.origins else np.zeros((0, 3))
+    out["ends"] = np.concatenate(batches.ends) if batches.ends else np.zeros((0, 3))
+    return out
+
+
+def foot_batches(measure: Measurements, contacts: ContactSamples, legs: LegSamples,
+                 state: PoseState, poses: SegmentPoses, batches: Batches
+                 ) -> list[tuple[int, LiftOff]]:
+    """Return ``measure.foot_contacts(...)``'s lift-offs for a few readings; the same batches.
+
+    The soles come from the same lookups and ``np.einsum`` (whose sums are its own); the
+    counts, the readings used and the lift-offs are picked on lists instead of with a dozen
+    boolean array operations.
+    """
+
+
+    counts = measure.counts["foot"]
+    ff_seq, ff_leg, stance, ff_t = contacts.seq, contacts.leg, contacts.stance, contacts.t_ns
+    n = len(ff_seq)
+    counts.messages += n
+    prev = state.previous_stance(contacts).tolist()
+    feet, have_js = state.feet_before(legs, ff_seq)
+    sole_b = feet[np.arange(n), ff_leg]
+    pose, motion, have_pose = poses.latest(ff_seq)
+    sole_w = np.einsum("nij,nj->ni", pose[:, :3, :3], sole_b) + pose[:, :3, 3]
+    st, hj, hp = stance.tolist(), have_js.tolist(), have_pose.tolist()
+    counts.readings += sum(st)
+    counts.dropped_no_geometry += sum(1 for s, h in zip(st, hj, strict=True) if s and not h)
+    counts.dropped_no_pose += sum(1 for s, h, p in zip(st, hj, hp, strict=True)
+                                  if s and h and not p)
+    use = [k for k in range(n) if st[k] and hj[k] and hp[k]]
+    foot_h = measure.cfg.sensors.foot.foot_height_m
+    batches.add_feet(ff_seq[use], ff_t[use], sole_w[use], np.full(len(use), foot_h),
+                     motion[use])
+    lift = [k for k in range(n) if prev[k] and not st[k] and hj[k] and hp[k]]
+    if not lift:
+        return []
+    seqs, ts, leg = ff_seq.tolist(), ff_t.tolist(), ff_leg.tolist()
+    return [(seqs[i], LiftOff(ts[i], LEG_NAMES[leg[i]], sole_w[i].copy(), pose[i].copy()))
+            for i in lift]

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from aigtool.chunk import Batches, LiftOff, Measurements, SegmentColumns, SensorCounts, Splitter
 from aigtool.config import LEG_NAMES, Config
-from aigtool.fastpath import FEW, detect_contacts
+from aigtool.fastpath import FEW, batch_table, detect_contacts, foot_batches
 from aigtool.grid.basemap import BaseMap
 from aigtool.grid.budget import check_window_memory
 from aigtool.grid.fuzzy import (
@@ -230,7 +230,7 @@ class Pipeline:
         if self.dry:
             self._count(batches.table())
         else:
-            self._run(batches.table(), poses.seq, poses.poses[:, :3, 3], liftoffs)
+            self._run(batch_table(batches), poses.seq, poses.poses[:, :3, 3], liftoffs)
         state.finish(poses)
 
     def _chain_samples(self, candidates: PoseSamples, records: Sequence[Record]) -> PoseSamples:
@@ -257,7 +257,9 @@ class Pipeline:
             measure.head_ranges(cols.head_ranges, cols.head, poses, batches)
         # -- foot contacts and lift-offs
         if len(contacts.seq):
-            liftoffs = measure.foot_contacts(contacts, legs, self.pose_state, poses, batches)
+            liftoffs = (foot_batches(measure, contacts, legs, self.pose_state, poses, batches)
+                        if len(contacts.seq) <= FEW else
+                        measure.foot_contacts(contacts, legs, self.pose_state, poses, batches))
         # -- scans, clouds and ranges of frames known to TF
         measure.frame_readings(cols.frame_readings, poses, batches)
         return batches, liftoffs

@@ -199,3 +199,81 @@ def test_motion_status_of_a_few_poses_equals_the_numpy_one(
             assert _arrays_equal(fast._hist_t, ref._hist_t), trial
             assert _arrays_equal(fast._hist_xy, ref._hist_xy), trial
         assert _arrays_equal(fast.trajectory, ref.trajectory)
+
+
+def test_batch_table_equals_the_sorted_table() -> None:
+    from aigtool.chunk.batches import Batches
+    from aigtool.fastpath import batch_table
+
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        b = Batches()
+        seq = 0
+        for _ in range(int(rng.integers(0, 5))):
+            n = int(rng.integers(0, 5))
+            seqs = np.sort(rng.integers(seq, seq + 8, n)).astype(np.int64)
+            if rng.random() < 0.3:  # a part out of order
+                seqs = seqs[::-1].copy()
+            seq += 4
+            motion = rng.random(n)
+            if rng.random() < 0.5:
+                b.add_feet(seqs, seqs * 10, rng.normal(0, 1, (n, 3)), np.full(n, 0.02), motion)
+            else:
+                per = rng.integers(1, 4, n).astype(np.int64)
+                k = int(per.sum())
+                b.add_rays(seqs, np.full(n, 1), seqs * 10, motion, rng.normal(0, 1, (k, 3)),
+                           rng.normal(0, 1, (k, 3)), per)
+        got, ref = batch_table(b), b.table()
+        assert got.keys() == ref.keys()
+        for key in ref:
+            assert _arrays_equal(got[key], ref[key]), (trial, key)
+            assert got[key].flags.c_contiguous
+
+
+def test_foot_batches_equal_the_measurements_foot_contacts() -> None:
+    import copy
+
+    from aigtool.chunk import Measurements, SensorCounts
+    from aigtool.chunk.batches import Batches
+    from aigtool.config import Config
+    from aigtool.fastpath import foot_batches
+    from aigtool.robot import RobotModel
+    from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
+    from aigtool.robot.tf import TfTree
+
+    rng = np.random.default_rng(13)
+    cfg = Config()
+    model = RobotModel.from_config(cfg.robot)
+    for trial in range(300):
+        n_rec = int(rng.integers(1, 14))
+        kinds = rng.integers(0, 3, n_rec)
+        seq_c = np.flatnonzero(kinds == 0).astype(np.int64)
+        contacts = ContactSamples(seq_c, rng.integers(0, 6, len(seq_c)).astype(np.int64),
+                                  rng.random(len(seq_c)) < 0.5, seq_c * 10)
+        seq_j = np.flatnonzero(kinds == 1).astype(np.int64)
+        legs = LegSamples(seq_j, seq_j * 10, rng.normal(0, 1, (len(seq_j), 6, 3)))
+        seq_p = np.flatnonzero(kinds == 2).astype(np.int64)
+        carried = None if rng.random() < 0.3 else rng.normal(0, 1, (4, 4))
+        poses = SegmentPoses(seq_p, seq_p * 10, rng.normal(0, 1, (len(seq_p), 4, 4)),
+                             rng.random(len(seq_p)), carried, float(rng.random()))
+        state = PoseState("legs", cfg.pose, 0.5)
+        state.stance[:] = rng.random(6) < 0.7
+        state.feet_b = None if rng.random() < 0.3 else rng.normal(0, 1, (6, 3))
+        out = []
+        for fast in (True, False):
+            counts = {n: SensorCounts() for n in ("foot", "laser", "ir", "scanner")}
+            measure = Measurements(cfg, model, TfTree(), counts, set())
+            batches = Batches()
+            s = copy.deepcopy(state)
+            lifts = (foot_batches(measure, contacts, legs, s, poses, batches) if fast else
+                     measure.foot_contacts(contacts, legs, s, poses, batches))
+            out.append((lifts, counts["foot"], batches.table()))
+        (la, ca, ta), (lb, cb, tb) = out
+        assert ca == cb, trial
+        assert len(la) == len(lb), trial
+        for (sa, a), (sb, b) in zip(la, lb, strict=True):
+            assert sa == sb and a.t_ns == b.t_ns and a.leg == b.leg
+            assert _arrays_equal(a.foot_world_m, b.foot_world_m)
+            assert _arrays_equal(a.body_pose, b.body_pose)
+        for key in tb:
+            assert _arrays_equal(ta[key], tb[key]), (trial, key)
