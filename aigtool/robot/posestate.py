@@ -154,8 +154,10 @@ class PoseState:
         self._imu_mount_set = False
         self._odometry = LegOdometry()
         self._rest = RestDetector()
-        self._hist_t = np.zeros(0, dtype=np.int64)
-        self._hist_xy = np.zeros((0, 2))
+        # the speed history as lists (times in ns, (x, y) in metres): a live feed adds one
+        # sample to it at a time
+        self._hist_t: list[int] = []
+        self._hist_xy: list[list[float]] = []
         self._traj_t: list[I64] = []
         self._traj_p: list[F64] = []
 
@@ -305,15 +307,16 @@ class PoseState:
         pose_t, poses = samples.t_ns, samples.poses
         motion = self._motion_of_few(pose_t, poses) if 0 < len(pose_t) <= FEW else None
         if motion is None and len(pose_t):
-            all_t = np.concatenate([self._hist_t, pose_t])
-            all_xy = np.concatenate([self._hist_xy, poses[:, :2, 3]])
+            all_t = np.concatenate([np.array(self._hist_t, dtype=np.int64), pose_t])
+            all_xy = np.concatenate([np.array(self._hist_xy, dtype=np.float64).reshape(-1, 2),
+                                     poses[:, :2, 3]])
             motion = motion_status(speed_mps(all_t, all_xy)[len(self._hist_t):],
                                    self.max_speed_mps)
             # Kept: the samples of the last SPEED_HISTORY_NS and the one before them, which a
             # sample after a gap in the data measures its speed from (as in one segment).
             first = max(int(np.searchsorted(all_t, all_t[-1] - SPEED_HISTORY_NS,
                                             side="right")) - 1, 0)
-            self._hist_t, self._hist_xy = all_t[first:], all_xy[first:]
+            self._hist_t, self._hist_xy = all_t[first:].tolist(), all_xy[first:].tolist()
         elif motion is None:
             motion = np.zeros(0)
         if len(pose_t):
@@ -329,10 +332,10 @@ class PoseState:
         same ``np.hypot`` and division (bit for bit, ``tests/test_fastpath.py``). None, with
         nothing changed, when the times are out of order (numpy's search then).
         """
-        all_t = self._hist_t.tolist() + pose_t.tolist()
-        all_xy = self._hist_xy.tolist() + poses[:, :2, 3].tolist()
+        all_t = self._hist_t + pose_t.tolist()
         if any(b < a for a, b in zip(all_t, all_t[1:], strict=False)):
             return None  # out of order: numpy's own search, in advance
+        all_xy = self._hist_xy + poses[:, :2, 3].tolist()
         window_ns = int(0.5 * 1e9)  # speed_mps's window
         speed = []
         for k in range(len(self._hist_t), len(all_t)):
@@ -343,8 +346,7 @@ class PoseState:
             speed.append(float(np.hypot(x - x0, y - y0)) / dt if dt > 0 else 0.0)
         motion = motion_status(np.array(speed), self.max_speed_mps)
         first = max(bisect_right(all_t, all_t[-1] - SPEED_HISTORY_NS) - 1, 0)
-        self._hist_t = np.array(all_t[first:], dtype=np.int64)
-        self._hist_xy = np.array(all_xy[first:], dtype=np.float64).reshape(-1, 2)
+        self._hist_t, self._hist_xy = all_t[first:], all_xy[first:]
         return motion
 
     def carry_legs(self, legs: LegSamples, contacts: ContactSamples) -> None:
