@@ -76,22 +76,9 @@ def _pairwise_sum(a, n):  # type: ignore[no-untyped-def]
     return res
 
 
-# One kernel for L and eq. 4-6 of a lift-off: a measured choice (one call of ~2 us in place
-# of ~60 numpy calls), longer than the house's 80 lines because each step is spelled out in
-# the order of the vectorised functions it must equal bit for bit.
-@numba.njit(cache=True, nogil=True)
-def _decide_kernel(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, px, py, wx, wy,  # type: ignore[no-untyped-def]
-                   workspace_m, edge, consts, elev, cred, ints, floats):
-    """Fill L (`elev`, `cred`) from the columns and run eq. 4-6 on it, in place.
-
-    The cell centres are ``o + (i + 0.5) * cell_m`` (x from `o0`, y from `o1`), as
-    :func:`~aigtool.footholds.footmap.cell_centres_xy_m` gives them; the column under a centre
-    ``floor(c / res)``, from (`gx0`, `gy0`) in `col_h` and `col_c`. ``consts`` holds the rules
-    of decide.py (:data:`_CONSTS`). ``ints`` gets (n_defined, chosen i, chosen j) (-1, -1 for none);
-    ``floats`` gets (cred_L, aim dx, aim dy) (the aim in cells).
-    """
-    min_share, jump_m, factor, range_rule, aim_shift = (consts[0], consts[1], consts[2],
-                                                        consts[3] != 0.0, consts[4])
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
+def _fill_map(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, elev, cred):  # type: ignore[no-untyped-def]
+    """Return the cell centres (cx, cy); fill L from the columns under them (foot_map)."""
     n = elev.shape[0]
     m = elev.shape[1]
     cx = np.empty(n)
@@ -104,35 +91,88 @@ def _decide_kernel(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, px, py, wx, wy, 
     for j in range(m):
         cy[j] = o1 + (j + 0.5) * cell_m
         iy[j] = np.int64(math.floor(cy[j] / res)) - gy0
-    # -- L: the column under each cell centre (foot_map), undefined cells cred 0
     for i in range(n):
         for j in range(m):
             h = col_h[ix[i], iy[j]]
             elev[i, j] = h
             cred[i, j] = col_c[ix[i], iy[j]] if np.isfinite(h) else 0.0
-    # -- eq. 4: min(mean, median) of the defined cells' credibilities (map_credibility)
-    size = n * m
+    return cx, cy
+
+
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
+def _map_credibility(elev, cred, min_share):  # type: ignore[no-untyped-def]
+    """Return (cred(L), defined cells) as map_credibility(cred, isfinite(elev)) gives cred(L)."""
+    size = elev.shape[0] * elev.shape[1]
     c_def = np.empty(size)
     k = 0
     n_def = 0
-    for i in range(n):
-        for j in range(m):
+    for i in range(elev.shape[0]):
+        for j in range(elev.shape[1]):
             if np.isfinite(elev[i, j]):
                 n_def += 1
                 if not np.isnan(cred[i, j]):
                     c_def[k] = cred[i, j]
                     k += 1
     if k == 0 or k < min_share * size:
-        cred_l = 0.0
-    else:
-        mean = _pairwise_sum(c_def, k) / k
-        s = np.sort(c_def[:k])
-        mid = k // 2
-        median = s[mid] if k % 2 else (s[mid - 1] + s[mid]) / 2.0
-        cred_l = min(mean, median)
-    ints[0] = n_def
-    floats[0] = cred_l
-    # -- eq. 5-6: distance weights, the edge margin, the workspace (decide, choose)
+        return 0.0, n_def
+    mean = _pairwise_sum(c_def, k) / k
+    s = np.sort(c_def[:k])
+    mid = k // 2
+    median = s[mid] if k % 2 else (s[mid - 1] + s[mid]) / 2.0
+    return min(mean, median), n_def
+
+
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
+def _at_edge(elev, i, j, jump_m, range_rule):  # type: ignore[no-untyped-def]
+    """Return edge_factors' test for defined cell [i, j]: a jump to a neighbour, or the range."""
+    e = elev[i, j]
+    jump = False
+    hi = e
+    lo = e
+    for a in range(max(i - 1, 0), min(i + 2, elev.shape[0])):
+        for b in range(max(j - 1, 0), min(j + 2, elev.shape[1])):
+            v = elev[a, b]
+            if abs(v - e) > jump_m:
+                jump = True
+            if v > hi:
+                hi = v
+            if v < lo:
+                lo = v
+    return jump or (range_rule and hi - lo > jump_m)
+
+
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
+def _aim(elev, bi, bj, jump_m, aim_shift):  # type: ignore[no-untyped-def]
+    """Return aim_offset's (dx, dy) of cell [bi, bj] in cells (times cell_m by the caller)."""
+    e = elev[bi, bj]
+    pi = 0.0
+    pj = 0.0
+    for di in range(-1, 2):
+        for dj in range(-1, 2):
+            a, b = bi + di, bj + dj
+            if (di or dj) and 0 <= a < elev.shape[0] and 0 <= b < elev.shape[1] and \
+                    abs(elev[a, b] - e) > jump_m:
+                pi -= di
+                pj -= dj
+    return np.sign(pi) * aim_shift, np.sign(pj) * aim_shift
+
+
+@numba.njit(cache=True, nogil=True)
+def _decide_kernel(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, px, py, wx, wy,  # type: ignore[no-untyped-def]
+                   workspace_m, edge, consts, elev, cred, ints, floats):
+    """Fill L (`elev`, `cred`) from the columns and run eq. 4-6 on it, in place.
+
+    The cell centres are ``o + (i + 0.5) * cell_m`` (x from `o0`, y from `o1`), as
+    :func:`~aigtool.footholds.footmap.cell_centres_xy_m` gives them; the column under a centre
+    ``floor(c / res)``, from (`gx0`, `gy0`) in `col_h` and `col_c`. ``consts`` holds the rules
+    of decide.py (:data:`_CONSTS`). ``ints`` gets (n_defined, chosen i, chosen j) (-1, -1 for
+    none); ``floats`` gets (cred_L, aim dx, aim dy) (the aim in cells). Each step in the order
+    of the vectorised function it must equal bit for bit (decide, choose, _best_cell).
+    """
+    jump_m, factor, range_rule = consts[1], consts[2], consts[3] != 0.0
+    cx, cy = _fill_map(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, elev, cred)
+    n, m = elev.shape
+    floats[0], ints[0] = _map_credibility(elev, cred, consts[0])
     dist = np.empty((n, m))
     d_max = -np.inf
     for i in range(n):
@@ -141,41 +181,23 @@ def _decide_kernel(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, px, py, wx, wy, 
             dist[i, j] = d
             if d > d_max or np.isnan(d):
                 d_max = d
+    # the workspace: chosen within it when a defined cell lies there
     use_ws = edge and workspace_m > 0.0 and np.isfinite(wx) and np.isfinite(wy)
     any_reach = False
-    if use_ws:
-        for i in range(n):
-            for j in range(m):
-                if np.isfinite(elev[i, j]) and np.hypot(cx[i] - wx, cy[j] - wy) <= workspace_m:
-                    any_reach = True
-    best = -1
-    best_s = -np.inf
-    best_d = np.inf
+    for i in range(n if use_ws else 0):
+        for j in range(m):
+            if np.isfinite(elev[i, j]) and np.hypot(cx[i] - wx, cy[j] - wy) <= workspace_m:
+                any_reach = True
+    best, best_s, best_d = -1, -np.inf, np.inf
     for i in range(n):
         for j in range(m):
-            e = elev[i, j]
-            if not np.isfinite(e):
-                continue
-            if any_reach and not np.hypot(cx[i] - wx, cy[j] - wy) <= workspace_m:
+            if not np.isfinite(elev[i, j]) or (any_reach and not np.hypot(
+                    cx[i] - wx, cy[j] - wy) <= workspace_m):
                 continue
             w = 1.0 if d_max <= 0.0 else 1.0 / (1.0 + dist[i, j] / d_max)
             if edge:
-                jump = False
-                hi = e
-                lo = e
-                for a in range(max(i - 1, 0), min(i + 2, n)):
-                    for b in range(max(j - 1, 0), min(j + 2, m)):
-                        v = elev[a, b]
-                        if abs(v - e) > jump_m:
-                            jump = True
-                        if v > hi:
-                            hi = v
-                        if v < lo:
-                            lo = v
-                if range_rule and hi - lo > jump_m:
-                    jump = True
-                w = w * (factor if jump else 1.0)
-            c = cred[i, j]
+                w = w * (factor if _at_edge(elev, i, j, jump_m, range_rule) else 1.0)
+            c = cred[i, j]  # np.nan_to_num
             if np.isnan(c):
                 c = 0.0
             elif c == np.inf:
@@ -184,30 +206,14 @@ def _decide_kernel(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, px, py, wx, wy, 
                 c = -_DBL_MAX
             sc = c * w
             d = dist[i, j]
-            if sc > best_s or (sc == best_s and d < best_d) or best < 0:
+            # the highest score, ties to the nearest, then to the lower flat index
+            if best < 0 or sc > best_s or (sc == best_s and d < best_d):
                 best, best_s, best_d = i * m + j, sc, d
-    if best < 0:
-        ints[1] = -1
-        ints[2] = -1
-        return
-    bi = best // m
-    bj = best % m
-    ints[1] = bi
-    ints[2] = bj
-    floats[1] = 0.0
-    floats[2] = 0.0
-    if edge:  # aim_offset
-        e = elev[bi, bj]
-        pi = 0.0
-        pj = 0.0
-        for di in range(-1, 2):
-            for dj in range(-1, 2):
-                a, b = bi + di, bj + dj
-                if (di or dj) and 0 <= a < n and 0 <= b < m and abs(elev[a, b] - e) > jump_m:
-                    pi -= di
-                    pj -= dj
-        floats[1] = np.sign(pi) * aim_shift
-        floats[2] = np.sign(pj) * aim_shift
+    ints[1] = best // m if best >= 0 else -1
+    ints[2] = best % m if best >= 0 else -1
+    floats[1], floats[2] = 0.0, 0.0
+    if best >= 0 and edge:
+        floats[1], floats[2] = _aim(elev, best // m, best % m, jump_m, consts[4])
 
 
 def decide_at(base_map: BaseMap | None, global_map: GlobalMap | None, nominal_m: F64, *,
