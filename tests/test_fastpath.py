@@ -277,3 +277,38 @@ def test_foot_batches_equal_the_measurements_foot_contacts() -> None:
             assert _arrays_equal(a.body_pose, b.body_pose)
         for key in tb:
             assert _arrays_equal(ta[key], tb[key]), (trial, key)
+
+
+def test_a_walk_fed_frame_by_frame_gives_the_same_poses_with_and_without_the_list_paths(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every list path of the pose state (posestate.FEW) against numpy, on a simulated walk."""
+    from aigtool.config import Config
+    from aigtool.ingest.serial import decode_bytes
+    from aigtool.pipeline import Pipeline
+    from aigtool.robot import posestate
+    from aigtool.rules import load_rules
+    from aigtool.sim.simulate import settings_from_config, simulate
+
+    cfg = Config()
+    rules = load_rules(None)
+    sim = simulate(settings_from_config(cfg, "parcours", duration_s=4.0), cfg)
+    records, _ = decode_bytes(sim.serial_bytes)
+
+    def walk() -> Pipeline:
+        pipe = Pipeline(cfg, rules, pose_source="legs")
+        for start in range(0, len(records), 3):
+            pipe.feed(records[start:start + 3])
+        return pipe
+
+    fast = walk()
+    with monkeypatch.context() as mp:
+        mp.setattr(posestate, "FEW", -1)
+        ref = walk()
+    for a, b in zip(fast.trajectory, ref.trajectory, strict=True):
+        assert a.tobytes() == b.tobytes()
+    assert [(x.t_ns, x.leg, x.foot_world_m.tobytes(), x.body_pose.tobytes())
+            for x in fast.liftoffs] == [(x.t_ns, x.leg, x.foot_world_m.tobytes(),
+                                         x.body_pose.tobytes()) for x in ref.liftoffs]
+    assert fast.liftoffs
+    assert fast.base_map is not None and ref.base_map is not None
+    assert fast.base_map.cells.tobytes() == ref.base_map.cells.tobytes()

@@ -51,6 +51,21 @@ def _before(seq: I64, seqs: I64) -> list[int] | None:
     return [bisect_left(s, x) - 1 for x in seqs.tolist()]
 
 
+def _take_before(rows: F64, carried: F64, js: list[int] | None) -> F64 | None:
+    """Return ``np.where((j >= 0)[:, None], rows[max(j, 0)], carried)`` for the list `js`.
+
+    The row before each record (`js` from :func:`_before`), or the carried one where there is
+    none; None when `js` is None or mixes both (the caller takes numpy).
+    """
+    if js is None:
+        return None
+    if len(rows) and all(j >= 0 for j in js):
+        return rows[js]
+    if not any(j >= 0 for j in js):
+        return np.repeat(carried[None], len(js), 0)
+    return None
+
+
 @dataclass
 class LegSamples:
     """The joint samples of one segment: record positions, times, soles (N, 6, 3) in base_link."""
@@ -262,15 +277,21 @@ class PoseState:
         plane_js = (stance_plane_rp(legs.feet_b, stance_js) if self._attitude.plane_needed
                     else np.full((len(legs.seq), 2), np.nan))
         if imu is not None:
-            k = np.searchsorted(legs.seq, imu.seq, side="left") - 1
-            rest_imu, plane_imu = (np.where((k >= 0)[:, None], js[np.maximum(k, 0)]
-                                            if len(js) else carried, carried)
-                                   for js, carried in ((rest_js, self._rest_rp),
-                                                       (plane_js, self._plane_rp)))
+            ks = _before(legs.seq, imu.seq)  # a few samples: lists instead of searchsorted
+            rest_imu = _take_before(rest_js, self._rest_rp, ks)
+            plane_imu = _take_before(plane_js, self._plane_rp, ks)
+            if rest_imu is None or plane_imu is None:
+                k = np.searchsorted(legs.seq, imu.seq, side="left") - 1
+                rest_imu, plane_imu = (np.where((k >= 0)[:, None], js[np.maximum(k, 0)]
+                                                if len(js) else carried, carried)
+                                       for js, carried in ((rest_js, self._rest_rp),
+                                                           (plane_js, self._plane_rp)))
             rp_imu = self._attitude.update(imu.t_ns, imu.gyro_rps, imu.accel_mps2, rest_imu,
                                            plane_imu)
-            j = np.searchsorted(imu.seq, legs.seq, side="left") - 1
-            rp = np.where((j >= 0)[:, None], rp_imu[np.maximum(j, 0)], self._rp)
+            rp = _take_before(rp_imu, self._rp, _before(imu.seq, legs.seq))
+            if rp is None:
+                j = np.searchsorted(imu.seq, legs.seq, side="left") - 1
+                rp = np.where((j >= 0)[:, None], rp_imu[np.maximum(j, 0)], self._rp)
             self._rp = rp_imu[-1].copy()
         else:
             rp = np.repeat(self._rp[None], len(legs.seq), 0)
