@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -84,3 +86,229 @@ def test_after_last_liftoff_finds_the_last_liftoff_and_leaves_the_detector() -> 
                 prev[leg] = st
             assert end == expected, trial
             detect_contacts(cols, det)  # carry the state on, as the pipeline does
+
+
+def _arrays_equal(a: object, b: object) -> bool:
+    if isinstance(a, tuple):
+        return all(_arrays_equal(x, y) for x, y in zip(a, b, strict=True))  # type: ignore[arg-type]
+    x, y = np.asarray(a), np.asarray(b)
+    return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+
+
+def test_pose_state_lookups_of_a_few_samples_equal_the_numpy_ones(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """stance_before, previous_stance, feet_before, latest and carry_legs on their list paths."""
+    import copy
+
+    from aigtool.config import Config
+    from aigtool.robot import posestate
+    from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
+
+    rng = np.random.default_rng(3)
+    cfg = Config()
+    for trial in range(300):
+        n_rec = int(rng.integers(0, 14))
+        kinds = rng.integers(0, 3, n_rec)  # 0 contact, 1 joint sample, 2 pose sample
+        seq_c = np.flatnonzero(kinds == 0).astype(np.int64)
+        contacts = ContactSamples(seq_c, rng.integers(0, 6, len(seq_c)).astype(np.int64),
+                                  rng.random(len(seq_c)) < 0.5, seq_c * 10)
+        seq_j = np.flatnonzero(kinds == 1).astype(np.int64)
+        legs = LegSamples(seq_j, seq_j * 10, rng.normal(0, 1, (len(seq_j), 6, 3)))
+        seq_p = np.flatnonzero(kinds == 2).astype(np.int64)
+        carried = None if rng.random() < 0.3 else rng.normal(0, 1, (4, 4))
+        poses = SegmentPoses(seq_p, seq_p * 10, rng.normal(0, 1, (len(seq_p), 4, 4)),
+                             rng.random(len(seq_p)), carried, float(rng.random()))
+        state = PoseState("legs", cfg.pose, 0.5)
+        state.stance[:] = rng.random(6) < 0.5
+        state.feet_b = None if rng.random() < 0.3 else rng.normal(0, 1, (6, 3))
+        seqs = np.sort(rng.choice(np.arange(n_rec + 1),
+                                  int(rng.integers(0, 5)))).astype(np.int64)
+        fast = _lookups(copy.deepcopy(state), contacts, legs, poses, seqs)
+        with monkeypatch.context() as mp:
+            mp.setattr(posestate, "FEW", -1)  # every lookup on its numpy path
+            ref = _lookups(copy.deepcopy(state), contacts, legs, poses, seqs)
+        for k, (a, b) in enumerate(zip(fast, ref, strict=True)):
+            assert _arrays_equal(a, b), (trial, k)
+
+
+def _lookups(state: Any, contacts: Any, legs: Any, poses: Any, seqs: Any) -> list[Any]:
+    out = [state.stance_before(contacts, seqs), state.previous_stance(contacts),
+           state.feet_before(legs, seqs), poses.latest(seqs)]
+    state.carry_legs(legs, contacts)
+    return [*out, state.stance.copy()]
+
+
+def test_stance_plane_left_out_once_the_attitude_never_reads_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A walk whose rest calibrated the accelerometer: the same poses and map without it."""
+    from aigtool.config import Config
+    from aigtool.ingest.serial import decode_bytes
+    from aigtool.pipeline import Pipeline
+    from aigtool.robot.attitude import ImuAttitude
+    from aigtool.rules import load_rules
+    from aigtool.sim.simulate import settings_from_config, simulate
+
+    cfg = Config()
+    rules = load_rules(None)
+    sim = simulate(settings_from_config(cfg, "parcours", duration_s=6.0), cfg)
+    records, _ = decode_bytes(sim.serial_bytes)
+
+    def walk() -> Pipeline:
+        pipe = Pipeline(cfg, rules, pose_source="legs")
+        for start in range(0, len(records), 5):
+            pipe.feed(records[start:start + 5])
+        return pipe
+
+    fast = walk()
+    assert not fast.pose_state._attitude.plane_needed  # the case this test is about
+    with monkeypatch.context() as mp:
+        mp.setattr(ImuAttitude, "plane_needed", property(lambda self: True))
+        ref = walk()
+    for a, b in zip(fast.trajectory, ref.trajectory, strict=True):
+        assert a.tobytes() == b.tobytes()
+    assert fast.base_map is not None and ref.base_map is not None
+    assert fast.base_map.cells.tobytes() == ref.base_map.cells.tobytes()
+
+
+def test_motion_status_of_a_few_poses_equals_the_numpy_one(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from aigtool.config import Config
+    from aigtool.robot import posestate
+    from aigtool.robot.posestate import PoseSamples, PoseState
+
+    rng = np.random.default_rng(11)
+    cfg = Config()
+    for trial in range(15):
+        fast, ref = PoseState("legs", cfg.pose, 0.5), PoseState("legs", cfg.pose, 0.5)
+        t = int(rng.integers(0, 10**9))
+        for _ in range(120):
+            n = int(rng.integers(0, 4))
+            steps = rng.choice([0, 1, 20_000_000, 20_000_001, 300_000_000, 1_500_000_000], n)
+            if rng.random() < 0.02:
+                steps[:1] = -5_000_000  # a time going back
+            ts = (t + np.cumsum(steps)).astype(np.int64)
+            t = int(ts[-1]) if n else t
+            poses = np.tile(np.eye(4), (n, 1, 1))
+            poses[:, :2, 3] = rng.normal(0, 1, (n, 2))
+            samples = PoseSamples(np.arange(n, dtype=np.int64), ts, poses)
+            a = fast.advance(samples)
+            with monkeypatch.context() as mp:
+                mp.setattr(posestate, "FEW", -1)
+                b = ref.advance(samples)
+            assert _arrays_equal(a.motion, b.motion), trial
+            assert _arrays_equal(fast._hist_t, ref._hist_t), trial
+            assert _arrays_equal(fast._hist_xy, ref._hist_xy), trial
+        assert _arrays_equal(fast.trajectory, ref.trajectory)
+
+
+def test_batch_table_equals_the_sorted_table() -> None:
+    from aigtool.chunk.batches import Batches
+    from aigtool.fastpath import batch_table
+
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        b = Batches()
+        seq = 0
+        for _ in range(int(rng.integers(0, 5))):
+            n = int(rng.integers(0, 5))
+            seqs = np.sort(rng.integers(seq, seq + 8, n)).astype(np.int64)
+            if rng.random() < 0.3:  # a part out of order
+                seqs = seqs[::-1].copy()
+            seq += 4
+            motion = rng.random(n)
+            if rng.random() < 0.5:
+                b.add_feet(seqs, seqs * 10, rng.normal(0, 1, (n, 3)), np.full(n, 0.02), motion)
+            else:
+                per = rng.integers(1, 4, n).astype(np.int64)
+                k = int(per.sum())
+                b.add_rays(seqs, np.full(n, 1), seqs * 10, motion, rng.normal(0, 1, (k, 3)),
+                           rng.normal(0, 1, (k, 3)), per)
+        got, ref = batch_table(b), b.table()
+        assert got.keys() == ref.keys()
+        for key in ref:
+            assert _arrays_equal(got[key], ref[key]), (trial, key)
+            assert got[key].flags.c_contiguous
+
+
+def test_foot_batches_equal_the_measurements_foot_contacts() -> None:
+    import copy
+
+    from aigtool.chunk import Measurements, SensorCounts
+    from aigtool.chunk.batches import Batches
+    from aigtool.config import Config
+    from aigtool.fastpath import foot_batches
+    from aigtool.robot import RobotModel
+    from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
+    from aigtool.robot.tf import TfTree
+
+    rng = np.random.default_rng(13)
+    cfg = Config()
+    model = RobotModel.from_config(cfg.robot)
+    for trial in range(300):
+        n_rec = int(rng.integers(1, 14))
+        kinds = rng.integers(0, 3, n_rec)
+        seq_c = np.flatnonzero(kinds == 0).astype(np.int64)
+        contacts = ContactSamples(seq_c, rng.integers(0, 6, len(seq_c)).astype(np.int64),
+                                  rng.random(len(seq_c)) < 0.5, seq_c * 10)
+        seq_j = np.flatnonzero(kinds == 1).astype(np.int64)
+        legs = LegSamples(seq_j, seq_j * 10, rng.normal(0, 1, (len(seq_j), 6, 3)))
+        seq_p = np.flatnonzero(kinds == 2).astype(np.int64)
+        carried = None if rng.random() < 0.3 else rng.normal(0, 1, (4, 4))
+        poses = SegmentPoses(seq_p, seq_p * 10, rng.normal(0, 1, (len(seq_p), 4, 4)),
+                             rng.random(len(seq_p)), carried, float(rng.random()))
+        state = PoseState("legs", cfg.pose, 0.5)
+        state.stance[:] = rng.random(6) < 0.7
+        state.feet_b = None if rng.random() < 0.3 else rng.normal(0, 1, (6, 3))
+        out = []
+        for fast in (True, False):
+            counts = {n: SensorCounts() for n in ("foot", "laser", "ir", "scanner")}
+            measure = Measurements(cfg, model, TfTree(), counts, set())
+            batches = Batches()
+            s = copy.deepcopy(state)
+            lifts = (foot_batches(measure, contacts, legs, s, poses, batches) if fast else
+                     measure.foot_contacts(contacts, legs, s, poses, batches))
+            out.append((lifts, counts["foot"], batches.table()))
+        (la, ca, ta), (lb, cb, tb) = out
+        assert ca == cb, trial
+        assert len(la) == len(lb), trial
+        for (sa, a), (sb, b) in zip(la, lb, strict=True):
+            assert sa == sb and a.t_ns == b.t_ns and a.leg == b.leg
+            assert _arrays_equal(a.foot_world_m, b.foot_world_m)
+            assert _arrays_equal(a.body_pose, b.body_pose)
+        for key in tb:
+            assert _arrays_equal(ta[key], tb[key]), (trial, key)
+
+
+def test_a_walk_fed_frame_by_frame_gives_the_same_poses_with_and_without_the_list_paths(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every list path of the pose state (posestate.FEW) against numpy, on a simulated walk."""
+    from aigtool.config import Config
+    from aigtool.ingest.serial import decode_bytes
+    from aigtool.pipeline import Pipeline
+    from aigtool.robot import posestate
+    from aigtool.rules import load_rules
+    from aigtool.sim.simulate import settings_from_config, simulate
+
+    cfg = Config()
+    rules = load_rules(None)
+    sim = simulate(settings_from_config(cfg, "parcours", duration_s=4.0), cfg)
+    records, _ = decode_bytes(sim.serial_bytes)
+
+    def walk() -> Pipeline:
+        pipe = Pipeline(cfg, rules, pose_source="legs")
+        for start in range(0, len(records), 3):
+            pipe.feed(records[start:start + 3])
+        return pipe
+
+    fast = walk()
+    with monkeypatch.context() as mp:
+        mp.setattr(posestate, "FEW", -1)
+        ref = walk()
+    for a, b in zip(fast.trajectory, ref.trajectory, strict=True):
+        assert a.tobytes() == b.tobytes()
+    assert [(x.t_ns, x.leg, x.foot_world_m.tobytes(), x.body_pose.tobytes())
+            for x in fast.liftoffs] == [(x.t_ns, x.leg, x.foot_world_m.tobytes(),
+                                         x.body_pose.tobytes()) for x in ref.liftoffs]
+    assert fast.liftoffs
+    assert fast.base_map is not None and ref.base_map is not None
+    assert fast.base_map.cells.tobytes() == ref.base_map.cells.tobytes()

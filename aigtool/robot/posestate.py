@@ -13,6 +13,8 @@ state carries over, a log fed in one segment or record by record gives the same 
 
 from __future__ import annotations
 
+import math
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,8 +33,37 @@ F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
 POSE_SOURCES = ("legs", "tf", "odometry")
+FEW = 32
+"""Up to this many samples a lookup walks them in Python (a live feed of a few frames), with
+the same results as its numpy form for many."""
 SPEED_HISTORY_NS = 1_000_000_000
 """The body positions kept for the speed estimate (the speed looks back half of this)."""
+
+
+def _before(seq: I64, seqs: I64) -> list[int] | None:
+    """Return ``np.searchsorted(seq, seqs, side="left") - 1`` as a list, for a few of each.
+
+    None when either is longer than :data:`FEW` (the caller takes numpy).
+    """
+    if len(seq) > FEW or len(seqs) > FEW:
+        return None
+    s = seq.tolist()
+    return [bisect_left(s, x) - 1 for x in seqs.tolist()]
+
+
+def _take_before(rows: F64, carried: F64, js: list[int] | None) -> F64 | None:
+    """Return ``np.where((j >= 0)[:, None], rows[max(j, 0)], carried)`` for the list `js`.
+
+    The row before each record (`js` from :func:`_before`), or the carried one where there is
+    none; None when `js` is None or mixes both (the caller takes numpy).
+    """
+    if js is None:
+        return None
+    if len(rows) and all(j >= 0 for j in js):
+        return rows[js]
+    if not any(j >= 0 for j in js):
+        return np.repeat(carried[None], len(js), 0)
+    return None
 
 
 @dataclass
@@ -90,6 +121,10 @@ class SegmentPoses:
         The pose of a record is the latest one before it in the record order: one of this
         segment, or the one carried into it (the identity, flagged as missing, before the first).
         """
+        js = _before(self.seq, seqs)
+        if js is not None and len(self.poses) and all(j >= 0 for j in js):
+            # a few records, each after one of this segment's poses: one lookup each
+            return self.poses[js], self.motion[js], np.ones(len(js), dtype=np.bool_)
         j = np.searchsorted(self.seq, seqs, side="left") - 1
         have = (j >= 0) | (self.carried_pose is not None)
         carried = self.carried_pose if self.carried_pose is not None else np.eye(4)
@@ -134,8 +169,10 @@ class PoseState:
         self._imu_mount_set = False
         self._odometry = LegOdometry()
         self._rest = RestDetector()
-        self._hist_t = np.zeros(0, dtype=np.int64)
-        self._hist_xy = np.zeros((0, 2))
+        # the speed history as lists (times in ns, (x, y) in metres): a live feed adds one
+        # sample to it at a time
+        self._hist_t: list[int] = []
+        self._hist_xy: list[list[float]] = []
         self._traj_t: list[I64] = []
         self._traj_p: list[F64] = []
 
@@ -171,6 +208,20 @@ class PoseState:
     def stance_before(self, contacts: ContactSamples, seqs: I64) -> NDArray[np.bool_]:
         """Return the stance (len(seqs), 6) of each leg just before each record position."""
         n_legs = len(LEG_NAMES)
+        if len(seqs) <= FEW and len(contacts.seq) <= FEW:
+            # a feed of a few frames: one walk through the readings instead of numpy per leg
+            readings = list(zip(contacts.seq.tolist(), contacts.leg.tolist(),
+                                contacts.stance.tolist(), strict=True))
+            if all(0 <= leg < n_legs for _, leg, _ in readings):
+                rows = []
+                for s in seqs.tolist():
+                    cur = self.stance.tolist()
+                    for r_seq, leg, st in readings:
+                        if r_seq >= s:
+                            break
+                        cur[leg] = st
+                    rows.append(cur)
+                return np.array(rows, dtype=np.bool_).reshape(len(seqs), n_legs)
         out = np.empty((len(seqs), n_legs), dtype=np.bool_)
         for leg in range(n_legs):
             sel = contacts.leg == leg
@@ -183,8 +234,18 @@ class PoseState:
 
     def previous_stance(self, contacts: ContactSamples) -> NDArray[np.bool_]:
         """Return the stance of the same leg before each force reading (lift-off detection)."""
+        n_legs = len(LEG_NAMES)
+        if len(contacts.seq) <= FEW:
+            legs = contacts.leg.tolist()
+            if all(0 <= leg < n_legs for leg in legs):
+                cur = self.stance.tolist()
+                out = []
+                for leg, st in zip(legs, contacts.stance.tolist(), strict=True):
+                    out.append(cur[leg])
+                    cur[leg] = st
+                return np.array(out, dtype=np.bool_)
         prev = np.empty(len(contacts.seq), dtype=np.bool_)
-        for leg in range(len(LEG_NAMES)):
+        for leg in range(n_legs):
             sel = np.flatnonzero(contacts.leg == leg)
             if len(sel):
                 prev[sel[0]] = self.stance[leg]
@@ -193,6 +254,10 @@ class PoseState:
 
     def feet_before(self, legs: LegSamples, seqs: I64) -> tuple[F64, NDArray[np.bool_]]:
         """Return the soles (len(seqs), 6, 3) in base_link before each record, and whether known."""
+        js = _before(legs.seq, seqs)
+        if js is not None and len(legs.feet_b) and all(j >= 0 for j in js):
+            # a few records, each after one of this segment's joint samples: one lookup
+            return legs.feet_b[js], np.ones(len(js), dtype=np.bool_)
         j = np.searchsorted(legs.seq, seqs, side="left") - 1
         have = (j >= 0) | (self.feet_b is not None)
         jj = np.maximum(j, 0)
@@ -209,17 +274,24 @@ class PoseState:
         rest_js = (self._rest.update(legs.feet_b, stance_js) if self.calibrate_at_rest
                    else np.full((len(legs.seq), 2), np.nan))
         # the stance feet's attitude on level ground (the accelerometer's tilt while walking)
-        plane_js = stance_plane_rp(legs.feet_b, stance_js)
+        plane_js = (stance_plane_rp(legs.feet_b, stance_js) if self._attitude.plane_needed
+                    else np.full((len(legs.seq), 2), np.nan))
         if imu is not None:
-            k = np.searchsorted(legs.seq, imu.seq, side="left") - 1
-            rest_imu, plane_imu = (np.where((k >= 0)[:, None], js[np.maximum(k, 0)]
-                                            if len(js) else carried, carried)
-                                   for js, carried in ((rest_js, self._rest_rp),
-                                                       (plane_js, self._plane_rp)))
+            ks = _before(legs.seq, imu.seq)  # a few samples: lists instead of searchsorted
+            rest_imu = _take_before(rest_js, self._rest_rp, ks)
+            plane_imu = _take_before(plane_js, self._plane_rp, ks)
+            if rest_imu is None or plane_imu is None:
+                k = np.searchsorted(legs.seq, imu.seq, side="left") - 1
+                rest_imu, plane_imu = (np.where((k >= 0)[:, None], js[np.maximum(k, 0)]
+                                                if len(js) else carried, carried)
+                                       for js, carried in ((rest_js, self._rest_rp),
+                                                           (plane_js, self._plane_rp)))
             rp_imu = self._attitude.update(imu.t_ns, imu.gyro_rps, imu.accel_mps2, rest_imu,
                                            plane_imu)
-            j = np.searchsorted(imu.seq, legs.seq, side="left") - 1
-            rp = np.where((j >= 0)[:, None], rp_imu[np.maximum(j, 0)], self._rp)
+            rp = _take_before(rp_imu, self._rp, _before(imu.seq, legs.seq))
+            if rp is None:
+                j = np.searchsorted(imu.seq, legs.seq, side="left") - 1
+                rp = np.where((j >= 0)[:, None], rp_imu[np.maximum(j, 0)], self._rp)
             self._rp = rp_imu[-1].copy()
         else:
             rp = np.repeat(self._rp[None], len(legs.seq), 0)
@@ -240,8 +312,10 @@ class PoseState:
         if len(legs.seq) and not np.isnan(self._relevel[0]):  # from an earlier segment
             out[0] = self._relevel
             self._relevel = np.full(2, np.nan)
-        if imu is not None:
-            for k in np.flatnonzero(~np.isnan(self._attitude.relevel_rad[:, 0])):
+        relevel = self._attitude.relevel_rad
+        if imu is not None and (len(relevel) > FEW or any(
+                not math.isnan(v) for v in relevel[:, 0].tolist())):
+            for k in np.flatnonzero(~np.isnan(relevel[:, 0])):
                 j = int(np.searchsorted(legs.seq, imu.seq[k], side="right"))
                 if j < len(legs.seq):
                     out[j] = self._attitude.relevel_rad[k]
@@ -252,27 +326,60 @@ class PoseState:
     def advance(self, samples: PoseSamples) -> SegmentPoses:
         """Return the segment's poses with their motion status; extend the trajectory."""
         pose_t, poses = samples.t_ns, samples.poses
-        if len(pose_t):
-            all_t = np.concatenate([self._hist_t, pose_t])
-            all_xy = np.concatenate([self._hist_xy, poses[:, :2, 3]])
+        motion = self._motion_of_few(pose_t, poses) if 0 < len(pose_t) <= FEW else None
+        if motion is None and len(pose_t):
+            all_t = np.concatenate([np.array(self._hist_t, dtype=np.int64), pose_t])
+            all_xy = np.concatenate([np.array(self._hist_xy, dtype=np.float64).reshape(-1, 2),
+                                     poses[:, :2, 3]])
             motion = motion_status(speed_mps(all_t, all_xy)[len(self._hist_t):],
                                    self.max_speed_mps)
             # Kept: the samples of the last SPEED_HISTORY_NS and the one before them, which a
             # sample after a gap in the data measures its speed from (as in one segment).
             first = max(int(np.searchsorted(all_t, all_t[-1] - SPEED_HISTORY_NS,
                                             side="right")) - 1, 0)
-            self._hist_t, self._hist_xy = all_t[first:], all_xy[first:]
+            self._hist_t, self._hist_xy = all_t[first:].tolist(), all_xy[first:].tolist()
+        elif motion is None:
+            motion = np.zeros(0)
+        if len(pose_t):
             self._traj_t.append(pose_t.copy())
             self._traj_p.append(poses[:, :3, 3].copy())
-        else:
-            motion = np.zeros(0)
         return SegmentPoses(samples.seq, pose_t, poses, motion, self._pose, self._motion)
+
+    def _motion_of_few(self, pose_t: I64, poses: F64) -> F64 | None:
+        """Return the motion status of a few pose samples; keep the speed history.
+
+        :func:`~aigtool.robot.observe.speed_mps` over the history and the new samples, and the
+        history kept, as :meth:`advance` does for many, on lists: the same integer times, the
+        same ``np.hypot`` and division (bit for bit, ``tests/test_fastpath.py``). None, with
+        nothing changed, when the times are out of order (numpy's search then).
+        """
+        all_t = self._hist_t + pose_t.tolist()
+        if any(b < a for a, b in zip(all_t, all_t[1:], strict=False)):
+            return None  # out of order: numpy's own search, in advance
+        all_xy = self._hist_xy + poses[:, :2, 3].tolist()
+        window_ns = int(0.5 * 1e9)  # speed_mps's window
+        speed = []
+        for k in range(len(self._hist_t), len(all_t)):
+            t = all_t[k]
+            j = max(bisect_right(all_t, t - window_ns) - 1, 0)
+            dt = (t - all_t[j]) * 1e-9
+            (x, y), (x0, y0) = all_xy[k], all_xy[j]
+            speed.append(float(np.hypot(x - x0, y - y0)) / dt if dt > 0 else 0.0)
+        motion = motion_status(np.array(speed), self.max_speed_mps)
+        first = max(bisect_right(all_t, all_t[-1] - SPEED_HISTORY_NS) - 1, 0)
+        self._hist_t, self._hist_xy = all_t[first:], all_xy[first:]
+        return motion
 
     def carry_legs(self, legs: LegSamples, contacts: ContactSamples) -> None:
         """Keep the latest soles and the latest stance of each leg for the next segment."""
         if len(legs.seq):
             self.feet_b = legs.feet_b[-1].copy()
-        if len(contacts.seq):
+        if 0 < len(contacts.seq) <= FEW:
+            n_legs = len(LEG_NAMES)
+            for leg, st in zip(contacts.leg.tolist(), contacts.stance.tolist(), strict=True):
+                if 0 <= leg < n_legs:
+                    self.stance[leg] = st
+        elif len(contacts.seq):
             for leg in range(len(LEG_NAMES)):
                 sel = np.nonzero(contacts.leg == leg)[0]
                 if len(sel):

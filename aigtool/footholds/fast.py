@@ -1,0 +1,285 @@
+"""Alg. 1 and eq. 4-6 for one lift-off in one compiled call: the decision before every step.
+
+:func:`foot_map` and :func:`decide` are written for clarity, about sixty numpy calls on a
+7 x 7 map, and a live session waits for them before each leg's line goes out
+(docs/performance.md, "Live: where the latency goes"). :func:`decide_at` gives the same
+:class:`~aigtool.footholds.decide.Decision` from the base map's columns (one call of
+:func:`aigtool.grid.elevation.column_elevation`) and one compiled kernel that fills L and runs
+eq. 4-6 on it: the same IEEE operations in the same order, bit for bit (``tests/footholds/
+test_fast.py`` checks it against :func:`foot_map` and :func:`decide` on random maps). Where the
+global map must fill columns outside the base map's window, or an input is not finite, it
+hands over to the vectorised functions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from aigtool.footholds.decide import (
+    AIM_SHIFT,
+    EDGE_FACTOR,
+    EDGE_JUMP_M,
+    EDGE_RULE,
+    MIN_DEFINED_SHARE,
+    Decision,
+    decide,
+)
+from aigtool.footholds.footmap import FootMap, foot_map, foot_map_cells
+
+if TYPE_CHECKING:  # pragma: no cover
+    from aigtool.grid.basemap import BaseMap
+    from aigtool.grid.globalmap import GlobalMap
+
+__all__ = ["decide_at"]
+
+F64 = npt.NDArray[np.float64]
+_DBL_MAX = float(np.finfo(np.float64).max)
+
+
+_CONSTS = np.array([MIN_DEFINED_SHARE, EDGE_JUMP_M, EDGE_FACTOR,
+                    1.0 if EDGE_RULE == "range" else 0.0, AIM_SHIFT])
+"""The rules of decide.py as the kernel's ``consts`` argument: passed, so that numba's cache of
+the kernel (keyed on this file) never holds stale values of them."""
+_CONSTS.flags.writeable = False
+
+
+@numba.njit(cache=True, nogil=True)
+def _pairwise_sum(a, n):  # type: ignore[no-untyped-def]
+    """Return numpy's sum of ``a[:n]`` (n <= 128: eight partial sums, as ``np.add.reduce``)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[0], a[1], a[2], a[3]
+    r4, r5, r6, r7 = a[4], a[5], a[6], a[7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[i]
+        i += 1
+    return res
+
+
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
+def _fill_map(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, elev, cred):  # type: ignore[no-untyped-def]
+    """Return the cell centres (cx, cy); fill L from the columns under them (foot_map)."""
+    n = elev.shape[0]
+    m = elev.shape[1]
+    cx = np.empty(n)
+    cy = np.empty(m)
+    ix = np.empty(n, dtype=np.int64)
+    iy = np.empty(m, dtype=np.int64)
+    for i in range(n):
+        cx[i] = o0 + (i + 0.5) * cell_m
+        ix[i] = np.int64(math.floor(cx[i] / res)) - gx0
+    for j in range(m):
+        cy[j] = o1 + (j + 0.5) * cell_m
+        iy[j] = np.int64(math.floor(cy[j] / res)) - gy0
+    for i in range(n):
+        for j in range(m):
+            h = col_h[ix[i], iy[j]]
+            elev[i, j] = h
+            cred[i, j] = col_c[ix[i], iy[j]] if np.isfinite(h) else 0.0
+    return cx, cy
+
+
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
+def _map_credibility(elev, cred, min_share):  # type: ignore[no-untyped-def]
+    """Return (cred(L), defined cells) as map_credibility(cred, isfinite(elev)) gives cred(L)."""
+    size = elev.shape[0] * elev.shape[1]
+    c_def = np.empty(size)
+    k = 0
+    n_def = 0
+    for i in range(elev.shape[0]):
+        for j in range(elev.shape[1]):
+            if np.isfinite(elev[i, j]):
+                n_def += 1
+                if not np.isnan(cred[i, j]):
+                    c_def[k] = cred[i, j]
+                    k += 1
+    if k == 0 or k < min_share * size:
+        return 0.0, n_def
+    mean = _pairwise_sum(c_def, k) / k
+    s = np.sort(c_def[:k])
+    mid = k // 2
+    median = s[mid] if k % 2 else (s[mid - 1] + s[mid]) / 2.0
+    return min(mean, median), n_def
+
+
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
+def _at_edge(elev, i, j, jump_m, range_rule):  # type: ignore[no-untyped-def]
+    """Return edge_factors' test for defined cell [i, j]: a jump to a neighbour, or the range."""
+    e = elev[i, j]
+    jump = False
+    hi = e
+    lo = e
+    for a in range(max(i - 1, 0), min(i + 2, elev.shape[0])):
+        for b in range(max(j - 1, 0), min(j + 2, elev.shape[1])):
+            v = elev[a, b]
+            if abs(v - e) > jump_m:
+                jump = True
+            if v > hi:
+                hi = v
+            if v < lo:
+                lo = v
+    return jump or (range_rule and hi - lo > jump_m)
+
+
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
+def _aim(elev, bi, bj, jump_m, aim_shift):  # type: ignore[no-untyped-def]
+    """Return aim_offset's (dx, dy) of cell [bi, bj] in cells (times cell_m by the caller)."""
+    e = elev[bi, bj]
+    pi = 0.0
+    pj = 0.0
+    for di in range(-1, 2):
+        for dj in range(-1, 2):
+            a, b = bi + di, bj + dj
+            if (di or dj) and 0 <= a < elev.shape[0] and 0 <= b < elev.shape[1] and \
+                    abs(elev[a, b] - e) > jump_m:
+                pi -= di
+                pj -= dj
+    return np.sign(pi) * aim_shift, np.sign(pj) * aim_shift
+
+
+@numba.njit(cache=True, nogil=True)
+def _decide_kernel(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, px, py, wx, wy,  # type: ignore[no-untyped-def]
+                   workspace_m, edge, consts, elev, cred, ints, floats):
+    """Fill L (`elev`, `cred`) from the columns and run eq. 4-6 on it, in place.
+
+    The cell centres are ``o + (i + 0.5) * cell_m`` (x from `o0`, y from `o1`), as
+    :func:`~aigtool.footholds.footmap.cell_centres_xy_m` gives them; the column under a centre
+    ``floor(c / res)``, from (`gx0`, `gy0`) in `col_h` and `col_c`. ``consts`` holds the rules
+    of decide.py (:data:`_CONSTS`). ``ints`` gets (n_defined, chosen i, chosen j) (-1, -1 for
+    none); ``floats`` gets (cred_L, aim dx, aim dy) (the aim in cells). Each step in the order
+    of the vectorised function it must equal bit for bit (decide, choose, _best_cell).
+    """
+    jump_m, factor, range_rule = consts[1], consts[2], consts[3] != 0.0
+    cx, cy = _fill_map(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, elev, cred)
+    n, m = elev.shape
+    floats[0], ints[0] = _map_credibility(elev, cred, consts[0])
+    dist = np.empty((n, m))
+    d_max = -np.inf
+    for i in range(n):
+        for j in range(m):
+            d = np.hypot(cx[i] - px, cy[j] - py)
+            dist[i, j] = d
+            if d > d_max or np.isnan(d):
+                d_max = d
+    # the workspace: chosen within it when a defined cell lies there
+    use_ws = edge and workspace_m > 0.0 and np.isfinite(wx) and np.isfinite(wy)
+    any_reach = False
+    for i in range(n if use_ws else 0):
+        for j in range(m):
+            if np.isfinite(elev[i, j]) and np.hypot(cx[i] - wx, cy[j] - wy) <= workspace_m:
+                any_reach = True
+    best, best_s, best_d = -1, -np.inf, np.inf
+    for i in range(n):
+        for j in range(m):
+            if not np.isfinite(elev[i, j]) or (any_reach and not np.hypot(
+                    cx[i] - wx, cy[j] - wy) <= workspace_m):
+                continue
+            w = 1.0 if d_max <= 0.0 else 1.0 / (1.0 + dist[i, j] / d_max)
+            if edge:
+                w = w * (factor if _at_edge(elev, i, j, jump_m, range_rule) else 1.0)
+            c = cred[i, j]  # np.nan_to_num
+            if np.isnan(c):
+                c = 0.0
+            elif c == np.inf:
+                c = _DBL_MAX
+            elif c == -np.inf:
+                c = -_DBL_MAX
+            sc = c * w
+            d = dist[i, j]
+            # the highest score, ties to the nearest, then to the lower flat index
+            if best < 0 or sc > best_s or (sc == best_s and d < best_d):
+                best, best_s, best_d = i * m + j, sc, d
+    ints[1] = best // m if best >= 0 else -1
+    ints[2] = best % m if best >= 0 else -1
+    floats[1], floats[2] = 0.0, 0.0
+    if best >= 0 and edge:
+        floats[1], floats[2] = _aim(elev, best // m, best % m, jump_m, consts[4])
+
+
+def decide_at(base_map: BaseMap | None, global_map: GlobalMap | None, nominal_m: F64, *,
+              map_size_m: float, cell_m: float, reach_up_m: float, reach_down_m: float,
+              cred_min: float, k_l: str, index: int, t_ns: int, leg: str, step_xy_m: F64,
+              workspace_xy_m: F64 | None, workspace_m: float) -> Decision:
+    """Return ``decide(foot_map(...), nominal_m, ...)`` for the foot map around `nominal_m`.
+
+    The parameters are those of :func:`~aigtool.footholds.footmap.foot_map` (the centre and
+    foot height taken from `nominal_m`, P_v) and :func:`~aigtool.footholds.decide.decide`.
+    """
+    p = nominal_m
+    px, py, pz = float(p[0]), float(p[1]), float(p[2])
+    ws = workspace_xy_m
+    fast = (base_map is not None and k_l in ("paper", "edge")
+            and math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)
+            and reach_up_m >= 0 and reach_down_m >= 0)
+    if fast:
+        n = foot_map_cells(map_size_m, cell_m)
+        origin = np.asarray(nominal_m[:2], dtype=np.float64) - n * cell_m / 2.0
+        o0, o1 = float(origin[0]), float(origin[1])
+        k = [(i + 0.5) * cell_m for i in range(n)]
+        cx = [o0 + v for v in k]
+        cy = [o1 + v for v in k]
+        res = float(base_map.resolution_m[0])  # type: ignore[union-attr]
+        gx = [math.floor(v / res) for v in cx]
+        gy = [math.floor(v / res) for v in cy]
+        ox, oy, _ = base_map.origin_index  # type: ignore[union-attr]
+        nx, ny, _ = base_map.shape  # type: ignore[union-attr]
+        # every column of L inside the base map's window: the global map is not read
+        fast = min(gx) >= ox and max(gx) < ox + nx and min(gy) >= oy and max(gy) < oy + ny
+    if not fast:
+        fmap = foot_map(base_map, global_map, nominal_m[:2], float(nominal_m[2]),
+                        map_size_m=map_size_m, cell_m=cell_m, reach_up_m=reach_up_m,
+                        reach_down_m=reach_down_m)
+        return decide(fmap, nominal_m, cred_min=cred_min, k_l=k_l, index=index, t_ns=t_ns,
+                      leg=leg, step_xy_m=step_xy_m, workspace_xy_m=ws, workspace_m=workspace_m)
+    z_lo, z_hi = pz - float(reach_down_m), pz + float(reach_up_m)
+    gx0, gy0 = min(gx), min(gy)
+    col = base_map.elevation(gx0, gy0, max(gx) - gx0 + 1,  # type: ignore[union-attr]
+                             max(gy) - gy0 + 1, z_lo_m=z_lo, z_hi_m=z_hi)
+    ws_arr = (np.full(2, np.nan) if ws is None
+              else np.asarray(ws, dtype=np.float64).reshape(2).copy())
+    wx, wy = float(ws_arr[0]), float(ws_arr[1])
+    elev = np.empty((n, n))
+    cred = np.empty((n, n))
+    ints = np.empty(3, dtype=np.int64)
+    floats = np.empty(3)
+    _decide_kernel(col.elevation_m, col.credibility, gx0, gy0, res, o0, o1, float(cell_m), px,
+                   py, wx, wy, float(workspace_m), k_l == "edge", _CONSTS, elev, cred, ints,
+                   floats)
+    n_def, ci, cj = ints.tolist()
+    cred_l, ax, ay = floats.tolist()
+    if ci < 0:
+        chosen = np.full(3, np.nan)
+        cell = None
+    else:
+        cell = (ci, cj)
+        chosen = np.array([cx[ci], cy[cj], elev[ci, cj]])
+        if k_l == "edge":
+            chosen[0] += ax * float(cell_m)
+            chosen[1] += ay * float(cell_m)
+    fmap = FootMap(elev, cred, origin, float(cell_m), (z_lo, z_hi))
+    return Decision(index=int(index), t_ns=int(t_ns), leg=str(leg),
+                    nominal_m=np.asarray(nominal_m, dtype=np.float64).copy(),
+                    chosen_m=chosen, cred_l=cred_l, scan_request=bool(cred_l <= cred_min),
+                    n_defined=int(n_def), n_cells=n * n, chosen_cell=cell, foot_map=fmap,
+                    step_xy_m=np.asarray(step_xy_m, dtype=np.float64).copy(),
+                    workspace_xy_m=ws_arr)
