@@ -49,7 +49,7 @@ from aigtool.grid.cells import (
 from aigtool.grid.unroll import Record, set_times, unroll_field, unroll_times
 
 __all__ = ["LINK_COLUMNS", "MAX_BLOCK", "TIMES", "BlockStore", "alloc_block", "block_shape",
-           "clear_box", "free_block", "time_index"]
+           "clear_box", "free_block", "register_time", "time_index"]
 
 MAX_BLOCK = (16, 16, 8)
 """Largest block side per axis (x, y, z) in cells (docs/storage.md, "The block shape")."""
@@ -202,15 +202,7 @@ class BlockStore:
     def time_index(self, t_ns: int) -> int:
         """Return the index of batch time `t_ns` (appended unless it is the table's last) for
         Python cell models (:meth:`record`); compiled ones call :func:`time_index`."""
-        n = int(self.state[2])
-        if int(self.state[TIMES + n - 1]) == t_ns:
-            return n - 1
-        if n >= self.state[3]:
-            n = int(_compact_times(self.cells, self.state, self.bgeom))
-        self.state[TIMES + n] = t_ns
-        self.state[2] = n + 1
-        self.state[5] = max(int(self.state[5]), n + 1)
-        return n
+        return int(register_time(self.args(), t_ns))
 
 
     # ------------------------------------------------------------ dense access
@@ -407,6 +399,13 @@ def time_index(cells, state, bgeom, t_ns):  # type: ignore[no-untyped-def]
     if n + 1 > state[5]:
         state[5] = n + 1
     return n
+
+
+@numba.njit(cache=True, nogil=True)
+def register_time(st, t_ns):  # type: ignore[no-untyped-def]
+    """Return :func:`time_index` of `t_ns` in the store `st` (``BlockStore.args()``), from Python:
+    once per batch before its compute is split over threads, which then only read the table."""
+    return time_index(st[0], st[5], st[6], t_ns)
 
 
 @numba.njit

@@ -44,7 +44,7 @@ import numpy.typing as npt
 
 from aigtool.grid import blocks, raycast
 from aigtool.grid.batches import Batches, BatchStats
-from aigtool.grid.blocks import TIMES, time_index
+from aigtool.grid.blocks import TIMES, register_time, time_index
 from aigtool.grid.cells import SENSOR_FOOT, Window
 from aigtool.grid.fuzzy import kernel as fuzzy_kernel
 from aigtool.grid.fuzzy.kernel import gains_prep, k_gains_many
@@ -424,6 +424,7 @@ class Integrator:
         r0, r1 = int(b.ray_start[i]), int(b.ray_stop[i])
         n, clipped, self._touched = _gather_kernel(st, geom, res, b.origins_m[r0:r1],
                                                    b.ends_m[r0:r1], self._touched)
+        register_time(st, int(b.t_ns[i]))  # here, so the threads only read the table of times
         if self._new_occ.shape[0] < n:
             self._new_occ = np.empty(2 * n, dtype=np.float32)
             self._new_cred = np.empty(2 * n, dtype=np.float32)

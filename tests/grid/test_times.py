@@ -117,3 +117,24 @@ def test_a_python_model_writes_times_through_the_record(small_grid: Any) -> None
     cell = bmap.cell(*(o + s for o, s in zip(bmap.origin_index, (1, 2, 3), strict=True)))
     assert cell["t_last_ns"] == 123_456_789_012 or bmap.origin_index != (0, 0, 0)
     assert int(bmap.t_last_ns[1, 2, 3]) == 123_456_789_012 and int(bmap.count[1, 2, 3]) == 4
+
+
+def test_a_batch_split_over_threads_registers_its_time_once(gains: Any, small_grid: Any
+                                                             ) -> None:
+    # Large ray batches (their compute split over two threads) with the table full before each:
+    # the compaction runs once, before the threads, so the bytes are those of one thread.
+    def run(threads: int, squeeze: bool) -> list[bytes]:
+        bmap = BaseMap(small_grid(size_xy_m=4.0), center_m=(0.0, 0.0, 0.0))
+        model = Integrator(gains, threads=threads)
+        rng = np.random.default_rng(11)
+        for k in range(5):
+            o = np.array([0.05 * k, 0.02 * k, 0.4])
+            ends = rng.uniform([-2.0, -2.0, -0.2], [2.0, 2.0, 0.05], size=(1500, 3))
+            if squeeze:
+                bmap.blocks.state[3] = bmap.blocks.state[2]
+            integrate_rays(bmap, model, np.repeat([o], len(ends), axis=0), ends, kind=3,
+                           t_ns=[9, 4, 9, 7, 1][k] * 10**9 + k, motion=0.2)
+        return layers_of(bmap)
+
+    one = run(1, False)
+    assert run(2, True) == one == run(1, True) == run(2, False)
