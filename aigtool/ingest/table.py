@@ -16,6 +16,7 @@ it as it is.
 
 from __future__ import annotations
 
+from abc import abstractmethod
 from collections.abc import Iterable, Iterator, Sequence
 from typing import Any, ClassVar, overload
 
@@ -75,9 +76,9 @@ class Rows(Sequence[Record]):
             raise IndexError(i)
         return self.record(i)
 
+    @abstractmethod
     def record(self, i: int) -> Record:
         """Return the record of row `i` (0 <= i < len)."""
-        raise NotImplementedError
 
 
 class FootRows(Rows):
