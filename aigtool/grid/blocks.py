@@ -46,7 +46,7 @@ from aigtool.grid.cells import (
     OCC_INIT,
     T_NEVER_NS,
 )
-from aigtool.grid.unroll import Record, set_times, unroll_field, unroll_times
+from aigtool.grid.unroll import Record, set_times, unroll_field
 
 __all__ = ["LINK_COLUMNS", "MAX_BLOCK", "TIMES", "BlockStore", "alloc_block", "block_shape",
            "clear_box", "free_block", "register_time", "time_index"]
@@ -257,13 +257,17 @@ class BlockStore:
         init = {n: v for n, _, v in CELL_LAYERS}[name]
         out = np.full((i1 - i0, *self.shape[1:]), init, dtype=dtype)
         org = np.array(origin, np.int64)
-        if name == "t_last_ns":
-            unroll_times(self.cells, self.table, self.bgeom, org, self.times, i0, i1,
-                         out.reshape(-1))
-        else:
+        if name != "t_last_ns":
             unroll_field(self.cells.view(np.uint8), _REC, self.table, self.bgeom, org,
                          CELL_DTYPE.fields[name][1], dtype.itemsize, i0, i1,
                          out.reshape(-1).view(np.uint8))
+            return out
+        # the cells' indices, then their times (index 0, a fresh cell's, is T_NEVER_NS)
+        idx = np.zeros(out.shape, dtype=np.uint32)
+        unroll_field(self.cells.view(np.uint8), _REC, self.table, self.bgeom, org,
+                     CELL_DTYPE.fields["t_idx"][1], idx.itemsize, i0, i1,
+                     idx.reshape(-1).view(np.uint8))
+        np.take(self.times, idx, out=out)
         return out
 
     def dense(self) -> npt.NDArray[Any]:

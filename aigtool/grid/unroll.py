@@ -16,7 +16,7 @@ import numpy.typing as npt
 
 from aigtool import jit as numba  # numba.njit compiled on first use (aigtool/jit.py)
 
-__all__ = ["Record", "index_of", "set_times", "unroll_field", "unroll_times"]
+__all__ = ["Record", "index_of", "set_times", "unroll_field"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -52,35 +52,6 @@ def unroll_field(cbytes, rec, table, bgeom, origin, offset, size, i0, i1,  # typ
                             b = (row + k) * size
                             for m in range(size):
                                 out[b + m] = cbytes[a + m]
-
-
-@numba.njit(cache=True, nogil=True)
-def unroll_times(cells, table, bgeom, origin, times, i0, i1, out):  # type: ignore[no-untyped-def]
-    """Return None after writing the time of each cell of the allocated blocks into `out`.
-
-    As :func:`unroll_field`, for the int64 time ``times[t_idx]`` of each cell record.
-    """
-    lx, ly, lz = bgeom[0], bgeom[1], bgeom[2]
-    bx, by, bz = 1 << lx, 1 << ly, 1 << lz
-    nbx, nby, nbz = bgeom[3], bgeom[4], bgeom[5]
-    nx, ny, nz = nbx * bx, nby * by, nbz * bz
-    for kx in range(nbx):
-        for ix in range(bx):
-            i = (kx * bx + ix - origin[0]) % nx
-            if i < i0 or i >= i1:
-                continue
-            for ky in range(nby):
-                for kz in range(nbz):
-                    p = np.int64(table[(kx * nby + ky) * nbz + kz])
-                    if p == 0:
-                        continue
-                    src = p * bx * by * bz
-                    for iy in range(by):
-                        j = (ky * by + iy - origin[1]) % ny
-                        row = ((i - i0) * ny + j) * nz
-                        for iz in range(bz):
-                            k = (kz * bz + iz - origin[2]) % nz
-                            out[row + k] = times[cells[src + (ix * by + iy) * bz + iz].t_idx]
 
 
 @numba.njit(cache=True, nogil=True)
