@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -138,27 +139,35 @@ def _lookups(state: Any, contacts: Any, legs: Any, poses: Any, seqs: Any) -> lis
     return [*out, state.stance.copy()]
 
 
-def test_stance_plane_left_out_once_the_attitude_never_reads_it(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    """A walk whose rest calibrated the accelerometer: the same poses and map without it."""
+def _serial_walk(duration_s: float, step: int) -> Callable[[], Any]:
+    """Return a function that feeds a simulated parcours walk's serial records, `step` at a time,
+    to a new legs-pose pipeline and returns it."""
     from aigtool.config import Config
     from aigtool.ingest.serial import decode_bytes
     from aigtool.pipeline import Pipeline
-    from aigtool.robot.attitude import ImuAttitude
     from aigtool.rules import load_rules
     from aigtool.sim.simulate import settings_from_config, simulate
 
     cfg = Config()
     rules = load_rules(None)
-    sim = simulate(settings_from_config(cfg, "parcours", duration_s=6.0), cfg)
+    sim = simulate(settings_from_config(cfg, "parcours", duration_s=duration_s), cfg)
     records, _ = decode_bytes(sim.serial_bytes)
 
     def walk() -> Pipeline:
         pipe = Pipeline(cfg, rules, pose_source="legs")
-        for start in range(0, len(records), 5):
-            pipe.feed(records[start:start + 5])
+        for start in range(0, len(records), step):
+            pipe.feed(records[start:start + step])
         return pipe
 
+    return walk
+
+
+def test_stance_plane_left_out_once_the_attitude_never_reads_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A walk whose rest calibrated the accelerometer: the same poses and map without it."""
+    from aigtool.robot.attitude import ImuAttitude
+
+    walk = _serial_walk(6.0, 5)
     fast = walk()
     assert not fast.pose_state._attitude.plane_needed  # the case this test is about
     with monkeypatch.context() as mp:
@@ -282,24 +291,9 @@ def test_foot_batches_equal_the_measurements_foot_contacts() -> None:
 def test_a_walk_fed_frame_by_frame_gives_the_same_poses_with_and_without_the_list_paths(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """Every list path of the pose state (posestate.FEW) against numpy, on a simulated walk."""
-    from aigtool.config import Config
-    from aigtool.ingest.serial import decode_bytes
-    from aigtool.pipeline import Pipeline
     from aigtool.robot import posestate
-    from aigtool.rules import load_rules
-    from aigtool.sim.simulate import settings_from_config, simulate
 
-    cfg = Config()
-    rules = load_rules(None)
-    sim = simulate(settings_from_config(cfg, "parcours", duration_s=4.0), cfg)
-    records, _ = decode_bytes(sim.serial_bytes)
-
-    def walk() -> Pipeline:
-        pipe = Pipeline(cfg, rules, pose_source="legs")
-        for start in range(0, len(records), 3):
-            pipe.feed(records[start:start + 3])
-        return pipe
-
+    walk = _serial_walk(4.0, 3)
     fast = walk()
     with monkeypatch.context() as mp:
         mp.setattr(posestate, "FEW", -1)
