@@ -253,22 +253,16 @@ class BlockStore:
         (shape (i1 - i0, ny, nz)). ``t_last_ns`` is read through the table of batch times.
         """
         i0, i1 = (0, self.shape[0]) if planes is None else planes
-        dtype = CELL_VALUES_DTYPE.fields[name][0]
-        init = {n: v for n, _, v in CELL_LAYERS}[name]
-        out = np.full((i1 - i0, *self.shape[1:]), init, dtype=dtype)
-        org = np.array(origin, np.int64)
-        if name != "t_last_ns":
-            unroll_field(self.cells.view(np.uint8), _REC, self.table, self.bgeom, org,
-                         CELL_DTYPE.fields[name][1], dtype.itemsize, i0, i1,
-                         out.reshape(-1).view(np.uint8))
-            return out
-        # the cells' indices, then their times (index 0, a fresh cell's, is T_NEVER_NS)
-        idx = np.zeros(out.shape, dtype=np.uint32)
-        unroll_field(self.cells.view(np.uint8), _REC, self.table, self.bgeom, org,
-                     CELL_DTYPE.fields["t_idx"][1], idx.itemsize, i0, i1,
-                     idx.reshape(-1).view(np.uint8))
-        np.take(self.times, idx, out=out)
-        return out
+        shape = (i1 - i0, *self.shape[1:])
+        if name == "t_last_ns":  # the cells' indices, then their times (index 0 is T_NEVER_NS)
+            field, into = "t_idx", np.zeros(shape, dtype=np.uint32)
+        else:
+            init = {n: v for n, _, v in CELL_LAYERS}[name]
+            field, into = name, np.full(shape, init, dtype=CELL_VALUES_DTYPE.fields[name][0])
+        unroll_field(self.cells.view(np.uint8), _REC, self.table, self.bgeom,
+                     np.array(origin, np.int64), CELL_DTYPE.fields[field][1], into.itemsize,
+                     i0, i1, into.reshape(-1).view(np.uint8))
+        return np.take(self.times, into) if name == "t_last_ns" else into
 
     def dense(self) -> npt.NDArray[Any]:
         """Return all cells' values as a dense (nx, ny, nz) array of
