@@ -14,11 +14,13 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from aigtool.chunk.columns import HEAD_FRAMES
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.ingest.records import LaserScan, PointCloud, Range, Record
-from aigtool.ingest.table import of_kinds
+from aigtool.ingest.records import KIND_RANKS, LaserScan, PointCloud, Range, Record
+from aigtool.ingest.table import RecordTable, Rows, of_kinds
 from aigtool.robot.framepose import buffer_for
 from aigtool.robot.tfbuffer import TfBuffer
 
@@ -50,10 +52,33 @@ def _tree(buf: TfBuffer) -> list[dict[str, Any]]:
     return out
 
 
+_SENSOR_KINDS = (LaserScan, PointCloud, Range)
+
+
 def _sensor_frames(records: Sequence[Record]) -> dict[tuple[str, str], int]:
-    """Return the (topic, frame) of every scan, cloud and range with its message count."""
+    """Return the (topic, frame) of every scan, cloud and range with its message count.
+
+    A table's column parts of one topic and frame (:class:`~aigtool.ingest.table.RangeRows`)
+    are counted whole, without making their records.
+    """
     out: dict[tuple[str, str], int] = {}
-    for _, r in of_kinds(records, LaserScan, PointCloud, Range):
+    if isinstance(records, RecordTable):
+        ranks = {KIND_RANKS[k] for k in _SENSOR_KINDS}
+        counts = np.bincount(records.part, minlength=len(records.parts)).tolist()
+        plain = []
+        for i, (p, n) in enumerate(zip(records.parts, counts, strict=True)):
+            frame = getattr(p, "frame_id", None)
+            if not n or (isinstance(p, Rows) and p.rank not in ranks):
+                continue
+            if isinstance(p, Rows) and isinstance(frame, str):
+                out[(p.source, frame)] = out.get((p.source, frame), 0) + n
+            else:
+                plain.append(i)
+        rest: Sequence[Record] = (records.take(np.flatnonzero(np.isin(records.part, plain)))
+                                  if plain else [])
+    else:
+        rest = records
+    for _, r in of_kinds(rest, *_SENSOR_KINDS):
         key = (r.source, r.frame_id)
         out[key] = out.get(key, 0) + 1
     return out

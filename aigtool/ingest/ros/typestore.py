@@ -8,6 +8,7 @@ into a typestore of its own; types without a definition fall back to :func:`buil
 from __future__ import annotations
 
 import json
+import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -98,12 +99,42 @@ def normalize_definition(text: str, msgtype: str) -> tuple[tuple[str, tuple[str,
 _DEFINITIONS_FORMAT = 1
 
 
-def _definitions_path() -> Path | None:
+def rosbags_version() -> str | None:
+    """Return the installed rosbags' version (None: not found).
+
+    From the name of its ``rosbags-<version>.dist-info`` folder beside the package when there
+    is exactly one (a directory listing), else from :func:`importlib.metadata.version`, whose
+    import and scan of every installed distribution cost 20-90 ms of ``aigtool info``.
+    """
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec("rosbags")
+    except (ImportError, ValueError):
+        spec = None
+    for where in (spec.submodule_search_locations or []) if spec is not None else []:
+        try:
+            names = os.listdir(Path(where).parent)
+        except OSError:
+            continue
+        found = [m.group(1) for m in map(_DIST_INFO.fullmatch, names) if m]
+        if len(found) == 1:
+            return found[0]
+        break
     try:
         from importlib.metadata import version
 
-        rosbags = version("rosbags")
-    except Exception:  # noqa: BLE001 - no version to key the file by: no file
+        return version("rosbags")
+    except Exception:  # noqa: BLE001 - no version to key the file by
+        return None
+
+
+_DIST_INFO = re.compile(r"rosbags-([^-]+)\.dist-info")
+
+
+def _definitions_path() -> Path | None:
+    rosbags = rosbags_version()
+    if rosbags is None:  # no version to key the file by: no file
         return None
     return cache_path(f"ros-definitions-{__version__}-{_DEFINITIONS_FORMAT}-rosbags-{rosbags}.json")
 

@@ -272,7 +272,7 @@ def _build_records(data: bytes, positions: list[int], types: list[int]) -> list[
     out: list[Record | None] = [None] * int(per_frame.sum())
     t_all = sliding_window_view(buf, 8)[pos + 6].view("<i8").ravel()
 
-    for ftype in np.unique(typ).tolist():
+    for ftype in sorted(set(typ.tolist())):  # np.unique would import numpy.ma (info)
         sel = typ == ftype
         p = pos[sel]
         t = t_all[sel].tolist()
