@@ -12,8 +12,12 @@ from __future__ import annotations
 
 import hashlib
 from bisect import bisect_left, bisect_right
+from typing import Any
+
+import numpy as np
 
 from aigtool.errors import IngestError
+from aigtool.ingest.rawbatch import RawBatch
 from aigtool.ingest.records import LogDefects
 
 
@@ -124,13 +128,15 @@ class RepeatedMessages:
         self._seen: dict[RawMessage, int] = {}  # message -> offset of the chunk it came in
         self._oldest = self._newest = 0
 
-    def take(self, offset: int, msgs: list[RawMessage], start_ns: int,
-             later_start_ns: int | None) -> list[RawMessage]:
+    def take(self, offset: int, msgs: Any, start_ns: int,
+             later_start_ns: int | None) -> Any:
         """Return `msgs` (the chunk at `offset`, from `start_ns` on) without the repeats.
 
         `later_start_ns` is the start time of the next chunk (None for the last one): the
         messages from it on are remembered for the chunks to come.
         """
+        if isinstance(msgs, RawBatch):
+            return self._take_batch(offset, msgs, start_ns, later_start_ns)
         seen = self._seen
         if seen and self._oldest < start_ns:  # what no chunk from here on can repeat
             self._seen = seen = {m: at for m, at in seen.items() if m[0] >= start_ns}
@@ -151,6 +157,39 @@ class RepeatedMessages:
                     seen.setdefault(m, offset)
                 self._oldest = min(self._oldest, msgs[k][0])
                 self._newest = max(self._newest, msgs[-1][0])
+        return msgs
+
+
+    def _take_batch(self, offset: int, msgs: RawBatch, start_ns: int,
+                    later_start_ns: int | None) -> RawBatch:
+        """Return :meth:`take` of a batch (its messages in time order), as a batch.
+
+        Only the messages a chunk before can repeat, and those a later chunk can, are made
+        into tuples: none for chunks that do not overlap in time.
+        """
+        seen = self._seen
+        if seen and self._oldest < start_ns:  # what no chunk from here on can repeat
+            self._seen = seen = {m: at for m, at in seen.items() if m[0] >= start_ns}
+            self._oldest = min((m[0] for m in seen), default=0)
+        if seen and len(msgs):
+            k = int(np.searchsorted(msgs.log_ns, self._newest, side="right"))
+            head = [msgs[i] for i in range(k)]
+            keep = [seen.get(m, offset) == offset for m in head]
+            if not all(keep):
+                first = next(seen[m] for m, kept in zip(head, keep, strict=True) if not kept)
+                self.damage.repeated_messages(offset, k - sum(keep), first)
+                msgs = msgs.take(np.concatenate([np.flatnonzero(keep),
+                                                 np.arange(k, len(msgs), dtype=np.int64)]))
+        if later_start_ns is not None and len(msgs):
+            k = int(np.searchsorted(msgs.log_ns, later_start_ns, side="left"))
+            if k < len(msgs):
+                tail = [msgs[i] for i in range(k, len(msgs))]
+                if not seen:
+                    self._oldest, self._newest = tail[0][0], tail[-1][0]
+                for m in tail:
+                    seen.setdefault(m, offset)
+                self._oldest = min(self._oldest, tail[0][0])
+                self._newest = max(self._newest, tail[-1][0])
         return msgs
 
 

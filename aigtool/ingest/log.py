@@ -26,6 +26,7 @@ from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.backwards import count_backwards
 from aigtool.ingest.msgtimes import MessageTimes
+from aigtool.ingest.rawbatch import RawBatch
 from aigtool.ingest.records import LogDefects, Record
 
 T = TypeVar("T")
@@ -341,8 +342,11 @@ def merge_run_blocks(runs: Iterable[Run], key: Callable[[Any], int]) -> Iterator
 def _merge_cluster(cluster: list[Run], key: Callable[[Any], int]) -> Sequence[Any]:
     if len(cluster) == 1:
         return cluster[0].load()
+    loads = [r.load() for r in cluster]
+    if all(isinstance(x, RawBatch) for x in loads):
+        return RawBatch.merged(loads)  # the order heapq.merge gives, on arrays
     # heapq.merge is stable: on equal keys the earlier iterable wins.
-    return list(heapq.merge(*(r.load() for r in cluster), key=key))
+    return list(heapq.merge(*loads, key=key))
 
 
 def sort_by_time(items: list[T], key: Callable[[T], int], times: list[int] | None = None

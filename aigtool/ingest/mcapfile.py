@@ -15,11 +15,15 @@ from __future__ import annotations
 import io
 import struct
 import zlib
+from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import BinaryIO
+
+import numpy as np
+from numpy.typing import NDArray
 
 from aigtool.config import Config
 from aigtool.errors import IngestError
@@ -29,8 +33,8 @@ from aigtool.ingest.log import (
     decompress_chunk,
     fmt_offset,
     merge_run_blocks,
-    sort_by_time,
 )
+from aigtool.ingest.mcap_chunk import message_index_starts, parse_chunk
 from aigtool.ingest.mcap_records import (
     MCAP_MAGIC,
     OP_CHANNEL,
@@ -46,13 +50,13 @@ from aigtool.ingest.mcap_records import (
     parse_channel,
     parse_schema,
 )
+from aigtool.ingest.rawbatch import RawBatch
 from aigtool.ingest.records import LogDefects
 from aigtool.ingest.ros.names import normalize_msgtype
 from aigtool.ingest.ros.reader import RosConnection, RosLogReader
 
 _OPLEN = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
-_MESSAGE_RECORD = struct.Struct("<BQHIQQ")  # op, length, then the Message fields before data
 _LOOSE_BLOCK = 8192  # messages outside chunks handed on together
 _CHUNK = struct.Struct("<QQQI")
 _STAMPS = struct.Struct("<QQ")  # a Chunk's message start and end time
@@ -64,6 +68,8 @@ class _ChunkRef:
     end_ns: int
     offset: int
     length: int
+    index_offset: int = 0  # where its MessageIndex records lie (0: none known)
+    index_length: int = 0
 
 
 class McapContainer:
@@ -177,8 +183,12 @@ class McapContainer:
                 raise IngestError(f"{self.label}: chunk index points at "
                                   f"{fmt_offset(ci.chunk_start_offset)} + {ci.chunk_length:,} "
                                   f"bytes, past the end of the file ({self.size:,} bytes)")
+            at = min(ci.message_index_offsets.values(), default=0)
+            if at + ci.message_index_length > self.size:  # not where the index says: no hints
+                at = 0
             refs.append(_ChunkRef(ci.message_start_time, ci.message_end_time,
-                                  ci.chunk_start_offset, ci.chunk_length))
+                                  ci.chunk_start_offset, ci.chunk_length, at,
+                                  ci.message_index_length if at else 0))
             self.compressions.add(ci.compression)
         unique = list({r.offset: r for r in refs}.values())
         if len(unique) < len(refs):  # a chunk indexed twice is read once
@@ -201,17 +211,29 @@ class McapContainer:
         counts: dict[int, int] = {}
         lo, hi = None, None
         for ref in self._chunks:
-            for t, cid, _ in self._chunk_messages(f, ref):
-                counts[cid] = counts.get(cid, 0) + 1
-                lo = t if lo is None or t < lo else lo
-                hi = t if hi is None or t > hi else hi
+            msgs = self._chunk_messages(f, ref)
+            if not len(msgs):
+                continue
+            for cid, k in Counter(msgs.key.tolist()).items():
+                counts[cid] = counts.get(cid, 0) + k
+            first, last = int(msgs.log_ns.min()), int(msgs.log_ns.max())
+            lo = first if lo is None or first < lo else lo
+            hi = last if hi is None or last > hi else hi
         self.counts, self.start_ns, self.end_ns = counts, lo, hi
 
     # ------------------------------------------------------------ chunks
 
-    def _chunk_records(self, f: BinaryIO, ref: _ChunkRef) -> tuple[bytes, int]:
+    def _chunk_records(self, f: BinaryIO, ref: _ChunkRef
+                       ) -> tuple[bytes, int, NDArray[np.int64] | None]:
+        """Return a chunk's records, its offset and the message starts its index gives."""
         f.seek(ref.offset)
-        rec = f.read(ref.length)
+        follows = ref.index_length and ref.index_offset == ref.offset + ref.length
+        rec = f.read(ref.length + (ref.index_length if follows else 0))
+        index, rec = rec[ref.length:], rec[:ref.length]
+        if ref.index_length and not follows:
+            f.seek(ref.index_offset)
+            index = f.read(ref.index_length)
+        hints = message_index_starts(index) if len(index) == ref.index_length else None
         if len(rec) < ref.length:
             raise IngestError(f"{self.label}: chunk at {fmt_offset(ref.offset)}: file ends after "
                               f"{len(rec):,} of {ref.length:,} bytes")
@@ -220,8 +242,8 @@ class McapContainer:
             raise IngestError(f"{self.label}: {fmt_offset(ref.offset)}: chunk index points at "
                               f"op {op} of {length:,} bytes, expected a Chunk record")
         if self.damage.repeated(rec[9:9 + length], ref.offset, "chunk"):
-            return b"", ref.offset
-        return self._chunk_body(rec[9:9 + length], ref.offset)
+            return b"", ref.offset, None
+        return (*self._chunk_body(rec[9:9 + length], ref.offset), hints)
 
     def _chunk_body(self, body: bytes, offset: int) -> tuple[bytes, int]:
         b = RecordBody(body, offset + 9, self.label)
@@ -240,62 +262,38 @@ class McapContainer:
         self.compressions.add(compression)
         return records, offset
 
-    def _parse_chunk(self, records: bytes, offset: int) -> list[RawMessage]:
-        """Return the messages of a decompressed chunk; learn its schemas and channels."""
-        out: list[RawMessage] = []
-        append = out.append
-        pos, n = 0, len(records)
-        unpack_oplen, unpack_msg = _OPLEN.unpack_from, _MSG.unpack_from
-        unpack_message = _MESSAGE_RECORD.unpack_from
-        last = n - _MESSAGE_RECORD.size
-        while pos < n:
-            if pos <= last:
-                # the usual record, a whole Message: one unpack
-                op, length, cid, _seq, log_ns, _pub = unpack_message(records, pos)
-                end = pos + 9 + length
-                if op == OP_MESSAGE and length >= 22 and end <= n:
-                    append((log_ns, cid, records[pos + _MESSAGE_RECORD.size:end]))
-                    pos = end
-                    continue
-            if pos + 9 > n:
-                raise IngestError(f"{self.label}: chunk at {fmt_offset(offset)}: record header "
-                                  f"cut off at chunk byte {pos:,}")
-            op, length = unpack_oplen(records, pos)
-            body = pos + 9
-            end = body + length
-            if end > n:
-                raise IngestError(f"{self.label}: chunk at {fmt_offset(offset)}: record (op "
-                                  f"{op}) at chunk byte {pos:,} overruns the chunk by "
-                                  f"{end - n:,} bytes")
-            if op == OP_MESSAGE:
-                if length < 22:
-                    raise IngestError(f"{self.label}: chunk at {fmt_offset(offset)}: Message "
-                                      f"record at chunk byte {pos:,} is {length} bytes long")
-                cid, _seq, log_ns, _pub = unpack_msg(records, body)
-                append((log_ns, cid, records[body + 22:end]))
-            elif op == OP_SCHEMA:
-                s = parse_schema(RecordBody(records[body:end], offset, self.label))
-                self.schemas.setdefault(s.id, s)
-            elif op == OP_CHANNEL:
-                c = parse_channel(RecordBody(records[body:end], offset, self.label))
-                self.channels.setdefault(c.id, c)
-            pos = end
-        return out
+    def _parse_chunk(self, records: bytes, offset: int,
+                     hints: NDArray[np.int64] | None = None) -> RawBatch:
+        """Return the messages of a decompressed chunk; learn its schemas and channels.
 
-    def _chunk_messages(self, f: BinaryIO, ref: _ChunkRef) -> list[RawMessage]:
+        `hints`: where its MessageIndex records say the messages start
+        (:func:`~aigtool.ingest.mcap_chunk.parse_chunk`).
+        """
+        return parse_chunk(records, offset, self.label, self._learn, hints)
+
+    def _learn(self, op: int, body: bytes, offset: int) -> None:
+        if op == OP_SCHEMA:
+            s = parse_schema(RecordBody(body, offset, self.label))
+            self.schemas.setdefault(s.id, s)
+        else:
+            c = parse_channel(RecordBody(body, offset, self.label))
+            self.channels.setdefault(c.id, c)
+
+    def _chunk_messages(self, f: BinaryIO, ref: _ChunkRef) -> RawBatch:
         try:
             msgs = self._parse_chunk(*self._chunk_records(f, ref))
-            times = [m[0] for m in msgs]
-            if times and (min(times) < ref.start_ns or max(times) > ref.end_ns):
-                t = next(t for t in times if t < ref.start_ns or t > ref.end_ns)
+            t = msgs.log_ns
+            bad = (t < ref.start_ns) | (t > ref.end_ns)
+            if bad.any():
+                first = int(t[int(np.flatnonzero(bad)[0])])
                 raise IngestError(f"{self.label}: chunk at {fmt_offset(ref.offset)}: message "
-                                  f"log time {t} ns lies outside the chunk's indexed range "
+                                  f"log time {first} ns lies outside the chunk's indexed range "
                                   f"[{ref.start_ns}, {ref.end_ns}]")
         except IngestError as exc:  # one bad chunk: skip it, report it, go on
             self.damage.report(ref.offset, ref.length, self._place(exc),
                                crc="CRC mismatch" in str(exc), span=(ref.start_ns, ref.end_ns))
-            return []
-        return sort_by_time(msgs, _log_time, times)
+            return RawBatch.empty()
+        return msgs.sorted_by_time()
 
     def _place(self, exc: IngestError) -> str:
         return place(exc, self.label)
@@ -376,7 +374,7 @@ class McapContainer:
             if op == OP_CHUNK:
                 if self.damage.repeated(body, pos, "chunk"):
                     return []
-                return self._parse_chunk(*self._chunk_body(body, pos))
+                return list(self._parse_chunk(*self._chunk_body(body, pos)))
             if op == OP_MESSAGE:
                 if len(body) < 22:
                     raise IngestError(f"{self.label}: {fmt_offset(pos)}: Message record is "

@@ -28,6 +28,8 @@ from functools import partial
 from pathlib import Path
 from typing import BinaryIO
 
+import numpy as np
+
 from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.damage import DamageLog, RepeatedMessages, place
@@ -36,18 +38,16 @@ from aigtool.ingest.log import (
     decompress_chunk,
     fmt_offset,
     merge_run_blocks,
-    sort_by_time,
 )
+from aigtool.ingest.rawbatch import RawBatch
 from aigtool.ingest.ros.names import normalize_msgtype
 from aigtool.ingest.ros.reader import RosConnection, RosLogReader
+from aigtool.ingest.rosbag1_chunk import index_data_starts, parse_chunk
 from aigtool.ingest.rosbag1_records import (
-    MSG_HEADER_LEN,
-    MessageRecord,
     field_op,
     field_time,
     field_u32,
     field_u64,
-    message_layout,
     parse_fields,
 )
 
@@ -298,13 +298,11 @@ class Rosbag1Log(RosLogReader):
                     msgs = self._chunk_messages(f, pos)
                 except IngestError as exc:  # one bad chunk: skip it, report it, go on
                     self.damage.report(pos, rec.end - pos, place(exc, self.label))
-                    msgs = []
-                counts: dict[int, int] = {}
-                for _t, cid, _ in msgs:
-                    counts[cid] = counts.get(cid, 0) + 1
-                if msgs:
-                    self._chunks.append(_Chunk(pos, min(m[0] for m in msgs),
-                                               max(m[0] for m in msgs), counts))
+                    msgs = RawBatch.empty()
+                counts = dict(Counter(msgs.key.tolist()))
+                if len(msgs):
+                    self._chunks.append(_Chunk(pos, int(msgs.log_ns.min()),
+                                               int(msgs.log_ns.max()), counts))
             pos = rec.end
 
     def _chunk_header(self, f: BinaryIO, pos: int) -> str:
@@ -324,85 +322,33 @@ class Rosbag1Log(RosLogReader):
 
     # ------------------------------------------------------------ messages
 
-    def _chunk_messages(self, f: BinaryIO, pos: int) -> list[RawMessage]:
+    def _chunk_messages(self, f: BinaryIO, pos: int, ch: _Chunk | None = None) -> RawBatch:
+        """Return the messages of the chunk record at `pos`, in record order.
+
+        With `ch` (its chunk info), the IndexData records after the chunk are read too: their
+        message places are the hints of :func:`~aigtool.ingest.rosbag1_chunk.parse_chunk`.
+        """
         rec = _read_record(f, pos, self.size, self.label)
         if rec.op != OP_CHUNK:
             raise IngestError(f"{self.label}: {fmt_offset(pos)}: chunk info points at op "
                               f"{rec.op}, expected a chunk record (op 5)")
+        hints = None
+        if ch is not None and ch.counts:
+            # the IndexData records (about 55 bytes of header each, 12 per message) follow
+            index = f.read(96 * len(ch.counts) + 12 * sum(ch.counts.values()))
+            hints = index_data_starts(index, len(ch.counts))
         compression = rec.fields.get("compression", b"").decode("latin-1")
         size = field_u32(rec.fields, "size", self.label, pos)
         self.compressions.add(compression)
         buf = decompress_chunk(self.label, pos, compression, rec.data, size, raw="none",
                                codecs=("bz2", "lz4"))
-        out: list[RawMessage] = []
-        append = out.append
-        i, n = 0, len(buf)
-        unpack = _U32.unpack_from
-        unpack_time = _TIME.unpack_from
-        # Message records of one writer share one header layout (op, conn, time in a fixed
-        # order, 38 bytes): learnt from the first one, checked by its field names on each
-        # record, it saves parsing the fields of every message.
-        layout: tuple[int, int, int] | None = None
-        fast: MessageRecord | None = None
-        while i < n:
-            if fast is not None and i + fast.size <= n:
-                hit = fast.match(buf, i)  # the test below, with one unpack
-                if hit is not None:
-                    dstart = i + fast.size
-                    dend = dstart + hit[2]
-                    if dend <= n:
-                        append((hit[0], hit[1], buf[dstart:dend]))
-                        i = dend
-                        continue
-            if i + 4 > n:
-                raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: record cut off at "
-                                  f"chunk byte {i:,}")
-            (hlen,) = unpack(buf, i)
-            hend = i + 4 + hlen
-            if hend + 4 > n:
-                raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: record header at "
-                                  f"chunk byte {i:,} overruns the chunk")
-            (dlen,) = unpack(buf, hend)
-            dstart = hend + 4
-            dend = dstart + dlen
-            if dend > n:
-                raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: record data at "
-                                  f"chunk byte {i:,} overruns the chunk by {dend - n:,} bytes")
-            if layout is not None and hlen == MSG_HEADER_LEN:
-                b = i + 4
-                at_op, at_conn, at_time = layout
-                if (buf[b + at_op - 3:b + at_op + 1] == b"op=\x02"
-                        and buf[b + at_conn - 5:b + at_conn] == b"conn="
-                        and buf[b + at_time - 5:b + at_time] == b"time="):
-                    sec, nsec = unpack_time(buf, b + at_time)
-                    append((sec * _NS + nsec, unpack(buf, b + at_conn)[0], buf[dstart:dend]))
-                    i = dend
-                    continue
-            fields = parse_fields(buf, i + 4, hend, self.label, pos)
-            op = fields.get("op")
-            if op == b"\x02" and layout is None and hlen == MSG_HEADER_LEN:
-                layout = message_layout(buf, i + 4, hend)
-                try:
-                    fast = None if layout is None else MessageRecord(layout)
-                except ValueError:
-                    fast = None
-            if op == b"\x02":
-                conn = fields.get("conn")
-                t = fields.get("time")
-                if conn is None or t is None or len(conn) != 4 or len(t) != 8:
-                    raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: message "
-                                      f"record at chunk byte {i:,} lacks conn or time")
-                sec, nsec = _TIME.unpack(t)
-                append((sec * _NS + nsec, unpack(conn, 0)[0], buf[dstart:dend]))
-            elif op == b"\x07":
-                self._add_connection(_Record(OP_CONNECTION, fields, buf[dstart:dend], pos, 0))
-            elif op is None:
-                raise IngestError(f"{self.label}: chunk at {fmt_offset(pos)}: record at chunk "
-                                  f"byte {i:,} has no op field")
-            i = dend
-        return out
 
-    def _checked_chunk(self, f: BinaryIO, ch: _Chunk) -> list[RawMessage]:
+        def add_connection(fields: dict[str, bytes], data: bytes) -> None:
+            self._add_connection(_Record(OP_CONNECTION, fields, data, pos, 0))
+
+        return parse_chunk(buf, pos, self.label, add_connection, hints)
+
+    def _checked_chunk(self, f: BinaryIO, ch: _Chunk) -> RawBatch:
         try:
             return self._checked_chunk_messages(f, ch)
         except IngestError as exc:  # one bad chunk: skip it, report it, go on
@@ -415,28 +361,30 @@ class Rosbag1Log(RosLogReader):
             return []
 
     def _unrepeated_chunk(self, f: BinaryIO, ch: _Chunk, repeats: RepeatedMessages,
-                          later_start_ns: int | None) -> list[RawMessage]:
+                          later_start_ns: int | None) -> RawBatch:
         return repeats.take(ch.pos, self._checked_chunk(f, ch), ch.start_ns, later_start_ns)
 
-    def _checked_chunk_messages(self, f: BinaryIO, ch: _Chunk) -> list[RawMessage]:
-        msgs = self._chunk_messages(f, ch.pos)
+    def _checked_chunk_messages(self, f: BinaryIO, ch: _Chunk) -> RawBatch:
+        msgs = self._chunk_messages(f, ch.pos, ch)
         if len(msgs) != sum(ch.counts.values()):
             self.note(f"chunk at {fmt_offset(ch.pos)} holds {len(msgs)} messages, its chunk info "
                       f"counts {sum(ch.counts.values())}")
-        times = [m[0] for m in msgs]
-        known = self._conn_meta
-        if times and (min(times) < ch.start_ns or max(times) > ch.end_ns
-                      or not all(m[1] in known for m in msgs)):
-            for t, cid, _ in msgs:
-                if t < ch.start_ns or t > ch.end_ns:
-                    raise IngestError(f"{self.label}: chunk at {fmt_offset(ch.pos)}: message "
-                                      f"time {t} ns lies outside the chunk's indexed range "
-                                      f"[{ch.start_ns}, {ch.end_ns}]")
-                if cid not in known:
-                    raise IngestError(f"{self.label}: chunk at {fmt_offset(ch.pos)}: message "
-                                      f"on connection {cid}, which no connection record "
-                                      f"defines")
-        return sort_by_time(msgs, _log_time, times)
+        t, keys = msgs.log_ns, msgs.key
+        bad_t = (t < ch.start_ns) | (t > ch.end_ns)
+        known = np.sort(np.fromiter(self._conn_meta, dtype=np.int64))
+        bad_k = (known[np.minimum(np.searchsorted(known, keys), len(known) - 1)] != keys
+                 if len(known) else np.ones(len(keys), dtype=np.bool_))
+        bad = np.flatnonzero(bad_t | bad_k)
+        if len(bad):
+            i = int(bad[0])
+            if bad_t[i]:
+                raise IngestError(f"{self.label}: chunk at {fmt_offset(ch.pos)}: message "
+                                  f"time {int(t[i])} ns lies outside the chunk's indexed range "
+                                  f"[{ch.start_ns}, {ch.end_ns}]")
+            raise IngestError(f"{self.label}: chunk at {fmt_offset(ch.pos)}: message "
+                              f"on connection {int(keys[i])}, which no connection record "
+                              f"defines")
+        return msgs.sorted_by_time()
 
     def _raw(self) -> Iterator[RawMessage]:
         for block in self._raw_blocks():

@@ -28,11 +28,14 @@ from dataclasses import dataclass
 from pathlib import Path, PurePath
 from typing import Any
 
+import numpy as np
+
 from aigtool.config import Config
 from aigtool.errors import IngestError
 from aigtool.ingest.log import zstd_decompress, zstd_decompress_frame
 from aigtool.ingest.mcap_records import MCAP_MAGIC
 from aigtool.ingest.mcapfile import McapContainer
+from aigtool.ingest.rawbatch import RawBatch, as_batch
 from aigtool.ingest.ros.names import normalize_msgtype
 from aigtool.ingest.ros.reader import RosConnection, RosLogReader
 
@@ -407,12 +410,18 @@ class Rosbag2Log(RosLogReader):
         # topic ids mapped to the bag's connection keys.
         mc, local = self._mcap[0]
         done = 0
+        table = np.full(1 << 16, -1, dtype=np.int64)  # MCAP channel ids are 16-bit
+        for tid, key in local.items():
+            if 0 <= tid < len(table):
+                table[tid] = key
         for block in mc.message_blocks():
-            try:
-                yield [(t, local[tid], data) for t, tid, data in block]
-            except KeyError:
-                yield list(self._file_messages(iter(block), local, mc.label, done))
-            done += len(block)
+            raw = as_batch(block)
+            keys = table[raw.key] if len(raw) else raw.key
+            if bool((keys >= 0).all()):
+                yield RawBatch(raw.buf, raw.start, raw.length, raw.log_ns, keys)
+            else:  # a topic id the file does not define: the error of _file_messages
+                yield list(self._file_messages(iter(raw), local, mc.label, done))
+            done += len(raw)
 
     def close(self) -> None:
         """Close the sqlite3 databases."""

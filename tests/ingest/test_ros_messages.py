@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from aigtool.config import Config
 from aigtool.ingest.mcapfile import McapLog
+from aigtool.ingest.rawbatch import RawBatch
 from aigtool.ingest.records import FootForce, Imu, JointState, LaserScan, Range, Transform
 from aigtool.ingest.ros import reader as ros_reader
 from aigtool.ingest.ros.classify import classify
@@ -572,13 +573,19 @@ def test_batch_decoding_gives_the_records_of_one_by_one_decoding(
     assert log.defects.notes == want_notes and len(want_notes) >= 3
 
 
+def _raw_batch(datas: list[bytes], log_ns: list[int]) -> tuple[RawBatch, np.ndarray]:
+    """Return messages as the batch decoder takes them: a RawBatch and the places of all."""
+    raw = RawBatch.from_messages([(t, 1, d) for t, d in zip(log_ns, datas, strict=True)])
+    return raw, np.arange(len(datas), dtype=np.int64)
+
+
 @pytest.mark.parametrize("cdr", [True, False])
 def test_batch_decoder_takes_what_shares_the_first_layout(cdr: bool) -> None:
     msgs = [m for m in _batch_messages(cdr) if m[1] == JOINT_STATE]
     conn = RosConnection(1, "/joint_states", JOINT_STATE, "cdr" if cdr else "ros1")
     dec, batch, _, _ = make_decoders(conn, Config(), TypeResolver(2 if cdr else 1))
     assert dec is not None and batch is not None
-    taken, parts = batch([m[3] for m in msgs], [m[2] for m in msgs])
+    taken, parts = batch(*_raw_batch([m[3] for m in msgs], [m[2] for m in msgs]))
     assert all(isinstance(p, Rows) for p in parts)  # columns, records made on demand
     got = [rec for rows in parts for rec in rows]
     assert len(taken) == len(got) > len(msgs) // 2
@@ -596,6 +603,6 @@ def test_a_batch_left_to_the_one_by_one_decoder() -> None:
     assert batch is not None
     datas = [_cdr_range(False).replace(b"ir_link", b"ir_lin" + bytes([65 + i % 26]))
              for i in range(40)]
-    taken, parts = batch(datas, [0] * len(datas))
+    taken, parts = batch(*_raw_batch(datas, [0] * len(datas)))
     got = [rec for rows in parts for rec in rows]
     assert len(taken) == len(got) == 2  # the two like the first (A, A)

@@ -13,12 +13,12 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Callable, Sequence
-from operator import itemgetter
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from aigtool.ingest.rawbatch import RawBatch
 from aigtool.ingest.records import (
     FootForce,
     Imu,
@@ -231,8 +231,6 @@ def wrench_decoder(topic: str, leg: str | None, cdr: bool) -> tuple[Decoder, Bat
 
 
 
-
-
 def range_decoder(topic: str, sensor: str | None, cdr: bool) -> tuple[Decoder, BatchDecoder]:
     """Return the decoders of a Range topic: sensor kind `sensor`, else by radiation_type."""
     def layout(buf: bytes) -> tuple[int, str, int, int]:
@@ -335,20 +333,22 @@ class BatchDecoder:
         self.head = head
         self.make = make
 
-    def __call__(self, datas: Sequence[bytes], log_ns: Sequence[int]
+    def __call__(self, raw: RawBatch, where: NDArray[np.int64]
                  ) -> tuple[NDArray[np.int64], list[Rows]]:
-        """Return which messages were taken (their indices) and their records, in that order.
+        """Return which of the messages at `where` of `raw` were taken, and their records.
 
-        The records come as :class:`~aigtool.ingest.table.Rows`, one per layout.
+        The taken ones are given by their indices into `where`, in the order of the records,
+        which come as :class:`~aigtool.ingest.table.Rows`, one per layout. The values are read
+        straight out of the batch's buffer (no bytes object per message).
         """
         taken: list[NDArray[np.int64]] = []
         out: list[Rows] = []
-        sizes = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
+        sizes = raw.length[where]
         for size in sorted(set(sizes.tolist())):  # np.unique would import numpy.ma
             idx = np.flatnonzero(sizes == size)
             if len(idx) < BATCH_MIN:
                 continue
-            first = datas[int(idx[0])]
+            first = raw.data(int(where[idx[0]]))
             if self.cdr and not _is_cdr_le(first):
                 continue
             try:
@@ -360,9 +360,7 @@ class BatchDecoder:
             info, at, n_bytes = head
             if at < 12 or at + n_bytes > size:
                 continue
-            joined = b"".join(datas if len(idx) == len(datas) else
-                              itemgetter(*idx.tolist())(datas))
-            rows = np.frombuffer(joined, dtype=np.uint8).reshape(len(idx), size)
+            rows = raw.rows(where[idx], size)
             same = (rows[:, 12:at] == rows[0, 12:at]).all(axis=1)
             if self.cdr:
                 same &= (rows[:, :4] == rows[0, :4]).all(axis=1)
@@ -372,8 +370,7 @@ class BatchDecoder:
             sec = stamps[:, 0].view("<i4") if self.cdr else stamps[:, 0]
             t = sec.astype(np.int64) * NS + stamps[:, 1].astype(np.int64)
             if not t.all():  # no header stamp: the log time
-                t = np.where(t != 0, t, np.asarray([log_ns[i] for i in idx.tolist()],
-                                                   dtype=np.int64))
+                t = np.where(t != 0, t, raw.log_ns[where[idx]])
             out.append(self.make(t, np.ascontiguousarray(rows[:, at:at + n_bytes]), info))
             taken.append(idx)
         if not taken:

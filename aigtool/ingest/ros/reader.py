@@ -13,14 +13,15 @@ from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from itertools import islice
-from operator import itemgetter
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from aigtool.config import Config
 from aigtool.ingest.log import LogReader, LogSummary, TopicInfo
 from aigtool.ingest.msgtimes import MessageTimes
+from aigtool.ingest.rawbatch import RawBatch, as_batch
 from aigtool.ingest.records import Record
 from aigtool.ingest.ros.classify import Usage, classify, topic_role
 from aigtool.ingest.ros.fast import BATCH_MIN, BatchDecoder, fast_decoder, little_endian_or
@@ -208,24 +209,23 @@ class RosLogReader(LogReader):
         sink = self._times
         every_topic = {c.key: c.topic for c in self.connections}
         try:
-            for msgs in self._raw_blocks():
-                n = len(msgs)
+            for block in self._raw_blocks():
+                raw = as_batch(block)
+                n = len(raw)
                 if n == 0:
                     continue
-                log_all, key_all, data_all = zip(*msgs, strict=True)
                 if sink is not None:
-                    _gather_times(log_all, key_all, every_topic, sink)
+                    _gather_times(raw.log_ns, raw.key, every_topic, sink)
                 if n < BATCH_MIN:  # too few to group: as one part per message
-                    parts: Any = [[i] for i in range(n)]
+                    parts: Any = [np.array([i], dtype=np.int64) for i in range(n)]
                 else:
-                    keys = np.array(key_all, dtype=np.int64)
+                    keys = raw.key
                     order = np.argsort(keys, kind="stable")
-                    parts = [p.tolist() for p in
-                             np.split(order, np.flatnonzero(np.diff(keys[order])) + 1)]
+                    parts = np.split(order, np.flatnonzero(np.diff(keys[order])) + 1)
                 places: list[Any] = []
                 records: list[Sequence[Record]] = []
                 for where in parts:
-                    state.decode(key_all[where[0]], where, log_all, data_all, places, records)
+                    state.decode(int(raw.key[where[0]]), where, raw, places, records)
                 state.done += n
                 if not places:
                     yield RecordTable([])
@@ -279,8 +279,7 @@ class _PassState:
         self.seen: Counter[int] = Counter()  # messages taken so far, per connection
         self.done = 0  # messages of the blocks before this one
 
-    def decode(self, key: int, where: list[int], log_all: Sequence[int],
-               data_all: Sequence[bytes], places: list[Any],
+    def decode(self, key: int, where: NDArray[np.int64], raw: RawBatch, places: list[Any],
                records: list[Sequence[Record]]) -> None:
         """Decode the messages at `where` (one connection's) of a block.
 
@@ -296,10 +295,9 @@ class _PassState:
         batch = self.batches.get(key)
         left: Any = range(len(where))
         if batch is not None and len(where) >= BATCH_MIN:
-            pick = itemgetter(*where)
-            taken, got = batch(pick(data_all), pick(log_all))
+            taken, got = batch(raw, where)
             if got:
-                at = np.asarray(where, dtype=np.int64)[taken]
+                at = where[taken]
                 start = 0
                 for rows in got:
                     places.append(at[start:start + len(rows)])
@@ -313,9 +311,12 @@ class _PassState:
                 left = np.flatnonzero(rest).tolist()
         one_place: list[int] = []
         singles: list[Record] = []
+        spots = where.tolist()
+        buf, starts, lengths, log_all = raw.buf, raw.start, raw.length, raw.log_ns
         for j in left:
-            i = where[j]
-            log_ns, data = log_all[i], data_all[i]
+            i = spots[j]
+            s = int(starts[i])
+            log_ns, data = int(log_all[i]), buf[s:s + int(lengths[i])]
             try:
                 res = dec(data, log_ns)
             except Exception as exc:  # noqa: BLE001 - a bad message is a defect
@@ -338,11 +339,9 @@ class _PassState:
             records.append(singles)
 
 
-def _gather_times(log_ns: Sequence[int], keys: Sequence[int], topic_of: dict[int, str],
+def _gather_times(t: NDArray[np.int64], k: NDArray[np.int64], topic_of: dict[int, str],
                   sink: MessageTimes) -> None:
     """Add the log times of a block's messages to `sink`, per topic (what message_times gives)."""
-    t = np.array(log_ns, dtype=np.int64)
-    k = np.array(keys, dtype=np.int64)
     order = np.argsort(k, kind="stable")
     cuts = np.flatnonzero(np.diff(k[order])) + 1
     by_topic: dict[str, list[Any]] = {}
