@@ -8,6 +8,7 @@ when all of it is complete. The CLI adds the progress bar and the summary table.
 from __future__ import annotations
 
 import gc
+import importlib
 import os
 import sys
 import time
@@ -22,7 +23,6 @@ from aigtool import __version__
 from aigtool.buildsummary import build_summary, no_usable_sensor
 from aigtool.config import Config
 from aigtool.errors import IngestError
-from aigtool.footholds import DecisionRecorder, foot_map_cells
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
 from aigtool.ingest.log import LogReader
@@ -31,12 +31,32 @@ from aigtool.ingest.records import Record
 from aigtool.ingest.table import gathered
 from aigtool.pipeline import LiftOff, Pipeline
 from aigtool.report.builddir import BuildDir
-from aigtool.report.pictures import MapPictures, PictureJob, draw_pictures, titled_picture_jobs
 from aigtool.robot.framepose import PoseError, PosePlan, plan_pose
 
 if TYPE_CHECKING:  # pragma: no cover
+    from aigtool.footholds import DecisionRecorder, foot_map_cells
     from aigtool.report.exports import ExportContext
     from aigtool.report.openbuild import Build
+    from aigtool.report.pictures import (
+        MapPictures,
+        PictureJob,
+        draw_pictures,
+        titled_picture_jobs,
+    )
+else:
+    # Imported on first call: `aigtool info` imports this module for its read pass and pose
+    # plan, and needs neither the foothold decisions nor the pictures (their modules, and the
+    # multiprocessing the pictures' worker loads, cost ~15 ms of its start).
+    def _on_first_use(module: str, name: str) -> Callable[..., Any]:
+        def call(*args: Any, **kwargs: Any) -> Any:
+            return getattr(importlib.import_module(module), name)(*args, **kwargs)
+        return call
+
+    DecisionRecorder = _on_first_use("aigtool.footholds", "DecisionRecorder")
+    foot_map_cells = _on_first_use("aigtool.footholds", "foot_map_cells")
+    MapPictures = _on_first_use("aigtool.report.pictures", "MapPictures")
+    draw_pictures = _on_first_use("aigtool.report.pictures", "draw_pictures")
+    titled_picture_jobs = _on_first_use("aigtool.report.pictures", "titled_picture_jobs")
 
 CHUNK_RECORDS = 20_000
 """Records per pipeline chunk: big enough to vectorise, small enough for a lively progress bar."""

@@ -83,6 +83,18 @@ def test_info_with_its_prediction_imports_no_numba() -> None:
                             "assert 'aigtool.chunk.predict' in sys.modules\n")
     assert "aigtool.grid.integrate" in loaded and "aigtool.robot.pose" in loaded
     assert not {"numba", "llvmlite"} & loaded
+    # nor what only a build's outputs need (aigtool/build.py imports them on first call), nor
+    # importlib.metadata (rosbags' version comes from its dist-info folder), nor numpy.ma
+    assert not {"aigtool.footholds", "aigtool.report.pictures", "multiprocessing",
+                "importlib.metadata", "numpy.ma"} & loaded
+
+
+def test_rosbags_version_read_from_its_folder_is_the_installed_one() -> None:
+    from importlib.metadata import version
+
+    from aigtool.ingest.ros.typestore import rosbags_version
+
+    assert rosbags_version() == version("rosbags")
 
 
 def test_lazy_kernels_become_numba_dispatchers_with_their_options() -> None:

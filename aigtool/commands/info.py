@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 from pathlib import Path
 
@@ -45,6 +46,21 @@ def command(log: Path, as_json: bool, config_path: Path | None, strict: bool,
       aigtool info sample_logs/parcours/parcours_ros2 --json
       aigtool info sample_logs/parcours/parcours.bag --no-predict
     """
+    # A short command that makes objects and frees few: the cyclic collector, run again and
+    # again as the modules load and the records are made, found nothing to free but cost a
+    # tenth of the command (docs/performance.md, "`aigtool info`").
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        _info(log, as_json, config_path, strict, no_predict)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+
+
+def _info(log: Path, as_json: bool, config_path: Path | None, strict: bool,
+          no_predict: bool) -> None:
+    """Print the report of `info` (the command's body)."""
     from aigtool.ingest.describe import describe_reader, report_json, report_text
     from aigtool.ingest.detect import open_log
     from aigtool.ingest.log import strict_reading
