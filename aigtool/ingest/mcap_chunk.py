@@ -17,13 +17,12 @@ import struct
 from collections.abc import Callable
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from aigtool.errors import IngestError
 from aigtool.ingest.log import fmt_offset
 from aigtool.ingest.mcap_records import OP_CHANNEL, OP_MESSAGE, OP_SCHEMA
-from aigtool.ingest.rawbatch import RawBatch
+from aigtool.ingest.rawbatch import RawBatch, windows
 
 I64 = NDArray[np.int64]
 
@@ -164,8 +163,7 @@ def _hinted(records: bytes, hints: I64, offset: int, label: str, learn: Learn
     h = hints[(hints >= 0) & (hints <= n - _HEAD)]
     if not len(h):
         return None
-    u8 = np.frombuffer(records, dtype=np.uint8)
-    head = sliding_window_view(u8, _HEAD)[h]  # (m, 31) copy
+    head = windows(records, _HEAD)[h]  # (m, 31) copy
     size = np.ascontiguousarray(head[:, 1:9]).view("<u8").ravel()
     ok = (head[:, 0] == OP_MESSAGE) & (size >= 22) & (size <= n)
     end = h + 9 + np.where(ok, size, 0).astype(np.int64)

@@ -18,12 +18,22 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 I64 = NDArray[np.int64]
 
-__all__ = ["RawBatch", "as_batch"]
+__all__ = ["RawBatch", "as_batch", "windows"]
+
+
+def windows(buf: bytes, size: int) -> NDArray[np.uint8]:
+    """Return every `size`-byte window of `buf` as a read-only (len - size + 1, size) view.
+
+    What :func:`numpy.lib.stride_tricks.sliding_window_view` gives, made directly (its checks
+    cost ~0.1 ms a call, and a chunk's batch decoders make hundreds of calls). Indexing it
+    with message starts copies those messages' bytes out as rows.
+    """
+    n = max(len(buf) - size + 1, 0)
+    return np.ndarray((n, size), dtype=np.uint8, buffer=buf, strides=(1, 1))
 
 
 class RawBatch:
@@ -116,8 +126,7 @@ class RawBatch:
         """Return the bytes of the messages at `idx` (each `size` long) as an (n, size) copy."""
         if not len(idx) or size == 0:
             return np.zeros((len(idx), size), dtype=np.uint8)
-        u8 = np.frombuffer(self.buf, dtype=np.uint8)
-        return sliding_window_view(u8, size)[self.start[idx]]
+        return windows(self.buf, size)[self.start[idx]]
 
     def __getitem__(self, i: int) -> tuple[int, int, bytes]:
         return int(self.log_ns[i]), int(self.key[i]), self.data(i)

@@ -17,12 +17,11 @@ import struct
 from collections.abc import Callable
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from aigtool.errors import IngestError
 from aigtool.ingest.log import fmt_offset
-from aigtool.ingest.rawbatch import RawBatch
+from aigtool.ingest.rawbatch import RawBatch, windows
 from aigtool.ingest.rosbag1_records import (
     MSG_HEADER_LEN,
     MessageRecord,
@@ -229,7 +228,7 @@ def _hinted(buf: bytes, pos: int, label: str, add_connection: AddConnection, hin
     h = hints[(hints >= at) & (hints <= n - _FAST)]
     if not len(h):
         return None
-    head = sliding_window_view(np.frombuffer(buf, dtype=np.uint8), _FAST)[h]  # (m, 46) copy
+    head = windows(buf, _FAST)[h]  # (m, 46) copy
 
     def u32(col: int) -> NDArray[np.int64]:
         return np.ascontiguousarray(head[:, col:col + 4]).view("<u4").ravel().astype(np.int64)

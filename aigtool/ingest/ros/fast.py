@@ -361,14 +361,14 @@ class BatchDecoder:
             if at < 12 or at + n_bytes > size:
                 continue
             rows = raw.rows(where[idx], size)
-            same = (rows[:, 12:at] == rows[0, 12:at]).all(axis=1)
+            head12 = np.ascontiguousarray(rows[:, :12]).view("<u4")  # (n, 3)
+            same = _same_bytes(rows, 12, at)
             if self.cdr:
-                same &= (rows[:, :4] == rows[0, :4]).all(axis=1)
+                same &= head12[:, 0] == head12[0, 0]
             if not same.all():
-                idx, rows = idx[same], rows[same]
-            stamps = np.ascontiguousarray(rows[:, 4:12]).view("<u4")
-            sec = stamps[:, 0].view("<i4") if self.cdr else stamps[:, 0]
-            t = sec.astype(np.int64) * NS + stamps[:, 1].astype(np.int64)
+                idx, rows, head12 = idx[same], rows[same], head12[same]
+            sec = head12[:, 1].view("<i4") if self.cdr else head12[:, 1]
+            t = sec.astype(np.int64) * NS + head12[:, 2].astype(np.int64)
             if not t.all():  # no header stamp: the log time
                 t = np.where(t != 0, t, raw.log_ns[where[idx]])
             out.append(self.make(t, np.ascontiguousarray(rows[:, at:at + n_bytes]), info))
@@ -376,6 +376,18 @@ class BatchDecoder:
         if not taken:
             return np.zeros(0, dtype=np.int64), out
         return (taken[0] if len(taken) == 1 else np.concatenate(taken)), out
+
+
+def _same_bytes(rows: NDArray[np.uint8], lo: int, hi: int) -> NDArray[np.bool_]:
+    """Return which rows have the first row's bytes in columns [lo, hi) (compared 8 at a time)."""
+    w = (hi - lo) // 8 * 8
+    same = np.ones(len(rows), dtype=np.bool_)
+    if w:
+        words = np.ascontiguousarray(rows[:, lo:lo + w]).view("<u8")
+        same = (words == words[0]).all(axis=1)
+    if lo + w < hi:
+        same &= (rows[:, lo + w:hi] == rows[0, lo + w:hi]).all(axis=1)
+    return same
 
 
 def tf_decoder(topic: str, static: bool, cdr: bool) -> Decoder:
