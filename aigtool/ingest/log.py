@@ -380,13 +380,8 @@ def zstd_decompress(data: bytes) -> bytes:
 _ZSTD_CONTEXT: Any = None
 
 
-def zstd_decompress_frame(data: bytes) -> bytes:
-    """Return the content of one small zstd frame (a rosbag2 message), fast.
-
-    A reusable ``zstandard`` context is ~8x faster per message than a fresh decompressor (the
-    sqlite3 bags with message compression hold one frame per message); frames without a
-    content size, or without ``zstandard`` installed, go through :func:`zstd_decompress`.
-    """
+def _zstd_context() -> Any:
+    """Return a reusable ``zstandard`` decompressor, or False without ``zstandard``."""
     global _ZSTD_CONTEXT
     if _ZSTD_CONTEXT is None:
         try:
@@ -395,11 +390,41 @@ def zstd_decompress_frame(data: bytes) -> bytes:
             _ZSTD_CONTEXT = zstandard.ZstdDecompressor()
         except ImportError:
             _ZSTD_CONTEXT = False
-    if _ZSTD_CONTEXT:
+    return _ZSTD_CONTEXT
+
+
+def zstd_decompress_frame(data: bytes) -> bytes:
+    """Return the content of one small zstd frame (a rosbag2 message), fast.
+
+    A reusable ``zstandard`` context is ~8x faster per message than a fresh decompressor (the
+    sqlite3 bags with message compression hold one frame per message); frames without a
+    content size, or without ``zstandard`` installed, go through :func:`zstd_decompress`.
+    """
+    ctx = _zstd_context()
+    if ctx:
         try:
-            out: bytes = _ZSTD_CONTEXT.decompress(data)
+            out: bytes = ctx.decompress(data)
             return out
         except Exception:  # noqa: BLE001 - e.g. no content size in the frame header
+            pass
+    return zstd_decompress(data)
+
+
+def _zstd_chunk(data: bytes, size: int) -> bytes:
+    """Return the content of a zstd chunk whose header says `size` bytes.
+
+    A chunk of one frame (the usual) goes through the reusable ``zstandard`` context in one
+    call, bounded by `size` (~35 % faster than :func:`zstd_decompress`, whose frame loop is
+    Python); anything else (several frames, another size, data it rejects, an older
+    ``zstandard``) through :func:`zstd_decompress`, whose result and errors are the reference.
+    """
+    ctx = _zstd_context()
+    if ctx and size:
+        try:
+            out: bytes = ctx.decompress(data, max_output_size=size, allow_extra_data=False)
+            if len(out) == size:
+                return out
+        except Exception:  # noqa: BLE001 - the reference decoder decides
             pass
     return zstd_decompress(data)
 
@@ -450,7 +475,8 @@ def decompress_chunk(label: str, offset: int, compression: str, data: bytes, siz
         out = data
     elif compression in codecs:
         try:
-            out = _CHUNK_CODECS[compression](data)
+            out = (_zstd_chunk(data, size) if compression == "zstd" else
+                   _CHUNK_CODECS[compression](data))
         except Exception as exc:  # noqa: BLE001 - each codec raises its own types on bad data
             raise IngestError(f"{where}: bad {compression} data: "
                               f"{' '.join(str(exc).split()) or type(exc).__name__}") from None

@@ -185,3 +185,29 @@ def test_a_raw_batch_iterates_as_the_message_tuples() -> None:
                            RawBatch.from_messages([(1, 2, b"c"), (3, 2, b"d")])])
     assert list(two) == [(1, 1, b"a"), (1, 2, b"c"), (3, 2, b"d"), (5, 1, b"b")]
     assert b.rows(np.array([0, 2]), 3).tolist() == [list(b"abc"), list(b"xyz")]
+
+
+def test_a_zstd_chunk_decodes_as_the_reference_decoder_does() -> None:
+    # one frame through zstandard; two frames, a wrong size or bad data as backports.zstd has
+    # it (the same bytes, the same error)
+    import zstandard
+
+    from aigtool.ingest.log import decompress_chunk, zstd_decompress
+
+    a, b = b"abc" * 1000, bytes(range(256)) * 40
+    one = zstandard.ZstdCompressor().compress(a)
+    two = one + zstandard.ZstdCompressor(write_content_size=False).compress(b)
+
+    def chunk(data: bytes, size: int) -> str | bytes:
+        try:
+            return decompress_chunk("f", 9, "zstd", data, size, raw="", codecs=("zstd",))
+        except IngestError as exc:
+            return str(exc)
+
+    assert chunk(one, len(a)) == a == zstd_decompress(one)
+    assert chunk(two, len(a) + len(b)) == a + b
+    assert chunk(two, len(a)) == f"f: chunk at byte 9: decompressed to {len(a + b):,} bytes, " \
+                                 f"its header says {len(a):,}"
+    assert chunk(one, len(a) - 1) == chunk(one, len(a) + 1).replace(
+        f"{len(a) + 1:,}", f"{len(a) - 1:,}")
+    assert "bad zstd data" in str(chunk(one[:-5], len(a)))
