@@ -163,36 +163,43 @@ class ChunkWalk:
                     key.append(unpack(buf, b + at_conn)[0])
                     i = dend
                     continue
-            fields = parse_fields(buf, i + 4, hend, label, pos)
-            op = fields.get("op")
-            learnt = False
-            if op == b"\x02" and layout is None and hlen == MSG_HEADER_LEN:
-                self.layout = message_layout(buf, i + 4, hend)
-                learnt = True
-                try:
-                    self.fast = None if self.layout is None else MessageRecord(self.layout)
-                except ValueError:
-                    self.fast = None
-            if op == b"\x02":
-                conn = fields.get("conn")
-                t = fields.get("time")
-                if conn is None or t is None or len(conn) != 4 or len(t) != 8:
-                    raise IngestError(f"{label}: chunk at {fmt_offset(pos)}: message "
-                                      f"record at chunk byte {i:,} lacks conn or time")
-                sec, nsec = _TIME.unpack(t)
-                start.append(dstart)
-                length.append(dlen)
-                log_all.append(sec * _NS + nsec)
-                key.append(unpack(conn, 0)[0])
-            elif op == b"\x07":
-                self.add_connection(fields, buf[dstart:dend])
-            elif op is None:
-                raise IngestError(f"{label}: chunk at {fmt_offset(pos)}: record at chunk "
-                                  f"byte {i:,} has no op field")
+            learnt = self._record(i, hend, hlen, dstart, dend)
             i = dend
             if learnt and until_layout:
                 break
         return i
+
+    def _record(self, i: int, hend: int, hlen: int, dstart: int, dend: int) -> bool:
+        """Return whether the layout was learnt from the record at chunk byte `i`, taken by its
+        parsed fields (a message, a connection, another record)."""
+        buf, label, pos = self.buf, self.label, self.pos
+        fields = parse_fields(buf, i + 4, hend, label, pos)
+        op = fields.get("op")
+        learnt = False
+        if op == b"\x02" and self.layout is None and hlen == MSG_HEADER_LEN:
+            self.layout = message_layout(buf, i + 4, hend)
+            learnt = True
+            try:
+                self.fast = None if self.layout is None else MessageRecord(self.layout)
+            except ValueError:
+                self.fast = None
+        if op == b"\x02":
+            conn = fields.get("conn")
+            t = fields.get("time")
+            if conn is None or t is None or len(conn) != 4 or len(t) != 8:
+                raise IngestError(f"{label}: chunk at {fmt_offset(pos)}: message "
+                                  f"record at chunk byte {i:,} lacks conn or time")
+            sec, nsec = _TIME.unpack(t)
+            self.start.append(dstart)
+            self.length.append(dend - dstart)
+            self.log_ns.append(sec * _NS + nsec)
+            self.key.append(_U32.unpack(conn)[0])
+        elif op == b"\x07":
+            self.add_connection(fields, buf[dstart:dend])
+        elif op is None:
+            raise IngestError(f"{label}: chunk at {fmt_offset(pos)}: record at chunk "
+                              f"byte {i:,} has no op field")
+        return learnt
 
 
 def parse_chunk(buf: bytes, pos: int, label: str, add_connection: AddConnection,
