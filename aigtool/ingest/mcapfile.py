@@ -2,10 +2,12 @@
 
 The summary section (schemas, channels, statistics, chunk indexes) is read with the ``mcap``
 library's seeking reader (``make_reader(...).get_summary()``). Messages are then read chunk by
-chunk, each chunk decompressed once and its records parsed with ``struct.unpack_from``: the
-library's per-message heap ran at ~65-80k messages/s here, too slow for the ingest budget (see
-docs/formats.md). A file without a summary or without chunk indexes (written unindexed, or cut
-off before its footer) is read by a linear scan of its records. Either way, messages come out in
+chunk, each chunk decompressed once and its messages found as offsets into it, at the places
+its MessageIndex records give (:mod:`aigtool.ingest.mcap_chunk`, a
+:class:`~aigtool.ingest.rawbatch.RawBatch` per chunk): the library's per-message heap ran at
+~65-80k messages/s here, too slow for the ingest budget (see docs/formats.md). A file without
+a summary or without chunk indexes (written unindexed, or cut off before its footer) is read
+by a linear scan of its records. Either way, messages come out in
 log-time order: chunks whose time ranges overlap are merged, and an unindexed file whose
 messages are out of order is sorted in memory.
 """
@@ -403,7 +405,11 @@ class McapContainer:
             yield from block
 
     def message_blocks(self) -> Iterator[Sequence[RawMessage]]:
-        """Return the messages of :meth:`messages`, in the same order, as lists (by chunk)."""
+        """Return the messages of :meth:`messages`, in the same order, in blocks.
+
+        A block is a :class:`~aigtool.ingest.rawbatch.RawBatch` (a chunk, or chunks that
+        overlap in time, merged) or, for a file read by a linear scan, a list of tuples.
+        """
         with self._open() as f:
             if self.indexed:
                 runs = (Run(r.start_ns, r.end_ns, partial(self._chunk_messages, f, r))

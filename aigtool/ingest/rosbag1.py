@@ -8,8 +8,10 @@ again for every switch between chunks). This reader
 
 - seeks to ``index_pos`` and reads the connection and chunk-info records there (so padding
   before the index, as in PlotJuggler's fake_joint_state.bag, does not matter);
-- never needs IndexData: each chunk is decompressed once and its records walked in order, and
-  chunks are merged by the time ranges of their chunk-info records;
+- never needs IndexData: each chunk is decompressed once and its records walked in order
+  (:mod:`aigtool.ingest.rosbag1_chunk`; the IndexData after a chunk, where there is one, only
+  says where to read its messages as arrays), and chunks are merged by the time ranges of
+  their chunk-info records;
 - reads an unindexed bag (``index_pos`` 0) by walking its records from the start, sizing
   IndexData records from their ``count`` field, and reports what it skipped at the end;
 - refuses the old ``#ROSRECORD V1.2`` format with one line.
