@@ -337,7 +337,8 @@ class Rosbag1Log(RosLogReader):
         hints = None
         if ch is not None and ch.counts:
             # the IndexData records (about 55 bytes of header each, 12 per message) follow
-            index = f.read(96 * len(ch.counts) + 12 * sum(ch.counts.values()))
+            want = 96 * len(ch.counts) + 12 * sum(ch.counts.values())
+            index = f.read(max(0, min(want, self.size - rec.end)))  # never past the file
             hints = index_data_starts(index, len(ch.counts))
         compression = rec.fields.get("compression", b"").decode("latin-1")
         size = field_u32(rec.fields, "size", self.label, pos)
