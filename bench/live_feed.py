@@ -265,7 +265,7 @@ def main() -> None:
     runs = [run(frames, args.speed, profiles, stages, args.profile_decisions)
             for _ in range(max(args.repeats, 1))]
     if profiles:
-        pstats.Stats(*profiles).sort_stats("cumulative").print_stats(args.profile)
+        pstats.Stats(*profiles).sort_stats(os.environ.get("LF_SORT", "cumulative")).print_stats(args.profile)
     r = runs[0]
     if args.speed is None:  # fixed turns: the least CPU time of each over the runs
         turns = r["turns"].copy()

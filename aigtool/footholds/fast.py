@@ -3,12 +3,13 @@
 :func:`foot_map` and :func:`decide` are written for clarity, about sixty numpy calls on a
 7 x 7 map, and a live session waits for them before each leg's line goes out
 (docs/performance.md, "Live: where the latency goes"). :func:`decide_at` gives the same
-:class:`~aigtool.footholds.decide.Decision` from the base map's columns (one call of
-:func:`aigtool.grid.elevation.column_elevation`) and one compiled kernel that fills L and runs
-eq. 4-6 on it: the same IEEE operations in the same order, bit for bit (``tests/footholds/
-test_fast.py`` checks it against :func:`foot_map` and :func:`decide` on random maps). Where the
-global map must fill columns outside the base map's window, or an input is not finite, it
-hands over to the vectorised functions.
+:class:`~aigtool.footholds.decide.Decision` from one compiled kernel that reads L's columns
+from the base map's blocks (Alg. 1 as :func:`aigtool.grid.elevation.column_elevation` gives
+it, each column's walk down stopping at its surface) and runs eq. 4-6 on it: the same IEEE
+operations in the same order, bit for bit (``tests/footholds/test_fast.py`` checks it against
+:func:`foot_map` and :func:`decide` on random maps and on a walk's). Where the global map must
+fill columns outside the base map's window, or an input is not finite, it hands over to the
+vectorised functions.
 """
 
 from __future__ import annotations
@@ -77,29 +78,6 @@ def _pairwise_sum(a, n):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
-def _fill_map(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, elev, cred):  # type: ignore[no-untyped-def]
-    """Return the cell centres (cx, cy); fill L from the columns under them (foot_map)."""
-    n = elev.shape[0]
-    m = elev.shape[1]
-    cx = np.empty(n)
-    cy = np.empty(m)
-    ix = np.empty(n, dtype=np.int64)
-    iy = np.empty(m, dtype=np.int64)
-    for i in range(n):
-        cx[i] = o0 + (i + 0.5) * cell_m
-        ix[i] = np.int64(math.floor(cx[i] / res)) - gx0
-    for j in range(m):
-        cy[j] = o1 + (j + 0.5) * cell_m
-        iy[j] = np.int64(math.floor(cy[j] / res)) - gy0
-    for i in range(n):
-        for j in range(m):
-            h = col_h[ix[i], iy[j]]
-            elev[i, j] = h
-            cred[i, j] = col_c[ix[i], iy[j]] if np.isfinite(h) else 0.0
-    return cx, cy
-
-
-@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
 def _map_credibility(elev, cred, min_share):  # type: ignore[no-untyped-def]
     """Return (cred(L), defined cells) as map_credibility(cred, isfinite(elev)) gives cred(L)."""
     size = elev.shape[0] * elev.shape[1]
@@ -157,20 +135,76 @@ def _aim(elev, bi, bj, jump_m, aim_shift):  # type: ignore[no-untyped-def]
     return np.sign(pi) * aim_shift, np.sign(pj) * aim_shift
 
 
-@numba.njit(cache=True, nogil=True)
-def _decide_kernel(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, px, py, wx, wy,  # type: ignore[no-untyped-def]
-                   workspace_m, edge, consts, elev, cred, ints, floats):
-    """Fill L (`elev`, `cred`) from the columns and run eq. 4-6 on it, in place.
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
+def _fill_from_blocks(cells, table, bgeom, geom, res, res_z, gz_lo, gz_hi, occ_min, o0, o1,
+                      cell_m, elev, cred):  # type: ignore[no-untyped-def]
+    """Return the cell centres (cx, cy) and whether every column lies in the window; fill L.
 
-    The cell centres are ``o + (i + 0.5) * cell_m`` (x from `o0`, y from `o1`), as
-    :func:`~aigtool.footholds.footmap.cell_centres_xy_m` gives them; the column under a centre
-    ``floor(c / res)``, from (`gx0`, `gy0`) in `col_h` and `col_c`. ``consts`` holds the rules
-    of decide.py (:data:`_CONSTS`). ``ints`` gets (n_defined, chosen i, chosen j) (-1, -1 for
-    none); ``floats`` gets (cred_L, aim dx, aim dy) (the aim in cells). Each step in the order
-    of the vectorised function it must equal bit for bit (decide, choose, _best_cell).
+    Each cell of L gets Alg. 1 of the base-map column under its centre, ``floor(c / res)``,
+    as :func:`~aigtool.grid.elevation.column_elevation` reads it from the block store
+    (``cells``, ``table``, ``bgeom``; the window's ``geom``): the centre height of the highest
+    cell in ``[gz_lo, gz_hi]`` with ``occ >= occ_min`` and its cred; NaN and 0 for none. The
+    walk down a column stops at that cell (the newest time, which L does not keep, is not
+    looked for), and a block never touched is all fresh, so it is skipped unless a fresh cell
+    counts as occupied. When a column lies outside the window, nothing is filled.
+    """
+    n = elev.shape[0]
+    m = elev.shape[1]
+    cx = np.empty(n)
+    cy = np.empty(m)
+    sx = np.empty(n, dtype=np.int64)
+    sy = np.empty(m, dtype=np.int64)
+    ox, oy, oz = geom[0], geom[1], geom[2]
+    nx, ny, nz = geom[3], geom[4], geom[5]
+    inside = True
+    for i in range(n):
+        cx[i] = o0 + (i + 0.5) * cell_m
+        g = np.int64(math.floor(cx[i] / res))
+        inside = inside and ox <= g < ox + nx
+        sx[i] = g % nx
+    for j in range(m):
+        cy[j] = o1 + (j + 0.5) * cell_m
+        g = np.int64(math.floor(cy[j] / res))
+        inside = inside and oy <= g < oy + ny
+        sy[j] = g % ny
+    if not inside:
+        return cx, cy, False
+    lx, ly, lz = bgeom[0], bgeom[1], bgeom[2]
+    lbc = lx + ly + lz
+    mz = (1 << lz) - 1
+    z_top = min(gz_hi, oz + nz - 1)
+    z_bot = max(gz_lo, oz)
+    fresh_counts = np.float64(np.float32(0.5)) >= occ_min
+    for i in range(n):
+        for j in range(m):
+            tcol = ((sx[i] >> lx) * bgeom[4] + (sy[j] >> ly)) * bgeom[5]
+            fcol = ((sx[i] & ((1 << lx) - 1)) << (ly + lz)) | ((sy[j] & ((1 << ly) - 1)) << lz)
+            h = np.nan
+            c = 0.0
+            for gz in range(z_top, z_bot - 1, -1):
+                sz = gz % nz
+                p = np.int64(table[tcol + (sz >> lz)])
+                if p == 0 and not fresh_counts:
+                    continue
+                rec = cells[(p << lbc) | fcol | (sz & mz)]
+                if np.float64(rec.occ) >= occ_min:
+                    h = (gz + 0.5) * res_z
+                    c = np.float64(rec.cred)
+                    break
+            elev[i, j] = h
+            cred[i, j] = c if np.isfinite(h) else 0.0
+    return cx, cy, True
+
+
+@numba.njit(inline="always")  # part of the kernel: no call, no cache of its own
+def _eq456(elev, cred, cx, cy, px, py, wx, wy, workspace_m, edge, consts, ints, floats):  # type: ignore[no-untyped-def]
+    """Run eq. 4-6 on L (`elev`, `cred`, cell centres `cx`, `cy`): fill `ints`, `floats`.
+
+    ``ints`` gets (n_defined, chosen i, chosen j) (-1, -1 for none); ``floats`` gets (cred_L,
+    aim dx, aim dy) (the aim in cells). Each step in the order of the vectorised function it
+    must equal bit for bit (decide, choose, _best_cell).
     """
     jump_m, factor, range_rule = consts[1], consts[2], consts[3] != 0.0
-    cx, cy = _fill_map(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, elev, cred)
     n, m = elev.shape
     floats[0], ints[0] = _map_credibility(elev, cred, consts[0])
     dist = np.empty((n, m))
@@ -216,6 +250,57 @@ def _decide_kernel(col_h, col_c, gx0, gy0, res, o0, o1, cell_m, px, py, wx, wy, 
         floats[1], floats[2] = _aim(elev, best // m, best % m, jump_m, consts[4])
 
 
+# The arguments of the kernel come packed: numba's dispatcher pays for each argument of a call
+# (its type looked up), and a lift-off's decision waits for it (docs/performance.md).
+_A_PX, _A_PY, _A_PZ, _A_CELL, _A_RES, _A_RES_Z, _A_DOWN, _A_UP, _A_OCC_MIN, _A_WX, _A_WY, \
+    _A_WS, _A_EDGE = range(13)
+
+
+@numba.njit(cache=True, nogil=True)
+def _decide_at_kernel(cells, table, bgeom, geom, args, consts, elev, cred, ints, floats):  # type: ignore[no-untyped-def]
+    """Fill L (`elev`, `cred`) from the base map's blocks and run eq. 4-6 on it, in place.
+
+    ``args`` holds the float arguments (the ``_A_*`` positions: P_v, the cells of L and of the
+    base map, the reach, ``occ_min``, the workspace, edge or not); ``consts`` the rules of
+    decide.py (:data:`_CONSTS`). L's origin is P_v's x, y less half its side, its cell centres
+    ``o + (i + 0.5) * cell_m``, its height range P_v's z less the reach down to it plus the
+    reach up, in whole cells as :func:`~aigtool.grid.elevation.z_range_cells` gives them.
+    ``ints`` gets (n_defined, chosen i, chosen j, inside): inside 0 when a column of L lies
+    outside the base map's window (nothing else is then filled); ``floats`` gets (cred_L,
+    chosen x, chosen y, chosen z, origin x, origin y, z_lo, z_hi).
+    """
+    n = elev.shape[0]
+    px, py, pz = args[_A_PX], args[_A_PY], args[_A_PZ]
+    cell_m, res_z = args[_A_CELL], args[_A_RES_Z]
+    o0 = px - n * cell_m / 2.0
+    o1 = py - n * cell_m / 2.0
+    z_lo = pz - args[_A_DOWN]
+    z_hi = pz + args[_A_UP]
+    floats[4], floats[5], floats[6], floats[7] = o0, o1, z_lo, z_hi
+    gz_lo = np.int64(math.ceil(z_lo / res_z - 0.5))
+    gz_hi = np.int64(math.floor(z_hi / res_z - 0.5))
+    cx, cy, inside = _fill_from_blocks(cells, table, bgeom, geom, args[_A_RES], res_z, gz_lo,
+                                       gz_hi, args[_A_OCC_MIN], o0, o1, cell_m, elev, cred)
+    ints[3] = 1 if inside else 0
+    if not inside:
+        return
+    edge = args[_A_EDGE] != 0.0
+    _eq456(elev, cred, cx, cy, px, py, args[_A_WX], args[_A_WY], args[_A_WS], edge, consts,
+           ints, floats)
+    ci, cj = ints[1], ints[2]
+    if ci < 0:
+        floats[1], floats[2], floats[3] = np.nan, np.nan, np.nan
+        return
+    ax, ay = floats[1], floats[2]
+    floats[1], floats[2], floats[3] = cx[ci], cy[cj], elev[ci, cj]
+    if edge:
+        floats[1] += ax * cell_m
+        floats[2] += ay * cell_m
+
+
+_CELLS: dict[tuple[float, float], int] = {}  # (map_size_m, cell_m) -> cells of a side of L: foot_map_cells, checked once
+
+
 def decide_at(base_map: BaseMap | None, global_map: GlobalMap | None, nominal_m: F64, *,
               map_size_m: float, cell_m: float, reach_up_m: float, reach_down_m: float,
               cred_min: float, k_l: str, index: int, t_ns: int, leg: str, step_xy_m: F64,
@@ -225,61 +310,44 @@ def decide_at(base_map: BaseMap | None, global_map: GlobalMap | None, nominal_m:
     The parameters are those of :func:`~aigtool.footholds.footmap.foot_map` (the centre and
     foot height taken from `nominal_m`, P_v) and :func:`~aigtool.footholds.decide.decide`.
     """
-    p = nominal_m
-    px, py, pz = float(p[0]), float(p[1]), float(p[2])
+    px, py, pz = nominal_m.tolist()[:3] if isinstance(nominal_m, np.ndarray) else \
+        (float(nominal_m[0]), float(nominal_m[1]), float(nominal_m[2]))
     ws = workspace_xy_m
-    fast = (base_map is not None and k_l in ("paper", "edge")
-            and math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)
-            and reach_up_m >= 0 and reach_down_m >= 0)
-    if fast:
-        n = foot_map_cells(map_size_m, cell_m)
-        origin = np.asarray(nominal_m[:2], dtype=np.float64) - n * cell_m / 2.0
-        o0, o1 = float(origin[0]), float(origin[1])
-        k = [(i + 0.5) * cell_m for i in range(n)]
-        cx = [o0 + v for v in k]
-        cy = [o1 + v for v in k]
-        res = float(base_map.resolution_m[0])  # type: ignore[union-attr]
-        gx = [math.floor(v / res) for v in cx]
-        gy = [math.floor(v / res) for v in cy]
-        ox, oy, _ = base_map.origin_index  # type: ignore[union-attr]
-        nx, ny, _ = base_map.shape  # type: ignore[union-attr]
-        # every column of L inside the base map's window: the global map is not read
-        fast = min(gx) >= ox and max(gx) < ox + nx and min(gy) >= oy and max(gy) < oy + ny
-    if not fast:
-        fmap = foot_map(base_map, global_map, nominal_m[:2], float(nominal_m[2]),
-                        map_size_m=map_size_m, cell_m=cell_m, reach_up_m=reach_up_m,
-                        reach_down_m=reach_down_m)
-        return decide(fmap, nominal_m, cred_min=cred_min, k_l=k_l, index=index, t_ns=t_ns,
-                      leg=leg, step_xy_m=step_xy_m, workspace_xy_m=ws, workspace_m=workspace_m)
-    z_lo, z_hi = pz - float(reach_down_m), pz + float(reach_up_m)
-    gx0, gy0 = min(gx), min(gy)
-    col = base_map.elevation(gx0, gy0, max(gx) - gx0 + 1,  # type: ignore[union-attr]
-                             max(gy) - gy0 + 1, z_lo_m=z_lo, z_hi_m=z_hi)
     ws_arr = (np.full(2, np.nan) if ws is None
               else np.asarray(ws, dtype=np.float64).reshape(2).copy())
-    wx, wy = float(ws_arr[0]), float(ws_arr[1])
-    elev = np.empty((n, n))
-    cred = np.empty((n, n))
-    ints = np.empty(3, dtype=np.int64)
-    floats = np.empty(3)
-    _decide_kernel(col.elevation_m, col.credibility, gx0, gy0, res, o0, o1, float(cell_m), px,
-                   py, wx, wy, float(workspace_m), k_l == "edge", _CONSTS, elev, cred, ints,
-                   floats)
-    n_def, ci, cj = ints.tolist()
-    cred_l, ax, ay = floats.tolist()
-    if ci < 0:
-        chosen = np.full(3, np.nan)
-        cell = None
-    else:
-        cell = (ci, cj)
-        chosen = np.array([cx[ci], cy[cj], elev[ci, cj]])
-        if k_l == "edge":
-            chosen[0] += ax * float(cell_m)
-            chosen[1] += ay * float(cell_m)
-    fmap = FootMap(elev, cred, origin, float(cell_m), (z_lo, z_hi))
-    return Decision(index=int(index), t_ns=int(t_ns), leg=str(leg),
-                    nominal_m=np.asarray(nominal_m, dtype=np.float64).copy(),
-                    chosen_m=chosen, cred_l=cred_l, scan_request=bool(cred_l <= cred_min),
-                    n_defined=int(n_def), n_cells=n * n, chosen_cell=cell, foot_map=fmap,
-                    step_xy_m=np.asarray(step_xy_m, dtype=np.float64).copy(),
-                    workspace_xy_m=ws_arr)
+    if (base_map is not None and k_l in ("paper", "edge")
+            and math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)
+            and reach_up_m >= 0 and reach_down_m >= 0):
+        key = (map_size_m, cell_m)
+        n = _CELLS.get(key)
+        if n is None:
+            n = _CELLS[key] = foot_map_cells(map_size_m, cell_m)
+        wx, wy = ws_arr.tolist()
+        store = base_map.blocks
+        args = np.array([px, py, pz, cell_m, base_map.resolution_m[0], base_map.resolution_m[2],
+                         reach_down_m, reach_up_m, base_map.occ_min, wx, wy, workspace_m,
+                         1.0 if k_l == "edge" else 0.0], dtype=np.float64)
+        elev = np.empty((n, n))
+        cred = np.empty((n, n))
+        ints = np.empty(4, dtype=np.int64)
+        floats = np.empty(8)
+        _decide_at_kernel(store.cells, store.table, store.bgeom, base_map.window.geom(), args,
+                          _CONSTS, elev, cred, ints, floats)
+        n_def, ci, cj, inside = ints.tolist()
+        if inside:
+            cred_l, x, y, z, o0, o1, z_lo, z_hi = floats.tolist()
+            fmap = FootMap(elev, cred, np.array([o0, o1]), float(cell_m), (z_lo, z_hi))
+            return Decision(index=int(index), t_ns=int(t_ns), leg=str(leg),
+                            nominal_m=np.asarray(nominal_m, dtype=np.float64).copy(),
+                            chosen_m=np.array([x, y, z]), cred_l=cred_l,
+                            scan_request=bool(cred_l <= cred_min), n_defined=int(n_def),
+                            n_cells=n * n, chosen_cell=None if ci < 0 else (ci, cj),
+                            foot_map=fmap,
+                            step_xy_m=np.asarray(step_xy_m, dtype=np.float64).copy(),
+                            workspace_xy_m=ws_arr)
+    # the global map fills columns outside the window, or an input is not finite
+    fmap = foot_map(base_map, global_map, nominal_m[:2], float(nominal_m[2]),
+                    map_size_m=map_size_m, cell_m=cell_m, reach_up_m=reach_up_m,
+                    reach_down_m=reach_down_m)
+    return decide(fmap, nominal_m, cred_min=cred_min, k_l=k_l, index=index, t_ns=t_ns,
+                  leg=leg, step_xy_m=step_xy_m, workspace_xy_m=ws, workspace_m=workspace_m)
