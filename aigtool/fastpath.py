@@ -12,10 +12,12 @@ integer counts. The pipeline takes them for chunks of at most :data:`FEW` record
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from aigtool.chunk.measure import LiftOff
 from aigtool.config import LEG_NAMES
@@ -113,10 +115,61 @@ def foot_batches(measure: Measurements, contacts: ContactSamples, legs: LegSampl
 
     The soles come from the same lookups and ``np.einsum`` (whose sums are its own); the
     counts, the readings used and the lift-offs are picked on lists instead of with a dozen
-    boolean array operations.
+    boolean array operations. When every reading follows a joint sample and a pose of the
+    segment (a live foot frame after its control tick's joint sample), the stance before each
+    reading, the sole and the pose are looked up on lists and taken with one index each.
     """
+    counts = measure.counts["foot"]
+    ff_seq, ff_leg, stance, ff_t = contacts.seq, contacts.leg, contacts.stance, contacts.t_ns
+    n = len(ff_seq)
+    seqs, leg, st = ff_seq.tolist(), ff_leg.tolist(), stance.tolist()
+    n_legs = len(LEG_NAMES)
+    js_legs = _after_each(legs.seq, seqs)
+    js_pose = _after_each(poses.seq, seqs)
+    if js_legs is None or js_pose is None or not all(0 <= k < n_legs for k in leg):
+        return _foot_batches(measure, contacts, legs, state, poses, batches)
+    counts.messages += n
+    cur = state.stance.tolist()  # state.previous_stance, on lists
+    prev = []
+    for k, s_k in zip(leg, st, strict=True):
+        prev.append(cur[k])
+        cur[k] = s_k
+    sole_b = legs.feet_b[js_legs, leg]  # state.feet_before, then each reading's own leg
+    pose, motion = poses.poses[js_pose], poses.motion[js_pose]  # poses.latest
+    sole_w = np.einsum("nij,nj->ni", pose[:, :3, :3], sole_b) + pose[:, :3, 3]
+    use = [k for k in range(n) if st[k]]
+    counts.readings += len(use)
+    foot_h = measure.cfg.sensors.foot.foot_height_m
+    if len(use) == n:
+        batches.add_feet(ff_seq.copy(), ff_t.copy(), sole_w, np.full(n, foot_h), motion)
+    else:
+        batches.add_feet(ff_seq[use], ff_t[use], sole_w[use], np.full(len(use), foot_h),
+                         motion[use])
+    lift = [k for k in range(n) if prev[k] and not st[k]]
+    if not lift:
+        return []
+    ts = ff_t.tolist()
+    return [(seqs[i], LiftOff(ts[i], LEG_NAMES[leg[i]], sole_w[i].copy(), pose[i].copy()))
+            for i in lift]
 
 
+def _after_each(seq: NDArray[np.int64], seqs: list[int]) -> list[int] | None:
+    """Return the index of the last entry of `seq` before each of `seqs`; None if one has none.
+
+    ``np.searchsorted(seq, seqs, side="left") - 1`` on lists, for a few of each (None, too,
+    when `seq` is longer than :data:`FEW`).
+    """
+    if not len(seq) or len(seq) > FEW:
+        return None
+    s = seq.tolist()
+    out = [bisect_left(s, x) - 1 for x in seqs]
+    return out if all(j >= 0 for j in out) else None
+
+
+def _foot_batches(measure: Measurements, contacts: ContactSamples, legs: LegSamples,
+                  state: PoseState, poses: SegmentPoses, batches: Batches
+                  ) -> list[tuple[int, LiftOff]]:
+    """Return :func:`foot_batches`'s result where a reading may lack a sole or a pose."""
     counts = measure.counts["foot"]
     ff_seq, ff_leg, stance, ff_t = contacts.seq, contacts.leg, contacts.stance, contacts.t_ns
     n = len(ff_seq)

@@ -16,6 +16,7 @@ the same frames in one feed), bit for bit.
     python bench/live_feed.py                       # 30 s of the parcours walk at 10x
     python bench/live_feed.py --speed 1 --profile 25
     python bench/live_feed.py --duration 10 --repeats 1 --profile 40 --profile-decisions
+    python bench/live_feed.py --duration 30 --repeats 1 --stages   # CPU per stage per turn
 """
 
 from __future__ import annotations
@@ -250,6 +251,8 @@ def main() -> None:
                     help="sessions; each turn's figure is its least CPU time over them")
     ap.add_argument("--profile", type=int, default=0,
                     help="print cProfile's top N (cumulative) of the loop's turns")
+    ap.add_argument("--profile-sort", default="cumulative",
+                    help="with --profile: pstats' sort key (cumulative, tottime, ...)")
     ap.add_argument("--profile-decisions", action="store_true",
                     help="with --profile: only the turns with decisions")
     ap.add_argument("--stages", action="store_true",
@@ -265,7 +268,7 @@ def main() -> None:
     runs = [run(frames, args.speed, profiles, stages, args.profile_decisions)
             for _ in range(max(args.repeats, 1))]
     if profiles:
-        pstats.Stats(*profiles).sort_stats(os.environ.get("LF_SORT", "cumulative")).print_stats(args.profile)
+        pstats.Stats(*profiles).sort_stats(args.profile_sort).print_stats(args.profile)
     r = runs[0]
     if args.speed is None:  # fixed turns: the least CPU time of each over the runs
         turns = r["turns"].copy()

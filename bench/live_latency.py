@@ -102,7 +102,24 @@ def run_once(work: Path, speed: float, duration_s: float, snapshot_every_s: floa
         "dec_p50": float(np.percentile(dec_ms, 50)), "dec_p99": float(np.percentile(dec_ms, 99)),
         "dec_max": float(dec_ms.max()),
         "rebuild_identical": diff.returncode == 0,
+        "worst (robot ms, total ms, parts ms)": _worst(decisions),
     }
+
+
+def _worst(decisions):  # type: ignore[no-untyped-def]
+    """Return the parts of the slowest decisions (ms): where the tail's time was spent.
+
+    Each: robot time since the first decision, the latency, and its parts: robot to reader
+    (the pty and the host's loop finishing its turn), queue, order hold, and the pipeline with
+    the footholds stage (the host's own CPU, or a pause inside it).
+    """
+    d = decisions.assign(total=decisions.done_mono_ns - decisions.mono_ns)
+    d = d.sort_values("total", ascending=False).head(4)
+    t0 = int(decisions.t_ns.min())
+    return [tuple(round(float(x) * 1e-6, 2) for x in (
+        r.t_ns - t0, r.total, r.recv_mono_ns - r.mono_ns, r.picked_mono_ns - r.recv_mono_ns,
+        r.start_mono_ns - r.picked_mono_ns, r.done_mono_ns - r.start_mono_ns))
+        for r in d.itertuples()]
 
 
 def main() -> None:

@@ -240,22 +240,42 @@ def test_batch_table_equals_the_sorted_table() -> None:
 
 
 def test_foot_batches_equal_the_measurements_foot_contacts() -> None:
-    import copy
-
-    from aigtool.chunk import Measurements, SensorCounts
-    from aigtool.chunk.batches import Batches
+    import aigtool.fastpath as fastpath
     from aigtool.config import Config
-    from aigtool.fastpath import foot_batches
     from aigtool.robot import RobotModel
-    from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
-    from aigtool.robot.tf import TfTree
 
     rng = np.random.default_rng(13)
     cfg = Config()
     model = RobotModel.from_config(cfg.robot)
+    general = fastpath._foot_batches
+    taken = []  # the trials that take the general path
+
+    def counted(*args: Any) -> Any:
+        taken.append(1)
+        return general(*args)
+
+    fastpath._foot_batches = counted  # type: ignore[assignment]
+    try:
+        _compare_foot_batches(rng, cfg, model)
+    finally:
+        fastpath._foot_batches = general  # type: ignore[assignment]
+    assert 50 < len(taken) < 250  # both paths taken, often
+
+
+def _compare_foot_batches(rng: np.random.Generator, cfg: Any, model: Any) -> None:
+    import copy
+
+    from aigtool.chunk import Measurements, SensorCounts
+    from aigtool.chunk.batches import Batches
+    from aigtool.fastpath import foot_batches
+    from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
+    from aigtool.robot.tf import TfTree
+
     for trial in range(300):
         n_rec = int(rng.integers(1, 14))
         kinds = rng.integers(0, 3, n_rec)
+        if trial % 2 and n_rec > 3:  # a joint sample and a pose first: the lists' path
+            kinds[:2] = (1, 2)
         seq_c = np.flatnonzero(kinds == 0).astype(np.int64)
         contacts = ContactSamples(seq_c, rng.integers(0, 6, len(seq_c)).astype(np.int64),
                                   rng.random(len(seq_c)) < 0.5, seq_c * 10)

@@ -298,7 +298,8 @@ def _decide_at_kernel(cells, table, bgeom, geom, args, consts, elev, cred, ints,
         floats[2] += ay * cell_m
 
 
-_CELLS: dict[tuple[float, float], int] = {}  # (map_size_m, cell_m) -> cells of a side of L: foot_map_cells, checked once
+# (map_size_m, cell_m) -> the cells of a side of L (foot_map_cells, checked once)
+_CELLS: dict[tuple[float, float], int] = {}
 
 
 def decide_at(base_map: BaseMap | None, global_map: GlobalMap | None, nominal_m: F64, *,
