@@ -140,9 +140,9 @@ class StepPlanner:
         if self.step_body_xy_m is not None and (self.step_body_xy_m.shape != (2,)
                                                 or not np.isfinite(self.step_body_xy_m).all()):
             raise ValueError(f"step_body_xy_m must be 2 finite numbers, got {step_body_xy_m!r}")
-        self._last_body_xy: dict[str, F64] = {}
-        self._latest_step: F64 | None = None
-        self._leg_step: dict[str, F64] = {}
+        self._last_body_xy: dict[str, tuple[float, float]] = {}
+        self._latest_step: tuple[float, float] | None = None
+        self._leg_step: dict[str, tuple[float, float]] = {}
 
     def step(self, leg: str, body_pose: npt.ArrayLike) -> F64:
         """Return the step vector (world x, y, metres, shape (2,)) of `leg` lifting off now.
@@ -157,24 +157,25 @@ class StepPlanner:
         pose = np.asarray(body_pose, dtype=np.float64)
         if pose.shape != (4, 4):
             raise ValueError(f"body_pose must be 4x4, got shape {pose.shape}")
-        body_xy = pose[:2, 3].copy()
+        # on Python floats: the same subtractions and hypot as on the arrays, one array out
+        x, y = pose[:2, 3].tolist()
         prev = self._last_body_xy.get(leg)
-        self._last_body_xy[leg] = body_xy
+        self._last_body_xy[leg] = (x, y)
         if self.step_body_xy_m is not None:
             yaw = _yaw(pose)
             c, s = math.cos(yaw), math.sin(yaw)
             dx, dy = self.step_body_xy_m
             return np.array([c * dx - s * dy, s * dx + c * dy])
         if prev is not None:
-            step = body_xy - prev
+            step = (x - prev[0], y - prev[1])
             # A leg lifting again with the body (nearly) where it was -- after a scan, or a
             # foot set down and lifted at once -- is the same step, not a short one.
             again = self._leg_step.get(leg)
             if again is not None and math.hypot(*step) < RETRY_FRACTION * math.hypot(*again):
-                return again.copy()
-            self._latest_step = step.copy()
-            self._leg_step[leg] = step.copy()
-            return step
+                return np.array(again)
+            self._latest_step = step
+            self._leg_step[leg] = step
+            return np.array(step)
         if self._latest_step is not None:
-            return self._latest_step.copy()
+            return np.array(self._latest_step)
         return np.zeros(2)

@@ -162,6 +162,7 @@ class LiveSession:
         # t_ns of a foot frame being applied -> (received, decoded, feed start)
         self._feet_arrival: dict[int, tuple[int, int, int]] = {}
         self._newest_t = 0  # the robot time of the newest frame decoded: a scan request's stamp
+        self._scans: list[np.ndarray] = []  # centres of the scan requests not yet sent
         self._old_handlers: dict[int, Any] = {}
         self._last_status = self._last_snapshot = 0.0
         self._silent = False
@@ -306,9 +307,11 @@ class LiveSession:
         cut = after_last_liftoff(recs, self.pipe.contacts)
         if 0 < cut < len(recs):
             self.pipe.feed(recs[:cut])
+            self._send_scan_requests()
             self.pipe.feed(recs[cut:])
         else:
             self.pipe.feed(recs)
+        self._send_scan_requests()
         done = time.monotonic_ns()
         # The newest records wait for a later one (the order rule); at the end of the session
         # they are applied when it stops, which says nothing about the latency.
@@ -336,13 +339,22 @@ class LiveSession:
             if self._timing is not None:
                 self._timing.write(f"decision,{event.t_ns},{int(FrameType.FEET)},{stamps[0]},"
                                    f"{stamps[1]},{stamps[2]},{done}\n")
-        if d.scan_request:
-            frame = encode_frame(ScanRequestFrame(self._newest_t, d.nominal_m[:2],
+        if d.scan_request:  # sent once the lines of every leg lifting in this feed are out
+            self._scans.append(d.nominal_m[:2].copy())
+
+    def _send_scan_requests(self) -> None:
+        """Write the scan request frames of the decisions made since the last call."""
+        if not self._scans:
+            return
+        stats, line = self.stats, self.line
+        for centre in self._scans:
+            frame = encode_frame(ScanRequestFrame(self._newest_t, centre,
                                                   self.cfg.footholds.map_size_m))
-            if self.line.send(frame):
+            if line.send(frame):
                 stats.scan_requests_sent += 1
             else:
                 stats.scan_requests_failed += 1
+        self._scans.clear()
 
     def _watch_silence(self, gap: float) -> None:
         """Say when the line falls silent (no byte for :data:`SILENCE_S`) and when data is back."""

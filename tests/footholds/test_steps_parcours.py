@@ -98,3 +98,34 @@ def test_lift_is_the_lifting_foot_and_its_height_does_not_drift(
         dz.append(r["lift_z"] - (float(g.z.iloc[-1]) - ground))
     assert len(dz) > 60
     assert float(np.mean(np.abs(dz) <= 0.01)) >= 0.95, np.max(np.abs(dz))
+
+
+def test_step_planner_on_floats_equals_the_step_on_arrays() -> None:
+    """The planner's float arithmetic against the same rule on numpy arrays, bit for bit."""
+    import math
+
+    from aigtool.footholds.steps import RETRY_FRACTION
+
+    rng = np.random.default_rng(4)
+    planner = StepPlanner()
+    last: dict[str, np.ndarray] = {}
+    leg_step: dict[str, np.ndarray] = {}
+    latest = None
+    for k in range(400):
+        leg = ["LF", "LM", "RR"][int(rng.integers(0, 3))]
+        pose = np.eye(4)
+        pose[:2, 3] = rng.normal(0, 3, 2) if k % 7 else last.get(leg, np.zeros(2)) + 1e-3
+        got = planner.step(leg, pose)
+        body_xy = pose[:2, 3].copy()
+        prev = last.get(leg)
+        last[leg] = body_xy
+        if prev is not None:
+            step = body_xy - prev
+            again = leg_step.get(leg)
+            if again is not None and math.hypot(*step) < RETRY_FRACTION * math.hypot(*again):
+                want = again.copy()
+            else:
+                latest, leg_step[leg], want = step.copy(), step.copy(), step
+        else:
+            want = latest.copy() if latest is not None else np.zeros(2)
+        assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), k
