@@ -173,6 +173,7 @@ def run(frames: list[tuple[int, int, bytes]], speed: float | None,
     session = _session(cfg, rules, emitted)
     turns: list[tuple[int, int, int]] = []  # frames, CPU ns, decisions
     to_decision: list[int] = []  # CPU ns from the turn's start to each decision's line
+    nth: list[int] = []  # each decision's place among its turn's lines (0: the first)
     latency_ns: list[float] = []
     gc.collect()
     gc.freeze()
@@ -195,8 +196,9 @@ def run(frames: list[tuple[int, int, bytes]], speed: float | None,
         decisions = session.recorder.decisions[made:]
         if profiles is not None and (decisions or not prof_decisions_only):
             profiles.append(turn_prof)
-        for d, stamp in zip(decisions, emitted, strict=True):
+        for k, (d, stamp) in enumerate(zip(decisions, emitted, strict=True)):
             to_decision.append(stamp - c0)
+            nth.append(k)
             latency_ns.append(now + (stamp - c0) - feet_arrival[d.t_ns])
         turns.append((j - i, c1 - c0, len(decisions)))
         if stages is not None:
@@ -209,6 +211,7 @@ def run(frames: list[tuple[int, int, bytes]], speed: float | None,
         b"".join(f[2] for f in frames), cfg, rules, session.recorder, session.pipe)
     return {"turns": np.array(turns, dtype=np.int64), "latency_ns": np.array(latency_ns),
             "to_decision_ns": np.array(to_decision, dtype=np.int64),
+            "nth": np.array(nth, dtype=np.int64),
             "decisions": len(session.recorder.decisions), "same_decisions": same_decisions,
             "same_map": same_map, "scan_requests": session._line.sent}  # type: ignore[attr-defined]
 
@@ -291,6 +294,9 @@ def main() -> None:
     print(f"turns with decisions ({len(lift)}): frames p50 {np.median(lift[:, 0]):.0f}; "
           f"CPU {_ms(lift[:, 1])}")
     print(f"turn start to each leg's JSON line (CPU): {_ms(to_dec)}")
+    for k in range(int(r["nth"].max()) + 1 if len(r["nth"]) else 0):
+        print(f"  the turn's line {k + 1} ({int((r['nth'] == k).sum())}): "
+              f"{_ms(to_dec[r['nth'] == k])}")
     if stages is not None:
         stages.print()
     if args.speed is not None:

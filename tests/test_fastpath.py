@@ -179,6 +179,32 @@ def test_stance_plane_left_out_once_the_attitude_never_reads_it(
     assert fast.base_map.cells.tobytes() == ref.base_map.cells.tobytes()
 
 
+def test_imu_rows_left_out_once_the_attitude_reads_none_of_them(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Over the rest and the plane: the same poses and map as with every row looked up."""
+    from aigtool.robot import posestate
+
+    walk = _serial_walk(6.0, 4)
+    looked_up: list[int] = []
+    rows = posestate.PoseState._imu_rows
+
+    def counted(self: Any, *args: Any) -> Any:
+        looked_up.append(1)
+        return rows(self, *args)
+
+    with monkeypatch.context() as mp:
+        mp.setattr(posestate.PoseState, "_imu_rows", counted)
+        fast = walk()
+        n_fast = len(looked_up)
+        mp.setattr(posestate, "_no_pair", lambda rp: False)
+        ref = walk()
+    assert n_fast < len(looked_up) // 2  # the rows were left out in most feeds
+    for a, b in zip(fast.trajectory, ref.trajectory, strict=True):
+        assert a.tobytes() == b.tobytes()
+    assert fast.base_map is not None and ref.base_map is not None
+    assert fast.base_map.cells.tobytes() == ref.base_map.cells.tobytes()
+
+
 def test_motion_status_of_a_few_poses_equals_the_numpy_one(
         monkeypatch: pytest.MonkeyPatch) -> None:
     from aigtool.config import Config
@@ -208,6 +234,21 @@ def test_motion_status_of_a_few_poses_equals_the_numpy_one(
             assert _arrays_equal(fast._hist_t, ref._hist_t), trial
             assert _arrays_equal(fast._hist_xy, ref._hist_xy), trial
         assert _arrays_equal(fast.trajectory, ref.trajectory)
+
+
+def test_motion_status_of_few_equals_the_clip() -> None:
+    from aigtool.robot.observe import motion_status, motion_status_of_few
+
+    rng = np.random.default_rng(5)
+    special = [0.0, -0.0, np.nan, np.inf, -np.inf, -1.0, 0.25, 0.5, 0.5000001, 2.0, 1e-300]
+    for trial in range(200):
+        speed = [float(v) for v in rng.choice(special + list(rng.exponential(0.4, 8)),
+                                               int(rng.integers(0, 6)))]
+        top = float(rng.choice([0.5, 0.3, 1e-9, 7.0]))
+        assert _arrays_equal(motion_status_of_few(speed, top),
+                             motion_status(np.array(speed, dtype=np.float64), top)), trial
+    with pytest.raises(ValueError):
+        motion_status_of_few([0.1], 0.0)
 
 
 def test_batch_table_equals_the_sorted_table() -> None:

@@ -100,3 +100,18 @@ def motion_status(speed: F64, max_speed_mps: float) -> F64:
     if not (max_speed_mps > 0 and math.isfinite(max_speed_mps)):
         raise ValueError(f"max_speed_mps must be > 0, got {max_speed_mps!r}")
     return np.clip(np.asarray(speed, dtype=np.float64) / max_speed_mps, 0.0, 1.0)
+
+
+def motion_status_of_few(speed: list[float], max_speed_mps: float) -> F64:
+    """Return ``motion_status(np.array(speed), max_speed_mps)`` for a few speeds, on floats.
+
+    The same division, then the clamp as ``np.clip`` takes it (a NaN stays NaN, -0.0 stays
+    -0.0): the same bits (``tests/test_fastpath.py``), without numpy's calls per value.
+    """
+    if not (max_speed_mps > 0 and math.isfinite(max_speed_mps)):
+        raise ValueError(f"max_speed_mps must be > 0, got {max_speed_mps!r}")
+    out = []
+    for v in speed:
+        m = v / max_speed_mps
+        out.append(m if m != m else (0.0 if m < 0.0 else (1.0 if m > 1.0 else m)))
+    return np.array(out, dtype=np.float64)

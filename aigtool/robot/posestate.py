@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from aigtool.config import LEG_NAMES, PoseConfig
 from aigtool.robot.attitude import ImuAttitude, stance_plane_rp
-from aigtool.robot.observe import motion_status, speed_mps
+from aigtool.robot.observe import motion_status, motion_status_of_few, speed_mps
 from aigtool.robot.pose import LegOdometry, RestDetector
 from aigtool.robot.tf import TfTree
 
@@ -49,6 +49,12 @@ def _before(seq: I64, seqs: I64) -> list[int] | None:
         return None
     s = seq.tolist()
     return [bisect_left(s, x) - 1 for x in seqs.tolist()]
+
+
+def _no_pair(rp: F64) -> bool:
+    """Return whether the roll and pitch `rp` (2,) lack a number (either is NaN)."""
+    roll, pitch = rp.tolist()
+    return math.isnan(roll) or math.isnan(pitch)
 
 
 def _take_before(rows: F64, carried: F64, js: list[int] | None) -> F64 | None:
@@ -173,6 +179,7 @@ class PoseState:
         # sample to it at a time
         self._hist_t: list[int] = []
         self._hist_xy: list[list[float]] = []
+        self._hist_sorted = True  # the history's times never decrease (the lists' path)
         self._traj_t: list[I64] = []
         self._traj_p: list[F64] = []
 
@@ -270,6 +277,10 @@ class PoseState:
                   imu: ImuSamples | None) -> PoseSamples:
         """Return the leg-odometry poses at the joint samples (the IMU gives roll and pitch)."""
         stance_js = self.stance_before(contacts, legs.seq)
+        # Over the rest and with the walk's plane no longer read, every row of both is NaN:
+        # the IMU's kernel reads a row only where it has two numbers (robot/attitude.py).
+        inert = ((not self.calibrate_at_rest or self._rest.phase == 2)
+                 and not self._attitude.plane_needed)
         # the feet's attitude where the robot stands still at the start (IMU calibration)
         rest_js = (self._rest.update(legs.feet_b, stance_js) if self.calibrate_at_rest
                    else np.full((len(legs.seq), 2), np.nan))
@@ -277,15 +288,8 @@ class PoseState:
         plane_js = (stance_plane_rp(legs.feet_b, stance_js) if self._attitude.plane_needed
                     else np.full((len(legs.seq), 2), np.nan))
         if imu is not None:
-            ks = _before(legs.seq, imu.seq)  # a few samples: lists instead of searchsorted
-            rest_imu = _take_before(rest_js, self._rest_rp, ks)
-            plane_imu = _take_before(plane_js, self._plane_rp, ks)
-            if rest_imu is None or plane_imu is None:
-                k = np.searchsorted(legs.seq, imu.seq, side="left") - 1
-                rest_imu, plane_imu = (np.where((k >= 0)[:, None], js[np.maximum(k, 0)]
-                                                if len(js) else carried, carried)
-                                       for js, carried in ((rest_js, self._rest_rp),
-                                                           (plane_js, self._plane_rp)))
+            rest_imu, plane_imu = (None, None) if inert and _no_pair(self._rest_rp) and \
+                _no_pair(self._plane_rp) else self._imu_rows(legs, imu, rest_js, plane_js)
             rp_imu = self._attitude.update(imu.t_ns, imu.gyro_rps, imu.accel_mps2, rest_imu,
                                            plane_imu)
             rp = _take_before(rp_imu, self._rp, _before(imu.seq, legs.seq))
@@ -300,6 +304,20 @@ class PoseState:
             self._plane_rp = plane_js[-1].copy()
         poses = self._odometry.update(legs.feet_b, stance_js, rp, self._relevel_js(legs, imu))
         return PoseSamples(legs.seq, legs.t_ns, poses)
+
+    def _imu_rows(self, legs: LegSamples, imu: ImuSamples, rest_js: F64, plane_js: F64
+                  ) -> tuple[F64, F64]:
+        """Return the rest and plane attitudes of the joint sample before each IMU sample."""
+        ks = _before(legs.seq, imu.seq)  # a few samples: lists instead of searchsorted
+        rest_imu = _take_before(rest_js, self._rest_rp, ks)
+        plane_imu = _take_before(plane_js, self._plane_rp, ks)
+        if rest_imu is None or plane_imu is None:
+            k = np.searchsorted(legs.seq, imu.seq, side="left") - 1
+            rest_imu, plane_imu = (np.where((k >= 0)[:, None], js[np.maximum(k, 0)]
+                                            if len(js) else carried, carried)
+                                   for js, carried in ((rest_js, self._rest_rp),
+                                                       (plane_js, self._plane_rp)))
+        return rest_imu, plane_imu
 
     def _relevel_js(self, legs: LegSamples, imu: ImuSamples | None) -> F64:
         """Return per joint sample the attitude correction found since the previous one.
@@ -338,6 +356,8 @@ class PoseState:
             first = max(int(np.searchsorted(all_t, all_t[-1] - SPEED_HISTORY_NS,
                                             side="right")) - 1, 0)
             self._hist_t, self._hist_xy = all_t[first:].tolist(), all_xy[first:].tolist()
+            self._hist_sorted = not any(b < a for a, b in zip(self._hist_t, self._hist_t[1:],
+                                                              strict=False))
         elif motion is None:
             motion = np.zeros(0)
         if len(pose_t):
@@ -353,21 +373,25 @@ class PoseState:
         same ``np.hypot`` and division (bit for bit, ``tests/test_fastpath.py``). None, with
         nothing changed, when the times are out of order (numpy's search then).
         """
-        all_t = self._hist_t + pose_t.tolist()
-        if any(b < a for a, b in zip(all_t, all_t[1:], strict=False)):
+        t_new = pose_t.tolist()
+        hist_t, hist_xy = self._hist_t, self._hist_xy
+        if not self._hist_sorted or (hist_t and t_new[0] < hist_t[-1]) or any(
+                b < a for a, b in zip(t_new, t_new[1:], strict=False)):
             return None  # out of order: numpy's own search, in advance
-        all_xy = self._hist_xy + poses[:, :2, 3].tolist()
+        n0 = len(hist_t)
+        hist_t.extend(t_new)  # the history grows in place, and loses its head below
+        hist_xy.extend(poses[:, :2, 3].tolist())
         window_ns = int(0.5 * 1e9)  # speed_mps's window
         speed = []
-        for k in range(len(self._hist_t), len(all_t)):
-            t = all_t[k]
-            j = max(bisect_right(all_t, t - window_ns) - 1, 0)
-            dt = (t - all_t[j]) * 1e-9
-            (x, y), (x0, y0) = all_xy[k], all_xy[j]
+        for k in range(n0, len(hist_t)):
+            t = hist_t[k]
+            j = max(bisect_right(hist_t, t - window_ns) - 1, 0)
+            dt = (t - hist_t[j]) * 1e-9
+            (x, y), (x0, y0) = hist_xy[k], hist_xy[j]
             speed.append(float(np.hypot(x - x0, y - y0)) / dt if dt > 0 else 0.0)
-        motion = motion_status(np.array(speed), self.max_speed_mps)
-        first = max(bisect_right(all_t, all_t[-1] - SPEED_HISTORY_NS) - 1, 0)
-        self._hist_t, self._hist_xy = all_t[first:], all_xy[first:]
+        motion = motion_status_of_few(speed, self.max_speed_mps)
+        first = max(bisect_right(hist_t, hist_t[-1] - SPEED_HISTORY_NS) - 1, 0)
+        del hist_t[:first], hist_xy[:first]
         return motion
 
     def carry_legs(self, legs: LegSamples, contacts: ContactSamples) -> None:
