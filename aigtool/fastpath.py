@@ -116,17 +116,35 @@ def foot_batches(measure: Measurements, contacts: ContactSamples, legs: LegSampl
     The soles come from the same lookups and ``np.einsum`` (whose sums are its own); the
     counts, the readings used and the lift-offs are picked on lists instead of with a dozen
     boolean array operations. When every reading follows a joint sample and a pose of the
-    segment (a live foot frame after its control tick's joint sample), the stance before each
-    reading, the sole and the pose are looked up on lists and taken with one index each.
+    segment (a live foot frame after its control tick's joint sample), or the segment has
+    none and the carried ones stand (the readings after a feed's last lift-off), the stance
+    before each reading, the sole and the pose are looked up on lists and taken with one index
+    each.
     """
     counts = measure.counts["foot"]
     ff_seq, ff_leg, stance, ff_t = contacts.seq, contacts.leg, contacts.stance, contacts.t_ns
     n = len(ff_seq)
     seqs, leg, st = ff_seq.tolist(), ff_leg.tolist(), stance.tolist()
     n_legs = len(LEG_NAMES)
-    js_legs = _after_each(legs.seq, seqs)
-    js_pose = _after_each(poses.seq, seqs)
-    if js_legs is None or js_pose is None or not all(0 <= k < n_legs for k in leg):
+    if not all(0 <= k < n_legs for k in leg):
+        return _foot_batches(measure, contacts, legs, state, poses, batches)
+    # the sole and the pose of each reading: those of the segment before it, or the carried
+    # ones when the segment has none (the readings after a feed's last lift-off)
+    if len(legs.seq):
+        js_legs = _after_each(legs.seq, seqs)
+        sole_b = None if js_legs is None else legs.feet_b[js_legs, leg]
+    else:
+        sole_b = None if state.feet_b is None else state.feet_b[leg]
+    if len(poses.seq):
+        js_pose = _after_each(poses.seq, seqs)
+        pose, motion = (None, None) if js_pose is None else \
+            (poses.poses[js_pose], poses.motion[js_pose])
+    elif poses.carried_pose is not None:
+        pose = np.repeat(poses.carried_pose[None], n, 0)
+        motion = np.full(n, poses.carried_motion, dtype=np.float64)
+    else:
+        pose = motion = None
+    if sole_b is None or pose is None or motion is None:
         return _foot_batches(measure, contacts, legs, state, poses, batches)
     counts.messages += n
     cur = state.stance.tolist()  # state.previous_stance, on lists
@@ -134,8 +152,6 @@ def foot_batches(measure: Measurements, contacts: ContactSamples, legs: LegSampl
     for k, s_k in zip(leg, st, strict=True):
         prev.append(cur[k])
         cur[k] = s_k
-    sole_b = legs.feet_b[js_legs, leg]  # state.feet_before, then each reading's own leg
-    pose, motion = poses.poses[js_pose], poses.motion[js_pose]  # poses.latest
     sole_w = np.einsum("nij,nj->ni", pose[:, :3, :3], sole_b) + pose[:, :3, 3]
     use = [k for k in range(n) if st[k]]
     counts.readings += len(use)

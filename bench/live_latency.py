@@ -96,13 +96,18 @@ def run_once(work: Path, speed: float, duration_s: float, snapshot_every_s: floa
             (decisions.start_mono_ns - decisions.picked_mono_ns) * 1e-6, 50)),
         "decide_p50": float(np.percentile(
             (decisions.done_mono_ns - decisions.start_mono_ns) * 1e-6, 50)),
+        # the pipeline and decision part, wall clock and the host thread's CPU, p99
+        "decide_wall_p99": float(np.percentile(
+            (decisions.done_mono_ns - decisions.start_mono_ns) * 1e-6, 99)),
+        "decide_cpu_p99": float(np.percentile(
+            (decisions.done_cpu_ns - decisions.start_cpu_ns) * 1e-6, 99)),
         "map_p50": float(np.percentile(map_ms, 50)), "map_p99": float(np.percentile(map_ms, 99)),
         "map_max": float(map_ms.max()),
         "decisions": len(dec_ms),
         "dec_p50": float(np.percentile(dec_ms, 50)), "dec_p99": float(np.percentile(dec_ms, 99)),
         "dec_max": float(dec_ms.max()),
         "rebuild_identical": diff.returncode == 0,
-        "worst (robot ms, total ms, parts ms)": _worst(decisions),
+        "worst (robot ms, total, parts, CPU of the last part; ms)": _worst(decisions),
     }
 
 
@@ -111,14 +116,16 @@ def _worst(decisions):  # type: ignore[no-untyped-def]
 
     Each: robot time since the first decision, the latency, and its parts: robot to reader
     (the pty and the host's loop finishing its turn), queue, order hold, and the pipeline with
-    the footholds stage (the host's own CPU, or a pause inside it).
+    the footholds stage; last, the host thread's CPU time in that last part (the rest of it
+    the thread did not run: the scheduler's).
     """
     d = decisions.assign(total=decisions.done_mono_ns - decisions.mono_ns)
     d = d.sort_values("total", ascending=False).head(4)
     t0 = int(decisions.t_ns.min())
     return [tuple(round(float(x) * 1e-6, 2) for x in (
         r.t_ns - t0, r.total, r.recv_mono_ns - r.mono_ns, r.picked_mono_ns - r.recv_mono_ns,
-        r.start_mono_ns - r.picked_mono_ns, r.done_mono_ns - r.start_mono_ns))
+        r.start_mono_ns - r.picked_mono_ns, r.done_mono_ns - r.start_mono_ns,
+        r.done_cpu_ns - r.start_cpu_ns))
         for r in d.itertuples()]
 
 

@@ -300,7 +300,7 @@ def test_foot_batches_equal_the_measurements_foot_contacts() -> None:
         _compare_foot_batches(rng, cfg, model)
     finally:
         fastpath._foot_batches = general  # type: ignore[assignment]
-    assert 50 < len(taken) < 250  # both paths taken, often
+    assert 30 < len(taken) < 200  # both paths taken, often
 
 
 def _compare_foot_batches(rng: np.random.Generator, cfg: Any, model: Any) -> None:
@@ -317,6 +317,8 @@ def _compare_foot_batches(rng: np.random.Generator, cfg: Any, model: Any) -> Non
         kinds = rng.integers(0, 3, n_rec)
         if trial % 2 and n_rec > 3:  # a joint sample and a pose first: the lists' path
             kinds[:2] = (1, 2)
+        elif trial % 4 == 2:  # readings only: the carried soles and pose (or none)
+            kinds[:] = 0
         seq_c = np.flatnonzero(kinds == 0).astype(np.int64)
         contacts = ContactSamples(seq_c, rng.integers(0, 6, len(seq_c)).astype(np.int64),
                                   rng.random(len(seq_c)) < 0.5, seq_c * 10)

@@ -159,8 +159,8 @@ class LiveSession:
         self._capture: IO[bytes] | None = None
         self._open = False
         self._timing: IO[str] | None = None
-        # t_ns of a foot frame being applied -> (received, decoded, feed start)
-        self._feet_arrival: dict[int, tuple[int, int, int]] = {}
+        # t_ns of a foot frame being applied -> (received, decoded, feed start, its CPU time)
+        self._feet_arrival: dict[int, tuple[int, int, int, int]] = {}
         self._newest_t = 0  # the robot time of the newest frame decoded: a scan request's stamp
         self._scans: list[np.ndarray] = []  # centres of the scan requests not yet sent
         self._old_handlers: dict[int, Any] = {}
@@ -231,7 +231,7 @@ class LiveSession:
                 raise OutputError(f"{opts.timing}: cannot write: {exc.strerror or exc}") \
                     from None
             self._timing.write("kind,t_ns,type,recv_mono_ns,picked_mono_ns,start_mono_ns,"
-                               "done_mono_ns\n")
+                               "done_mono_ns,start_cpu_ns,done_cpu_ns\n")
         self._capture = capture
         self._line = SerialLine(opts.port, opts.baud, opts.reconnect_s, port, capture, self.say,
                                 self.stop)
@@ -297,10 +297,13 @@ class LiveSession:
             return
         recs = [r for r, _ in items]
         start = time.monotonic_ns()
+        # the loop's own CPU time beside the wall clock (the timing log): a wall-clock gap with
+        # no CPU behind it was the scheduler's, not the code's
+        start_cpu = time.thread_time_ns() if self._timing is not None else 0
         feet_arrival = self._feet_arrival
         for r, (recv, picked) in items:
             if isinstance(r, FootForce):
-                feet_arrival[r.t_ns] = (recv, picked, start)
+                feet_arrival[r.t_ns] = (recv, picked, start, start_cpu)
         # The decisions first: records after the frame's last lift-off (rays of the next
         # frames, when the loop fell behind) are a second feed, after the decisions' lines
         # are out. Any cut of the records gives the same map and decisions (docs/pipeline.md).
@@ -317,6 +320,7 @@ class LiveSession:
         # they are applied when it stops, which says nothing about the latency.
         kind = "frame_at_end" if at_end else "frame"
         timing = self._timing
+        done_cpu = time.thread_time_ns() if timing is not None else 0
         for r, (recv, picked) in items:
             ft = frame_type_of(r)
             if ft is None:
@@ -324,7 +328,8 @@ class LiveSession:
             if not at_end:
                 self.stats.latencies_ms.append((done - recv) * 1e-6)
             if timing is not None:
-                timing.write(f"{kind},{r.t_ns},{ft},{recv},{picked},{start},{done}\n")
+                timing.write(f"{kind},{r.t_ns},{ft},{recv},{picked},{start},{done},{start_cpu},"
+                             f"{done_cpu}\n")
         feet_arrival.clear()
 
     def _on_liftoff(self, pipe: Pipeline, event: LiftOff) -> None:
@@ -338,7 +343,8 @@ class LiveSession:
             stats.decision_ms.append((done - stamps[0]) * 1e-6)
             if self._timing is not None:
                 self._timing.write(f"decision,{event.t_ns},{int(FrameType.FEET)},{stamps[0]},"
-                                   f"{stamps[1]},{stamps[2]},{done}\n")
+                                   f"{stamps[1]},{stamps[2]},{done},{stamps[3]},"
+                                   f"{time.thread_time_ns()}\n")
         if d.scan_request:  # sent once the lines of every leg lifting in this feed are out
             self._scans.append(d.nominal_m[:2].copy())
 
