@@ -179,21 +179,22 @@ def leg_ik(foot_m: ArrayLike, leg: LegGeometry) -> tuple[F64, BoolArray]:
     return angles, in_reach & leg.within_limits(angles)
 
 
-_last_table: tuple[tuple[LegGeometry, ...], F64] | None = None
+_last_table: tuple[tuple[LegGeometry, ...], tuple[F64, ...]] | None = None
 """The table of the legs last asked for (a robot model keeps its legs): built once per model,
 not at every call of :func:`legs_fk`, which runs at every joint sample of a live session."""
 
 
-def _legs_table(legs: tuple[LegGeometry, ...]) -> F64:
-    """Return (8, n_legs): mount yaw, coxa, femur, tibia, mount x, y, z, per leg (read-only)."""
+def _legs_table(legs: tuple[LegGeometry, ...]) -> tuple[F64, ...]:
+    """Return the rows mount yaw, coxa, femur, tibia, mount x, y, z, each (n_legs,), read-only."""
     global _last_table
     last = _last_table  # one read: another thread may replace it
     if last is not None and last[0] is legs:
         return last[1]
     table = _build_legs_table(legs)
     table.flags.writeable = False
-    _last_table = (legs, table)
-    return table
+    rows = tuple(table)  # the views made once, not at every call
+    _last_table = (legs, rows)
+    return rows
 
 
 def _build_legs_table(legs: tuple[LegGeometry, ...]) -> F64:
@@ -206,16 +207,22 @@ def _build_legs_table(legs: tuple[LegGeometry, ...]) -> F64:
 def legs_fk(angles_rad: ArrayLike, legs: tuple[LegGeometry, ...]) -> F64:
     """Return the sole positions (..., 6, 3) in base_link for all legs' angles (..., 6, 3).
 
-    The formula of :func:`leg_fk`, evaluated for all legs at once.
+    The formula of :func:`leg_fk`, evaluated for all legs at once. The three coordinates are
+    written into one array (``np.stack`` cost a live session's joint sample more than the
+    formula), and ``q2 - q3`` is taken once: the same operations on the same values.
     """
     q = np.asarray(angles_rad, dtype=np.float64)
     yaw, coxa, femur, tibia, mx, my, mz = _legs_table(legs)
     q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
     heading = yaw + q1
-    radial = coxa + femur * np.cos(q2) + tibia * np.cos(q2 - q3)
-    height = femur * np.sin(q2) + tibia * np.sin(q2 - q3)
-    return np.stack([mx + radial * np.cos(heading), my + radial * np.sin(heading),
-                     mz + height], -1)
+    knee = q2 - q3
+    radial = coxa + femur * np.cos(q2) + tibia * np.cos(knee)
+    height = femur * np.sin(q2) + tibia * np.sin(knee)
+    out = np.empty((*heading.shape, 3))
+    out[..., 0] = mx + radial * np.cos(heading)
+    out[..., 1] = my + radial * np.sin(heading)
+    out[..., 2] = mz + height
+    return out
 
 
 def legs_ik(feet_m: ArrayLike, legs: tuple[LegGeometry, ...]) -> tuple[F64, BoolArray]:

@@ -187,3 +187,23 @@ def test_leg_order_is_leg_names() -> None:
     assert tuple(leg.name for leg in LEGS) == LEG_NAMES
     assert LEGS[0].reach_max_m == pytest.approx(CFG.robot.femur_m + CFG.robot.tibia_m)
     assert 0.0 < LEGS[0].reach_min_m < LEGS[0].reach_max_m
+
+
+def test_legs_fk_equals_the_stacked_formula_bit_for_bit() -> None:
+    """legs_fk writes its three coordinates into one array: the stacked formula's bits."""
+    rng = np.random.default_rng(21)
+    yaw = np.array([leg.mount_yaw_rad for leg in LEGS])
+    coxa, femur, tibia = (np.array([getattr(leg, k) for leg in LEGS])
+                          for k in ("coxa_m", "femur_m", "tibia_m"))
+    mx, my, mz = (np.array([leg.mount_m[i] for leg in LEGS]) for i in range(3))
+    for shape in [(6, 3), (1, 6, 3), (2, 6, 3), (40, 6, 3), (3, 5, 6, 3), (0, 6, 3)]:
+        q = rng.normal(0, 2.0, shape)
+        q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
+        heading = yaw + q1
+        radial = coxa + femur * np.cos(q2) + tibia * np.cos(q2 - q3)
+        height = femur * np.sin(q2) + tibia * np.sin(q2 - q3)
+        want = np.stack([mx + radial * np.cos(heading), my + radial * np.sin(heading),
+                         mz + height], -1)
+        got = legs_fk(q, LEGS)
+        assert got.shape == want.shape and got.dtype == want.dtype
+        assert got.tobytes() == want.tobytes(), shape
