@@ -59,8 +59,20 @@ def head_geometry(head: HeadConfig) -> HeadGeometry:
                         ir_tilt_offset_rad=head.ir_tilt_offset_rad)
 
 
+def _stack3(x: F64, y: F64, z: F64) -> F64:
+    """Return ``np.stack([x, y, z], -1)`` of three float64 arrays of one shape (or scalars).
+
+    Written into one array: for the one reading of a live frame ``np.stack`` cost more than
+    the formulas around it; the same values, copied.
+    """
+    out = np.empty((*np.shape(x), 3))
+    out[..., 0], out[..., 1], out[..., 2] = x, y, z
+    return out
+
+
 def _elevation_dir(pan: F64, tilt: F64) -> F64:
-    return np.stack([np.cos(tilt) * np.cos(pan), np.cos(tilt) * np.sin(pan), np.sin(tilt)], -1)
+    cos_tilt = np.cos(tilt)
+    return _stack3(cos_tilt * np.cos(pan), cos_tilt * np.sin(pan), np.sin(tilt))
 
 
 def head_beams(pan_rad: ArrayLike, tilt_rad: ArrayLike,
@@ -82,11 +94,23 @@ def head_beams(pan_rad: ArrayLike, tilt_rad: ArrayLike,
     ir_dir : ndarray, shape (..., 3)
         Unit direction of the IR beam in base_link.
     """
+    origin, laser, ir = head_beam(pan_rad, tilt_rad, head, "both")
+    assert ir is not None
+    return origin, laser, ir
+
+
+def head_beam(pan_rad: ArrayLike, tilt_rad: ArrayLike, head: HeadGeometry, sensor: str
+              ) -> tuple[F64, F64, F64 | None]:
+    """Return :func:`head_beams`'s origin and the beam of `sensor` ("laser", "ir" or "both").
+
+    The first two are the origin and the laser beam whatever `sensor` (the origin lies on the
+    laser's beam); the third the IR beam, None for "laser" (not computed).
+    """
     pan, tilt = np.broadcast_arrays(np.asarray(pan_rad, dtype=np.float64),
                                     np.asarray(tilt_rad, dtype=np.float64))
     laser = _elevation_dir(pan, tilt)
-    ir = _elevation_dir(pan, tilt + head.ir_tilt_offset_rad)
-    swing = np.stack([np.cos(pan), np.sin(pan), np.zeros_like(pan)], -1)
+    ir = None if sensor == "laser" else _elevation_dir(pan, tilt + head.ir_tilt_offset_rad)
+    swing = _stack3(np.cos(pan), np.sin(pan), np.zeros_like(pan))
     origin = np.asarray(head.mount_m) + head.tilt_offset_m * swing + head.sensor_offset_m * laser
     return origin, laser, ir
 

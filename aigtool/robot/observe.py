@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from aigtool.robot.head import HeadGeometry, head_beams
+from aigtool.robot.head import HeadGeometry, head_beam
 
 F64 = NDArray[np.float64]
 
@@ -33,8 +33,9 @@ def head_rays_world(pan_rad: F64, tilt_rad: F64, range_m: F64, poses: F64, head:
     sensor : {"laser", "ir"}
         Which beam of the head took the readings.
     """
-    origin_b, laser_dir, ir_dir = head_beams(pan_rad, tilt_rad, head)
+    origin_b, laser_dir, ir_dir = head_beam(pan_rad, tilt_rad, head, sensor)
     dir_b = laser_dir if sensor == "laser" else ir_dir
+    assert dir_b is not None
     rot = poses[:, :3, :3]
     origin_w = np.einsum("nij,nj->ni", rot, origin_b) + poses[:, :3, 3]
     dir_w = np.einsum("nij,nj->ni", rot, dir_b)

@@ -78,3 +78,30 @@ def test_beam_frame_is_a_right_handed_frame_along_the_beam() -> None:
         origin, laser, ir = head_beams(pans, tilts, HEAD)
         np.testing.assert_allclose(r[:, :, 0], laser if sensor == "laser" else ir, atol=1e-12)
         np.testing.assert_allclose(t[:, :3, 3], origin, atol=1e-15)
+
+
+def test_head_beams_equal_the_stacked_formulas_bit_for_bit() -> None:
+    """head_beams and head_beam write their coordinates into one array: np.stack's bits."""
+    from aigtool.config import Config
+    from aigtool.robot import RobotModel
+    from aigtool.robot.head import head_beam, head_beams
+
+    head = RobotModel.from_config(Config().robot).head
+    rng = np.random.default_rng(8)
+
+    def elevation(pan: np.ndarray, tilt: np.ndarray) -> np.ndarray:
+        return np.stack([np.cos(tilt) * np.cos(pan), np.cos(tilt) * np.sin(pan),
+                         np.sin(tilt)], -1)
+
+    for shape in [(), (1,), (2,), (9,), (3, 4), (0,)]:
+        pan, tilt = rng.normal(0, 1.5, shape), rng.normal(0, 1.0, shape)
+        laser = elevation(pan, tilt)
+        ir = elevation(pan, tilt + head.ir_tilt_offset_rad)
+        swing = np.stack([np.cos(pan), np.sin(pan), np.zeros_like(pan)], -1)
+        origin = (np.asarray(head.mount_m) + head.tilt_offset_m * swing
+                  + head.sensor_offset_m * laser)
+        for got, want in zip(head_beams(pan, tilt, head), (origin, laser, ir), strict=True):
+            assert got.shape == want.shape and got.tobytes() == want.tobytes(), shape
+        o, beam, none = head_beam(pan, tilt, head, "laser")
+        assert none is None and o.tobytes() == origin.tobytes()
+        assert beam.tobytes() == laser.tobytes()
