@@ -16,7 +16,8 @@ state that ``build`` reaches on the capture: ``aigtool build capture.serial`` gi
 
 The rooms: :mod:`aigtool.live.port` (the serial line and the capture),
 :mod:`aigtool.live.snapshots` (the snapshot writer), :mod:`aigtool.live.session`
-(:class:`LiveSession`: open / step / finish, and :func:`run_live`).
+(:class:`LiveSession`: open / step / finish, and :func:`run_live`), :mod:`aigtool.live.warm`
+(the kernels compiled before the port opens).
 """
 
 from __future__ import annotations

@@ -42,6 +42,7 @@ from aigtool.live.lines import json_line
 from aigtool.live.outputs import check_outputs, prepare_outputs
 from aigtool.live.port import SerialLine, open_port
 from aigtool.live.snapshots import Snapshots
+from aigtool.live.warm import warm_up
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
 from aigtool.report.provenance import provenance_of_digest
 
@@ -90,25 +91,6 @@ class _Stats:
     scan_requests_sent: int = 0
     scan_requests_failed: int = 0
     silent_periods: int = 0
-
-
-def warm_up(rules: RuleSet) -> None:
-    """Run the pipeline and the footholds stage once on a few simulated seconds.
-
-    The compiled kernels are compiled (or loaded from their cache) on first use, which takes
-    about a second: done here, before the port opens, instead of while the first frames wait.
-    The kernels do not depend on the configuration, so the default robot walks here.
-    """
-    from aigtool.ingest.serial import decode_bytes
-    from aigtool.sim.simulate import settings_from_config, simulate
-
-    cfg = Config()
-    sim = simulate(settings_from_config(cfg, "parcours", duration_s=4.0), cfg)
-    records, _ = decode_bytes(sim.serial_bytes)
-    recorder = DecisionRecorder(cfg.footholds)
-    pipe = Pipeline(cfg, rules, pose_source="legs", on_liftoff=recorder)
-    for start in range(0, len(records), 7):
-        pipe.feed(records[start:start + 7])
 
 
 class LiveSession:
