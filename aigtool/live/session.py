@@ -30,7 +30,7 @@ from aigtool.fastpath import after_last_liftoff
 from aigtool.footholds import DecisionRecorder
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.ingest.order import CLOCK_RESTART_NS, OrderCounts, RecordOrder
-from aigtool.ingest.records import FootForce, LogDefects, Record
+from aigtool.ingest.records import FootForce, JointState, LogDefects, Record
 from aigtool.ingest.serial import (
     FrameType,
     ScanRequestFrame,
@@ -45,12 +45,14 @@ from aigtool.live.snapshots import Snapshots
 from aigtool.live.warm import warm_up
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
 from aigtool.report.provenance import provenance_of_digest
+from aigtool.robot.kinematics import LEG_JOINT_NAMES, leg_angles_from_joint_state, prepare_legs_fk
 
 __all__ = ["SERIAL_REORDER_WINDOW_NS", "LiveOptions", "LiveResult", "LiveSession", "run_live",
            "warm_up"]
 
 SERIAL_REORDER_WINDOW_NS = 0
 """The serial stream's order rule (docs/serial-protocol.md, "Order"); ``build`` uses the same."""
+_LEG_JOINTS = len(LEG_JOINT_NAMES)
 SILENCE_S = 2.0
 """A line without a byte for this long is reported as silent."""
 STATUS_EVERY_S = 0.5
@@ -272,7 +274,22 @@ class LiveSession:
         for rec in self.decoder.feed(data):
             push(rec, (recv_ns, picked))
             newest_t = max(newest_t, rec.t_ns)
+            if type(rec) is JointState and len(rec.names) >= _LEG_JOINTS:
+                self._prepare_soles(rec)
         self._newest_t = newest_t
+
+    def _prepare_soles(self, rec: JointState) -> None:
+        """Compute a joint sample's soles now, while the order rule holds it; return None.
+
+        The records of a control tick wait for the next tick's frame; the foot frame that
+        lifts a leg comes after the joint frame, and its decision waits for the soles
+        (robot.kinematics.legs_fk keeps them: the same bits).
+        """
+        try:
+            angles = leg_angles_from_joint_state(rec.names, rec.position_rad)
+        except ValueError:
+            return  # not every leg joint: the pipeline does not take it either
+        prepare_legs_fk(angles, self.pipe.model.legs)
 
     def _apply(self, items: list[tuple[Record, Any]], at_end: bool = False) -> None:
         if not items:

@@ -37,7 +37,8 @@ JOINT_NAMES, whose last two entries are the head's pan and tilt)."""
 
 __all__ = [
     "LEG_JOINTS", "LEG_JOINT_NAMES", "LegGeometry", "leg_angles_from_joint_state", "leg_fk",
-    "leg_ik", "legs_fk", "legs_ik", "leg_geometries", "nominal_feet_m", "wrap_angle",
+    "leg_ik", "legs_fk", "legs_ik", "leg_geometries", "nominal_feet_m", "prepare_legs_fk",
+    "wrap_angle",
 ]
 
 
@@ -204,14 +205,47 @@ def _build_legs_table(legs: tuple[LegGeometry, ...]) -> F64:
                      [leg.mount_m[2] for leg in legs]])
 
 
+_FK_MEMO: dict[tuple[int, int, bytes], tuple[tuple[LegGeometry, ...], F64]] = {}
+"""The soles of the last few single joint samples, keyed on the legs (held in the value, so
+that their id stays theirs) and the angles' bytes."""
+FK_MEMO_SIZE = 8
+
+
 def legs_fk(angles_rad: ArrayLike, legs: tuple[LegGeometry, ...]) -> F64:
     """Return the sole positions (..., 6, 3) in base_link for all legs' angles (..., 6, 3).
 
     The formula of :func:`leg_fk`, evaluated for all legs at once. The three coordinates are
     written into one array (``np.stack`` cost a live session's joint sample more than the
     formula), and ``q2 - q3`` is taken once: the same operations on the same values.
+
+    One joint sample's soles (angles of shape (1, 6, 3) or (6, 3)) are kept for a few later
+    calls with the same angles, bit for bit (a copy comes back): a live session computes them
+    when the joint frame arrives (:func:`prepare_legs_fk`), before the foot frame of its
+    control tick releases it to the pipeline (docs/live.md).
     """
     q = np.asarray(angles_rad, dtype=np.float64)
+    if q.shape not in ((1, 6, 3), (6, 3)):
+        return _legs_fk(q, legs)
+    key = (id(legs), q.shape[0], q.tobytes())
+    hit = _FK_MEMO.get(key)
+    if hit is not None and hit[0] is legs:
+        return hit[1].copy()
+    out = _legs_fk(q, legs)
+    if len(_FK_MEMO) >= FK_MEMO_SIZE:
+        try:
+            del _FK_MEMO[next(iter(_FK_MEMO))]  # the oldest
+        except (RuntimeError, KeyError, StopIteration):  # another thread changed it meanwhile
+            _FK_MEMO.clear()
+    _FK_MEMO[key] = (legs, out.copy())
+    return out
+
+
+def prepare_legs_fk(angles_rad: ArrayLike, legs: tuple[LegGeometry, ...]) -> None:
+    """Compute one joint sample's soles ahead of :func:`legs_fk` asking for them; return None."""
+    legs_fk(np.asarray(angles_rad, dtype=np.float64).reshape(1, 6, 3), legs)
+
+
+def _legs_fk(q: F64, legs: tuple[LegGeometry, ...]) -> F64:
     yaw, coxa, femur, tibia, mx, my, mz = _legs_table(legs)
     q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
     heading = yaw + q1

@@ -207,3 +207,41 @@ def test_legs_fk_equals_the_stacked_formula_bit_for_bit() -> None:
         got = legs_fk(q, LEGS)
         assert got.shape == want.shape and got.dtype == want.dtype
         assert got.tobytes() == want.tobytes(), shape
+
+
+def test_legs_fk_keeps_a_joint_sample_s_soles_bit_for_bit() -> None:
+    """The memo of single samples: the same bits as computed, a fresh copy, never another
+    robot's legs."""
+    import dataclasses
+
+    from aigtool.robot import kinematics
+    from aigtool.robot.kinematics import prepare_legs_fk
+
+    rng = np.random.default_rng(3)
+    other = tuple(dataclasses.replace(leg, femur_m=leg.femur_m + 0.01) for leg in LEGS)
+    computed: list[int] = []
+    formula = kinematics._legs_fk
+
+    def counted(q: np.ndarray, legs: tuple) -> np.ndarray:  # type: ignore[type-arg]
+        computed.append(1)
+        return formula(q, legs)
+
+    kinematics._legs_fk = counted  # type: ignore[assignment]
+    try:
+        for trial in range(40):
+            q = rng.normal(0, 1.0, (6, 3))
+            prepare_legs_fk(q, LEGS)
+            n = len(computed)
+            got = legs_fk(q[None], LEGS)
+            assert len(computed) == n  # taken from the memo
+            want = formula(q[None], LEGS)
+            assert got.shape == (1, 6, 3) and got.tobytes() == want.tobytes(), trial
+            got[:] = 0.0  # the caller's copy: the memo keeps its own
+            assert legs_fk(q[None], LEGS).tobytes() == want.tobytes()
+            assert legs_fk(q[None], other).tobytes() == formula(q[None], other).tobytes()
+            assert legs_fk(q, LEGS).tobytes() == formula(q, LEGS).tobytes()  # (6, 3)
+            many = np.stack([q, q])
+            assert legs_fk(many, LEGS).tobytes() == formula(many, LEGS).tobytes()
+        assert len(kinematics._FK_MEMO) <= kinematics.FK_MEMO_SIZE
+    finally:
+        kinematics._legs_fk = formula  # type: ignore[assignment]
