@@ -16,6 +16,7 @@ the same frames in one feed), bit for bit.
     python bench/live_feed.py                       # 30 s of the parcours walk at 10x
     python bench/live_feed.py --speed 1 --profile 25
     python bench/live_feed.py --duration 10 --repeats 1 --profile 40 --profile-decisions
+    python bench/live_feed.py --duration 30 --repeats 1 --stages   # CPU per stage per turn
 """
 
 from __future__ import annotations
@@ -172,6 +173,7 @@ def run(frames: list[tuple[int, int, bytes]], speed: float | None,
     session = _session(cfg, rules, emitted)
     turns: list[tuple[int, int, int]] = []  # frames, CPU ns, decisions
     to_decision: list[int] = []  # CPU ns from the turn's start to each decision's line
+    nth: list[int] = []  # each decision's place among its turn's lines (0: the first)
     latency_ns: list[float] = []
     gc.collect()
     gc.freeze()
@@ -194,8 +196,9 @@ def run(frames: list[tuple[int, int, bytes]], speed: float | None,
         decisions = session.recorder.decisions[made:]
         if profiles is not None and (decisions or not prof_decisions_only):
             profiles.append(turn_prof)
-        for d, stamp in zip(decisions, emitted, strict=True):
+        for k, (d, stamp) in enumerate(zip(decisions, emitted, strict=True)):
             to_decision.append(stamp - c0)
+            nth.append(k)
             latency_ns.append(now + (stamp - c0) - feet_arrival[d.t_ns])
         turns.append((j - i, c1 - c0, len(decisions)))
         if stages is not None:
@@ -208,6 +211,7 @@ def run(frames: list[tuple[int, int, bytes]], speed: float | None,
         b"".join(f[2] for f in frames), cfg, rules, session.recorder, session.pipe)
     return {"turns": np.array(turns, dtype=np.int64), "latency_ns": np.array(latency_ns),
             "to_decision_ns": np.array(to_decision, dtype=np.int64),
+            "nth": np.array(nth, dtype=np.int64),
             "decisions": len(session.recorder.decisions), "same_decisions": same_decisions,
             "same_map": same_map, "scan_requests": session._line.sent}  # type: ignore[attr-defined]
 
@@ -250,6 +254,8 @@ def main() -> None:
                     help="sessions; each turn's figure is its least CPU time over them")
     ap.add_argument("--profile", type=int, default=0,
                     help="print cProfile's top N (cumulative) of the loop's turns")
+    ap.add_argument("--profile-sort", default="cumulative",
+                    help="with --profile: pstats' sort key (cumulative, tottime, ...)")
     ap.add_argument("--profile-decisions", action="store_true",
                     help="with --profile: only the turns with decisions")
     ap.add_argument("--stages", action="store_true",
@@ -265,7 +271,7 @@ def main() -> None:
     runs = [run(frames, args.speed, profiles, stages, args.profile_decisions)
             for _ in range(max(args.repeats, 1))]
     if profiles:
-        pstats.Stats(*profiles).sort_stats("cumulative").print_stats(args.profile)
+        pstats.Stats(*profiles).sort_stats(args.profile_sort).print_stats(args.profile)
     r = runs[0]
     if args.speed is None:  # fixed turns: the least CPU time of each over the runs
         turns = r["turns"].copy()
@@ -288,6 +294,9 @@ def main() -> None:
     print(f"turns with decisions ({len(lift)}): frames p50 {np.median(lift[:, 0]):.0f}; "
           f"CPU {_ms(lift[:, 1])}")
     print(f"turn start to each leg's JSON line (CPU): {_ms(to_dec)}")
+    for k in range(int(r["nth"].max()) + 1 if len(r["nth"]) else 0):
+        print(f"  the turn's line {k + 1} ({int((r['nth'] == k).sum())}): "
+              f"{_ms(to_dec[r['nth'] == k])}")
     if stages is not None:
         stages.print()
     if args.speed is not None:

@@ -30,7 +30,7 @@ from aigtool.fastpath import after_last_liftoff
 from aigtool.footholds import DecisionRecorder
 from aigtool.grid.fuzzy import RuleSet
 from aigtool.ingest.order import CLOCK_RESTART_NS, OrderCounts, RecordOrder
-from aigtool.ingest.records import FootForce, LogDefects, Record
+from aigtool.ingest.records import FootForce, JointState, LogDefects, Record
 from aigtool.ingest.serial import (
     FrameType,
     ScanRequestFrame,
@@ -42,14 +42,17 @@ from aigtool.live.lines import json_line
 from aigtool.live.outputs import check_outputs, prepare_outputs
 from aigtool.live.port import SerialLine, open_port
 from aigtool.live.snapshots import Snapshots
+from aigtool.live.warm import warm_up
 from aigtool.pipeline import LiftOff, Pipeline, choose_pose_source
 from aigtool.report.provenance import provenance_of_digest
+from aigtool.robot.kinematics import LEG_JOINT_NAMES, leg_angles_from_joint_state, prepare_legs_fk
 
 __all__ = ["SERIAL_REORDER_WINDOW_NS", "LiveOptions", "LiveResult", "LiveSession", "run_live",
            "warm_up"]
 
 SERIAL_REORDER_WINDOW_NS = 0
 """The serial stream's order rule (docs/serial-protocol.md, "Order"); ``build`` uses the same."""
+_LEG_JOINTS = len(LEG_JOINT_NAMES)
 SILENCE_S = 2.0
 """A line without a byte for this long is reported as silent."""
 STATUS_EVERY_S = 0.5
@@ -90,25 +93,6 @@ class _Stats:
     scan_requests_sent: int = 0
     scan_requests_failed: int = 0
     silent_periods: int = 0
-
-
-def warm_up(rules: RuleSet) -> None:
-    """Run the pipeline and the footholds stage once on a few simulated seconds.
-
-    The compiled kernels are compiled (or loaded from their cache) on first use, which takes
-    about a second: done here, before the port opens, instead of while the first frames wait.
-    The kernels do not depend on the configuration, so the default robot walks here.
-    """
-    from aigtool.ingest.serial import decode_bytes
-    from aigtool.sim.simulate import settings_from_config, simulate
-
-    cfg = Config()
-    sim = simulate(settings_from_config(cfg, "parcours", duration_s=4.0), cfg)
-    records, _ = decode_bytes(sim.serial_bytes)
-    recorder = DecisionRecorder(cfg.footholds)
-    pipe = Pipeline(cfg, rules, pose_source="legs", on_liftoff=recorder)
-    for start in range(0, len(records), 7):
-        pipe.feed(records[start:start + 7])
 
 
 class LiveSession:
@@ -159,9 +143,10 @@ class LiveSession:
         self._capture: IO[bytes] | None = None
         self._open = False
         self._timing: IO[str] | None = None
-        # t_ns of a foot frame being applied -> (received, decoded, feed start)
-        self._feet_arrival: dict[int, tuple[int, int, int]] = {}
+        # t_ns of a foot frame being applied -> (received, decoded, feed start, its CPU time)
+        self._feet_arrival: dict[int, tuple[int, int, int, int]] = {}
         self._newest_t = 0  # the robot time of the newest frame decoded: a scan request's stamp
+        self._scans: list[np.ndarray] = []  # centres of the scan requests not yet sent
         self._old_handlers: dict[int, Any] = {}
         self._last_status = self._last_snapshot = 0.0
         self._silent = False
@@ -230,7 +215,7 @@ class LiveSession:
                 raise OutputError(f"{opts.timing}: cannot write: {exc.strerror or exc}") \
                     from None
             self._timing.write("kind,t_ns,type,recv_mono_ns,picked_mono_ns,start_mono_ns,"
-                               "done_mono_ns\n")
+                               "done_mono_ns,start_cpu_ns,done_cpu_ns\n")
         self._capture = capture
         self._line = SerialLine(opts.port, opts.baud, opts.reconnect_s, port, capture, self.say,
                                 self.stop)
@@ -289,31 +274,52 @@ class LiveSession:
         for rec in self.decoder.feed(data):
             push(rec, (recv_ns, picked))
             newest_t = max(newest_t, rec.t_ns)
+            if type(rec) is JointState and len(rec.names) >= _LEG_JOINTS:
+                self._prepare_soles(rec)
         self._newest_t = newest_t
+
+    def _prepare_soles(self, rec: JointState) -> None:
+        """Compute a joint sample's soles now, while the order rule holds it; return None.
+
+        The records of a control tick wait for the next tick's frame; the foot frame that
+        lifts a leg comes after the joint frame, and its decision waits for the soles
+        (robot.kinematics.legs_fk keeps them: the same bits).
+        """
+        try:
+            angles = leg_angles_from_joint_state(rec.names, rec.position_rad)
+        except ValueError:
+            return  # not every leg joint: the pipeline does not take it either
+        prepare_legs_fk(angles, self.pipe.model.legs)
 
     def _apply(self, items: list[tuple[Record, Any]], at_end: bool = False) -> None:
         if not items:
             return
         recs = [r for r, _ in items]
         start = time.monotonic_ns()
+        # the loop's own CPU time beside the wall clock (the timing log): a wall-clock gap with
+        # no CPU behind it was the scheduler's, not the code's
+        start_cpu = time.thread_time_ns() if self._timing is not None else 0
         feet_arrival = self._feet_arrival
         for r, (recv, picked) in items:
             if isinstance(r, FootForce):
-                feet_arrival[r.t_ns] = (recv, picked, start)
+                feet_arrival[r.t_ns] = (recv, picked, start, start_cpu)
         # The decisions first: records after the frame's last lift-off (rays of the next
         # frames, when the loop fell behind) are a second feed, after the decisions' lines
         # are out. Any cut of the records gives the same map and decisions (docs/pipeline.md).
         cut = after_last_liftoff(recs, self.pipe.contacts)
         if 0 < cut < len(recs):
             self.pipe.feed(recs[:cut])
+            self._send_scan_requests()
             self.pipe.feed(recs[cut:])
         else:
             self.pipe.feed(recs)
+        self._send_scan_requests()
         done = time.monotonic_ns()
         # The newest records wait for a later one (the order rule); at the end of the session
         # they are applied when it stops, which says nothing about the latency.
         kind = "frame_at_end" if at_end else "frame"
         timing = self._timing
+        done_cpu = time.thread_time_ns() if timing is not None else 0
         for r, (recv, picked) in items:
             ft = frame_type_of(r)
             if ft is None:
@@ -321,7 +327,8 @@ class LiveSession:
             if not at_end:
                 self.stats.latencies_ms.append((done - recv) * 1e-6)
             if timing is not None:
-                timing.write(f"{kind},{r.t_ns},{ft},{recv},{picked},{start},{done}\n")
+                timing.write(f"{kind},{r.t_ns},{ft},{recv},{picked},{start},{done},{start_cpu},"
+                             f"{done_cpu}\n")
         feet_arrival.clear()
 
     def _on_liftoff(self, pipe: Pipeline, event: LiftOff) -> None:
@@ -335,14 +342,24 @@ class LiveSession:
             stats.decision_ms.append((done - stamps[0]) * 1e-6)
             if self._timing is not None:
                 self._timing.write(f"decision,{event.t_ns},{int(FrameType.FEET)},{stamps[0]},"
-                                   f"{stamps[1]},{stamps[2]},{done}\n")
-        if d.scan_request:
-            frame = encode_frame(ScanRequestFrame(self._newest_t, d.nominal_m[:2],
+                                   f"{stamps[1]},{stamps[2]},{done},{stamps[3]},"
+                                   f"{time.thread_time_ns()}\n")
+        if d.scan_request:  # sent once the lines of every leg lifting in this feed are out
+            self._scans.append(d.nominal_m[:2].copy())
+
+    def _send_scan_requests(self) -> None:
+        """Write the scan request frames of the decisions made since the last call."""
+        if not self._scans:
+            return
+        stats, line = self.stats, self.line
+        for centre in self._scans:
+            frame = encode_frame(ScanRequestFrame(self._newest_t, centre,
                                                   self.cfg.footholds.map_size_m))
-            if self.line.send(frame):
+            if line.send(frame):
                 stats.scan_requests_sent += 1
             else:
                 stats.scan_requests_failed += 1
+        self._scans.clear()
 
     def _watch_silence(self, gap: float) -> None:
         """Say when the line falls silent (no byte for :data:`SILENCE_S`) and when data is back."""

@@ -37,7 +37,8 @@ JOINT_NAMES, whose last two entries are the head's pan and tilt)."""
 
 __all__ = [
     "LEG_JOINTS", "LEG_JOINT_NAMES", "LegGeometry", "leg_angles_from_joint_state", "leg_fk",
-    "leg_ik", "legs_fk", "legs_ik", "leg_geometries", "nominal_feet_m", "wrap_angle",
+    "leg_ik", "legs_fk", "legs_ik", "leg_geometries", "nominal_feet_m", "prepare_legs_fk",
+    "wrap_angle",
 ]
 
 
@@ -179,21 +180,22 @@ def leg_ik(foot_m: ArrayLike, leg: LegGeometry) -> tuple[F64, BoolArray]:
     return angles, in_reach & leg.within_limits(angles)
 
 
-_last_table: tuple[tuple[LegGeometry, ...], F64] | None = None
+_last_table: tuple[tuple[LegGeometry, ...], tuple[F64, ...]] | None = None
 """The table of the legs last asked for (a robot model keeps its legs): built once per model,
 not at every call of :func:`legs_fk`, which runs at every joint sample of a live session."""
 
 
-def _legs_table(legs: tuple[LegGeometry, ...]) -> F64:
-    """Return (8, n_legs): mount yaw, coxa, femur, tibia, mount x, y, z, per leg (read-only)."""
+def _legs_table(legs: tuple[LegGeometry, ...]) -> tuple[F64, ...]:
+    """Return the rows mount yaw, coxa, femur, tibia, mount x, y, z, each (n_legs,), read-only."""
     global _last_table
     last = _last_table  # one read: another thread may replace it
     if last is not None and last[0] is legs:
         return last[1]
     table = _build_legs_table(legs)
     table.flags.writeable = False
-    _last_table = (legs, table)
-    return table
+    rows = tuple(table)  # the views made once, not at every call
+    _last_table = (legs, rows)
+    return rows
 
 
 def _build_legs_table(legs: tuple[LegGeometry, ...]) -> F64:
@@ -203,19 +205,58 @@ def _build_legs_table(legs: tuple[LegGeometry, ...]) -> F64:
                      [leg.mount_m[2] for leg in legs]])
 
 
+_FK_MEMO: dict[tuple[int, int, bytes], tuple[tuple[LegGeometry, ...], F64]] = {}
+"""The soles of the last few single joint samples, keyed on the legs (held in the value, so
+that their id stays theirs) and the angles' bytes."""
+FK_MEMO_SIZE = 8
+
+
 def legs_fk(angles_rad: ArrayLike, legs: tuple[LegGeometry, ...]) -> F64:
     """Return the sole positions (..., 6, 3) in base_link for all legs' angles (..., 6, 3).
 
-    The formula of :func:`leg_fk`, evaluated for all legs at once.
+    The formula of :func:`leg_fk`, evaluated for all legs at once. The three coordinates are
+    written into one array (``np.stack`` cost a live session's joint sample more than the
+    formula), and ``q2 - q3`` is taken once: the same operations on the same values.
+
+    One joint sample's soles (angles of shape (1, 6, 3) or (6, 3)) are kept for a few later
+    calls with the same angles, bit for bit (a copy comes back): a live session computes them
+    when the joint frame arrives (:func:`prepare_legs_fk`), before the foot frame of its
+    control tick releases it to the pipeline (docs/live.md).
     """
     q = np.asarray(angles_rad, dtype=np.float64)
+    if q.shape not in ((1, 6, 3), (6, 3)):
+        return _legs_fk(q, legs)
+    key = (id(legs), q.shape[0], q.tobytes())
+    hit = _FK_MEMO.get(key)
+    if hit is not None and hit[0] is legs:
+        return hit[1].copy()
+    out = _legs_fk(q, legs)
+    if len(_FK_MEMO) >= FK_MEMO_SIZE:
+        try:
+            del _FK_MEMO[next(iter(_FK_MEMO))]  # the oldest
+        except (RuntimeError, KeyError, StopIteration):  # another thread changed it meanwhile
+            _FK_MEMO.clear()
+    _FK_MEMO[key] = (legs, out.copy())
+    return out
+
+
+def prepare_legs_fk(angles_rad: ArrayLike, legs: tuple[LegGeometry, ...]) -> None:
+    """Compute one joint sample's soles ahead of :func:`legs_fk` asking for them; return None."""
+    legs_fk(np.asarray(angles_rad, dtype=np.float64).reshape(1, 6, 3), legs)
+
+
+def _legs_fk(q: F64, legs: tuple[LegGeometry, ...]) -> F64:
     yaw, coxa, femur, tibia, mx, my, mz = _legs_table(legs)
     q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
     heading = yaw + q1
-    radial = coxa + femur * np.cos(q2) + tibia * np.cos(q2 - q3)
-    height = femur * np.sin(q2) + tibia * np.sin(q2 - q3)
-    return np.stack([mx + radial * np.cos(heading), my + radial * np.sin(heading),
-                     mz + height], -1)
+    knee = q2 - q3
+    radial = coxa + femur * np.cos(q2) + tibia * np.cos(knee)
+    height = femur * np.sin(q2) + tibia * np.sin(knee)
+    out = np.empty((*heading.shape, 3))
+    out[..., 0] = mx + radial * np.cos(heading)
+    out[..., 1] = my + radial * np.sin(heading)
+    out[..., 2] = mz + height
+    return out
 
 
 def legs_ik(feet_m: ArrayLike, legs: tuple[LegGeometry, ...]) -> tuple[F64, BoolArray]:

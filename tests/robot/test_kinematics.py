@@ -187,3 +187,61 @@ def test_leg_order_is_leg_names() -> None:
     assert tuple(leg.name for leg in LEGS) == LEG_NAMES
     assert LEGS[0].reach_max_m == pytest.approx(CFG.robot.femur_m + CFG.robot.tibia_m)
     assert 0.0 < LEGS[0].reach_min_m < LEGS[0].reach_max_m
+
+
+def test_legs_fk_equals_the_stacked_formula_bit_for_bit() -> None:
+    """legs_fk writes its three coordinates into one array: the stacked formula's bits."""
+    rng = np.random.default_rng(21)
+    yaw = np.array([leg.mount_yaw_rad for leg in LEGS])
+    coxa, femur, tibia = (np.array([getattr(leg, k) for leg in LEGS])
+                          for k in ("coxa_m", "femur_m", "tibia_m"))
+    mx, my, mz = (np.array([leg.mount_m[i] for leg in LEGS]) for i in range(3))
+    for shape in [(6, 3), (1, 6, 3), (2, 6, 3), (40, 6, 3), (3, 5, 6, 3), (0, 6, 3)]:
+        q = rng.normal(0, 2.0, shape)
+        q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
+        heading = yaw + q1
+        radial = coxa + femur * np.cos(q2) + tibia * np.cos(q2 - q3)
+        height = femur * np.sin(q2) + tibia * np.sin(q2 - q3)
+        want = np.stack([mx + radial * np.cos(heading), my + radial * np.sin(heading),
+                         mz + height], -1)
+        got = legs_fk(q, LEGS)
+        assert got.shape == want.shape and got.dtype == want.dtype
+        assert got.tobytes() == want.tobytes(), shape
+
+
+def test_legs_fk_keeps_a_joint_sample_s_soles_bit_for_bit() -> None:
+    """The memo of single samples: the same bits as computed, a fresh copy, never another
+    robot's legs."""
+    import dataclasses
+
+    from aigtool.robot import kinematics
+    from aigtool.robot.kinematics import prepare_legs_fk
+
+    rng = np.random.default_rng(3)
+    other = tuple(dataclasses.replace(leg, femur_m=leg.femur_m + 0.01) for leg in LEGS)
+    computed: list[int] = []
+    formula = kinematics._legs_fk
+
+    def counted(q: np.ndarray, legs: tuple) -> np.ndarray:  # type: ignore[type-arg]
+        computed.append(1)
+        return formula(q, legs)
+
+    kinematics._legs_fk = counted  # type: ignore[assignment]
+    try:
+        for trial in range(40):
+            q = rng.normal(0, 1.0, (6, 3))
+            prepare_legs_fk(q, LEGS)
+            n = len(computed)
+            got = legs_fk(q[None], LEGS)
+            assert len(computed) == n  # taken from the memo
+            want = formula(q[None], LEGS)
+            assert got.shape == (1, 6, 3) and got.tobytes() == want.tobytes(), trial
+            got[:] = 0.0  # the caller's copy: the memo keeps its own
+            assert legs_fk(q[None], LEGS).tobytes() == want.tobytes()
+            assert legs_fk(q[None], other).tobytes() == formula(q[None], other).tobytes()
+            assert legs_fk(q, LEGS).tobytes() == formula(q, LEGS).tobytes()  # (6, 3)
+            many = np.stack([q, q])
+            assert legs_fk(many, LEGS).tobytes() == formula(many, LEGS).tobytes()
+        assert len(kinematics._FK_MEMO) <= kinematics.FK_MEMO_SIZE
+    finally:
+        kinematics._legs_fk = formula  # type: ignore[assignment]
