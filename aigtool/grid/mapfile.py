@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import struct
 import zlib
 from collections.abc import Callable, Iterable, Mapping
@@ -76,6 +77,12 @@ encode + decode budget; decoding speed hardly depends on the level."""
 _CHUNK = 1 << 20
 """Bytes fed to or taken from zlib per call, so that (de)compression never holds more than one
 extra chunk besides the arrays and the file."""
+
+ENCODE_THREADS_MAX = 4
+"""At most this many threads compress the layers of one file at once (one layer per thread)."""
+
+_PARALLEL_MIN_NBYTES = 8 * 2**20
+"""Layers of fewer bytes than this in all are compressed in the calling thread alone."""
 
 _ZLIB_MAX_RATIO = 1032
 """No deflate stream decodes to more than 1032 bytes per stored byte (a 258-byte match per two
@@ -186,6 +193,36 @@ def _stored(name: str, value: Any, compress: bool
     return arr.dtype.str, arr.shape, arr.nbytes, (list(_deflate(view)) if compress else [view])
 
 
+def _encode_threads() -> int:
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(ENCODE_THREADS_MAX, cores))
+
+
+def _stored_layers(layers: Mapping[str, Any], names: list[str], compress: bool
+                   ) -> list[tuple[str, tuple[int, ...], int, list[bytes | memoryview]]]:
+    """Return :func:`_stored` of each of `names`, in that order.
+
+    Compressed layers of :data:`_PARALLEL_MIN_NBYTES` or more in all are compressed by a few
+    threads at once, one layer each, the largest first: zlib and the base map's unrolling
+    (:class:`LayerPieces`) release the GIL, and each layer is its own zlib stream, so the bytes
+    are those of one thread (tested). The first error in `names` order is raised.
+    """
+    values = [layers[name] for name in names]
+    sizes = [int(getattr(v, "nbytes", 0) or 0) for v in values]
+    threads = min(_encode_threads(), len(names))
+    if not compress or threads < 2 or sum(sizes) < _PARALLEL_MIN_NBYTES:
+        return [_stored(name, v, compress) for name, v in zip(names, values, strict=True)]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(threads, thread_name_prefix="aigtool-encode") as ex:
+        order = sorted(range(len(names)), key=lambda i: -sizes[i])
+        futures = {i: ex.submit(_stored, names[i], values[i], compress) for i in order}
+        return [futures[i].result() for i in range(len(names))]
+
+
 def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any], *,
                compress: bool = True) -> bytes:
     """Return the `.aig` bytes of `layers` and `meta`; equal inputs give equal bytes.
@@ -224,8 +261,9 @@ def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any], *,
     entries: list[dict[str, Any]] = []
     stored: list[list[bytes | memoryview]] = []
     offset = 0
-    for name in sorted(names):
-        dtype_str, shape, nbytes, parts = _stored(name, layers[name], compress)
+    names.sort()
+    for name, (dtype_str, shape, nbytes, parts) in zip(
+            names, _stored_layers(layers, names, compress), strict=True):
         stored_nbytes = sum(len(part) for part in parts)
         entries.append({"codec": "zlib" if compress else "raw", "dtype": dtype_str,
                         "name": name, "nbytes": nbytes, "offset": offset,

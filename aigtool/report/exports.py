@@ -232,10 +232,16 @@ def path_csv(t_ns: Any, xyz_m: Any) -> str:
     """
     t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
     p = np.asarray(xyz_m, dtype=np.float64).reshape(-1, 3)
-    lines = ["t_ns,x,y,z"]
-    lines += [f"{int(ti)},{x:.6f},{y:.6f},{z:.6f}"
-              for ti, (x, y, z) in zip(t.tolist(), p.tolist(), strict=True)]
-    return "\n".join(lines) + "\n"
+    if len(t) != len(p):
+        raise ValueError(f"path_csv: {len(t)} times but {len(p)} positions")
+    # One %-format of the whole table: the same text as a format() per value ("%.6f" and
+    # ":.6f" are the same conversion of a float), in about half the time (a 10-minute walk
+    # has 30,000 poses).
+    values: list[Any] = [None] * (4 * len(t))
+    values[0::4] = t.tolist()
+    for k in range(3):
+        values[k + 1::4] = p[:, k].tolist()
+    return "t_ns,x,y,z\n" + ("%d,%.6f,%.6f,%.6f\n" * len(t)) % tuple(values)
 
 
 def _write_path(ctx: ExportContext, path: Path) -> None:

@@ -2,22 +2,27 @@
 
 ``elevation.png`` and ``credibility.png`` (docs/pipeline.md, "Outputs of `aigtool build`") are
 drawn by :func:`aigtool.report.png.map_png` from the build's 2D raster. :class:`MapPictures`
-forks one worker when the build starts, so that importing matplotlib and drawing overlap the
-mapping; the worker dies with the build (:mod:`aigtool.report.children`).
+forks one worker when the build starts, so that importing matplotlib overlaps the mapping; when
+the raster is final the worker forks once more and the two processes draw the two maps at once
+(:func:`draw_pictures_in_parallel`), while the build writes its other files. Each child dies
+with its parent (:mod:`aigtool.report.children`); docs/pipeline.md, "The PNG maps".
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import pickle
 import signal
+import threading
 from collections.abc import Sequence
 from typing import Any
 
 from aigtool.config import Config
 from aigtool.report.children import bind_to_parent
 
-__all__ = ["MapPictures", "PictureJob", "draw_pictures", "picture_jobs", "titled_picture_jobs"]
+__all__ = ["MapPictures", "PictureJob", "draw_pictures", "draw_pictures_in_parallel",
+           "picture_jobs", "titled_picture_jobs"]
 
 PictureJob = tuple[str, str, dict[str, Any]]
 """One PNG map to draw: file name, kind (elevation, credibility), the rest of the arguments."""
@@ -62,6 +67,83 @@ def draw_pictures(jobs: Sequence[PictureJob]) -> list[tuple[str, bytes]]:
     return [(name, map_png(kind, **kwargs)) for name, kind, kwargs in jobs]
 
 
+def _draw_in_child(jobs: Sequence[PictureJob], fd: int) -> None:
+    # The forked child of draw_pictures_in_parallel: draw and send the pickled result.
+    data = memoryview(pickle.dumps(draw_pictures(jobs), protocol=pickle.HIGHEST_PROTOCOL))
+    while data:
+        data = data[os.write(fd, data):]
+
+
+def _read_all(fd: int) -> bytes:
+    parts = []
+    while part := os.read(fd, 1 << 16):
+        parts.append(part)
+    return b"".join(parts)
+
+
+def _child_result(pid: int, data: bytes, jobs: Sequence[PictureJob]
+                  ) -> list[tuple[str, bytes]] | None:
+    """Return what the child of `pid` drew for `jobs`, or None if it failed or died."""
+    _, status = os.waitpid(pid, 0)
+    if not os.WIFEXITED(status) or os.WEXITSTATUS(status) != 0:
+        return None
+    try:
+        out = pickle.loads(data)
+    except Exception:  # noqa: BLE001 - a half-sent result is a failed child
+        return None
+    names = [name for name, _, _ in jobs]
+    if (not isinstance(out, list) or [n for n, _ in out] != names
+            or not all(isinstance(b, bytes) for _, b in out)):
+        return None
+    return out
+
+
+def draw_pictures_in_parallel(jobs: Sequence[PictureJob]) -> list[tuple[str, bytes]]:
+    """Return what :func:`draw_pictures` returns, the jobs after the first drawn by a fork.
+
+    This process draws the first job while a forked child (bound to it,
+    :func:`~aigtool.report.children.bind_to_parent`) draws the others and sends their bytes
+    back through a pipe: the same code on the same arrays, so the same bytes. Where the child
+    cannot be forked, fails or dies, this process draws its jobs too. Only a process with a
+    single thread forks (``MapPictures``' worker); any other draws everything itself.
+    """
+    if len(jobs) < 2 or not hasattr(os, "fork") or threading.active_count() > 1:
+        return draw_pictures(jobs)
+    first, rest = jobs[:1], jobs[1:]
+    r, w = os.pipe()
+    parent = os.getpid()
+    try:
+        pid = os.fork()
+    except OSError:
+        os.close(r)
+        os.close(w)
+        return draw_pictures(jobs)
+    if pid == 0:  # pragma: no cover - the child (measured by the tests through its output)
+        code = 1
+        try:
+            os.close(r)
+            bind_to_parent(parent)
+            _draw_in_child(rest, w)
+            code = 0
+        finally:
+            # never back into the caller's code, nor through its exit handlers: any failure
+            # is an exit code, and the parent draws these jobs itself
+            os._exit(code)
+    os.close(w)
+    done = False
+    try:
+        out = draw_pictures(first)
+        data = _read_all(r)
+        theirs = _child_result(pid, data, rest)
+        done = True
+    finally:
+        os.close(r)
+        if not done:  # this process failed: the child's work is of no use
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+    return out + (theirs if theirs is not None else draw_pictures(rest))
+
+
 def _quiet_worker(parent_pid: int) -> None:
     # The worker dies with the build (SIGTERM, SIGKILL): it must not hold the caller's stdout.
     bind_to_parent(parent_pid)
@@ -75,12 +157,13 @@ def _quiet_worker(parent_pid: int) -> None:
 class MapPictures:
     """The PNG maps of a build, drawn by a worker process forked when the build starts.
 
-    Importing matplotlib (~0.5 s) and drawing the two maps (~0.3 s each) are the largest fixed
-    costs of a build, and the drawing needs only the final raster: the worker imports
-    matplotlib while the log is read and mapped, and draws while ``map.aig`` is compressed and
-    the PLY files are written. The bytes are the same either way (the same code on the same
-    arrays). Where there is no ``fork`` start method, or the worker cannot start or dies, the
-    maps are drawn in this process.
+    Importing matplotlib (~0.5 s) and drawing the two maps (~0.25 s of CPU each) are the
+    largest fixed costs of a build, and the drawing needs only the final raster: the worker
+    imports matplotlib while the log is read and mapped, and draws the maps two at once (it
+    forks a child for the second, :func:`draw_pictures_in_parallel`) while ``map.aig`` is
+    compressed and the PLY files are written. The bytes are the same either way (the same code
+    on the same arrays). Where there is no ``fork`` start method, or the worker cannot start or
+    dies, the maps are drawn in this process, one after the other.
     """
 
     def __init__(self) -> None:
@@ -108,7 +191,7 @@ class MapPictures:
             from concurrent.futures.process import BrokenProcessPool
 
             try:
-                self._future = self._pool.submit(draw_pictures, jobs)
+                self._future = self._pool.submit(draw_pictures_in_parallel, jobs)
             except (BrokenProcessPool, RuntimeError):
                 self._future = None
 

@@ -40,3 +40,33 @@ def test_layers_written_in_pieces_give_the_same_bytes(integrator: Integrator, sm
     for name, arr in layers.items():
         assert isinstance(views[name], LayerPieces)
         assert np.asarray(views[name]).tobytes() == arr.tobytes() == back[name].tobytes()
+
+
+def test_base_layers_unrolled_by_several_threads_give_the_same_bytes(
+        integrator: Integrator, small_grid: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the unrolling kernel and zlib run in several threads at once (mapfile._stored_layers)
+    import threading
+
+    from aigtool.grid import mapfile
+
+    monkeypatch.setattr(basemap, "_PIECE_BYTES", 3000)
+    bmap = BaseMap(small_grid(), center_m=(0.3, -0.2, 0.0))
+    rng = np.random.default_rng(5)
+    (xl, xh), (yl, yh), (zl, zh) = bmap.bounds_m()
+    ends = np.c_[rng.uniform(xl, xh, 500), rng.uniform(yl, yh, 500), rng.uniform(zl, zh, 500)]
+    integrate_rays(bmap, integrator, np.repeat([[0.31, -0.19, 0.2]], 500, axis=0), ends,
+                   kind=0, t_ns=10**9, motion=0.2)
+    layers, meta = bmap.to_layers()
+    whole = encode_map(layers, meta)
+    seen: set[int] = set()
+    real = mapfile._stored
+
+    def spy(name: str, value: Any, compress: bool) -> Any:
+        seen.add(threading.get_ident())
+        return real(name, value, compress)
+
+    monkeypatch.setattr(mapfile, "_stored", spy)
+    monkeypatch.setattr(mapfile, "_PARALLEL_MIN_NBYTES", 0)
+    monkeypatch.setattr(mapfile, "_encode_threads", lambda: 3)
+    assert encode_map(bmap.layer_views(), meta) == whole
+    assert len(seen) > 1

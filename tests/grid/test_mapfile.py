@@ -603,3 +603,54 @@ def test_base_and_global_map_round_trip_byte_identically() -> None:
     layers2, meta2 = again.to_layers()
     g_layers2, g_meta2 = g_again.to_layers()
     assert encode_map(layers2 | g_layers2, meta2 | g_meta2) == data
+
+
+# ------------------------------------------------------------------ layers compressed by threads
+
+def _thread_spy(monkeypatch: pytest.MonkeyPatch, threads: int) -> set[int]:
+    import threading
+
+    import aigtool.grid.mapfile as mapfile
+
+    seen: set[int] = set()
+    real = mapfile._stored
+
+    def spy(name: str, value: Any, compress: bool) -> Any:
+        seen.add(threading.get_ident())
+        return real(name, value, compress)
+
+    monkeypatch.setattr(mapfile, "_stored", spy)
+    monkeypatch.setattr(mapfile, "_encode_threads", lambda: threads)
+    return seen
+
+
+def test_layers_compressed_by_several_threads_are_the_bytes_of_one(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from aigtool.grid.mapfile import LayerPieces
+
+    layers: dict[str, Any] = dict(realistic_base_layers())
+    occ = layers["base/occ"]
+    layers["pieces/occ"] = LayerPieces(occ.dtype, occ.shape,
+                                       lambda: (occ[i:i + 7] for i in range(0, 160, 7)))
+    layers |= sample_layers()
+    seen = _thread_spy(monkeypatch, 4)
+    many = encode_map(layers, {"k": 1})
+    assert len(seen) > 1  # really compressed by several threads
+    seen.clear()
+    monkeypatch.setattr("aigtool.grid.mapfile._encode_threads", lambda: 1)
+    one = encode_map(layers, {"k": 1})
+    assert len(seen) == 1
+    assert many == one
+    out, _ = decode_map(many, "x.aig")
+    np.testing.assert_array_equal(out["pieces/occ"], occ)
+
+
+def test_with_threads_the_first_bad_layer_in_name_order_is_named(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    layers: dict[str, Any] = dict(realistic_base_layers(touched=0))
+    layers["a/bad"] = np.array(["x"], dtype=object)
+    layers["z/bad"] = np.array(["y"], dtype=object)
+    seen = _thread_spy(monkeypatch, 4)
+    with pytest.raises(TypeError, match="layer 'a/bad'"):
+        encode_map(layers, {})
+    assert len(seen) > 1

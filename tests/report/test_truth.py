@@ -210,6 +210,19 @@ def test_path_csv_reads_back_as_the_builds_path(tmp_path: Path) -> None:
     assert path_csv(np.zeros(0), np.zeros((0, 3))) == "t_ns,x,y,z\n"
 
 
+def test_path_csv_is_the_text_of_one_format_per_value() -> None:
+    # path_csv formats the whole table at once: the same text as a format() of each value,
+    # awkward values included
+    t = np.array([0, 1, -5, 2**62, 17], dtype=np.int64)
+    xyz = np.array([[-0.0, np.nan, np.inf], [1e300, -1e-9, 5e-7], [-5e-7, 4.9999995e-7, 0.1],
+                    [-np.inf, 123456.7890125, -2.5e-6], [1.0, 2.0, 3.0]])
+    expected = "t_ns,x,y,z\n" + "".join(f"{ti},{x:.6f},{y:.6f},{z:.6f}\n"
+                                         for ti, (x, y, z) in zip(t.tolist(), xyz.tolist()))
+    assert path_csv(t, xyz) == expected
+    with pytest.raises(ValueError, match="5 times but 4 positions"):
+        path_csv(t, xyz[:4])
+
+
 def test_why_a_build_has_no_decisions() -> None:
     base = {"footholds": {"decisions": 0}, "liftoffs": 0}
     assert no_decisions_reason({**base, "sensors": {"foot": {"readings": 0}}}) == NO_LEGS
