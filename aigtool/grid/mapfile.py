@@ -194,11 +194,8 @@ def _stored(name: str, value: Any, compress: bool
 
 
 def _encode_threads() -> int:
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(ENCODE_THREADS_MAX, cores))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(ENCODE_THREADS_MAX, cores or 1))
 
 
 def _stored_layers(layers: Mapping[str, Any], names: list[str], compress: bool

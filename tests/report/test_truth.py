@@ -216,8 +216,8 @@ def test_path_csv_is_the_text_of_one_format_per_value() -> None:
     t = np.array([0, 1, -5, 2**62, 17], dtype=np.int64)
     xyz = np.array([[-0.0, np.nan, np.inf], [1e300, -1e-9, 5e-7], [-5e-7, 4.9999995e-7, 0.1],
                     [-np.inf, 123456.7890125, -2.5e-6], [1.0, 2.0, 3.0]])
-    expected = "t_ns,x,y,z\n" + "".join(f"{ti},{x:.6f},{y:.6f},{z:.6f}\n"
-                                         for ti, (x, y, z) in zip(t.tolist(), xyz.tolist()))
+    rows = zip(t.tolist(), xyz.tolist(), strict=True)
+    expected = "t_ns,x,y,z\n" + "".join(f"{ti},{x:.6f},{y:.6f},{z:.6f}\n" for ti, (x, y, z) in rows)
     assert path_csv(t, xyz) == expected
     with pytest.raises(ValueError, match="5 times but 4 positions"):
         path_csv(t, xyz[:4])
