@@ -6,6 +6,8 @@ one-line `Error: ...` and exit code 1 (`aigtool diff` uses 2 for errors, as diff
 
 from __future__ import annotations
 
+import atexit
+import gc
 import importlib
 import sys
 from typing import Any
@@ -62,8 +64,22 @@ def cli() -> None:
     """
 
 
+_FREEZE_AT_EXIT: list[bool] = []
+
+
+def _freeze_at_exit() -> None:
+    # The interpreter's last garbage collection at exit walks every object left: after a
+    # build, numba's and the map's, 0.1-0.2 s of CPU at the very end of the command
+    # (docs/performance.md, "The end of a build"). Moved out of its reach (gc.freeze) at exit
+    # only, so that an in-process caller (the tests) goes on collecting until then.
+    if not _FREEZE_AT_EXIT:
+        _FREEZE_AT_EXIT.append(True)
+        atexit.register(gc.freeze)
+
+
 def main(argv: list[str] | None = None) -> Any:
     """Run the CLI; turn AigtoolError into `Error: ...` on stderr and a non-zero exit."""
+    _freeze_at_exit()
     try:
         return cli.main(args=argv, prog_name="aigtool", standalone_mode=False)
     except click.exceptions.Abort:

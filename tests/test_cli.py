@@ -105,3 +105,19 @@ def test_bad_config_on_the_command_line_is_one_line_and_exit_1(
 def test_missing_config_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="no such config file"):
         load_config(tmp_path / "nope.toml")
+
+
+def test_the_objects_left_at_exit_are_frozen_not_collected_one_by_one() -> None:
+    # main() registers gc.freeze to run at exit (the last collection of a build's objects
+    # costs 0.1-0.2 s of CPU); an in-process caller goes on collecting until then
+    import subprocess
+    import sys
+
+    code = ("import atexit, gc\n"
+            "atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))\n"
+            "from aigtool.cli import main\n"
+            "main(['config'])\n"
+            "print('before exit', gc.get_freeze_count() > 0)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.splitlines()[-2:] == ["before exit False", "frozen True"]
