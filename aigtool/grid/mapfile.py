@@ -214,10 +214,13 @@ def _stored_layers(layers: Mapping[str, Any], names: list[str], compress: bool
         return [_stored(name, v, compress) for name, v in zip(names, values, strict=True)]
     from concurrent.futures import ThreadPoolExecutor
 
-    with ThreadPoolExecutor(threads, thread_name_prefix="aigtool-encode") as ex:
+    ex = ThreadPoolExecutor(threads, thread_name_prefix="aigtool-encode")
+    try:
         order = sorted(range(len(names)), key=lambda i: -sizes[i])
         futures = {i: ex.submit(_stored, names[i], values[i], compress) for i in order}
         return [futures[i].result() for i in range(len(names))]
+    finally:  # an error or Ctrl-C: the layers not started yet are not compressed at all
+        ex.shutdown(wait=True, cancel_futures=True)
 
 
 def encode_map(layers: Mapping[str, npt.ArrayLike], meta: Mapping[str, Any], *,

@@ -338,8 +338,16 @@ def preload() -> None:
     import importlib
 
     for name in ("matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.colors",
-                 "matplotlib.style", "mpl_toolkits.axes_grid1.anchored_artists"):
+                 "matplotlib.style", "mpl_toolkits.axes_grid1.anchored_artists", "PIL.Image"):
         importlib.import_module(name)
+    # The first PNG saved imports PIL's other format plugins, the first text loads the font:
+    # done here, once, so that neither the worker nor the child it forks to draw pays it.
+    from matplotlib import font_manager
+    from PIL import Image
+
+    Image.preinit()
+    with default_style():
+        font_manager.get_font(font_manager.findfont(font_manager.FontProperties()))
 
 
 def map_png(kind: str, elevation_m: npt.ArrayLike, cred: npt.ArrayLike, *, origin_xy_m: Any,
