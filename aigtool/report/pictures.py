@@ -98,6 +98,10 @@ def _child_result(pid: int, data: bytes, jobs: Sequence[PictureJob]
     return out
 
 
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def draw_pictures_in_parallel(jobs: Sequence[PictureJob]) -> list[tuple[str, bytes]]:
     """Return what :func:`draw_pictures` returns, the jobs after the first drawn by a fork.
 
@@ -105,9 +109,10 @@ def draw_pictures_in_parallel(jobs: Sequence[PictureJob]) -> list[tuple[str, byt
     :func:`~aigtool.report.children.bind_to_parent`) draws the others and sends their bytes
     back through a pipe: the same code on the same arrays, so the same bytes. Where the child
     cannot be forked, fails or dies, this process draws its jobs too. Only a process with a
-    single thread forks (``MapPictures``' worker); any other draws everything itself.
+    single thread forks (``MapPictures``' worker), and only on two cores or more (the fork
+    costs ~0.05-0.08 s of CPU, page copies in both processes); otherwise it draws everything.
     """
-    if len(jobs) < 2 or not hasattr(os, "fork") or threading.active_count() > 1:
+    if len(jobs) < 2 or not hasattr(os, "fork") or threading.active_count() > 1 or _cores() < 2:
         return draw_pictures(jobs)
     first, rest = jobs[:1], jobs[1:]
     r, w = os.pipe()

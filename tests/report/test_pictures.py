@@ -205,3 +205,13 @@ def test_the_drawing_child_dies_with_the_worker(tmp_path: Path,
         assert pictures.result() == DRAW(jobs())
     finally:
         pictures.close()
+
+
+def test_on_one_core_the_worker_draws_both_maps_itself(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    log = tmp_path / "drawn.txt"
+    monkeypatch.setattr(pics, "draw_pictures", recording(log))
+    monkeypatch.setattr(pics, "_cores", lambda: 1)
+    assert worker_result(jobs()) == DRAW(jobs())
+    who = drawers(log)
+    assert who["elevation.png"] == who["credibility.png"] != os.getpid()
