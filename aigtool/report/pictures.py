@@ -10,6 +10,7 @@ with its parent (:mod:`aigtool.report.children`); docs/pipeline.md, "The PNG map
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import pickle
@@ -84,7 +85,10 @@ def _read_all(fd: int) -> bytes:
 def _child_result(pid: int, data: bytes, jobs: Sequence[PictureJob]
                   ) -> list[tuple[str, bytes]] | None:
     """Return what the child of `pid` drew for `jobs`, or None if it failed or died."""
-    _, status = os.waitpid(pid, 0)
+    try:
+        _, status = os.waitpid(pid, 0)
+    except ChildProcessError:  # reaped elsewhere (SIGCHLD ignored): its status is unknown
+        return None
     if not os.WIFEXITED(status) or os.WEXITSTATUS(status) != 0:
         return None
     try:
@@ -144,8 +148,9 @@ def draw_pictures_in_parallel(jobs: Sequence[PictureJob]) -> list[tuple[str, byt
     finally:
         os.close(r)
         if not done:  # this process failed: the child's work is of no use
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
+            with contextlib.suppress(ProcessLookupError, ChildProcessError):
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
     return out + (theirs if theirs is not None else draw_pictures(rest))
 
 
