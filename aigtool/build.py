@@ -90,14 +90,17 @@ def remember_latest(out_dir: Path) -> None:
         print(f"aigtool: warning: {why}", file=sys.stderr)
 
 
-# The compiled kernels a build runs (module, name): their numba cache index files tell whether
-# the first build still has to compile them (~25 s) or finds them cached.
-_BUILD_KERNELS = (("aigtool.grid.integrate", "_many_kernel"),
-                  ("aigtool.grid.raycast", "gather_rays"), ("aigtool.grid.raycast", "gather_foot"),
-                  ("aigtool.grid.raycast", "grow"), ("aigtool.grid.elevation", "_elevation_kernel"),
-                  ("aigtool.grid.fuzzy.kernel", "k_gains"),
-                  ("aigtool.robot.attitude", "_attitude_kernel"),
-                  ("aigtool.robot.pose", "_leg_odometry_kernel"))
+# The compiled kernels a build calls from Python (module, name), in the order of their first
+# calls: their numba cache index files tell whether the first build still has to compile them
+# (~25 s) or finds them cached. tests/test_build_kernels.py checks that a build of the sample
+# calls these and no other.
+BUILD_KERNELS = (("aigtool.robot.attitude", "_attitude_kernel"),
+                 ("aigtool.robot.pose", "_leg_odometry_kernel"),
+                 ("aigtool.grid.integrate", "_many_kernel"),
+                 ("aigtool.grid.elevation", "_elevation_kernel"),
+                 ("aigtool.grid.blocks", "clear_box"),
+                 ("aigtool.footholds.fast", "_decide_at_kernel"),
+                 ("aigtool.grid.unroll", "unroll_field"))
 
 
 def grid_kernels_cold() -> bool:
@@ -109,7 +112,7 @@ def grid_kernels_cold() -> bool:
     """
     import importlib
 
-    for module, name in _BUILD_KERNELS:
+    for module, name in BUILD_KERNELS:
         try:
             disp = getattr(importlib.import_module(module), name)
             index = Path(disp._cache._cache_file._index_path)
