@@ -144,16 +144,6 @@ def _dda_axis(c, r, p, d):  # type: ignore[no-untyped-def]
 
 
 @numba.njit(inline="always")
-def _ring_step(s, step, size, m):  # type: ignore[no-untyped-def]
-    """Return (slot, whether the step left the block) after one step along a ring axis."""
-    if step > 0:
-        s = 0 if s == size - 1 else s + 1
-        return s, s & m == 0
-    s = size - 1 if s == 0 else s - 1
-    return s, s & m == m
-
-
-@numba.njit(inline="always")
 def _locate(table, bgeom, sx, sy, sz):  # type: ignore[no-untyped-def]
     """Return (table index, pool block, pool index) of slot (sx, sy, sz); block 0 if unallocated."""
     lx, ly, lz = bgeom[0], bgeom[1], bgeom[2]
@@ -247,7 +237,13 @@ def _append(mark, touched, n, f, code, obs):  # type: ignore[no-untyped-def]
 # One function for the whole walk of a batch on purpose (a speed choice): the DDA state of a ray
 # stays in registers across the clipping, the setup and the steps, and every helper above is
 # inlined. Moving the clipping, setup and append into those helpers measured the same speed
-# (docs/performance.md); the step loop itself is what stays whole.
+# (docs/performance.md); the step loop itself is what stays whole. Inside it (docs/performance.md,
+# "The walk: fewer instructions per step"): the axis test leads straight into that axis' step
+# (the record of the current cell is written out in each of the three branches, so the choice
+# is branched on once, not twice); each axis keeps its neighbour-code bits and the steps left
+# in the current block, so a step inside a block is an add and one table load of the code, and
+# only a step into the next block reads the block table; a ray leaves the window when a cell
+# index reaches the one past the window in its direction (one compare).
 @numba.njit
 def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-untyped-def]
     """Walk the rays, mark each touched cell once; return (n, n_clipped, touched).
@@ -257,9 +253,12 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
     mark, table, bgeom = st[1], st[2], st[6]  # unpacked once (see above)
     ox, oy, oz, nx, ny, nz = geom[0], geom[1], geom[2], geom[3], geom[4], geom[5]
     rx, ry, rz = res[0], res[1], res[2]
-    ly, lz = bgeom[1], bgeom[2]
-    mx, my, mz = (1 << bgeom[0]) - 1, (1 << ly) - 1, (1 << lz) - 1
+    lx, ly, lz, nbx, nby, nbz = bgeom[0], bgeom[1], bgeom[2], bgeom[3], bgeom[4], bgeom[5]
+    mx, my, mz = (1 << lx) - 1, (1 << ly) - 1, (1 << lz) - 1
     xs, ys = np.int64(1) << (ly + lz), np.int64(1) << lz  # strides of x and y inside a block
+    lbc = lx + ly + lz
+    fmask = (np.int64(1) << lbc) - 1  # a pool index's place inside its block
+    jx, jy, jz = mx * xs, my * ys, np.int64(mz)  # from one face of a block to the opposite one
     max_cells = nx + ny + nz  # a DDA inside the box visits fewer cells than this
     xcode, ycode, zcode = _code_tables(geom, bgeom)
     sox, soy, soz = ox % nx, oy % ny, oz % nz  # the slots of the window's first cells
@@ -286,59 +285,103 @@ def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-un
             # The slots cx % nx, ...: cx lies in the window here, so one wrap, not a division.
             sx, sy, sz = _slot(cx - ox, sox, nx), _slot(cy - oy, soy, ny), _slot(cz - oz, soz, nz)
             t, p, f = _locate(table, bgeom, sx, sy, sz)
+            # The current block's coordinates and the steps left inside it per axis (a step
+            # into the next block, which may wrap the ring, looks the table up; others add).
+            bxi, byi, bzi = sx >> lx, sy >> ly, sz >> lz
+            kdx = (mx - (sx & mx)) if stx > 0 else (sx & mx)
+            kdy = (my - (sy & my)) if sty > 0 else (sy & my)
+            kdz = (mz - (sz & mz)) if stz > 0 else (sz & mz)
+            fx, fy, fz = stx * xs, sty * ys, np.int64(stz)
+            # The cell index one past the window on each axis, in the ray's direction.
+            ex = ox + nx if stx > 0 else ox - 1
+            ey = oy + ny if sty > 0 else oy - 1
+            ez = oz + nz if stz > 0 else oz - 1
+            kx, ky, kz = xcode[cx - ox], ycode[cy - oy], zcode[cz - oz]  # the cell's code bits
             skip = origin_in  # the origin's own cell gets no free observation
             left = False
             while True:
-                # Next boundary: the axis the ray crosses first (ties: x, then y, then z).
+                # The axis whose boundary the ray crosses first (ties: x, then y, then z); past
+                # the end point (t > 1) the current cell holds it.
                 if tmx <= tmy and tmx <= tmz:
-                    tnext, axis = tmx, 0
-                elif tmy <= tmz:
-                    tnext, axis = tmy, 1
-                else:
-                    tnext, axis = tmz, 2
-                if tnext > 1.0:
-                    break  # the current cell holds the end point
-                if skip:
-                    skip = False
-                else:
-                    if p == 0:  # a block never touched: allocated at its first record
-                        p, f = _first_touch(st, t, f)
-                    n = _append(mark, touched, n, f,
-                                xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz], 1)
-                if axis == 0:
+                    if tmx > 1.0:
+                        break
+                    if skip:
+                        skip = False
+                    else:
+                        if p == 0:  # a block never touched: allocated at its first record
+                            p, f = _first_touch(st, t, f)
+                        n = _append(mark, touched, n, f, kx | ky | kz, 1)
                     cx += stx
-                    if cx < ox or cx >= ox + nx:
+                    if cx == ex:
                         left = True
                         break
                     tmx += tdx
-                    sx, crossed = _ring_step(sx, stx, nx, mx)
-                    step = stx * xs
-                elif axis == 1:
+                    kx = xcode[cx - ox]
+                    if kdx == 0:
+                        bxi += stx
+                        bxi = 0 if bxi == nbx else (nbx - 1 if bxi < 0 else bxi)
+                        t = (bxi * nby + byi) * nbz + bzi
+                        p = np.int64(table[t])
+                        f = (p << lbc) | ((f & fmask) - stx * jx)
+                        kdx = mx
+                    else:
+                        kdx -= 1
+                        f += fx
+                elif tmy <= tmz:
+                    if tmy > 1.0:
+                        break
+                    if skip:
+                        skip = False
+                    else:
+                        if p == 0:  # a block never touched: allocated at its first record
+                            p, f = _first_touch(st, t, f)
+                        n = _append(mark, touched, n, f, kx | ky | kz, 1)
                     cy += sty
-                    if cy < oy or cy >= oy + ny:
+                    if cy == ey:
                         left = True
                         break
                     tmy += tdy
-                    sy, crossed = _ring_step(sy, sty, ny, my)
-                    step = sty * ys
+                    ky = ycode[cy - oy]
+                    if kdy == 0:
+                        byi += sty
+                        byi = 0 if byi == nby else (nby - 1 if byi < 0 else byi)
+                        t = (bxi * nby + byi) * nbz + bzi
+                        p = np.int64(table[t])
+                        f = (p << lbc) | ((f & fmask) - sty * jy)
+                        kdy = my
+                    else:
+                        kdy -= 1
+                        f += fy
                 else:
+                    if tmz > 1.0:
+                        break
+                    if skip:
+                        skip = False
+                    else:
+                        if p == 0:  # a block never touched: allocated at its first record
+                            p, f = _first_touch(st, t, f)
+                        n = _append(mark, touched, n, f, kx | ky | kz, 1)
                     cz += stz
-                    if cz < oz or cz >= oz + nz:
+                    if cz == ez:
                         left = True
                         break
                     tmz += tdz
-                    sz, crossed = _ring_step(sz, stz, nz, mz)
-                    step = np.int64(stz)
-                if crossed:
-                    t, p, f = _locate(table, bgeom, sx, sy, sz)
-                else:
-                    f += step
+                    kz = zcode[cz - oz]
+                    if kdz == 0:
+                        bzi += stz
+                        bzi = 0 if bzi == nbz else (nbz - 1 if bzi < 0 else bzi)
+                        t = (bxi * nby + byi) * nbz + bzi
+                        p = np.int64(table[t])
+                        f = (p << lbc) | ((f & fmask) - stz * jz)
+                        kdz = mz
+                    else:
+                        kdz -= 1
+                        f += fz
             if not left and (has_hit or not skip):
                 # The end cell: the hit (wins over a pass-through), or free if rounding put it out.
                 if p == 0:
                     p, f = _first_touch(st, t, f)
-                n = _append(mark, touched, n, f, xcode[cx - ox] | ycode[cy - oy] | zcode[cz - oz],
-                            3 if has_hit else 1)
+                n = _append(mark, touched, n, f, kx | ky | kz, 3 if has_hit else 1)
     return n, n_clipped, touched
 
 
