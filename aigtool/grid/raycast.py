@@ -234,16 +234,17 @@ def _append(mark, touched, n, f, code, obs):  # type: ignore[no-untyped-def]
 # costs an atomic reference-count increment and decrement per array and step (docs/
 # performance.md, "Grid insertion vs OctoMap"), so the walk passes only `mark` and `touched`
 # to `_append` and calls `_first_touch` on the rare first touch of a block.
+# Inside the step loop (docs/performance.md, "The walk: fewer instructions per step"): the axis
+# test leads straight into that axis' step (the record of the current cell is written out in
+# each of the three branches, so the choice is branched on once, not twice); each axis keeps its
+# neighbour-code bits and the steps left in the current block, so a step inside a block is an
+# add and one table load of the code, and only a step into the next block reads the block
+# table; a ray leaves the window when a cell index reaches the one past the window in its
+# direction (one compare).
 # One function for the whole walk of a batch on purpose (a speed choice): the DDA state of a ray
 # stays in registers across the clipping, the setup and the steps, and every helper above is
 # inlined. Moving the clipping, setup and append into those helpers measured the same speed
-# (docs/performance.md); the step loop itself is what stays whole. Inside it (docs/performance.md,
-# "The walk: fewer instructions per step"): the axis test leads straight into that axis' step
-# (the record of the current cell is written out in each of the three branches, so the choice
-# is branched on once, not twice); each axis keeps its neighbour-code bits and the steps left
-# in the current block, so a step inside a block is an add and one table load of the code, and
-# only a step into the next block reads the block table; a ray leaves the window when a cell
-# index reaches the one past the window in its direction (one compare).
+# (docs/performance.md); the step loop itself is what stays whole.
 @numba.njit
 def gather_rays(st, geom, res, origins, ends, touched, n):  # type: ignore[no-untyped-def]
     """Walk the rays, mark each touched cell once; return (n, n_clipped, touched).
