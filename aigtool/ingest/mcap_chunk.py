@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from aigtool.errors import IngestError
 from aigtool.ingest.log import fmt_offset
 from aigtool.ingest.mcap_records import OP_CHANNEL, OP_MESSAGE, OP_SCHEMA
-from aigtool.ingest.rawbatch import RawBatch, windows
+from aigtool.ingest.rawbatch import RawBatch, gaps_between, windows
 
 I64 = NDArray[np.int64]
 
@@ -172,15 +172,11 @@ def _hinted(records: bytes, hints: I64, offset: int, label: str, learn: Learn
         h, head, size, end = h[ok], head[ok], size[ok], end[ok]
         if not len(h):
             return None
-    if len(h) > 1 and bool((end[:-1] > h[1:]).any()):
-        return None  # a hinted message overlaps the next hint: the walk decides
-    # the stretches between the hinted messages (before the first, after the last) are walked
-    gap_from = np.concatenate([[0], end])
-    gap_to = np.concatenate([h, [n]])
-    gaps = np.flatnonzero(gap_from < gap_to)
+    gaps = gaps_between(0, h, end, n)  # None: a hinted message overlaps the next hint
+    if gaps is None:
+        return None
     cols = _Cols()
-    for g in gaps.tolist():
-        lo, hi = int(gap_from[g]), int(gap_to[g])
+    for lo, hi in gaps:
         if _walk(records, lo, hi, offset, label, learn, cols) != hi:
             return None
     start = h + _HEAD

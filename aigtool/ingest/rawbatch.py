@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 I64 = NDArray[np.int64]
 
-__all__ = ["RawBatch", "as_batch", "windows"]
+__all__ = ["RawBatch", "as_batch", "gaps_between", "windows"]
 
 
 def windows(buf: bytes, size: int) -> NDArray[np.uint8]:
@@ -34,6 +34,22 @@ def windows(buf: bytes, size: int) -> NDArray[np.uint8]:
     """
     n = max(len(buf) - size + 1, 0)
     return np.ndarray((n, size), dtype=np.uint8, buffer=buf, strides=(1, 1))
+
+
+def gaps_between(first: int, starts: I64, ends: I64, n: int) -> list[tuple[int, int]] | None:
+    """Return the stretches of a chunk between its hinted messages, or None if two overlap.
+
+    The hinted messages lie at ``[starts[i], ends[i])`` (in order) in a chunk of `n` bytes whose
+    walk starts at `first`; the stretches before the first, between them and after the last
+    are what the reader still walks record by record (docs/pipeline.md, "Raw messages as
+    offsets"). A hinted message that overruns the next hint leaves the whole chunk to the walk.
+    """
+    if len(starts) > 1 and bool((ends[:-1] > starts[1:]).any()):
+        return None
+    gap_from = np.concatenate([[first], ends])
+    gap_to = np.concatenate([starts, [n]])
+    keep = np.flatnonzero(gap_from < gap_to)
+    return list(zip(gap_from[keep].tolist(), gap_to[keep].tolist(), strict=True))
 
 
 class RawBatch:

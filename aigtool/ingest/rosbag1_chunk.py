@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from aigtool.errors import IngestError
 from aigtool.ingest.log import fmt_offset
-from aigtool.ingest.rawbatch import RawBatch, windows
+from aigtool.ingest.rawbatch import RawBatch, gaps_between, windows
 from aigtool.ingest.rosbag1_records import (
     MSG_HEADER_LEN,
     MessageRecord,
@@ -252,13 +252,11 @@ def _hinted(buf: bytes, pos: int, label: str, add_connection: AddConnection, hin
         h, head, size, end = h[ok], head[ok], size[ok], end[ok]
         if not len(h):
             return None
-    if len(h) > 1 and bool((end[:-1] > h[1:]).any()):
-        return None  # a hinted message overlaps the next hint: the walk decides
+    gaps = gaps_between(at, h, end, n)  # None: a hinted message overlaps the next hint
+    if gaps is None:
+        return None
     first = len(w.start)  # the messages walked before the layout was known come first
-    gap_from = np.concatenate([[at], end])
-    gap_to = np.concatenate([h, [n]])
-    for g in np.flatnonzero(gap_from < gap_to).tolist():
-        lo, hi = int(gap_from[g]), int(gap_to[g])
+    for lo, hi in gaps:
         if w.walk(lo, hi) != hi:
             return None
     walked = w.batch()

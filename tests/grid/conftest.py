@@ -38,3 +38,28 @@ def small_grid() -> Any:
 def integrator(gains: fuzzy.GainTable) -> Integrator:
     """The paper's cell-update model with the shipped gains (one for every test: it may)."""
     return Integrator(gains)
+
+
+@pytest.fixture
+def encode_threads(monkeypatch: pytest.MonkeyPatch) -> Any:
+    """Return ``spy(threads)``: map.aig's encoder set to `threads` threads (mapfile).
+
+    ``spy`` returns the set that receives the id of every thread that stores a layer.
+    """
+    import threading
+
+    from aigtool.grid import mapfile
+
+    def spy(threads: int) -> set[int]:
+        seen: set[int] = set()
+        real = mapfile._stored
+
+        def stored(name: str, value: Any, compress: bool) -> Any:
+            seen.add(threading.get_ident())
+            return real(name, value, compress)
+
+        monkeypatch.setattr(mapfile, "_stored", stored)
+        monkeypatch.setattr(mapfile, "_encode_threads", lambda: threads)
+        return seen
+
+    return spy

@@ -43,10 +43,9 @@ def test_layers_written_in_pieces_give_the_same_bytes(integrator: Integrator, sm
 
 
 def test_base_layers_unrolled_by_several_threads_give_the_same_bytes(
-        integrator: Integrator, small_grid: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+        integrator: Integrator, small_grid: Any, monkeypatch: pytest.MonkeyPatch,
+        encode_threads: Any) -> None:
     # the unrolling kernel and zlib run in several threads at once (mapfile._stored_layers)
-    import threading
-
     from aigtool.grid import mapfile
 
     monkeypatch.setattr(basemap, "_PIECE_BYTES", 3000)
@@ -58,15 +57,7 @@ def test_base_layers_unrolled_by_several_threads_give_the_same_bytes(
                    kind=0, t_ns=10**9, motion=0.2)
     layers, meta = bmap.to_layers()
     whole = encode_map(layers, meta)
-    seen: set[int] = set()
-    real = mapfile._stored
-
-    def spy(name: str, value: Any, compress: bool) -> Any:
-        seen.add(threading.get_ident())
-        return real(name, value, compress)
-
-    monkeypatch.setattr(mapfile, "_stored", spy)
+    seen = encode_threads(3)
     monkeypatch.setattr(mapfile, "_PARALLEL_MIN_NBYTES", 0)
-    monkeypatch.setattr(mapfile, "_encode_threads", lambda: 3)
     assert encode_map(bmap.layer_views(), meta) == whole
     assert len(seen) > 1

@@ -607,25 +607,8 @@ def test_base_and_global_map_round_trip_byte_identically() -> None:
 
 # ------------------------------------------------------------------ layers compressed by threads
 
-def _thread_spy(monkeypatch: pytest.MonkeyPatch, threads: int) -> set[int]:
-    import threading
-
-    import aigtool.grid.mapfile as mapfile
-
-    seen: set[int] = set()
-    real = mapfile._stored
-
-    def spy(name: str, value: Any, compress: bool) -> Any:
-        seen.add(threading.get_ident())
-        return real(name, value, compress)
-
-    monkeypatch.setattr(mapfile, "_stored", spy)
-    monkeypatch.setattr(mapfile, "_encode_threads", lambda: threads)
-    return seen
-
-
 def test_layers_compressed_by_several_threads_are_the_bytes_of_one(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch: pytest.MonkeyPatch, encode_threads: Any) -> None:
     from aigtool.grid.mapfile import LayerPieces
 
     layers: dict[str, Any] = dict(realistic_base_layers())
@@ -633,7 +616,7 @@ def test_layers_compressed_by_several_threads_are_the_bytes_of_one(
     layers["pieces/occ"] = LayerPieces(occ.dtype, occ.shape,
                                        lambda: (occ[i:i + 7] for i in range(0, 160, 7)))
     layers |= sample_layers()
-    seen = _thread_spy(monkeypatch, 4)
+    seen = encode_threads(4)
     many = encode_map(layers, {"k": 1})
     assert len(seen) > 1  # really compressed by several threads
     seen.clear()
@@ -646,11 +629,11 @@ def test_layers_compressed_by_several_threads_are_the_bytes_of_one(
 
 
 def test_with_threads_the_first_bad_layer_in_name_order_is_named(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        encode_threads: Any) -> None:
     layers: dict[str, Any] = dict(realistic_base_layers(touched=0))
     layers["a/bad"] = np.array(["x"], dtype=object)
     layers["z/bad"] = np.array(["y"], dtype=object)
-    seen = _thread_spy(monkeypatch, 4)
+    seen = encode_threads(4)
     with pytest.raises(TypeError, match="layer 'a/bad'"):
         encode_map(layers, {})
     assert len(seen) > 1
