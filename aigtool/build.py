@@ -7,7 +7,6 @@ when all of it is complete. The CLI adds the progress bar and the summary table.
 
 from __future__ import annotations
 
-import gc
 import importlib
 import os
 import sys
@@ -27,7 +26,7 @@ from aigtool.grid.fuzzy import RuleSet
 from aigtool.grid.globalmap import combined_raster
 from aigtool.ingest.log import LogReader
 from aigtool.ingest.order import CLOCK_RESTART_NS, REORDER_WINDOW_NS, OrderCounts, sorted_records
-from aigtool.ingest.records import Record
+from aigtool.ingest.records import Record, collector_paused
 from aigtool.ingest.table import gathered
 from aigtool.pipeline import LiftOff, Pipeline
 from aigtool.report.builddir import BuildDir
@@ -173,9 +172,7 @@ def read_records(reader: LogReader, times: dict[str, Any] | None = None) -> LogD
     # Hundreds of thousands of records that all stay alive and form no reference cycle: while
     # they are made, the cyclic garbage collector would only scan them again and again (a
     # fifth of the reading time).
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
+    with collector_paused():
         records = gathered(reader.record_blocks(times))
         log_format = reader.format
         defects = reader.defects
@@ -186,9 +183,6 @@ def read_records(reader: LogReader, times: dict[str, Any] | None = None) -> LogD
         counts = OrderCounts()
         ordered, late = sorted_records(records, REORDER_WINDOW_NS if window is None else window,
                                        restart, counts)
-    finally:
-        if gc_was_enabled:
-            gc.enable()
     return LogData(ordered, late, log_format, defects, counts, account)
 
 

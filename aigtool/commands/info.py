@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gc
 import json
 from pathlib import Path
 
@@ -49,13 +48,10 @@ def command(log: Path, as_json: bool, config_path: Path | None, strict: bool,
     # A short command that makes objects and frees few: the cyclic collector, run again and
     # again as the modules load and the records are made, found nothing to free but cost a
     # tenth of the command (docs/performance.md, "`aigtool info`").
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
+    from aigtool.ingest.records import collector_paused
+
+    with collector_paused():
         _info(log, as_json, config_path, strict, no_predict)
-    finally:
-        if gc_was_enabled:
-            gc.enable()
 
 
 def _info(log: Path, as_json: bool, config_path: Path | None, strict: bool,

@@ -14,6 +14,9 @@ A reader yields records in log order; :func:`sort_key` gives the order the pipel
 
 from __future__ import annotations
 
+import contextlib
+import gc
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -161,3 +164,20 @@ class LogDefects:
     frames_decoded: int = 0
     time_backwards: int = 0
     notes: list[str] = field(default_factory=list)
+
+
+@contextlib.contextmanager
+def collector_paused() -> Iterator[None]:
+    """Return a context in which Python's cyclic garbage collector does not run.
+
+    For work that makes many objects that stay alive and form no reference cycle (records by
+    the hundred thousand, a short command's modules and records): the collector would only
+    scan them again and again. It runs again afterwards if it ran before.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()

@@ -10,7 +10,6 @@ the accepted frames of one type into records at once.
 from __future__ import annotations
 
 import binascii
-import gc
 import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -22,7 +21,15 @@ from numpy.typing import NDArray
 
 from aigtool.config import LEG_NAMES
 from aigtool.errors import IngestError
-from aigtool.ingest.records import FootForce, Imu, JointState, Range, Record, ScanRequest
+from aigtool.ingest.records import (
+    FootForce,
+    Imu,
+    JointState,
+    Range,
+    Record,
+    ScanRequest,
+    collector_paused,
+)
 from aigtool.ingest.serial.encode import encode_frame, encode_records
 from aigtool.ingest.serial.frames import (
     Frame,
@@ -215,13 +222,8 @@ def _build(data: bytes, positions: list[int], types: list[int]) -> list[Record]:
     # would rescan them again and again (half the decode time), and none of them forms a cycle.
     if len(positions) <= _FEW_FRAMES:
         return _build_few(data, positions, types)
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
+    with collector_paused():
         return _build_records(data, positions, types)
-    finally:
-        if gc_was_enabled:
-            gc.enable()
 
 
 _FEW_FRAMES = 24
