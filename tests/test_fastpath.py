@@ -96,6 +96,30 @@ def _arrays_equal(a: object, b: object) -> bool:
     return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
 
 
+def _random_samples(rng: np.random.Generator, kinds: Any, cfg: Any, p_stance: float
+                    ) -> tuple[Any, Any, Any, Any]:
+    """Return random contacts, joint samples, poses and a pose state for record `kinds`.
+
+    `kinds` gives each record's kind (0 contact, 1 joint sample, 2 pose sample); each foot of
+    the state is in stance with probability `p_stance`.
+    """
+    from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
+
+    seq_c = np.flatnonzero(kinds == 0).astype(np.int64)
+    contacts = ContactSamples(seq_c, rng.integers(0, 6, len(seq_c)).astype(np.int64),
+                              rng.random(len(seq_c)) < 0.5, seq_c * 10)
+    seq_j = np.flatnonzero(kinds == 1).astype(np.int64)
+    legs = LegSamples(seq_j, seq_j * 10, rng.normal(0, 1, (len(seq_j), 6, 3)))
+    seq_p = np.flatnonzero(kinds == 2).astype(np.int64)
+    carried = None if rng.random() < 0.3 else rng.normal(0, 1, (4, 4))
+    poses = SegmentPoses(seq_p, seq_p * 10, rng.normal(0, 1, (len(seq_p), 4, 4)),
+                         rng.random(len(seq_p)), carried, float(rng.random()))
+    state = PoseState("legs", cfg.pose, 0.5)
+    state.stance[:] = rng.random(6) < p_stance
+    state.feet_b = None if rng.random() < 0.3 else rng.normal(0, 1, (6, 3))
+    return contacts, legs, poses, state
+
+
 def test_pose_state_lookups_of_a_few_samples_equal_the_numpy_ones(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """stance_before, previous_stance, feet_before, latest and carry_legs on their list paths."""
@@ -103,25 +127,13 @@ def test_pose_state_lookups_of_a_few_samples_equal_the_numpy_ones(
 
     from aigtool.config import Config
     from aigtool.robot import posestate
-    from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
 
     rng = np.random.default_rng(3)
     cfg = Config()
     for trial in range(300):
         n_rec = int(rng.integers(0, 14))
         kinds = rng.integers(0, 3, n_rec)  # 0 contact, 1 joint sample, 2 pose sample
-        seq_c = np.flatnonzero(kinds == 0).astype(np.int64)
-        contacts = ContactSamples(seq_c, rng.integers(0, 6, len(seq_c)).astype(np.int64),
-                                  rng.random(len(seq_c)) < 0.5, seq_c * 10)
-        seq_j = np.flatnonzero(kinds == 1).astype(np.int64)
-        legs = LegSamples(seq_j, seq_j * 10, rng.normal(0, 1, (len(seq_j), 6, 3)))
-        seq_p = np.flatnonzero(kinds == 2).astype(np.int64)
-        carried = None if rng.random() < 0.3 else rng.normal(0, 1, (4, 4))
-        poses = SegmentPoses(seq_p, seq_p * 10, rng.normal(0, 1, (len(seq_p), 4, 4)),
-                             rng.random(len(seq_p)), carried, float(rng.random()))
-        state = PoseState("legs", cfg.pose, 0.5)
-        state.stance[:] = rng.random(6) < 0.5
-        state.feet_b = None if rng.random() < 0.3 else rng.normal(0, 1, (6, 3))
+        contacts, legs, poses, state = _random_samples(rng, kinds, cfg, 0.5)
         seqs = np.sort(rng.choice(np.arange(n_rec + 1),
                                   int(rng.integers(0, 5)))).astype(np.int64)
         fast = _lookups(copy.deepcopy(state), contacts, legs, poses, seqs)
@@ -309,7 +321,6 @@ def _compare_foot_batches(rng: np.random.Generator, cfg: Any, model: Any) -> Non
     from aigtool.chunk import Measurements, SensorCounts
     from aigtool.chunk.batches import Batches
     from aigtool.fastpath import foot_batches
-    from aigtool.robot.posestate import ContactSamples, LegSamples, PoseState, SegmentPoses
     from aigtool.robot.tf import TfTree
 
     for trial in range(300):
@@ -319,18 +330,7 @@ def _compare_foot_batches(rng: np.random.Generator, cfg: Any, model: Any) -> Non
             kinds[:2] = (1, 2)
         elif trial % 4 == 2:  # readings only: the carried soles and pose (or none)
             kinds[:] = 0
-        seq_c = np.flatnonzero(kinds == 0).astype(np.int64)
-        contacts = ContactSamples(seq_c, rng.integers(0, 6, len(seq_c)).astype(np.int64),
-                                  rng.random(len(seq_c)) < 0.5, seq_c * 10)
-        seq_j = np.flatnonzero(kinds == 1).astype(np.int64)
-        legs = LegSamples(seq_j, seq_j * 10, rng.normal(0, 1, (len(seq_j), 6, 3)))
-        seq_p = np.flatnonzero(kinds == 2).astype(np.int64)
-        carried = None if rng.random() < 0.3 else rng.normal(0, 1, (4, 4))
-        poses = SegmentPoses(seq_p, seq_p * 10, rng.normal(0, 1, (len(seq_p), 4, 4)),
-                             rng.random(len(seq_p)), carried, float(rng.random()))
-        state = PoseState("legs", cfg.pose, 0.5)
-        state.stance[:] = rng.random(6) < 0.7
-        state.feet_b = None if rng.random() < 0.3 else rng.normal(0, 1, (6, 3))
+        contacts, legs, poses, state = _random_samples(rng, kinds, cfg, 0.7)
         out = []
         for fast in (True, False):
             counts = {n: SensorCounts() for n in ("foot", "laser", "ir", "scanner")}
