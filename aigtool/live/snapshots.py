@@ -11,7 +11,7 @@ from pathlib import Path
 
 from aigtool.config import Config
 from aigtool.pipeline import Pipeline
-from aigtool.report.children import bind_to_parent, parent_alive
+from aigtool.report.children import fork_bound, parent_alive
 
 __all__ = ["Snapshots"]
 
@@ -61,19 +61,10 @@ class Snapshots:
             self._write(pipe, prov)
             self.written += 1
             return
+        # the child dies with the session (docs/live.md), and leaves without running any of
+        # the session's exits
         parent = os.getpid()
-        pid = os.fork()
-        if pid == 0:  # the child: write, and leave without running any of the parent's exits
-            code = 1
-            try:
-                bind_to_parent(parent)  # dies with the session (docs/live.md)
-                self._write(pipe, prov, parent)
-                code = 0
-            except BaseException:
-                pass
-            finally:
-                os._exit(code)
-        self._pid = pid
+        self._pid = fork_bound(lambda: self._write(pipe, prov, parent))
 
     def _write(self, pipe: Pipeline, prov: dict[str, str], parent: int | None = None) -> None:
         from aigtool.build import map_layers

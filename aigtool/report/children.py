@@ -6,7 +6,8 @@ directory its parent no longer owns. :func:`bind_to_parent` runs in the child ri
 fork: it asks the kernel to kill the child when the parent dies (Linux ``PR_SET_PDEATHSIG``),
 then checks that the parent is still the process that forked it, since the parent may have
 died before the request was made. :func:`parent_alive` is checked again before anything is
-renamed into the output directory.
+renamed into the output directory. :func:`fork_bound` forks such a child to run one piece of
+work.
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ import ctypes
 import ctypes.util
 import os
 import signal
+from collections.abc import Callable
 
-__all__ = ["bind_to_parent", "parent_alive"]
+__all__ = ["bind_to_parent", "fork_bound", "parent_alive"]
 
 _PR_SET_PDEATHSIG = 1
 
@@ -49,3 +51,30 @@ def bind_to_parent(parent_pid: int) -> bool:
 def parent_alive(parent_pid: int) -> bool:
     """Return whether the parent of this process is still `parent_pid` (not re-parented)."""
     return os.getppid() == parent_pid
+
+
+def fork_bound(work: Callable[[], None]) -> int:
+    """Return the pid of a forked child that runs `work` bound to this process, then exits.
+
+    The child dies with this process (:func:`bind_to_parent`) and never returns into the
+    caller's code nor runs its exit handlers: it leaves with exit code 0 once `work` returned,
+    1 on any exception. The caller reaps it (``os.waitpid``).
+
+    Raises
+    ------
+    OSError
+        No child can be forked.
+    """
+    parent = os.getpid()
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child (measured by the callers' tests through it)
+        code = 1
+        try:
+            bind_to_parent(parent)
+            work()
+            code = 0
+        except BaseException:  # noqa: BLE001, S110 - any failure is the exit code
+            pass
+        finally:
+            os._exit(code)
+    return pid

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from aigtool.config import Config
-from aigtool.report.children import bind_to_parent
+from aigtool.report.children import bind_to_parent, fork_bound
 
 __all__ = ["MapPictures", "PictureJob", "draw_pictures", "draw_pictures_in_parallel",
            "picture_jobs", "titled_picture_jobs"]
@@ -120,24 +120,17 @@ def draw_pictures_in_parallel(jobs: Sequence[PictureJob]) -> list[tuple[str, byt
         return draw_pictures(jobs)
     first, rest = jobs[:1], jobs[1:]
     r, w = os.pipe()
-    parent = os.getpid()
+
+    def child() -> None:  # a failure is its exit code: this process then draws its jobs
+        os.close(r)
+        _draw_in_child(rest, w)
+
     try:
-        pid = os.fork()
+        pid = fork_bound(child)
     except OSError:
         os.close(r)
         os.close(w)
         return draw_pictures(jobs)
-    if pid == 0:  # pragma: no cover - the child (measured by the tests through its output)
-        code = 1
-        try:
-            os.close(r)
-            bind_to_parent(parent)
-            _draw_in_child(rest, w)
-            code = 0
-        finally:
-            # never back into the caller's code, nor through its exit handlers: any failure
-            # is an exit code, and the parent draws these jobs itself
-            os._exit(code)
     os.close(w)
     done = False
     try:
