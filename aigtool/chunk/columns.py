@@ -270,32 +270,38 @@ class Splitter:
         c = SegmentColumns()
         code = _RANK_CODE[tab.ranks()]
         get = tab.__getitem__
-        idx = np.flatnonzero(code == _FOOT)
-        groups = tab.groups(idx)
-        if all(isinstance(g[0], FootRows) for g in groups):
+
+        def of_kind(kind: int, rows_type: type) -> tuple[I64, list[Any], bool]:
+            # the positions of one kind, their groups, and whether all are `rows_type` parts
+            idx = np.flatnonzero(code == kind)
+            groups = tab.groups(idx)
+            return idx, groups, all(isinstance(g[0], rows_type) for g in groups)
+
+        def records(idx: I64) -> list[Record]:
+            return list(map(get, idx.tolist()))
+
+        idx, groups, whole = of_kind(_FOOT, FootRows)
+        if whole:
             self._table_feet(c, groups)
         else:
-            self._split_feet(c, idx, list(map(get, idx.tolist())))
-        idx = np.flatnonzero(code == _JOINTS)
-        groups = tab.groups(idx)
-        if all(isinstance(g[0], JointRows) for g in groups):
+            self._split_feet(c, idx, records(idx))
+        idx, groups, whole = of_kind(_JOINTS, JointRows)
+        if whole:
             self._table_joints(c, groups)
         else:
-            self._split_joints(c, idx, list(map(get, idx.tolist())))
-        idx = np.flatnonzero(code == _IMU)
-        groups = tab.groups(idx)
-        if all(isinstance(g[0], ImuRows) for g in groups):
+            self._split_joints(c, idx, records(idx))
+        idx, groups, whole = of_kind(_IMU, ImuRows)
+        if whole:
             if groups:
                 seq, t, gyro, accel = _merged_many(
                     [(at, g.t[rows], g.gyro[rows], g.accel[rows])  # type: ignore[attr-defined]
                      for g, at, rows in groups])
                 c.imu = ImuColumns(seq, t, gyro, accel)  # type: ignore[arg-type]
         elif len(idx):
-            self._split_imu(c, idx, list(map(get, idx.tolist())))
-        idx = np.flatnonzero(code == _RANGE)
+            self._split_imu(c, idx, records(idx))
         frame_ranges: list[int] = []
-        groups = tab.groups(idx)
-        if all(isinstance(g[0], RangeRows) for g in groups):
+        idx, groups, whole = of_kind(_RANGE, RangeRows)
+        if whole:
             head_at = [at for g, at, _ in groups
                        if self._on_head(g.frame_id, g.sensor)]  # type: ignore[attr-defined]
             if head_at:
@@ -305,7 +311,7 @@ class Splitter:
                             if not self._on_head(g.frame_id, g.sensor)  # type: ignore[attr-defined]
                             for i in at.tolist()]
         elif len(idx):
-            frame_ranges = self._split_ranges(c, idx, list(map(get, idx.tolist())))
+            frame_ranges = self._split_ranges(c, idx, records(idx))
         rest = np.flatnonzero(code >= _OTHER).tolist()
         if frame_ranges:
             rest = sorted(rest + frame_ranges)
